@@ -1,0 +1,12 @@
+"""raytrace: an Embree-backed ray tracer for classic surface shading.
+
+    scene = raytrace.load_scene("scenes/showcase.yaml")
+    image = raytrace.render(scene)          # (H, W, 3) float32, linear RGB
+"""
+
+from .errors import SceneError
+from .render import RenderOptions, prepare, render
+from .scene import load_scene
+
+__all__ = ["SceneError", "RenderOptions", "load_scene", "prepare", "render"]
+__version__ = "0.1.0"

@@ -1,0 +1,77 @@
+"""Acceleration: every object in one Embree scene (through embreex), built once per scene.
+
+geomID = the object's index in the scene. Embree works in float32; rays start at tnear = 0
+(embreex has no tnear), so callers offset secondary-ray origins themselves (see surface.py).
+Queries are thread-safe and release the GIL, so the render pipeline calls them from a thread pool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh as _EmbreeMesh
+
+MISS = -1
+
+
+@dataclass
+class Hits:
+    """Closest hits of a batch of rays. ``geom``/``prim`` are -1 for a miss.
+
+    The hit point is ``(1-u-v)·v0 + u·v1 + v·v2`` of triangle ``prim`` of object ``geom``;
+    ``t`` is the distance along the (unit) ray direction, inf for a miss.
+    """
+
+    geom: np.ndarray   # (N,) int32
+    prim: np.ndarray   # (N,) int32
+    u: np.ndarray      # (N,) float32
+    v: np.ndarray      # (N,) float32
+    t: np.ndarray      # (N,) float32
+
+
+class Accelerator:
+    """The Embree scene of a list of world-space meshes."""
+
+    def __init__(self, meshes):
+        self._scene = rtcore_scene.EmbreeScene()
+        self._meshes = []   # embreex meshes must outlive the scene
+        for mesh in meshes:
+            vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+            faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
+            self._meshes.append(_EmbreeMesh(self._scene, vertices, faces))
+        # Embree builds its BVH lazily on the first query; do it now so the cost is counted as
+        # scene set-up and concurrent first queries do not race on the build.
+        probe = np.zeros((1, 3), np.float32)
+        self._scene.run(probe, np.array([[0, 0, 1]], np.float32), output=1)
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
+        """Closest hit of each ray. origins, directions: (N, 3); directions need not be unit."""
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(directions, dtype=np.float32)
+        r = self._scene.run(o, d, output=1)
+        geom = np.asarray(r["geomID"], dtype=np.int32)
+        miss = geom < 0
+        t = np.asarray(r["tfar"], dtype=np.float32)
+        t[miss] = np.inf
+        return Hits(geom, np.asarray(r["primID"], dtype=np.int32),
+                    np.asarray(r["u"], dtype=np.float32), np.asarray(r["v"], dtype=np.float32), t)
+
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None) -> np.ndarray:
+        """True where something lies between each origin and ``max_distance`` along its direction.
+
+        ``max_distance`` (N,) in units of the direction's length; None or inf means unbounded.
+        """
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(directions, dtype=np.float32)
+        if max_distance is None:
+            # OCCLUDED must be called with output=None: it returns 0 for occluded, -1 for free
+            # (shared/embreex-notes.md).
+            r = self._scene.run(o, d, query="OCCLUDED")
+        else:
+            # embreex overwrites dists in place, so it always gets a private copy.
+            dists = np.array(np.broadcast_to(max_distance, (len(o),)), dtype=np.float32)
+            dists[~np.isfinite(dists)] = np.finfo(np.float32).max
+            r = self._scene.run(o, d, dists=dists, query="OCCLUDED")
+        return np.asarray(r) == 0

@@ -1,0 +1,137 @@
+"""The ``raytrace`` command. Bad input: one line on stderr naming the file and key, exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+import time
+
+from .errors import SceneError
+
+log = logging.getLogger("raytrace")
+
+# Each of these modules defines ``add_command(subparsers)`` that adds its sub-command and sets
+# ``func`` (a function of the parsed args returning the exit status). Add new commands here.
+COMMAND_MODULES: list[str] = []
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="raytrace", description="Embree-backed ray tracer for classic surface shading.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render a YAML scene to an EXR or PNG")
+    r.add_argument("scene", help="the YAML scene file")
+    r.add_argument("-o", "--output", required=True, help="output image (.exr linear, .png sRGB)")
+    add_image_flags(r)
+    add_output_flags(r)
+    r.add_argument("--stats", action="store_true", help="print the render plan, rays cast and time per stage")
+    r.set_defaults(func=cmd_render)
+
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).add_command(sub)
+
+    args = parser.parse_args(argv)
+    _setup_logging()
+    try:
+        return args.func(args) or 0
+    except SceneError as exc:
+        print(f"raytrace: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("raytrace: interrupted", file=sys.stderr)
+        return 130
+
+
+def add_image_flags(p: argparse.ArgumentParser):
+    """Flags that override the scene's ``image:`` section, and the render options."""
+    p.add_argument("--width", type=int, help="image width in pixels (overrides image.width)")
+    p.add_argument("--height", type=int, help="image height in pixels (overrides image.height)")
+    p.add_argument("--samples", type=int, help="samples per pixel (overrides image.samples)")
+    p.add_argument("--threads", type=int, default=None, help="worker threads (default: every core)")
+    p.add_argument("--no-terminator-fix", action="store_true",
+                   help="turn off Hanika's shadow-terminator offset on smooth meshes")
+
+
+def add_output_flags(p: argparse.ArgumentParser):
+    p.add_argument("--float", action="store_true", help="EXR: write 32-bit float instead of half")
+    p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bits per channel")
+
+
+def scene_with_overrides(args):
+    """Load the scene and apply the command-line overrides of ``image:``."""
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    changes = {}
+    for flag in ("width", "height", "samples"):
+        value = getattr(args, flag)
+        if value is not None:
+            if value <= 0:
+                raise SceneError(f"--{flag} must be positive", args.scene, f"image.{flag}")
+            changes[flag] = value
+    if args.threads is not None and args.threads <= 0:
+        raise SceneError("--threads must be positive", args.scene)
+    return scene.with_image(**changes) if changes else scene
+
+
+def render_options(args):
+    from .render import RenderOptions
+
+    return RenderOptions(threads=args.threads, terminator_fix=not args.no_terminator_fix)
+
+
+def cmd_render(args) -> int:
+    from .image_io import write_image
+    from .render import RenderStats, prepare, render
+
+    out = args.output
+    if not out.lower().endswith((".exr", ".png", ".tif", ".tiff", ".hdr")):
+        raise SceneError("output must end in .exr or .png (or .tif, .hdr)", out)
+    scene = scene_with_overrides(args)
+    t0 = time.perf_counter()
+    prepared = prepare(scene)
+    t1 = time.perf_counter()
+    stats = RenderStats()
+    image = render(scene, options=render_options(args), prepared=prepared, stats=stats)
+    t2 = time.perf_counter()
+    write_image(out, image, float32=args.float, bit_depth=args.bit_depth)
+    t3 = time.perf_counter()
+    if args.stats:
+        print(format_stats(prepared, stats, {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))
+    return 0
+
+
+def format_stats(prepared, stats, wall) -> str:
+    g = prepared.geometry
+    lines = [
+        f"scene: {len(prepared.scene.objects)} objects, {len(g.faces):,} triangles, "
+        f"{len(prepared.scene.lights)} lights",
+        f"plan: {prepared.plan.describe()}",
+        "rays: " + ", ".join(f"{k} {v:,}" for k, v in stats.rays.items()),
+        "set-up (s): " + ", ".join(f"{k} {v:.3f}" for k, v in prepared.setup_seconds.items()),
+        "stages (thread-seconds): " + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
+        "wall (s): " + ", ".join(f"{k} {v:.3f}" for k, v in wall.items()),
+    ]
+    return "\n".join(lines)
+
+
+class _OneLine(logging.Formatter):
+    def format(self, record):
+        return f"raytrace: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging():
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_OneLine())
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+    # trimesh logs tracebacks for optional features (e.g. texture loading); keep stderr readable
+    logging.getLogger("trimesh").setLevel(logging.ERROR)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

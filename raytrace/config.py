@@ -1,0 +1,58 @@
+"""Every number users depend on, in one place, with where it comes from.
+
+Nothing else in the package hard-codes a default, a tolerance or an offset; the scene loader,
+the renderer, the image writers and the tests all read them from here.
+"""
+
+# --- Scene defaults (the scene-format contract in README.md, "Scene format") ------------------
+DEFAULT_WIDTH = 640
+DEFAULT_HEIGHT = 480
+DEFAULT_SAMPLES = 1
+DEFAULT_BACKGROUND = (0.0, 0.0, 0.0)
+DEFAULT_AMBIENT = (0.0, 0.0, 0.0)
+DEFAULT_FOV_DEGREES = 45.0          # vertical field of view
+DEFAULT_UP = (0.0, 1.0, 0.0)
+DEFAULT_LIGHT_COLOR = (1.0, 1.0, 1.0)
+DEFAULT_DIFFUSE = (0.8, 0.8, 0.8)   # c_r of the default grey material
+DEFAULT_EXPONENT = 32.0             # Phong/Blinn-Phong p
+DEFAULT_SPHERE_SUBDIVISIONS = 5     # icosphere: 20 * 4**5 = 20,480 triangles
+DEFAULT_PLANE_SIZE = 10.0
+DEFAULT_BOX_SIZE = 1.0
+DEFAULT_SPOT_OUTER_DEGREES = 30.0   # spot cone half-angle where the light reaches 0
+DEFAULT_SPOT_INNER_DEGREES = 25.0   # half-angle inside which the spot is at full strength
+
+# --- Sampling --------------------------------------------------------------------------------
+# Seed of the per-pixel jitter hash. Fixed so the same scene gives the same image on every run
+# and with any thread count (the jitter of a sample depends only on its pixel, index and seed).
+SAMPLE_SEED = 0x5EED_1234
+
+# --- Ray tracing robustness ------------------------------------------------------------------
+# Shadow-ray origins are pushed off the surface along the geometric normal by
+#     offset = SHADOW_OFFSET_RELATIVE * max(|P|_inf, |vertices of the hit triangle|_inf)
+# because embreex starts every ray at tnear = 0 (shared/embreex-notes.md), so the offset is the
+# only guard against self-intersection. float32 has a relative precision of 2**-24; Embree's
+# watertight test and our float32 copy of the vertices each add a few ulps, so 2**-18 (64 ulps)
+# leaves a wide margin while staying invisible (6e-6 of the scene's distance from the origin).
+# The same scale-with-|P| rule is the one used by Embree's tutorials and OSPRay, and follows
+# Wächter & Binder, "A Fast and Robust Method for Avoiding Self-Intersection", RTG ch. 6.
+SHADOW_OFFSET_RELATIVE = 2.0 ** -18
+# Floor for geometry at the origin (|P| = 0): the smallest offset that still clears float32
+# subnormals by many orders of magnitude.
+SHADOW_OFFSET_ABSOLUTE = 1e-30
+# Shadow rays toward point and spot lights stop this fraction short of the light, so geometry
+# touching the light position does not count as a blocker.
+SHADOW_DISTANCE_SHRINK = 1.0 - 2.0 ** -16
+
+# Triangles whose area is below this fraction of (longest edge)**2 are degenerate: no usable
+# normal exists (a float64 cross product of edges this thin is round-off). Dropped with a warning.
+DEGENERATE_AREA_RELATIVE = 1e-12
+
+# --- Performance -----------------------------------------------------------------------------
+# Rays per tile. A tile runs the whole pipeline (rays, hits, surface, shadows, shading) on one
+# thread; 16k rays keeps tiles' working memory at a few MB and gives enough tiles at 640x480
+# for 2 threads to balance (shared/embreex-notes.md: 16 chunks beat 2 for shadow rays).
+TILE_RAYS = 16384
+
+# --- Output ----------------------------------------------------------------------------------
+HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR
+DEFAULT_PNG_BIT_DEPTH = 8

@@ -1,0 +1,302 @@
+"""Geometry: meshes and built-in shapes in world space, with their normals.
+
+Every object becomes a ``TriangleMesh`` in world space: float64 vertices, int32 faces, unit face
+normals (right-hand rule over the face's vertex order, the way trimesh and Embree's Ng point), and,
+for smooth objects, per-corner unit shading normals ``corner_normals[f, k]`` for vertex k of face f.
+Per-corner storage serves averaged normals, crease-angle splits and file normals alike.
+
+Averaged vertex normals (Shirley & Marschner, "Surface Shading"): the sum of the adjacent faces'
+unit normals, weighted by the face's angle at the vertex (``angle``, Thürmer & Wüthrich 1998: the
+result does not depend on how a polygon is triangulated), by face area (``area``) or equally
+(``uniform``), made unit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from . import config
+from .errors import SceneError
+from .scene import Object, Scene, Transform
+
+log = logging.getLogger("raytrace")
+
+
+@dataclass(frozen=True)
+class TriangleMesh:
+    """One object in world space. ``corner_normals`` is None for flat shading."""
+
+    vertices: np.ndarray          # (V, 3) float64
+    faces: np.ndarray             # (F, 3) int32
+    face_normals: np.ndarray      # (F, 3) float64, unit
+    corner_normals: np.ndarray | None  # (F, 3, 3) float32, unit, or None
+    material: str                 # name in scene.materials ("" = default)
+    key: str                      # the object's key path, for messages
+
+    @property
+    def smooth(self) -> bool:
+        return self.corner_normals is not None
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and building
+# --------------------------------------------------------------------------------------------
+
+def build_meshes(scene: Scene) -> list[TriangleMesh]:
+    """World-space meshes for every object of the scene, in order (index = Embree geomID)."""
+    return [build_object(obj, scene.path) for obj in scene.objects]
+
+
+def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
+    file_normals = None
+    if obj.shape == "mesh":
+        vertices, faces, file_normals = load_mesh_file(obj.mesh, scene_file, f"{obj.key}.mesh")
+    elif obj.shape == "sphere":
+        vertices, faces = _icosphere(obj.subdivisions)
+        file_normals = vertices.copy()          # the unit sphere's exact normals
+        vertices = vertices * obj.radius + np.asarray(obj.center)
+    elif obj.shape == "plane":
+        vertices, faces = _plane(np.asarray(obj.center, float), np.asarray(obj.normal, float), obj.size[0])
+    elif obj.shape == "box":
+        vertices, faces = _box(np.asarray(obj.center, float), np.asarray(obj.size, float))
+    else:  # pragma: no cover - the loader rejects other shapes
+        raise SceneError(f"unknown shape {obj.shape!r}", scene_file, f"{obj.key}.shape")
+
+    matrix = transform_matrix(obj.transform)
+    vertices = vertices @ matrix[:3, :3].T + matrix[:3, 3]
+    if np.linalg.det(matrix[:3, :3]) < 0:
+        faces = faces[:, ::-1].copy()           # a mirror keeps outward faces outward
+        if file_normals is not None and file_normals.ndim == 3:
+            file_normals = file_normals[:, ::-1]
+    if file_normals is not None:
+        normal_matrix = np.linalg.inv(matrix[:3, :3]).T
+        file_normals = _unit(file_normals @ normal_matrix.T)
+
+    faces, keep = drop_degenerate(vertices, faces, scene_file, obj.key)
+    if file_normals is not None and file_normals.ndim == 3:
+        file_normals = file_normals[keep]
+    face_normals = _face_normals(vertices, faces)
+
+    mode = obj.normals
+    if mode == "auto":
+        if obj.shape in ("plane", "box"):
+            mode = "flat"
+        else:
+            mode = "file" if file_normals is not None else "smooth"
+    if obj.crease_angle is not None and mode == "auto":
+        mode = "smooth"
+    if mode == "file" and file_normals is None:
+        raise SceneError("normals: file, but the mesh file has no vertex normals", scene_file,
+                         f"{obj.key}.normals")
+
+    if mode == "flat":
+        corner = None
+    elif mode == "file":
+        corner = file_normals if file_normals.ndim == 3 else file_normals[faces]
+        corner = _fallback_to_face(corner, face_normals)
+    else:
+        corner = averaged_corner_normals(vertices, faces, face_normals, obj.normal_weighting,
+                                         obj.crease_angle)
+    return TriangleMesh(vertices, faces.astype(np.int32), face_normals,
+                        None if corner is None else corner.astype(np.float32), obj.material, obj.key)
+
+
+def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
+    """Read a mesh with trimesh. Returns (vertices (V,3) float64, faces (F,3) int, normals or None).
+
+    ``normals`` are the file's own vertex normals (V, 3) when it has them. Raises SceneError
+    naming the scene file and key for a missing, unreadable, empty or non-finite mesh.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise SceneError(f"mesh file not found: {path}", scene_file, key)
+    try:
+        # process=False keeps the file's vertex normals (force='mesh' would drop them).
+        loaded = trimesh.load(str(p), process=False)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise SceneError(f"cannot read mesh {path}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+                         scene_file, key) from None
+    if isinstance(loaded, trimesh.Scene):
+        parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+    elif isinstance(loaded, trimesh.Trimesh):
+        parts = [loaded]
+    else:
+        parts = []
+    parts = [m for m in parts if len(m.faces) > 0]
+    if not parts:
+        raise SceneError(f"mesh {path} has no triangles", scene_file, key)
+    has_normals = all("vertex_normals" in m._cache.cache for m in parts)
+    vertices, faces, normals, offset = [], [], [], 0
+    for m in parts:
+        v = np.asarray(m.vertices, dtype=np.float64)
+        vertices.append(v)
+        faces.append(np.asarray(m.faces, dtype=np.int64) + offset)
+        if has_normals:
+            normals.append(np.asarray(m.vertex_normals, dtype=np.float64))
+        offset += len(v)
+    vertices = np.concatenate(vertices)
+    faces = np.concatenate(faces)
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise SceneError(f"mesh {path} has {int(bad.sum())} vertices that are NaN or infinite "
+                         f"(first: vertex {int(np.argmax(bad))})", scene_file, key)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise SceneError(f"mesh {path} has faces that index missing vertices", scene_file, key)
+    normals = np.concatenate(normals) if has_normals else None
+    if normals is not None and not np.isfinite(normals).all():
+        normals = None
+    return vertices, faces, normals
+
+
+def transform_matrix(t: Transform) -> np.ndarray:
+    """4x4 matrix of ``translate @ Rz @ Ry @ Rx @ scale`` (scale first, rotate X, Y, Z, translate)."""
+    rx, ry, rz = (math.radians(a) for a in t.rotate)
+    m = np.diag([*t.scale, 1.0])
+    for axis, angle in ((0, rx), (1, ry), (2, rz)):
+        if angle:
+            direction = np.eye(3)[axis]
+            m = trimesh.transformations.rotation_matrix(angle, direction) @ m
+    m[:3, 3] += np.asarray(t.translate)
+    return m
+
+
+def drop_degenerate(vertices, faces, scene_file="", key=""):
+    """Drop zero-area triangles (with a warning). Returns (faces, kept-mask)."""
+    faces = np.asarray(faces)
+    tri = vertices[faces]
+    e0, e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], tri[:, 2] - tri[:, 1]
+    area2 = np.linalg.norm(np.cross(e0, e1), axis=1)
+    longest2 = np.maximum.reduce([(e * e).sum(axis=1) for e in (e0, e1, e2)])
+    keep = (area2 > config.DEGENERATE_AREA_RELATIVE * longest2) & (longest2 > 0)
+    keep &= (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    dropped = int((~keep).sum())
+    if dropped == len(faces):
+        raise SceneError("every triangle is degenerate (zero area)", scene_file, key)
+    if dropped:
+        where = ": ".join(p for p in (scene_file, key) if p)
+        log.warning("%s: dropped %d degenerate (zero-area) triangle%s", where, dropped, "s" if dropped > 1 else "")
+    return faces[keep], keep
+
+
+# --------------------------------------------------------------------------------------------
+# Normals
+# --------------------------------------------------------------------------------------------
+
+def averaged_corner_normals(vertices, faces, face_normals, weighting="angle", crease_angle=None):
+    """Per-corner shading normals (F, 3, 3) averaged from the faces around each vertex.
+
+    Vertices at the same position count as one (a UV seam or an unwelded file does not break
+    the average). With ``crease_angle`` (degrees), a corner averages only the faces around its
+    vertex whose normal is within the crease angle of its own face's normal, so sharp edges stay
+    sharp and smooth regions stay smooth. Where the weighted sum is zero (two faces back to
+    back) the corner takes its face's normal.
+    """
+    welded = _weld(vertices, faces)
+    n_vertices = int(welded.max()) + 1
+    weights = _corner_weights(vertices, faces, weighting)         # (F, 3)
+    if crease_angle is None:
+        contrib = face_normals[:, None, :] * weights[:, :, None]      # (F, 3 corners, 3)
+        summed = np.stack([np.bincount(welded.ravel(), contrib[..., c].ravel(), n_vertices)
+                           for c in range(3)], axis=1)
+        corner = summed[welded]
+    else:
+        corner = _creased(welded, n_vertices, face_normals, weights, math.radians(crease_angle))
+    return _fallback_to_face(corner, face_normals)
+
+
+def _corner_weights(vertices, faces, weighting):
+    if weighting == "uniform":
+        return np.ones(faces.shape, dtype=np.float64)
+    if weighting == "area":
+        tri = vertices[faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        return np.repeat(area[:, None], 3, axis=1)
+    return trimesh.triangles.angles(vertices[faces])   # interior angle at each corner
+
+
+def _creased(welded, n_vertices, face_normals, weights, crease):
+    """Corner normals that average only faces within ``crease`` radians of the corner's face."""
+    corner_vertex = welded.ravel()                                  # (3F,)
+    corner_face = np.repeat(np.arange(len(welded)), 3)
+    order = np.argsort(corner_vertex, kind="stable")
+    start = np.searchsorted(corner_vertex[order], np.arange(n_vertices + 1))
+    degree = np.diff(start)
+    out = np.zeros((len(corner_vertex), 3))
+    cos_crease = math.cos(crease)
+    # Corners grouped by their vertex's degree: one vectorised pass per distinct degree.
+    for d in np.unique(degree[degree > 0]):
+        verts = np.nonzero(degree == d)[0]
+        fan = order[start[verts][:, None] + np.arange(d)]            # (n, d) corner ids
+        fan_faces = corner_face[fan]                                  # (n, d)
+        fan_normals = face_normals[fan_faces]                         # (n, d, 3)
+        fan_weights = weights.ravel()[fan]                            # (n, d)
+        cosines = np.einsum("nik,njk->nij", fan_normals, fan_normals)   # (n, d, d)
+        accept = (cosines >= cos_crease - 1e-12) * fan_weights[:, None, :]
+        out[fan.ravel()] = np.einsum("nij,njk->nik", accept, fan_normals).reshape(-1, 3)
+    return out.reshape(-1, 3, 3)
+
+
+def _weld(vertices, faces):
+    """Face indices into the unique vertex positions (exact float equality)."""
+    _, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    return inverse.reshape(-1)[faces]
+
+
+def _fallback_to_face(corner, face_normals):
+    length = np.linalg.norm(corner, axis=-1, keepdims=True)
+    ok = length > 1e-12
+    fallback = np.broadcast_to(face_normals[:, None, :], corner.shape)
+    return np.where(ok, corner / np.where(ok, length, 1.0), fallback)
+
+
+def _face_normals(vertices, faces):
+    tri = vertices[faces]
+    return _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+
+
+def _unit(v):
+    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(length > 0, length, 1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Built-in shapes (object space)
+# --------------------------------------------------------------------------------------------
+
+def _icosphere(subdivisions):
+    """Unit icosphere (trimesh's: vertices on the sphere), 20 * 4**subdivisions triangles."""
+    m = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(m.faces, dtype=np.int64)
+
+
+def _plane(center, normal, size):
+    """A square of side ``size`` centred at ``center``; its face normals equal ``normal``."""
+    n = normal / np.linalg.norm(normal)
+    axis = int(np.argmax(np.abs(n)))
+    if np.count_nonzero(n) == 1:
+        # along an axis: sides run along the other two axes
+        a = np.eye(3)[(axis + 1) % 3]
+        b = np.cross(n, a)
+    else:
+        helper = np.eye(3)[int(np.argmin(np.abs(n)))]
+        a = np.cross(helper, n)
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+    h = 0.5 * size
+    corners = np.array([center + h * (sa * a + sb * b) for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), n) < 0:
+        faces = faces[:, ::-1].copy()
+    return corners, faces
+
+
+def _box(center, size):
+    m = trimesh.creation.box(extents=size)
+    return np.asarray(m.vertices, dtype=np.float64) + center, np.asarray(m.faces, dtype=np.int64)

@@ -1,0 +1,431 @@
+"""Scene description: small frozen dataclasses, and the YAML loader that validates into them.
+
+Conventions: right-handed world space, y up by default; colours are linear RGB; angles in the
+file are degrees. A light's ``direction`` is the way its light travels (Mitsuba, OSPRay), so the
+unit vector toward the light is ``l = -normalize(direction)``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from . import config
+from .errors import SceneError
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera; ``fov`` is the vertical field of view in degrees."""
+
+    position: Vec3
+    look_at: Vec3
+    up: Vec3 = config.DEFAULT_UP
+    fov: float = config.DEFAULT_FOV_DEGREES
+
+
+@dataclass(frozen=True)
+class ImageSettings:
+    width: int = config.DEFAULT_WIDTH
+    height: int = config.DEFAULT_HEIGHT
+    samples: int = config.DEFAULT_SAMPLES
+    background: Vec3 = config.DEFAULT_BACKGROUND
+
+
+@dataclass(frozen=True)
+class Light:
+    """A light. ``type`` is ``directional``, ``point`` or ``spot``.
+
+    ``color`` is c_l (linear RGB) and ``intensity`` a scalar multiplier. Directional lights use
+    ``direction`` (the way light travels); point lights ``position`` with inverse-square falloff;
+    spot lights both, with full strength inside ``inner_angle`` and none outside ``outer_angle``
+    (half-angles in degrees, smoothstep between).
+    """
+
+    type: str = "directional"
+    direction: Vec3 = (0.0, -1.0, 0.0)
+    position: Vec3 = (0.0, 0.0, 0.0)
+    color: Vec3 = config.DEFAULT_LIGHT_COLOR
+    intensity: float = 1.0
+    shadows: bool = True
+    inner_angle: float = config.DEFAULT_SPOT_INNER_DEGREES
+    outer_angle: float = config.DEFAULT_SPOT_OUTER_DEGREES
+
+
+@dataclass(frozen=True)
+class Material:
+    """Textbook surface shading parameters.
+
+    ``diffuse`` is c_r, ``specular`` c_p (RGB; zero means no highlight), ``exponent`` p,
+    ``highlight`` ``blinn-phong`` or ``phong``; ``two_sided`` lights the surface from -l too.
+    """
+
+    name: str = "default"
+    diffuse: Vec3 = config.DEFAULT_DIFFUSE
+    specular: Vec3 = (0.0, 0.0, 0.0)
+    exponent: float = config.DEFAULT_EXPONENT
+    highlight: str = "blinn-phong"
+    two_sided: bool = False
+
+    @property
+    def has_specular(self) -> bool:
+        return any(c != 0.0 for c in self.specular)
+
+
+@dataclass(frozen=True)
+class Transform:
+    """Applied in order: scale, rotate about X then Y then Z (degrees), translate."""
+
+    scale: Vec3 = (1.0, 1.0, 1.0)
+    rotate: Vec3 = (0.0, 0.0, 0.0)
+    translate: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Object:
+    """One scene object: a mesh file (``shape == "mesh"``) or a built-in shape.
+
+    ``normals``: ``auto`` | ``smooth`` | ``flat`` | ``file``; ``normal_weighting``: ``angle`` |
+    ``area`` | ``uniform``; ``crease_angle`` in degrees or None.
+    """
+
+    shape: str
+    material: str = ""
+    mesh: str = ""                      # resolved absolute path for shape == "mesh"
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = 1.0
+    subdivisions: int = config.DEFAULT_SPHERE_SUBDIVISIONS
+    normal: Vec3 = (0.0, 1.0, 0.0)
+    size: Vec3 = (1.0, 1.0, 1.0)
+    transform: Transform = Transform()
+    normals: str = "auto"
+    normal_weighting: str = "angle"
+    crease_angle: float | None = None
+    key: str = ""                       # key path in the scene file, for error messages
+
+
+@dataclass(frozen=True)
+class Scene:
+    camera: Camera
+    image: ImageSettings = ImageSettings()
+    ambient: Vec3 = config.DEFAULT_AMBIENT
+    lights: tuple[Light, ...] = ()
+    materials: Mapping[str, Material] = field(default_factory=dict)
+    objects: tuple[Object, ...] = ()
+    path: str = ""                      # the scene file, for error messages
+    extra: Mapping[str, Any] = field(default_factory=dict)  # sections owned by other modules
+
+    def with_image(self, **changes) -> "Scene":
+        """A copy with some ``image:`` settings replaced (how CLI flags override the file)."""
+        return replace(self, image=replace(self.image, **changes))
+
+    def with_camera(self, **changes) -> "Scene":
+        return replace(self, camera=replace(self.camera, **changes))
+
+
+# --------------------------------------------------------------------------------------------
+# Loader
+# --------------------------------------------------------------------------------------------
+
+# Top-level sections that other modules read from Scene.extra (validated there).
+EXTRA_SECTIONS = ("turntable",)
+
+
+class _Reader:
+    """Typed access to a YAML mapping that reports errors with the file and key path."""
+
+    def __init__(self, file: str):
+        self.file = file
+
+    def fail(self, key: str, message: str):
+        raise SceneError(message, self.file, key)
+
+    def mapping(self, value, key: str, allowed: tuple[str, ...]) -> dict:
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a mapping, got {_kind(value)}")
+        for k in value:
+            if not isinstance(k, str) or k not in allowed:
+                close = difflib.get_close_matches(str(k), allowed, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                where = f"{key}.{k}" if key else str(k)
+                self.fail(where, f"unknown key{hint}")
+        return value
+
+    def number(self, value, key, *, positive=False, nonneg=False, integer=False):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"expected a number, got {_kind(value)}")
+        if not math.isfinite(value):
+            self.fail(key, "must be finite")
+        if integer:
+            if float(value) != int(value):
+                self.fail(key, "expected a whole number")
+            value = int(value)
+        if positive and value <= 0:
+            self.fail(key, "must be positive")
+        if nonneg and value < 0:
+            self.fail(key, "must not be negative")
+        return value if integer else float(value)
+
+    def vec3(self, value, key, *, nonzero=False, nonneg=False) -> Vec3:
+        if isinstance(value, bool) or not isinstance(value, (list, tuple)) or len(value) != 3:
+            self.fail(key, "expected 3 numbers")
+        out = tuple(self.number(v, f"{key}[{i}]", nonneg=nonneg) for i, v in enumerate(value))
+        if nonzero and all(v == 0.0 for v in out):
+            self.fail(key, "must not be zero")
+        return out
+
+    def color(self, value, key) -> Vec3:
+        """An RGB triple, or one number for grey."""
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = self.number(value, key, nonneg=True)
+            return (v, v, v)
+        return self.vec3(value, key, nonneg=True)
+
+    def boolean(self, value, key) -> bool:
+        if not isinstance(value, bool):
+            self.fail(key, f"expected true or false, got {_kind(value)}")
+        return value
+
+    def choice(self, value, key, options: tuple[str, ...]) -> str:
+        if not isinstance(value, str) or value not in options:
+            self.fail(key, f"expected one of {', '.join(options)}, got {value!r}")
+        return value
+
+    def text(self, value, key) -> str:
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"expected a non-empty string, got {_kind(value)}")
+        return value
+
+
+def _kind(value) -> str:
+    if value is None:
+        return "nothing"
+    return {bool: "a boolean", int: "a number", float: "a number", str: f"'{value}'",
+            list: "a list", dict: "a mapping"}.get(type(value), type(value).__name__)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a YAML scene file. Raises SceneError naming the file and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError("no such file", str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"cannot read: {exc}", str(path)) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SceneError(f"malformed YAML: {problem}", str(path), where) from None
+    return scene_from_dict(data, file=str(path), base_dir=path.parent)
+
+
+def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> Scene:
+    """Validate a parsed YAML document (a dict) into a Scene."""
+    r = _Reader(file)
+    base_dir = Path(base_dir)
+    if not isinstance(data, dict):
+        r.fail("", "expected a mapping of sections (camera, lights, objects, ...)")
+    top = r.mapping(data, "", ("camera", "image", "ambient", "lights", "materials", "objects")
+                    + EXTRA_SECTIONS)
+
+    if "camera" not in top:
+        r.fail("camera", "missing")
+    cam = r.mapping(top["camera"], "camera", ("position", "look_at", "up", "fov"))
+    for k in ("position", "look_at"):
+        if k not in cam:
+            r.fail(f"camera.{k}", "missing")
+    position = r.vec3(cam["position"], "camera.position")
+    look_at = r.vec3(cam["look_at"], "camera.look_at")
+    if position == look_at:
+        r.fail("camera.look_at", "must differ from camera.position")
+    up = r.vec3(cam.get("up", config.DEFAULT_UP), "camera.up", nonzero=True)
+    fov = r.number(cam.get("fov", config.DEFAULT_FOV_DEGREES), "camera.fov", positive=True)
+    if fov >= 180.0:
+        r.fail("camera.fov", "must be below 180 degrees")
+    view = [a - b for a, b in zip(look_at, position)]
+    if _norm(_cross(view, up)) <= 1e-12 * _norm(view) * _norm(up):
+        r.fail("camera.up", "must not be parallel to the view direction")
+    camera = Camera(position, look_at, up, fov)
+
+    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background"))
+    image = ImageSettings(
+        width=r.number(img.get("width", config.DEFAULT_WIDTH), "image.width", positive=True, integer=True),
+        height=r.number(img.get("height", config.DEFAULT_HEIGHT), "image.height", positive=True, integer=True),
+        samples=r.number(img.get("samples", config.DEFAULT_SAMPLES), "image.samples", positive=True, integer=True),
+        background=r.color(img.get("background", config.DEFAULT_BACKGROUND), "image.background"),
+    )
+
+    ambient = r.color(top.get("ambient", config.DEFAULT_AMBIENT), "ambient")
+
+    raw_lights = top.get("lights", [])
+    if raw_lights is None:
+        raw_lights = []
+    if not isinstance(raw_lights, list):
+        r.fail("lights", f"expected a list, got {_kind(raw_lights)}")
+    lights = tuple(_light(r, item, f"lights[{i}]") for i, item in enumerate(raw_lights))
+
+    raw_mats = top.get("materials", {})
+    if raw_mats is None:
+        raw_mats = {}
+    if not isinstance(raw_mats, dict):
+        r.fail("materials", f"expected a mapping of names to materials, got {_kind(raw_mats)}")
+    materials = {str(name): _material(r, m, f"materials.{name}", str(name)) for name, m in raw_mats.items()}
+
+    raw_objs = top.get("objects")
+    if raw_objs is None:
+        r.fail("objects", "missing")
+    if not isinstance(raw_objs, list) or not raw_objs:
+        r.fail("objects", "expected a non-empty list")
+    objects = tuple(_object(r, o, f"objects[{i}]", materials, base_dir) for i, o in enumerate(raw_objs))
+
+    extra = {k: top[k] for k in EXTRA_SECTIONS if k in top}
+    return Scene(camera, image, ambient, lights, materials, objects, file, extra)
+
+
+def _light(r: _Reader, item, key) -> Light:
+    d = r.mapping(item, key, ("type", "direction", "position", "color", "intensity", "shadows",
+                              "inner_angle", "outer_angle"))
+    kind = r.choice(d.get("type", "directional"), f"{key}.type", ("directional", "point", "spot"))
+    needs = {"directional": ("direction",), "point": ("position",), "spot": ("position", "direction")}[kind]
+    for k in needs:
+        if k not in d:
+            r.fail(f"{key}.{k}", f"missing (a {kind} light needs it)")
+    kw = {}
+    if "direction" in d:
+        kw["direction"] = r.vec3(d["direction"], f"{key}.direction", nonzero=True)
+    if "position" in d:
+        kw["position"] = r.vec3(d["position"], f"{key}.position")
+    if kind == "spot":
+        outer = r.number(d.get("outer_angle", config.DEFAULT_SPOT_OUTER_DEGREES), f"{key}.outer_angle", positive=True)
+        inner = r.number(d.get("inner_angle", min(config.DEFAULT_SPOT_INNER_DEGREES, outer)),
+                         f"{key}.inner_angle", nonneg=True)
+        if outer >= 180.0:
+            r.fail(f"{key}.outer_angle", "must be below 180 degrees")
+        if inner > outer:
+            r.fail(f"{key}.inner_angle", "must not exceed outer_angle")
+        kw.update(inner_angle=inner, outer_angle=outer)
+    elif "inner_angle" in d or "outer_angle" in d:
+        r.fail(f"{key}.{'inner_angle' if 'inner_angle' in d else 'outer_angle'}", "only spot lights have cone angles")
+    return Light(
+        type=kind,
+        color=r.color(d.get("color", config.DEFAULT_LIGHT_COLOR), f"{key}.color"),
+        intensity=r.number(d.get("intensity", 1.0), f"{key}.intensity", nonneg=True),
+        shadows=r.boolean(d.get("shadows", True), f"{key}.shadows"),
+        **kw,
+    )
+
+
+def _material(r: _Reader, item, key, name) -> Material:
+    d = r.mapping(item, key, ("diffuse", "specular", "exponent", "highlight", "two_sided"))
+    return Material(
+        name=name,
+        diffuse=r.color(d.get("diffuse", config.DEFAULT_DIFFUSE), f"{key}.diffuse"),
+        specular=r.color(d.get("specular", 0.0), f"{key}.specular"),
+        exponent=r.number(d.get("exponent", config.DEFAULT_EXPONENT), f"{key}.exponent", nonneg=True),
+        highlight=r.choice(d.get("highlight", "blinn-phong"), f"{key}.highlight", ("blinn-phong", "phong")),
+        two_sided=r.boolean(d.get("two_sided", False), f"{key}.two_sided"),
+    )
+
+
+_COMMON_OBJECT_KEYS = ("material", "transform", "normals", "normal_weighting", "crease_angle")
+_SHAPE_KEYS = {
+    "sphere": ("center", "radius", "subdivisions"),
+    "plane": ("center", "normal", "size"),
+    "box": ("center", "size"),
+}
+
+
+def _object(r: _Reader, item, key, materials, base_dir: Path) -> Object:
+    if not isinstance(item, dict):
+        r.fail(key, f"expected a mapping, got {_kind(item)}")
+    if "mesh" in item and "shape" in item:
+        r.fail(key, "give either mesh or shape, not both")
+    if "mesh" in item:
+        d = r.mapping(item, key, ("mesh",) + _COMMON_OBJECT_KEYS)
+        rel = r.text(d["mesh"], f"{key}.mesh")
+        kw = {"shape": "mesh", "mesh": str((base_dir / rel).resolve()) if not Path(rel).is_absolute() else rel}
+    elif "shape" in item:
+        shape = r.choice(item["shape"], f"{key}.shape", tuple(_SHAPE_KEYS))
+        d = r.mapping(item, key, ("shape",) + _SHAPE_KEYS[shape] + _COMMON_OBJECT_KEYS)
+        kw = {"shape": shape}
+        if "center" in d:
+            kw["center"] = r.vec3(d["center"], f"{key}.center")
+        if shape == "sphere":
+            kw["radius"] = r.number(d.get("radius", 1.0), f"{key}.radius", positive=True)
+            kw["subdivisions"] = r.number(d.get("subdivisions", config.DEFAULT_SPHERE_SUBDIVISIONS),
+                                          f"{key}.subdivisions", nonneg=True, integer=True)
+            if kw["subdivisions"] > 9:
+                r.fail(f"{key}.subdivisions", "at most 9 (5 million triangles)")
+        elif shape == "plane":
+            kw["normal"] = r.vec3(d.get("normal", (0.0, 1.0, 0.0)), f"{key}.normal", nonzero=True)
+            s = r.number(d.get("size", config.DEFAULT_PLANE_SIZE), f"{key}.size", positive=True)
+            kw["size"] = (s, s, s)
+        else:
+            size = d.get("size", config.DEFAULT_BOX_SIZE)
+            if isinstance(size, (int, float)) and not isinstance(size, bool):
+                s = r.number(size, f"{key}.size", positive=True)
+                kw["size"] = (s, s, s)
+            else:
+                kw["size"] = r.vec3(size, f"{key}.size")
+                if min(kw["size"]) <= 0:
+                    r.fail(f"{key}.size", "must be positive")
+    else:
+        r.fail(key, "needs a mesh or a shape")
+
+    mat = d.get("material", "")
+    if mat != "":
+        mat = r.text(mat, f"{key}.material")
+        if mat not in materials:
+            close = difflib.get_close_matches(mat, list(materials), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            r.fail(f"{key}.material", f"unknown material '{mat}'{hint}")
+    kw["material"] = mat
+    if "transform" in d:
+        kw["transform"] = _transform(r, d["transform"], f"{key}.transform")
+    kw["normals"] = r.choice(d.get("normals", "auto"), f"{key}.normals", ("auto", "smooth", "flat", "file"))
+    kw["normal_weighting"] = r.choice(d.get("normal_weighting", "angle"), f"{key}.normal_weighting",
+                                      ("angle", "area", "uniform"))
+    if d.get("crease_angle") is not None:
+        ca = r.number(d["crease_angle"], f"{key}.crease_angle", nonneg=True)
+        if ca > 180.0:
+            r.fail(f"{key}.crease_angle", "must be at most 180 degrees")
+        kw["crease_angle"] = ca
+    return Object(key=key, **kw)
+
+
+def _transform(r: _Reader, item, key) -> Transform:
+    d = r.mapping(item, key, ("scale", "rotate", "translate"))
+    scale = d.get("scale", 1.0)
+    if isinstance(scale, (int, float)) and not isinstance(scale, bool):
+        s = r.number(scale, f"{key}.scale")
+        scale = (s, s, s)
+    else:
+        scale = r.vec3(scale, f"{key}.scale")
+    if any(s == 0.0 for s in scale):
+        r.fail(f"{key}.scale", "must not be zero")
+    return Transform(
+        scale=scale,
+        rotate=r.vec3(d.get("rotate", (0.0, 0.0, 0.0)), f"{key}.rotate"),
+        translate=r.vec3(d.get("translate", (0.0, 0.0, 0.0)), f"{key}.translate"),
+    )
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _norm(a) -> float:
+    return math.sqrt(sum(x * x for x in a))

@@ -1,0 +1,46 @@
+"""Shading: the textbook model (Shirley & Marschner, "Surface Shading") as pure array functions.
+
+All vectors are unit, world space, (N, 3); ``n`` is the shading normal facing the viewer, ``l``
+points toward the light, ``e`` toward the eye. The colour of a point lit by lights k is
+
+    c = c_r (c_a + Σ_k c_lk V_k max(0, n·l_k)) + Σ_k c_lk c_p V_k [n·l_k > 0] s_k
+
+with ``s`` from ``blinn_phong`` or ``phong`` and V_k the shadow visibility (0 or 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (N, 3) arrays (either may be a broadcast (3,) row)."""
+    return np.einsum("ij,ij->i", *np.broadcast_arrays(a, b))
+
+
+def lambert(n_dot_l: np.ndarray) -> np.ndarray:
+    """Lambert's cosine factor ``max(0, n·l)``."""
+    return np.maximum(n_dot_l, 0.0)
+
+
+def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
+    """Blinn-Phong highlight ``max(0, n·h)^p`` with ``h = (e+l)/|e+l|``; 0 where e + l = 0."""
+    h = e + l
+    length = np.sqrt(dot(h, h))
+    ok = length > 0
+    cos_h = np.where(ok, dot(n, h) / np.where(ok, length, 1), 0)
+    return np.where(ok, np.power(np.maximum(cos_h, 0), p), 0)
+
+
+def phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
+    """Phong highlight ``max(0, e·r)^p`` with the mirror direction ``r = -l + 2(l·n)n``."""
+    r = 2 * dot(l, n)[:, None] * n - l
+    return np.power(np.maximum(dot(e, r), 0), p)
+
+
+def combine(diffuse_color, ambient, irradiance, specular_color, highlight):
+    """Final colour ``c_r (c_a + irradiance) + c_p highlight``.
+
+    ``irradiance`` is Σ c_l V max(0, n·l) and ``highlight`` Σ c_l V [n·l > 0] s, both (N, 3).
+    """
+    return diffuse_color * (ambient + irradiance) + specular_color * highlight

@@ -104,3 +104,40 @@ def test_spot_cone_edge():
     np.testing.assert_allclose(image[inside], point[inside], rtol=2e-5)
     ring = (theta > inner + 1) & (theta < outer - 1)
     assert ring.sum() > 20 and np.all(image[ring] < point[ring]) and np.all(image[ring] > 0)
+
+
+# --- raytrace info ------------------------------------------------------------------------------
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "raytrace", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120)
+
+
+def test_info_describes_the_scene_without_rendering(tmp_path):
+    import json
+
+    from raytrace.render import RenderStats, prepare
+    from raytrace.scene import load_scene
+
+    out = run_cli("info", str(SCENES / "point_spot.yaml"), "--json", "--width", "40", "--height", "30")
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout)
+    assert [o["triangles"] for o in info["objects"]] == [2, 20 * 4 ** 5, 12]
+    assert info["triangles"] == 2 + 20480 + 12
+    sphere = info["objects"][1]
+    np.testing.assert_allclose(sphere["bounds"], [[0.0, 0.0, -0.6], [1.2, 1.2, 0.6]], atol=1e-9)
+    assert sphere["normals"] == "smooth" and sphere["materials"] == ["red"]
+    np.testing.assert_allclose(info["bounds"], [[-6, 0, -6], [6, 1.2, 6]], atol=1e-9)
+    assert [l["type"] for l in info["lights"]] == ["point", "spot"]
+    assert info["lights"][1]["outer_angle"] == 28.0
+    assert {m["name"] for m in info["materials"]} == {"floor", "red", "white"}
+    # the plan's ray counts are the ones a render of the same scene casts
+    scene = load_scene(SCENES / "point_spot.yaml").with_image(width=40, height=30)
+    stats = RenderStats()
+    render(scene, threads=1, prepared=prepare(scene), stats=stats)
+    assert info["plan"]["primary_rays"] == stats.rays["primary"] == 40 * 30 * 4
+    assert 0 < stats.rays["shadow"] <= info["plan"]["shadow_rays_at_most"] == 2 * 40 * 30 * 4
+    text = run_cli("info", str(SCENES / "point_spot.yaml"))
+    assert "triangles: 20,494" in text.stdout and "cone 20 to 28 degrees" in text.stdout
+    bad = run_cli("info", str(tmp_path / "missing.yaml"))
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "missing.yaml" in bad.stderr

@@ -1,0 +1,130 @@
+"""``raytrace info scene.yaml``: what a scene contains and what a render of it would do.
+
+Loads the scene and builds its geometry and render plan exactly as ``raytrace render`` does
+(so the triangle counts, bounds and materials are the ones that would be rendered), but casts no
+ray. Bounds are world-space axis-aligned boxes after transforms.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+
+def scene_info(prepared) -> dict:
+    """A plain-data summary (JSON-serialisable) of a prepared scene."""
+    scene, geo = prepared.scene, prepared.geometry
+    counts = np.diff(np.append(geo.prim_offset, len(geo.faces)))
+    objects = []
+    for i, obj in enumerate(scene.objects):
+        first, n = int(geo.prim_offset[i]), int(counts[i])
+        faces = geo.faces[first:first + n]
+        pts = geo.vertices[np.unique(faces)]
+        mats = [int(geo.material[i])]
+        objects.append({
+            "key": obj.key,
+            "shape": obj.shape,
+            **({"mesh": obj.mesh} if obj.shape == "mesh" else {}),
+            "triangles": n,
+            "normals": "smooth" if geo.smooth[i] else "flat",
+            "materials": [prepared.materials[m].name for m in mats],
+            "bounds": [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()],
+        })
+    used = sorted({m for o in objects for m in o["materials"]})
+    img = scene.image
+    plan = prepared.plan
+    primary = img.width * img.height * img.samples
+    return {
+        "scene": scene.path,
+        "objects": objects,
+        "triangles": int(len(geo.faces)),
+        "bounds": [geo.vertices.min(axis=0).tolist(), geo.vertices.max(axis=0).tolist()],
+        "lights": [_light(light) for light in scene.lights],
+        "materials": [_material(m) for m in prepared.materials if m.name in used],
+        "image": {"width": img.width, "height": img.height, "samples": img.samples,
+                  "background": list(img.background)},
+        "ambient": list(scene.ambient),
+        "plan": {
+            "summary": plan.describe(),
+            "primary_rays": primary,
+            # one shadow ray per sample, per light that casts shadows, at most (back-facing
+            # points and misses cast none)
+            "shadow_rays_at_most": primary * len(plan.shadow_lights),
+        },
+    }
+
+
+def _light(light) -> dict:
+    out = {"type": light.type, "color": list(light.color), "intensity": light.intensity,
+           "shadows": light.shadows}
+    if light.type in ("directional", "spot"):
+        out["direction"] = list(light.direction)
+    if light.type in ("point", "spot"):
+        out["position"] = list(light.position)
+    if light.type == "spot":
+        out.update(inner_angle=light.inner_angle, outer_angle=light.outer_angle)
+    return out
+
+
+def _material(m) -> dict:
+    out = {"name": m.name}
+    for k, v in vars(m).items():
+        if k != "name":
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def format_info(info: dict) -> str:
+    """The summary as indented text, one fact a line."""
+    def vec(v):
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    lines = [f"scene: {info['scene']}",
+             f"objects: {len(info['objects'])}, triangles: {info['triangles']:,}, "
+             f"bounds: {vec(info['bounds'][0])} to {vec(info['bounds'][1])}"]
+    for o in info["objects"]:
+        what = o.get("mesh", o["shape"])
+        lines.append(f"  {o['key']}: {what}, {o['triangles']:,} triangles, {o['normals']} normals, "
+                     f"material {', '.join(o['materials'])}, bounds {vec(o['bounds'][0])} to {vec(o['bounds'][1])}")
+    lines.append(f"lights: {len(info['lights'])}")
+    for i, light in enumerate(info["lights"]):
+        parts = [light["type"]]
+        if "position" in light:
+            parts.append(f"at {vec(light['position'])}")
+        if "direction" in light:
+            parts.append(f"direction {vec(light['direction'])}")
+        if light["type"] == "spot":
+            parts.append(f"cone {light['inner_angle']:g} to {light['outer_angle']:g} degrees")
+        parts.append(f"color {vec(light['color'])} x {light['intensity']:g}")
+        parts.append("shadows" if light["shadows"] else "no shadows")
+        lines.append(f"  lights[{i}]: " + ", ".join(parts))
+    lines.append(f"materials: {len(info['materials'])}")
+    for m in info["materials"]:
+        rest = ", ".join(f"{k} {vec(v) if isinstance(v, list) else v}" for k, v in m.items() if k != "name")
+        lines.append(f"  {m['name']}: {rest}")
+    img, plan = info["image"], info["plan"]
+    lines.append(f"image: {img['width']}x{img['height']}, {img['samples']} samples per pixel")
+    lines.append(f"plan: {plan['summary']}")
+    lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} shadow")
+    return "\n".join(lines)
+
+
+def cmd_info(args) -> int:
+    from .cli import scene_with_overrides
+    from .render import prepare
+
+    info = scene_info(prepare(scene_with_overrides(args)))
+    print(json.dumps(info, indent=2) if args.json else format_info(info))
+    return 0
+
+
+def add_command(subparsers) -> None:
+    from .cli import add_image_flags
+
+    p = subparsers.add_parser("info", help="describe a scene (objects, triangles, bounds, lights, "
+                                           "materials, render plan) without rendering")
+    p.add_argument("scene", help="the YAML scene file")
+    add_image_flags(p)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_info)

@@ -11,6 +11,9 @@ float32 round-off; with many samples it converges to the pixel integral of the b
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from . import config
@@ -84,36 +87,86 @@ def _intersect(obj, o, d):
     return np.where(inside, t, np.inf)
 
 
-def analytic_render(scene: Scene, samples: int | None = None, seed: int = config.SAMPLE_SEED) -> np.ndarray:
+def analytic_render(scene: Scene, samples: int | None = None, seed: int = config.SAMPLE_SEED,
+                    threads: int | None = None) -> np.ndarray:
     """The exact image (H, W, 3) float64 of a scene of spheres and planes, box-filtered over
     ``samples`` stratified samples per pixel (default: the scene's)."""
-    objs = analytic_objects(scene)
-    width, height = scene.image.width, scene.image.height
     n = samples or scene.image.samples
-    frame = CameraFrame.from_camera(scene.camera, width, height)
-    mats = dict(scene.materials)
-    image = np.empty((width * height, 3))
+    pixels = np.arange(scene.image.width * scene.image.height)
+    color, _ = _render_pixels(scene, pixels, n, seed, threads)
+    return color.reshape(scene.image.height, scene.image.width, 3)
+
+
+def truth_render(scene: Scene, samples: int = config.TRUTH_SAMPLES,
+                 edge_samples: int = config.TRUTH_EDGE_SAMPLES, seed: int = config.TRUTH_SEED,
+                 threads: int | None = None) -> np.ndarray:
+    """The converged box-filtered image (H, W, 3) float64: the benchmark's and the tests' truth.
+
+    Every pixel gets ``samples`` stratified samples; a pixel with a discontinuity in it (its
+    samples do not all see the same object with the same lights blocked, or ``edge_mask`` marks
+    it) is rendered again with ``edge_samples``. Away from discontinuities the shading is smooth
+    and stratified sampling converges fast; at a discontinuity the stratified error falls as
+    about N^-3/4, so the edge pixels get the many samples. The seed differs from the renderer's
+    so the truth does not share its sample positions.
+    """
+    width, height = scene.image.width, scene.image.height
+    pixels = np.arange(width * height)
+    color, mixed = _render_pixels(scene, pixels, samples, seed, threads)
+    refine = np.nonzero(mixed | edge_mask(scene).ravel())[0]
+    if len(refine) and edge_samples > samples:
+        color[refine], _ = _render_pixels(scene, refine, edge_samples, seed, threads)
+    return color.reshape(height, width, 3)
+
+
+def _render_pixels(scene: Scene, pixels: np.ndarray, n: int, seed: int, threads: int | None):
+    """(colour (P, 3) float64, mixed (P,) bool) of ``pixels``: box-filtered over ``n`` samples,
+    and whether the samples of a pixel straddle a discontinuity. Chunks run on a thread pool
+    (the large NumPy operations release the GIL); each pixel's samples depend only on the pixel,
+    so the result does not depend on the thread count."""
+    objs = analytic_objects(scene)
+    frame = CameraFrame.from_camera(scene.camera, scene.image.width, scene.image.height)
     per = max(1, CHUNK_RAYS // n)
-    for start in range(0, width * height, per):
-        pixels = np.arange(start, min(start + per, width * height))
-        offsets = sample_offsets(pixels, n, seed).reshape(-1, 2)
-        d = frame.directions(np.repeat(pixels, n), offsets)
+    chunks = [pixels[s:s + per] for s in range(0, len(pixels), per)]
+    color = np.empty((len(pixels), 3))
+    mixed = np.empty(len(pixels), dtype=bool)
+
+    def run(i):
+        px = chunks[i]
+        offsets = sample_offsets(px, n, seed).reshape(-1, 2)
+        d = frame.directions(np.repeat(px, n), offsets)
         o = np.broadcast_to(frame.origin, d.shape)
-        color = shade_exact(scene, objs, mats, o, d)
-        image[pixels] = color.reshape(len(pixels), n, 3).mean(axis=1)
-    return image.reshape(height, width, 3)
+        c, label = shade_exact(scene, objs, o, d)
+        label = label.reshape(len(px), n)
+        sl = slice(i * per, i * per + len(px))
+        color[sl] = c.reshape(len(px), n, 3).mean(axis=1)
+        mixed[sl] = (label != label[:, :1]).any(axis=1)
+
+    workers = threads or os.cpu_count() or 1
+    if workers == 1 or len(chunks) == 1:
+        for i in range(len(chunks)):
+            run(i)
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, range(len(chunks))))
+    return color, mixed
 
 
-def shade_exact(scene, objs, mats, o, d):
-    """Colour (N, 3) float64 of unit rays (o, d) in the analytic scene."""
+def shade_exact(scene: Scene, objs, o: np.ndarray, d: np.ndarray):
+    """(colour (N, 3) float64, label (N,) int64) of unit rays (o, d) in the analytic scene.
+
+    The label is a ray's discontinuity class: which object it hits and, per light pass, whether
+    that light is blocked; two rays with equal labels lie on the same smooth piece of the image.
+    """
     ts = np.stack([_intersect(obj, o, d) for obj in objs])          # (n_obj, N)
     which = np.argmin(ts, axis=0)
     t = ts[which, np.arange(len(d))]
     color = np.empty((len(d), 3))
     color[:] = scene.image.background
     hit = np.nonzero(np.isfinite(t))[0]
+    label = np.zeros(len(d), dtype=np.int64)
     if len(hit) == 0:
-        return color
+        return color, label
+    label[hit] = which[hit] + 1
     p = o[hit] + t[hit, None] * d[hit]
     obj_of = which[hit]
     normal = np.empty_like(p)
@@ -122,15 +175,18 @@ def shade_exact(scene, objs, mats, o, d):
         normal[sel] = (p[sel] - obj[1]) / obj[2] if obj[0] == "sphere" else obj[2]
     normal *= np.where(dot(normal, d[hit]) > 0, -1.0, 1.0)[:, None]
     e = -d[hit]
-    material = [mats.get(objs[k][-1] if objs[k][0] == "sphere" else objs[k][4], Material())
+    mats = scene.materials
+    material = [mats.get(objs[k][3] if objs[k][0] == "sphere" else objs[k][4], Material())
                 for k in range(len(objs))]
     c_r = np.array([m.diffuse for m in material])[obj_of]
     c_p = np.array([m.specular for m in material])[obj_of]
     expo = np.array([m.exponent for m in material])[obj_of]
     is_phong = np.array([m.highlight == "phong" for m in material])[obj_of]
     two = np.array([m.two_sided for m in material])[obj_of]
+    specular = any(m.has_specular for m in material)
     irradiance = np.zeros_like(p)
     highlight = np.zeros_like(p)
+    bit = 8
     for light in scene.lights:
         for mirrored in (False, True):
             if mirrored and not two.any():
@@ -141,13 +197,22 @@ def shade_exact(scene, objs, mats, o, d):
             if mirrored:
                 lit &= two
             if light.shadows:
-                lit &= ~_blocked(objs, obj_of, p, l, dist)
+                blocked = _blocked(objs, obj_of, p, l, dist)
+                label[hit] |= (blocked & (ndl > 0)).astype(np.int64) << bit
+                bit += 1
+                lit &= ~blocked
             w = np.where(lit, 1.0, 0.0)[:, None] * c_l
             irradiance += w * lambert(ndl)[:, None]
-            s = np.where(is_phong, phong(normal, e, l, expo), blinn_phong(normal, e, l, expo))
-            highlight += w * s[:, None]
+            if specular:
+                s = np.zeros(len(p))
+                if is_phong.any():
+                    s[is_phong] = phong(normal[is_phong], e[is_phong], l[is_phong], expo[is_phong])
+                if (~is_phong).any():
+                    b = ~is_phong
+                    s[b] = blinn_phong(normal[b], e[b], l[b], expo[b])
+                highlight += w * s[:, None]
     color[hit] = c_r * (np.asarray(scene.ambient) + irradiance) + c_p * highlight
-    return color
+    return color, label
 
 
 def _blocked(objs, obj_of, p, l, dist):
@@ -185,16 +250,5 @@ def edge_mask(scene: Scene, margin_pixels: float = 1.5) -> np.ndarray:
 
 def _classify(scene, objs, o, d):
     """An integer per ray: which object it hits and, per light, whether the point is shadowed
-    or faces away — the discontinuities of the image."""
-    ts = np.stack([_intersect(obj, o, d) for obj in objs])
-    which = np.argmin(ts, axis=0)
-    t = ts[which, np.arange(len(d))]
-    hit = np.isfinite(t)
-    label = np.where(hit, which + 1, 0).astype(np.int64)
-    p = o + np.where(hit, t, 0.0)[:, None] * d
-    for j, light in enumerate(scene.lights):
-        l, dist, _ = light_incidence(light, p)
-        if light.shadows:
-            shadow = _blocked(objs, which, p, l, dist) & hit
-            label += shadow.astype(np.int64) << (8 + j)
-    return label
+    — the discontinuities of the image."""
+    return shade_exact(scene, objs, o, d)[1]

@@ -26,6 +26,18 @@ DEFAULT_SPOT_INNER_DEGREES = 25.0   # half-angle inside which the spot is at ful
 # and with any thread count (the jitter of a sample depends only on its pixel, index and seed).
 SAMPLE_SEED = 0x5EED_1234
 
+# The truth images of the accuracy tests and benchmark (analytic.truth_render): 256 stratified
+# samples (16x16) in every pixel, 1024 (32x32) in pixels with an edge in them. On smooth shading
+# the jittered estimate's error is about |grad f| / (N sqrt 12) per pixel, 16x below the
+# renderer's 16 samples: at most 8e-4 on the steepest highlight of a 48x36 test image (measured
+# against 4x the samples, tests/test_truth.py). At an edge it is about sqrt(strata crossed / 4) / N of
+# the contrast: 3e-3 at 1024, against 2e-2 for the renderer's 64 samples and 6e-2 for its 16, so
+# the truth adds < 1% to a measured RMSE. Its own seed keeps it from sharing the renderer's
+# sample positions.
+TRUTH_SAMPLES = 256
+TRUTH_EDGE_SAMPLES = 1024
+TRUTH_SEED = 0x7_2075
+
 # --- Ray tracing robustness ------------------------------------------------------------------
 # Shadow-ray origins are pushed off the surface along the geometric normal by
 #     offset = SHADOW_OFFSET_RELATIVE * max(|P|_inf, |vertices of the hit triangle|_inf)

@@ -161,6 +161,12 @@ class _Reader:
         return value
 
     def number(self, value, key, *, positive=False, nonneg=False, integer=False):
+        if isinstance(value, str):
+            # PyYAML follows YAML 1.1, which reads 1e6 and 1.0e6 as strings (it wants 1.0e+6)
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"expected a number, got {_kind(value)}")
         if not math.isfinite(value):
@@ -185,7 +191,7 @@ class _Reader:
 
     def color(self, value, key) -> Vec3:
         """An RGB triple, or one number for grey."""
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if isinstance(value, (int, float, str)) and not isinstance(value, bool):
             v = self.number(value, key, nonneg=True)
             return (v, v, v)
         return self.vec3(value, key, nonneg=True)
@@ -375,7 +381,7 @@ def _object(r: _Reader, item, key, materials, base_dir: Path) -> Object:
             kw["size"] = (s, s, s)
         else:
             size = d.get("size", config.DEFAULT_BOX_SIZE)
-            if isinstance(size, (int, float)) and not isinstance(size, bool):
+            if isinstance(size, (int, float, str)) and not isinstance(size, bool):
                 s = r.number(size, f"{key}.size", positive=True)
                 kw["size"] = (s, s, s)
             else:
@@ -409,7 +415,7 @@ def _object(r: _Reader, item, key, materials, base_dir: Path) -> Object:
 def _transform(r: _Reader, item, key) -> Transform:
     d = r.mapping(item, key, ("scale", "rotate", "translate"))
     scale = d.get("scale", 1.0)
-    if isinstance(scale, (int, float)) and not isinstance(scale, bool):
+    if isinstance(scale, (int, float, str)) and not isinstance(scale, bool):
         s = r.number(scale, f"{key}.scale")
         scale = (s, s, s)
     else:

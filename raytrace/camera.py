@@ -45,13 +45,18 @@ class CameraFrame:
 
         ``pixel``: (N,) flattened pixel indices; ``offset``: (N, 2) position inside the pixel,
         each in [0, 1) (0.5, 0.5 is the centre).
+        The result is component-major (Fortran order), the layout NumPy is fastest on for
+        3-vectors (see surface.py).
         """
         x = (pixel % self.width) + offset[:, 0]
         y = (pixel // self.width) + offset[:, 1]
         sx = 2.0 * x / self.width - 1.0          # -1 left edge, +1 right edge
         sy = 1.0 - 2.0 * y / self.height         # +1 top edge, -1 bottom edge
-        d = self.forward + sx[:, None] * self.u + sy[:, None] * self.v
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
+        d = np.empty((3, len(sx)))
+        for j in range(3):
+            d[j] = self.forward[j] + sx * self.u[j] + sy * self.v[j]
+        d /= np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        return d.T
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Raster coordinates (N, 2) (x right, y down, in pixels) of world points in front."""

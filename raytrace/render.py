@@ -1,13 +1,20 @@
 """The render pipeline, top to bottom:
 
-    scene -> geometry (meshes, normals) -> Embree scene          once per scene  (Prepared)
-    tile of pixels -> camera rays -> hits -> surface -> shadow rays -> shade -> film
+    scene -> geometry (meshes, normals) -> Embree scene, render plan     once per scene (Prepared)
+    tile of pixels -> camera rays -> hits -> surface -> lights (shadow rays, Lambert,
+        highlights) -> colour -> film                                    per tile, on a thread pool
 
-Tiles are bands of whole pixels (all of a pixel's samples in one tile) that run the whole
-pipeline on a thread pool; Embree and the large NumPy operations release the GIL. Each pixel's
-samples depend only on the pixel (camera.sample_offsets), so the image is the same for any
-thread count or tile size. A render plan, made once per scene, skips every stage the scene does
-not use.
+Tiles are runs of whole pixels (all of a pixel's samples in one tile, ``config.TILE_RAYS`` rays)
+that go through the whole pipeline on one thread; Embree and the large NumPy operations release
+the GIL, and working memory is bounded by the tile, not the image. Each pixel's samples depend
+only on the pixel (camera.sample_offsets), so the image is the same for any thread count or tile
+size. The render plan, made once per scene, skips every stage the scene does not use: misses
+stop after the intersection, flat objects never interpolate normals, materials without a
+highlight never evaluate one, lights with ``shadows: false`` and points facing away from a light
+cast no shadow ray, an ambient-only scene has no light loop at all.
+
+Vectors inside a tile are (N, 3) float32 arrays in component-major (Fortran) order, the layout
+NumPy's ufuncs and einsum run fastest on (see surface.py).
 """
 
 from __future__ import annotations
@@ -25,12 +32,19 @@ from .accel import Accelerator, Hits
 from .camera import CameraFrame, sample_offsets
 from .geometry import build_meshes
 from .lights import light_incidence
-from .scene import Material, Scene
-from .shading import blinn_phong, combine, dot, lambert, phong
-from .surface import PackedGeometry, shadow_origins, surface_interaction
+from .scene import Light, Material, Scene
+from .shading import blinn_phong, dot, phong
+from .surface import (PackedGeometry, SurfaceInteraction, component_major, shadow_origins,
+                      surface_interaction, take_rows)
 
 log = logging.getLogger("raytrace")
 
+F32 = np.float32
+
+
+# --------------------------------------------------------------------------------------------
+# Once per scene: geometry, Embree scene, material table, render plan
+# --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class RenderPlan:
@@ -50,6 +64,27 @@ class RenderPlan:
                 f"direct lighting: {'yes' if self.lit else 'skipped (ambient only)'}")
 
 
+@dataclass(frozen=True)
+class MaterialTable:
+    """The scene's materials as arrays indexed by material number (0 = the default grey)."""
+
+    diffuse: np.ndarray      # (K, 3) float32 c_r
+    specular: np.ndarray     # (K, 3) float32 c_p
+    exponent: np.ndarray     # (K,) float32 p
+    phong: np.ndarray        # (K,) bool: Phong (else Blinn-Phong)
+    two_sided: np.ndarray    # (K,) bool
+    has_specular: np.ndarray  # (K,) bool
+
+    @classmethod
+    def from_materials(cls, materials) -> "MaterialTable":
+        return cls(np.asfortranarray([m.diffuse for m in materials], F32),
+                   np.asfortranarray([m.specular for m in materials], F32),
+                   np.asarray([m.exponent for m in materials], F32),
+                   np.asarray([m.highlight == "phong" for m in materials]),
+                   np.asarray([m.two_sided for m in materials]),
+                   np.asarray([m.has_specular for m in materials]))
+
+
 @dataclass
 class Prepared:
     """Everything about a scene that does not depend on the view: built once, reused by every
@@ -61,33 +96,11 @@ class Prepared:
     materials: tuple[Material, ...]
     plan: RenderPlan
     setup_seconds: dict = field(default_factory=dict)
+    table: MaterialTable | None = None
 
-
-@dataclass
-class RenderStats:
-    """Rays cast of each kind and seconds spent per stage (summed over threads)."""
-
-    rays: dict = field(default_factory=lambda: {"primary": 0, "shadow": 0})
-    seconds: dict = field(default_factory=dict)
-
-    def add(self, other: "RenderStats"):
-        for k, n in other.rays.items():
-            self.rays[k] = self.rays.get(k, 0) + n
-        for k, s in other.seconds.items():
-            self.seconds[k] = self.seconds.get(k, 0.0) + s
-
-    def timed(self, stage: str, start: float) -> float:
-        now = time.perf_counter()
-        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - start
-        return now
-
-
-@dataclass(frozen=True)
-class RenderOptions:
-    threads: int | None = None          # None: every core
-    terminator_fix: bool = True         # Hanika's shadow-terminator offset on smooth meshes
-    dtype: type = np.float32            # shading precision (positions are always float64)
-    tile_rays: int = config.TILE_RAYS
+    def __post_init__(self):
+        if self.table is None:
+            self.table = MaterialTable.from_materials(self.materials)
 
 
 def prepare(scene: Scene) -> Prepared:
@@ -100,8 +113,9 @@ def prepare(scene: Scene) -> Prepared:
     materials = tuple([default] + list(scene.materials.values()))
     index = {n: i for i, n in enumerate(names)}
     geometry = PackedGeometry.from_meshes(meshes, index)
-    accel = Accelerator(meshes)
     t2 = time.perf_counter()
+    accel = Accelerator(meshes)
+    t3 = time.perf_counter()
     used = {materials[i] for i in set(geometry.material.tolist())}
     plan = RenderPlan(
         shadow_lights=tuple(i for i, light in enumerate(scene.lights) if light.shadows),
@@ -111,7 +125,41 @@ def prepare(scene: Scene) -> Prepared:
         lit=bool(scene.lights),
     )
     return Prepared(scene, geometry, accel, materials, plan,
-                    {"geometry": t1 - t0, "embree": t2 - t1})
+                    {"geometry": t1 - t0, "pack": t2 - t1, "embree": t3 - t2})
+
+
+# --------------------------------------------------------------------------------------------
+# Per frame: tiles on a thread pool
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class RenderStats:
+    """Rays cast of each kind, work done (points shaded, normals interpolated, highlights
+    evaluated, light evaluations) and seconds spent per stage (summed over threads)."""
+
+    rays: dict = field(default_factory=lambda: {"primary": 0, "shadow": 0})
+    work: dict = field(default_factory=lambda: {"hits": 0, "interpolated_normals": 0,
+                                                "light_evaluations": 0, "highlights": 0})
+    seconds: dict = field(default_factory=dict)
+
+    def add(self, other: "RenderStats"):
+        for mine, theirs in ((self.rays, other.rays), (self.work, other.work),
+                             (self.seconds, other.seconds)):
+            for k, n in theirs.items():
+                mine[k] = mine.get(k, 0) + n
+
+    def timed(self, stage: str, start: float) -> float:
+        now = time.perf_counter()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - start
+        return now
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    threads: int | None = None          # None: every core
+    terminator_fix: bool = True         # Hanika's shadow-terminator offset on smooth meshes
+    dtype: type = np.float32            # shading precision (float32 only; kept for callers)
+    tile_rays: int = config.TILE_RAYS
 
 
 def render(scene: Scene, threads: int | None = None, options: RenderOptions | None = None,
@@ -124,7 +172,7 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     if prepared.scene is not scene:
         # same geometry, new view/image settings (turntables, CLI overrides)
         prepared = Prepared(scene, prepared.geometry, prepared.accel, prepared.materials,
-                            prepared.plan, prepared.setup_seconds)
+                            prepared.plan, prepared.setup_seconds, prepared.table)
     width, height, samples = scene.image.width, scene.image.height, scene.image.samples
     frame = CameraFrame.from_camera(scene.camera, width, height)
     n_pixels = width * height
@@ -136,21 +184,25 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     def run(tile):
         start, end = tile
         tile_stats = RenderStats()
-        image[start:end] = render_tile(prepared, frame, np.arange(start, end), samples, options, tile_stats)
+        out = render_tile(prepared, frame, np.arange(start, end), samples, options, tile_stats)
+        bad = ~np.isfinite(out)
+        if bad.any():  # a last guard: no NaN or Inf ever reaches an image
+            log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
+                        int(bad.sum()))
+            out = np.where(bad, np.float32(0), out)
+        image[start:end] = out
         return tile_stats
 
     workers = options.threads or os.cpu_count() or 1
     if workers == 1 or len(tiles) == 1:
-        results = [run(t) for t in tiles]
+        results = map(run, tiles)
     else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(run, tiles))
+        pool = ThreadPoolExecutor(max_workers=workers)
+        results = pool.map(run, tiles)
     for r in results:
         total.add(r)
-    bad = ~np.isfinite(image)
-    if bad.any():  # a last guard: no NaN or Inf ever reaches an image
-        log.warning("replaced %d non-finite pixel values with 0 (please report this scene)", int(bad.sum()))
-        image[bad] = 0.0
+    if workers > 1 and len(tiles) > 1:
+        pool.shutdown()
     return image.reshape(height, width, 3)
 
 
@@ -159,12 +211,11 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered."""
     t = time.perf_counter()
     offsets = sample_offsets(pixels, samples).reshape(-1, 2)
-    ray_pixel = np.repeat(pixels, samples)
-    directions = frame.directions(ray_pixel, offsets)
-    origins = np.broadcast_to(frame.origin, directions.shape)
+    ray_pixel = np.repeat(pixels, samples) if samples > 1 else pixels
+    directions = frame.directions(ray_pixel, offsets)          # (N, 3) float64, comp.-major
     t = stats.timed("rays", t)
 
-    hits = prepared.accel.intersect(origins, directions)
+    hits = prepared.accel.intersect(np.broadcast_to(frame.origin, directions.shape), directions)
     stats.rays["primary"] += len(directions)
     t = stats.timed("intersect", t)
 
@@ -175,75 +226,176 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     return out
 
 
-def shade_rays(prepared: Prepared, hits, directions, options: RenderOptions, stats: RenderStats, t):
+def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOptions,
+               stats: RenderStats, t: float) -> np.ndarray:
     """Colour (N, 3) of each ray: the background for misses, the shading model for hits."""
-    scene, plan = prepared.scene, prepared.plan
-    dt = options.dtype
-    color = np.empty((len(directions), 3), dtype=dt)
-    color[:] = scene.image.background
-    hit = np.nonzero(hits.geom >= 0)[0]
+    n = len(directions)
+    background = np.asarray(prepared.scene.image.background, F32)
+    hit = np.flatnonzero(hits.geom >= 0)
     if len(hit) == 0:
-        return color
-    h = Hits(hits.geom[hit], hits.prim[hit], hits.u[hit], hits.v[hit], hits.t[hit])
-    surf = surface_interaction(prepared.geometry, h, directions[hit], options.terminator_fix, dt)
+        return np.broadcast_to(background, (n, 3))
+    every = len(hit) == n
+    if not every:  # nothing is computed for misses
+        hits = Hits(hits.geom[hit], hits.prim[hit], hits.u[hit], hits.v[hit], hits.t[hit])
+        directions = take_rows(directions, hit)
+    surf = surface_interaction(prepared.geometry, hits, directions, options.terminator_fix)
+    stats.work["hits"] += len(hit)
+    stats.work["interpolated_normals"] += surf.interpolated
     t = stats.timed("surface", t)
 
-    mats = prepared.materials
-    c_r = np.asarray([m.diffuse for m in mats], dtype=dt)[surf.material]
-    ambient = np.asarray(scene.ambient, dtype=dt)
-    irradiance = np.zeros((len(hit), 3), dtype=dt)
-    highlight = np.zeros((len(hit), 3), dtype=dt) if plan.specular else None
-    if plan.specular:
-        exponent = np.asarray([m.exponent for m in mats], dtype=dt)[surf.material]
-        is_phong = np.asarray([m.highlight == "phong" for m in mats])[surf.material]
-    two_sided_idx = (np.nonzero(np.asarray([m.two_sided for m in mats])[surf.material])[0]
-                     if plan.two_sided else None)
+    shaded = shade(prepared, surf, stats, t)
+    if every:
+        return shaded
+    color = np.empty((3, n), F32)
+    color[:] = background[:, None]
+    color[:, hit] = shaded.T
+    return color.T
 
+
+# --------------------------------------------------------------------------------------------
+# Shading: c = c_r (c_a + Σ c_l V max(0, n·l)) + c_p Σ c_l V [n·l > 0] s   (shading.py)
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Highlights:
+    """Which hits of a tile evaluate a highlight, and with what: ``rows`` None means all."""
+
+    rows: np.ndarray | None
+    exponent: object            # a float for all, or (S,) float32
+    phong: object               # False/True for all, or (S,) bool
+
+
+def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: float) -> np.ndarray:
+    """Colour (M, 3) float32, component-major, of the hits ``surf``."""
+    scene, plan, table = prepared.scene, prepared.plan, prepared.table
+    m = len(surf.material)
+    one = surf.material[0] if surf.material.min() == surf.material.max() else None
+
+    def per_hit(values, rows=None):
+        """A material property per hit (or one value when the tile has one material)."""
+        if one is not None:
+            return values[one]
+        mat = surf.material if rows is None else surf.material[rows]
+        return take_rows(values, mat) if values.ndim == 2 else values[mat]
+
+    ambient = np.asarray(scene.ambient, F32)
+    c_r = per_hit(table.diffuse)
+    if not plan.lit:
+        color = np.broadcast_to(c_r * ambient, (m, 3))
+        stats.timed("shade", t)
+        return color
+
+    spec = highlights_of(plan, table, surf.material, one) if plan.specular else None
+    irradiance = np.zeros((3, m), F32).T
+    highlight = None if spec is None else np.zeros((3, m if spec.rows is None else len(spec.rows)), F32).T
+    sided = (np.flatnonzero(table.two_sided[surf.material]) if plan.two_sided else ())
     for k, light in enumerate(scene.lights):
-        passes = [(False, None)]
-        if two_sided_idx is not None and len(two_sided_idx):
-            passes.append((True, two_sided_idx))
-        for mirrored, idx in passes:
-            sl = slice(None) if idx is None else idx
-            p = surf.p[sl]
-            l, dist, c_l = light_incidence(light, p, mirrored)
-            l = l.astype(dt)
-            n = surf.ns[sl]
-            ndl = dot(n, l)
-            lit = np.nonzero(ndl > 0)[0]
-            t = stats.timed("shade", t)
-            if len(lit) == 0:
-                continue
-            if k in plan.shadow_lights:
-                li = lit if idx is None else idx[lit]
-                origins = shadow_origins(surf, l[lit].astype(np.float64), li)
-                max_d = None
-                if light.type != "directional":
-                    max_d = np.linalg.norm(np.asarray(light.position) - origins, axis=1) * config.SHADOW_DISTANCE_SHRINK
-                blocked = prepared.accel.occluded(origins, l[lit], max_d)
-                stats.rays["shadow"] += len(lit)
-                lit = lit[~blocked]
-                t = stats.timed("shadow", t)
-            if len(lit) == 0:
-                continue
-            target = lit if idx is None else idx[lit]
-            c = np.asarray(c_l[lit], dtype=dt)
-            irradiance[target] += c * lambert(ndl[lit])[:, None]
-            if plan.specular:
-                s = np.empty(len(lit), dtype=dt)
-                ph = is_phong[target]
-                e, nl, ll, pp = surf.e[target], n[lit], l[lit], exponent[target]
-                if (~ph).any():
-                    s[~ph] = blinn_phong(nl[~ph], e[~ph], ll[~ph], pp[~ph])
-                if ph.any():
-                    s[ph] = phong(nl[ph], e[ph], ll[ph], pp[ph])
-                highlight[target] += c * s[:, None]
-            t = stats.timed("shade", t)
+        t = add_light(prepared, light, surf, spec, False, irradiance, highlight, stats, t)
+        if len(sided):
+            # Two-sided: the same light mirrored through the surface, on the two-sided hits
+            sub = subset(surf, sided)
+            sub_spec = None if spec is None else highlights_of(plan, table, sub.material, None)
+            irr = np.zeros((3, len(sided)), F32).T
+            hl = None if sub_spec is None else np.zeros((3, len(sided) if sub_spec.rows is None
+                                                           else len(sub_spec.rows)), F32).T
+            t = add_light(prepared, light, sub, sub_spec, True, irr, hl, stats, t)
+            irradiance[sided] += irr
+            if hl is not None:
+                target = sided if sub_spec.rows is None else sided[sub_spec.rows]
+                highlight[target if spec.rows is None else np.searchsorted(spec.rows, target)] += hl
 
-    if plan.specular:
-        c_p = np.asarray([m.specular for m in mats], dtype=dt)[surf.material]
-        color[hit] = combine(c_r, ambient, irradiance, c_p, highlight)
-    else:
-        color[hit] = c_r * (ambient + irradiance)
+    color = c_r * (ambient + irradiance)
+    if highlight is not None:
+        c_p = per_hit(table.specular, spec.rows)
+        if spec.rows is None:
+            color += c_p * highlight
+        else:
+            color[spec.rows] += c_p * highlight
     stats.timed("shade", t)
     return color
+
+
+def highlights_of(plan: RenderPlan, table: MaterialTable, material, one) -> Highlights | None:
+    """The hits that have a highlight, with their exponents and models (None: no hit has one)."""
+    if one is not None:
+        if not table.has_specular[one]:
+            return None
+        return Highlights(None, float(table.exponent[one]), bool(table.phong[one]))
+    has = table.has_specular[material]
+    rows = None if has.all() else np.flatnonzero(has)
+    if rows is not None and len(rows) == 0:
+        return None
+    mat = material if rows is None else material[rows]
+    exps, models = table.exponent[table.has_specular], table.phong[table.has_specular]
+    exponent = float(exps[0]) if (exps == exps[0]).all() else table.exponent[mat]
+    model = bool(models[0]) if (models == models[0]).all() else table.phong[mat]
+    return Highlights(rows, exponent, model)
+
+
+def subset(surf: SurfaceInteraction, rows) -> SurfaceInteraction:
+    """The hits ``rows`` of ``surf``."""
+    return SurfaceInteraction(*(take_rows(a, rows) for a in (surf.p, surf.ng, surf.ns, surf.e)),
+                              surf.material[rows], surf.offset[rows], take_rows(surf.lifted, rows))
+
+
+def incidence(light: Light, p, mirrored: bool):
+    """(l, distance, c_l) at points p: for a directional light one (3,) l and c_l and no
+    distance; otherwise (M, 3) component-major float32 l and c_l and (M,) distance."""
+    if light.type == "directional":
+        d = np.asarray(light.direction, np.float64)
+        l = (-d / np.linalg.norm(d)).astype(F32)
+        return (-l if mirrored else l), None, (np.asarray(light.color, np.float64) * light.intensity).astype(F32)
+    l, dist, c = light_incidence(light, p, mirrored)
+    return component_major(l.astype(F32)), dist, component_major(np.asarray(c, F32))
+
+
+def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: Highlights | None,
+              mirrored: bool, irradiance, highlight, stats: RenderStats, t: float) -> float:
+    """Add one light's Lambert term to ``irradiance`` (M, 3) and its highlight to
+    ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it."""
+    l, _, c_l = incidence(light, surf.p, mirrored)
+    n_dot_l = surf.ns @ l if l.ndim == 1 else dot(surf.ns, l)
+    lit = n_dot_l > 0
+    n_lit = int(np.count_nonzero(lit))
+    stats.work["light_evaluations"] += len(lit)
+    t = stats.timed("shade", t)
+    if n_lit == 0:
+        return t
+    if light.shadows:
+        rows = None if n_lit == len(lit) else np.flatnonzero(lit)
+        to_light = l if l.ndim == 1 or rows is None else take_rows(l, rows)
+        origins = shadow_origins(surf, to_light, rows)
+        max_d = None
+        if light.type != "directional":
+            max_d = (np.linalg.norm(np.asarray(light.position) - origins, axis=1)
+                     * config.SHADOW_DISTANCE_SHRINK)
+        blocked = prepared.accel.occluded(origins, np.atleast_2d(to_light), max_d)
+        stats.rays["shadow"] += len(origins)
+        if blocked.any():
+            lit[blocked if rows is None else rows[blocked]] = False
+        t = stats.timed("shadow", t)
+    irradiance += c_l * np.where(lit, n_dot_l, F32(0))[:, None]
+    if spec is not None:
+        rows = spec.rows
+        pick = (lambda a: a) if rows is None else (lambda a: take_rows(a, rows))
+        n, e = pick(surf.ns), pick(surf.e)
+        ls = l if l.ndim == 1 else pick(l)
+        s = highlight_term(n, e, ls, spec.exponent, spec.phong)
+        visible = lit if rows is None else lit[rows]
+        c = c_l if c_l.ndim == 1 else pick(c_l)
+        highlight += c * np.where(visible, s, F32(0))[:, None]
+        stats.work["highlights"] += len(s)
+    return stats.timed("shade", t)
+
+
+def highlight_term(n, e, l, exponent, phong_model) -> np.ndarray:
+    """s per hit: Blinn-Phong or Phong (shading.py), per hit when the tile mixes them."""
+    if isinstance(phong_model, bool):
+        return (phong if phong_model else blinn_phong)(n, e, np.broadcast_to(l, n.shape), exponent)
+    s = np.empty(len(n), F32)
+    lb = np.broadcast_to(l, n.shape)
+    for model, mask in ((phong, phong_model), (blinn_phong, ~phong_model)):
+        if mask.any():
+            p = exponent if np.ndim(exponent) == 0 else exponent[mask]
+            s[mask] = model(n[mask], e[mask], lb[mask], p)
+    return s

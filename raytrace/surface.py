@@ -1,10 +1,15 @@
 """Surface: from Embree's (geomID, primID, u, v) to the shading frame of each hit, and the
 origins of the shadow rays that leave it.
 
-Conventions: positions are world space float64, reconstructed from the triangle's vertices and
-the barycentrics (``(1-u-v)·v0 + u·v1 + v·v2``), which stays accurate far from the origin where
-``o + t·d`` loses the bits of ``t``. Both normals are unit and face the viewer: they are flipped
-when the ray hits the back of a face.
+Conventions: positions are world space, reconstructed from the triangle's vertices and the
+barycentrics (``(1-u-v)·v0 + u·v1 + v·v2``), which stays accurate far from the origin where
+``o + t·d`` loses the bits of ``t``. They are float32 from the float32 vertices Embree
+intersects, so a hit lies on the very triangle Embree hit. Both normals are unit and face the
+viewer: they are flipped when the ray hits the back of a face.
+
+Layout: every (M, 3) array here is component-major (Fortran order: x of all hits, then y, then
+z), which is what NumPy's ufuncs and einsum run fastest on for 3-vectors; ``take_rows`` gathers
+rows of such arrays without a slow strided fancy-index.
 """
 
 from __future__ import annotations
@@ -16,6 +21,10 @@ import numpy as np
 from . import config
 from .accel import Hits
 from .shading import dot
+
+# Columns of PackedGeometry.records: one row per triangle, gathered with one np.take per tile.
+_V0, _V1, _V2, _NG, _SCALE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), 12
+_RECORD_WIDTH = 13
 
 
 @dataclass(frozen=True)
@@ -29,6 +38,9 @@ class PackedGeometry:
     prim_offset: np.ndarray     # (n_objects,) int64
     smooth: np.ndarray          # (n_objects,) bool
     material: np.ndarray        # (n_objects,) int32 index into the scene's material table
+    # (F, 13) float32 per triangle: v0, v1, v2, unit face normal, and the scale of its shadow
+    # offset, max(|v_i|_inf) (|P|_inf of any point of the triangle is at most that).
+    records: np.ndarray | None = None
 
     @classmethod
     def from_meshes(cls, meshes, material_index) -> "PackedGeometry":
@@ -44,63 +56,105 @@ class PackedGeometry:
                 m.corner_normals if m.smooth
                 else np.repeat(m.face_normals[:, None, :], 3, axis=1).astype(np.float32)
                 for m in meshes])
-        return cls(np.concatenate([m.vertices for m in meshes]), faces, face_normals, corner,
-                   prim_offset, smooth, np.asarray([material_index[m.material] for m in meshes], np.int32))
+        vertices = np.concatenate([m.vertices for m in meshes])
+        return cls(vertices, faces, face_normals, corner, prim_offset, smooth,
+                   np.asarray([material_index[m.material] for m in meshes], np.int32),
+                   triangle_records(vertices, faces, face_normals))
+
+
+def triangle_records(vertices, faces, face_normals) -> np.ndarray:
+    """The (F, 13) float32 rows of PackedGeometry.records, built in blocks to bound memory."""
+    out = np.empty((len(faces), _RECORD_WIDTH), dtype=np.float32)
+    block = 1 << 18
+    for s in range(0, len(faces), block):
+        tri = vertices[faces[s:s + block]]                          # (B, 3, 3) float64
+        out[s:s + block, :9] = tri.reshape(-1, 9)
+        out[s:s + block, _NG] = face_normals[s:s + block]
+        out[s:s + block, _SCALE] = np.abs(tri).max(axis=(1, 2))
+    return out
+
+
+def take_rows(a: np.ndarray, index) -> np.ndarray:
+    """``a[index]`` for a component-major (M, k) array, keeping that layout."""
+    return np.take(a.T, index, axis=1).T
+
+
+def component_major(a: np.ndarray) -> np.ndarray:
+    return np.asfortranarray(a)
 
 
 @dataclass(frozen=True)
 class SurfaceInteraction:
-    """Hits (M of them) with their shading frame. ``e`` points toward the eye."""
+    """Hits (M of them) with their shading frame. ``e`` points toward the eye.
 
-    p: np.ndarray          # (M, 3) float64 hit position
+    Vectors are (M, 3) float32, component-major (see the module docstring)."""
+
+    p: np.ndarray          # (M, 3) hit position
     ng: np.ndarray         # (M, 3) geometric normal, toward the viewer
     ns: np.ndarray         # (M, 3) shading normal, toward the viewer
     e: np.ndarray          # (M, 3) toward the eye (-ray direction)
     material: np.ndarray   # (M,) int32
     offset: np.ndarray     # (M,) shadow-ray origin offset length (scale-aware epsilon)
     lifted: np.ndarray     # (M, 3) shadow-ray base point (Hanika's, or p)
+    interpolated: int = 0  # how many hits got an interpolated shading normal (render stats)
 
 
 def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
                         terminator_fix: bool = True, dtype=np.float32) -> SurfaceInteraction:
-    """Shading frames of the rays that hit (``hits.geom >= 0``); ``directions`` are theirs."""
-    geom = hits.geom
-    prim = geo.prim_offset[geom] + hits.prim
-    u = hits.u.astype(np.float64)[:, None]
-    v = hits.v.astype(np.float64)[:, None]
-    w = 1.0 - u - v
-    tri = geo.faces[prim]
-    v0, v1, v2 = geo.vertices[tri[:, 0]], geo.vertices[tri[:, 1]], geo.vertices[tri[:, 2]]
-    p = w * v0 + u * v1 + v * v2
+    """Shading frames of the rays that hit (``hits.geom >= 0``); ``directions`` (M, 3) are theirs.
 
-    ng = geo.face_normals[prim]
-    back = dot(ng, directions) > 0
-    sign = np.where(back, -1.0, 1.0)[:, None]
+    Only hits on smooth objects pay for normal interpolation (and Hanika's lift, which only
+    shadow rays use, when ``terminator_fix``)."""
+    geom = hits.geom
+    prim = hits.prim if len(geo.prim_offset) == 1 else geo.prim_offset[geom] + hits.prim
+    rec = component_major(np.take(geo.records, prim, axis=0))       # (M, 13)
+    u = hits.u.astype(np.float32, copy=False)[:, None]
+    v = hits.v.astype(np.float32, copy=False)[:, None]
+    w = np.float32(1.0) - u - v
+    v0, v1, v2 = rec[:, _V0], rec[:, _V1], rec[:, _V2]
+    p = w * v0 + u * v1 + v * v2
+    e = -component_major(np.asarray(directions, dtype=np.float32))
+
+    ng = rec[:, _NG]
+    sign = np.where(dot(ng, e) < 0, np.float32(-1.0), np.float32(1.0))[:, None]
     ng = ng * sign
 
-    smooth = geo.smooth[geom]
-    lifted = p
-    if geo.corner_normals is not None and smooth.any():
-        ns = ng.copy()
-        idx = np.nonzero(smooth)[0]
-        cn = geo.corner_normals[prim[idx]].astype(np.float64) * sign[idx, :, None]
-        b = np.concatenate([w[idx], u[idx], v[idx]], axis=1)          # (K, 3) barycentrics
-        interp = np.einsum("kc,kcj->kj", b, cn)
-        length = np.linalg.norm(interp, axis=1, keepdims=True)
-        ok = length[:, 0] > 1e-12
-        ns[idx] = np.where(ok[:, None], interp / np.where(ok[:, None], length, 1.0), ng[idx])
-        if terminator_fix:
-            lifted = p.copy()
-            corners = np.stack([v0[idx], v1[idx], v2[idx]], axis=1)     # (K, 3, 3)
-            lifted[idx] = hanika_lift(p[idx], corners, cn, b)
-    else:
-        ns = ng
+    ns, lifted, interpolated = ng, p, 0
+    if geo.corner_normals is not None:
+        smooth = geo.smooth[geom]
+        every = bool(smooth.all())
+        idx = None if every else np.flatnonzero(smooth)
+        if every or len(idx):
+            sl = slice(None) if every else idx
+            cn = np.take(geo.corner_normals, prim if every else prim[idx], axis=0)   # (K, 3, 3)
+            cn = np.ascontiguousarray(cn.transpose(1, 2, 0))       # (corner, component, K)
+            cn = tuple(c.T for c in cn)                            # per corner, (K, 3) comp.-major
+            b = (w, u, v) if every else (w[idx], u[idx], v[idx])
+            s = sign if every else sign[idx]
+            interp = (b[0] * cn[0] + b[1] * cn[1] + b[2] * cn[2]) * s
+            length = np.sqrt(dot(interp, interp))[:, None]
+            ok = length > 1e-12
+            ng_k = ng if every else take_rows(ng, idx)
+            ns_k = np.where(ok, interp / np.where(ok, length, np.float32(1.0)), ng_k)
+            interpolated = len(ns_k)
+            if every:
+                ns = ns_k
+            else:
+                ns = ng.copy(order="F")
+                ns[idx] = ns_k
+            if terminator_fix:
+                p_k = p if every else take_rows(p, idx)
+                corners = (v0, v1, v2) if every else tuple(take_rows(c, idx) for c in (v0, v1, v2))
+                lift_k = hanika_lift(p_k, corners, tuple(c * s for c in cn), b)
+                if every:
+                    lifted = lift_k
+                else:
+                    lifted = p.copy(order="F")
+                    lifted[idx] = lift_k
 
-    scale = np.maximum(np.abs(p).max(axis=1),
-                       np.maximum.reduce([np.abs(v0).max(axis=1), np.abs(v1).max(axis=1), np.abs(v2).max(axis=1)]))
-    offset = config.SHADOW_OFFSET_RELATIVE * scale + config.SHADOW_OFFSET_ABSOLUTE
-    return SurfaceInteraction(p, ng.astype(dtype), ns.astype(dtype), (-directions).astype(dtype),
-                              geo.material[geom], offset, lifted)
+    offset = (np.float32(config.SHADOW_OFFSET_RELATIVE) * rec[:, _SCALE]
+              + np.float32(config.SHADOW_OFFSET_ABSOLUTE))
+    return SurfaceInteraction(p, ng, ns, e, geo.material[geom], offset, lifted, interpolated)
 
 
 def hanika_lift(p, corners, corner_normals, bary):
@@ -110,21 +164,28 @@ def hanika_lift(p, corners, corner_normals, bary):
     vertex's tangent plane where p lies below it, and interpolate the projections with the
     barycentrics: ``p' = p - Σ_i b_i min(0, (p - p_i)·n_i) n_i``. Flat regions are unchanged;
     on convex regions p' lies above the facet, so the shadow ray clears the neighbouring facets
-    that cause jagged terminators on coarse meshes.
+    that cause jagged terminators on coarse meshes. ``corners``, ``corner_normals`` and ``bary``
+    are the three corners' (K, 3) positions, (K, 3) unit normals and (K, 1) barycentrics.
     """
-    rel = p[:, None, :] - corners                                  # (K, 3, 3)
-    below = np.minimum(np.einsum("kcj,kcj->kc", rel, corner_normals), 0.0)
-    return p - np.einsum("kc,kcj->kj", bary * below, corner_normals)
+    lifted = p
+    for p_i, n_i, b_i in zip(corners, corner_normals, bary):
+        below = np.minimum(dot(p - p_i, n_i), 0)[:, None]
+        lifted = lifted - (b_i * below) * n_i
+    return lifted
 
 
 def shadow_origins(surf: SurfaceInteraction, l: np.ndarray, index=None) -> np.ndarray:
-    """Origins (K, 3) float64 of shadow rays toward unit directions ``l`` (K, 3).
+    """Origins (K, 3) float32, C order (as Embree takes them), of shadow rays toward unit
+    directions ``l`` ((K, 3), or one (3,) direction for all).
 
     The base point is pushed along the geometric normal, on the side the ray leaves by (pbrt's
     rule), by the scale-aware offset: embreex starts rays at t = 0, so this is the only guard
     against a surface shadowing itself.
     """
-    sl = slice(None) if index is None else index
-    ng = surf.ng[sl].astype(np.float64)
-    side = np.where(dot(ng, l) >= 0, 1.0, -1.0)
-    return surf.lifted[sl] + ng * (side * surf.offset[sl])[:, None]
+    if index is None:
+        ng, base, offset = surf.ng, surf.lifted, surf.offset
+    else:
+        ng, base, offset = take_rows(surf.ng, index), take_rows(surf.lifted, index), surf.offset[index]
+    cos = ng @ np.asarray(l, np.float32) if np.ndim(l) == 1 else dot(ng, l)
+    side = np.where(cos >= 0, offset, -offset)[:, None]
+    return np.ascontiguousarray(base + ng * side, dtype=np.float32)

@@ -23,6 +23,7 @@ import trimesh
 
 from . import config
 from .errors import SceneError
+from .file_materials import material_from_visual
 from .scene import Object, Scene, Transform
 
 log = logging.getLogger("raytrace")
@@ -38,6 +39,11 @@ class TriangleMesh:
     corner_normals: np.ndarray | None  # (F, 3, 3) float32, unit, or None
     material: str                 # name in scene.materials ("" = default)
     key: str                      # the object's key path, for messages
+    # Materials from the mesh file (file_materials.py), used when the scene names none:
+    # face_material[f] indexes file_materials, -1 = the default material. None: every face
+    # has ``material``.
+    face_material: np.ndarray | None = None   # (F,) int32
+    file_materials: tuple = ()                # tuple[Material, ...]
 
     @property
     def smooth(self) -> bool:
@@ -55,8 +61,12 @@ def build_meshes(scene: Scene) -> list[TriangleMesh]:
 
 def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
     file_normals = None
+    face_material, file_materials = None, ()
     if obj.shape == "mesh":
-        vertices, faces, file_normals = load_mesh_file(obj.mesh, scene_file, f"{obj.key}.mesh")
+        parts = _load_parts(obj.mesh, scene_file, f"{obj.key}.mesh")
+        vertices, faces, file_normals = _concatenate(parts, obj.mesh, scene_file, f"{obj.key}.mesh")
+        if not obj.material:
+            face_material, file_materials = _part_materials(parts, Path(obj.mesh).name)
     elif obj.shape == "sphere":
         vertices, faces = _icosphere(obj.subdivisions)
         file_normals = vertices.copy()          # the unit sphere's exact normals
@@ -81,6 +91,8 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
     faces, keep = drop_degenerate(vertices, faces, scene_file, obj.key)
     if file_normals is not None and file_normals.ndim == 3:
         file_normals = file_normals[keep]
+    if face_material is not None:
+        face_material = face_material[keep]
     face_normals = _face_normals(vertices, faces)
 
     mode = obj.normals
@@ -104,7 +116,8 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
         corner = averaged_corner_normals(vertices, faces, face_normals, obj.normal_weighting,
                                          obj.crease_angle)
     return TriangleMesh(vertices, faces.astype(np.int32), face_normals,
-                        None if corner is None else corner.astype(np.float32), obj.material, obj.key)
+                        None if corner is None else corner.astype(np.float32), obj.material, obj.key,
+                        face_material, file_materials)
 
 
 def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
@@ -113,6 +126,12 @@ def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
     ``normals`` are the file's own vertex normals (V, 3) when it has them. Raises SceneError
     naming the scene file and key for a missing, unreadable, empty or non-finite mesh.
     """
+    return _concatenate(_load_parts(path, scene_file, key), path, scene_file, key)
+
+
+def _load_parts(path: str, scene_file: str, key: str) -> list:
+    """The non-empty trimesh.Trimesh parts of a mesh file (one per OBJ material group or glTF
+    primitive), in world space of the file's scene graph."""
     p = Path(path)
     if not p.is_file():
         raise SceneError(f"mesh file not found: {path}", scene_file, key)
@@ -131,6 +150,23 @@ def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
     parts = [m for m in parts if len(m.faces) > 0]
     if not parts:
         raise SceneError(f"mesh {path} has no triangles", scene_file, key)
+    return parts
+
+
+def _part_materials(parts, file_name: str):
+    """(face_material (F,) int32 into materials, materials) of concatenated parts, or
+    (None, ()) when the file has no materials. Identical materials share one entry."""
+    found = [material_from_visual(m.visual, file_name) for m in parts]
+    if all(f is None for f in found):
+        return None, ()
+    materials = list(dict.fromkeys(f for f in found if f is not None))
+    index = [-1 if f is None else materials.index(f) for f in found]
+    face_material = np.concatenate([np.full(len(m.faces), i, np.int32) for m, i in zip(parts, index)])
+    return face_material, tuple(materials)
+
+
+def _concatenate(parts, path, scene_file, key):
+    """(vertices, faces, normals or None) of the parts as one mesh, validated."""
     has_normals = all("vertex_normals" in m._cache.cache for m in parts)
     vertices, faces, normals, offset = [], [], [], 0
     for m in parts:

@@ -21,7 +21,7 @@ def scene_info(prepared) -> dict:
         first, n = int(geo.prim_offset[i]), int(counts[i])
         faces = geo.faces[first:first + n]
         pts = geo.vertices[np.unique(faces)]
-        mats = [int(geo.material[i])]
+        mats = np.unique(geo.face_material[first:first + n]).tolist()
         objects.append({
             "key": obj.key,
             "shape": obj.shape,
@@ -29,6 +29,8 @@ def scene_info(prepared) -> dict:
             "triangles": n,
             "normals": "smooth" if geo.smooth[i] else "flat",
             "materials": [prepared.materials[m].name for m in mats],
+            **({"faces_per_material": np.bincount(geo.face_material[first:first + n])[mats].tolist()}
+               if len(mats) > 1 else {}),
             "bounds": [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()],
         })
     used = sorted({m for o in objects for m in o["materials"]})

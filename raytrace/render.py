@@ -108,15 +108,12 @@ def prepare(scene: Scene) -> Prepared:
     t0 = time.perf_counter()
     meshes = build_meshes(scene)
     t1 = time.perf_counter()
-    default = Material()
-    names = [""] + list(scene.materials)
-    materials = tuple([default] + list(scene.materials.values()))
-    index = {n: i for i, n in enumerate(names)}
+    materials, index = material_table(scene, meshes)
     geometry = PackedGeometry.from_meshes(meshes, index)
     t2 = time.perf_counter()
     accel = Accelerator(meshes)
     t3 = time.perf_counter()
-    used = {materials[i] for i in set(geometry.material.tolist())}
+    used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
     plan = RenderPlan(
         shadow_lights=tuple(i for i, light in enumerate(scene.lights) if light.shadows),
         specular=bool(scene.lights) and any(m.has_specular for m in used),
@@ -160,6 +157,19 @@ class RenderOptions:
     terminator_fix: bool = True         # Hanika's shadow-terminator offset on smooth meshes
     dtype: type = np.float32            # shading precision (float32 only; kept for callers)
     tile_rays: int = config.TILE_RAYS
+
+
+def material_table(scene: Scene, meshes):
+    """(materials, index): the default material, the scene's, then the meshes' file materials;
+    ``index`` maps a scene name ("" = default) or a file Material to its position."""
+    materials = [Material()] + list(scene.materials.values())
+    index = {n: i for i, n in enumerate([""] + list(scene.materials))}
+    for mesh in meshes:
+        for m in mesh.file_materials:
+            if m not in index:
+                index[m] = len(materials)
+                materials.append(m)
+    return tuple(materials), index
 
 
 def render(scene: Scene, threads: int | None = None, options: RenderOptions | None = None,

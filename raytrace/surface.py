@@ -37,13 +37,15 @@ class PackedGeometry:
     corner_normals: np.ndarray | None  # (F, 3, 3) float32 unit (flat faces hold the face normal)
     prim_offset: np.ndarray     # (n_objects,) int64
     smooth: np.ndarray          # (n_objects,) bool
-    material: np.ndarray        # (n_objects,) int32 index into the scene's material table
+    face_material: np.ndarray   # (F,) int32 index into the scene's material table
     # (F, 13) float32 per triangle: v0, v1, v2, unit face normal, and the scale of its shadow
     # offset, max(|v_i|_inf) (|P|_inf of any point of the triangle is at most that).
     records: np.ndarray | None = None
 
     @classmethod
     def from_meshes(cls, meshes, material_index) -> "PackedGeometry":
+        """``material_index`` maps a scene material's name, and each of the meshes' file
+        materials (the Material itself), to its index in the material table."""
         counts = np.array([len(m.faces) for m in meshes], dtype=np.int64)
         prim_offset = np.concatenate([[0], np.cumsum(counts)[:-1]])
         v_offsets = np.concatenate([[0], np.cumsum([len(m.vertices) for m in meshes])[:-1]])
@@ -58,7 +60,7 @@ class PackedGeometry:
                 for m in meshes])
         vertices = np.concatenate([m.vertices for m in meshes])
         return cls(vertices, faces, face_normals, corner, prim_offset, smooth,
-                   np.asarray([material_index[m.material] for m in meshes], np.int32),
+                   np.concatenate([_face_materials(m, material_index) for m in meshes]),
                    triangle_records(vertices, faces, face_normals))
 
 
@@ -81,6 +83,14 @@ def take_rows(a: np.ndarray, index) -> np.ndarray:
 
 def component_major(a: np.ndarray) -> np.ndarray:
     return np.asfortranarray(a)
+
+
+def _face_materials(mesh, material_index) -> np.ndarray:
+    """(F,) int32 material-table index of each face of one mesh."""
+    if mesh.face_material is None:
+        return np.full(len(mesh.faces), material_index[mesh.material], np.int32)
+    table = np.array([material_index[m] for m in mesh.file_materials] + [material_index[""]], np.int32)
+    return table[mesh.face_material]          # -1 (no file material) picks the default, last
 
 
 @dataclass(frozen=True)
@@ -154,7 +164,7 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
 
     offset = (np.float32(config.SHADOW_OFFSET_RELATIVE) * rec[:, _SCALE]
               + np.float32(config.SHADOW_OFFSET_ABSOLUTE))
-    return SurfaceInteraction(p, ng, ns, e, geo.material[geom], offset, lifted, interpolated)
+    return SurfaceInteraction(p, ng, ns, e, geo.face_material[prim], offset, lifted, interpolated)
 
 
 def hanika_lift(p, corners, corner_normals, bary):

@@ -141,3 +141,109 @@ def test_info_describes_the_scene_without_rendering(tmp_path):
     assert "triangles: 20,494" in text.stdout and "cone 20 to 28 degrees" in text.stdout
     bad = run_cli("info", str(tmp_path / "missing.yaml"))
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "missing.yaml" in bad.stderr
+
+
+# --- materials from mesh files ------------------------------------------------------------------
+
+TWO_QUADS_OBJ = """\
+mtllib two.mtl
+v -1 -0.5 0
+v 0 -0.5 0
+v 0 0.5 0
+v -1 0.5 0
+v 1 -0.5 0
+v 1 0.5 0
+usemtl red
+f 1 2 3
+f 1 3 4
+usemtl shiny_blue
+f 2 5 6
+f 2 6 3
+"""
+TWO_QUADS_MTL = """\
+newmtl red
+Kd 0.7 0.1 0.05
+Ks 0.5 0.5 0.5
+illum 1
+newmtl shiny_blue
+Kd 0.1 0.2 0.9
+Ks 0.3 0.25 0.2
+Ns 40
+illum 2
+"""
+
+
+def quads_scene(tmp_path, ambient, lights=(), material=None, mesh="two.obj"):
+    (tmp_path / "two.obj").write_text(TWO_QUADS_OBJ)
+    (tmp_path / "two.mtl").write_text(TWO_QUADS_MTL)
+    obj = {"mesh": mesh, **({"material": "grey"} if material else {})}
+    return scene_from_dict({
+        "camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov": 30},
+        "image": {"width": 48, "height": 24, "background": [0, 0, 0]},
+        "ambient": ambient,
+        "lights": list(lights),
+        "materials": {"grey": {"diffuse": 0.5}},
+        "objects": [obj],
+    }, file=str(tmp_path / "s.yaml"), base_dir=tmp_path)
+
+
+def quad_hits(scene):
+    """(hit mask, x of the hit, unit direction toward the eye) per pixel centre on z = 0."""
+    w, h = scene.image.width, scene.image.height
+    frame = CameraFrame.from_camera(scene.camera, w, h)
+    d = frame.directions(np.arange(w * h), np.full((w * h, 2), 0.5))
+    t = -frame.origin[2] / d[:, 2]
+    p = frame.origin + t[:, None] * d
+    inside = (np.abs(p[:, 0]) < 1) & (np.abs(p[:, 1]) < 0.5)
+    return inside.reshape(h, w), p[:, 0].reshape(h, w), (-d).reshape(h, w, 3)
+
+
+def test_mtl_kd_ks_ns_reach_the_image(tmp_path):
+    # Ambient only: each group shows its own Kd exactly (c = c_r c_a with c_a = 1).
+    scene = quads_scene(tmp_path, ambient=1.0)
+    image = render(scene, threads=1)
+    inside, x, e = quad_hits(scene)
+    left = inside & (x < -0.05)
+    right = inside & (x > 0.05)
+    assert left.sum() > 100 and right.sum() > 100
+    np.testing.assert_allclose(image[left], np.broadcast_to([0.7, 0.1, 0.05], image[left].shape), rtol=1e-6)
+    np.testing.assert_allclose(image[right], np.broadcast_to([0.1, 0.2, 0.9], image[right].shape), rtol=1e-6)
+
+    # A light along +z: c = Kd (0.1 + n.l) + Ks (n.h)^Ns on the right; "illum 1" has no highlight.
+    lit = quads_scene(tmp_path, ambient=0.1, lights=[{"type": "directional", "direction": [0, 0, -1]}])
+    image = render(lit, threads=1)
+    l = np.array([0.0, 0.0, 1.0])
+    hv = e + l
+    n_h = hv[..., 2] / np.linalg.norm(hv, axis=-1)
+    expected_right = np.array([0.1, 0.2, 0.9]) * 1.1 + np.array([0.3, 0.25, 0.2]) * (n_h[..., None] ** 40)
+    np.testing.assert_allclose(image[right], expected_right[right], rtol=2e-5)
+    np.testing.assert_allclose(image[left], np.broadcast_to([0.77, 0.11, 0.055], image[left].shape), rtol=1e-6)
+    assert (n_h[right] ** 40).max() > 0.9 and (n_h[right] ** 40).min() < 0.6   # the highlight is in view
+
+    # A material named in the scene wins over the file's.
+    named = render(quads_scene(tmp_path, ambient=1.0, material="grey"), threads=1)
+    np.testing.assert_allclose(named[inside], 0.5, rtol=1e-6)
+
+
+def test_glb_base_colour_and_info_groups(tmp_path):
+    import json
+
+    import trimesh
+
+    quad = trimesh.Trimesh([[-1, -0.5, 0], [1, -0.5, 0], [1, 0.5, 0], [-1, 0.5, 0]], [[0, 1, 2], [0, 2, 3]],
+                           process=False)
+    # 51/255 = 0.2 and 204/255 = 0.8: trimesh keeps glTF colours in 8 bits, these survive exactly
+    quad.visual = trimesh.visual.TextureVisuals(material=trimesh.visual.material.PBRMaterial(
+        name="paint", baseColorFactor=[0.2, 0.8, 0.2, 1.0]))
+    quad.export(tmp_path / "quad.glb")
+    scene = quads_scene(tmp_path, ambient=1.0, mesh="quad.glb")
+    image = render(scene, threads=1)
+    inside, _, _ = quad_hits(scene)
+    np.testing.assert_allclose(image[inside], np.broadcast_to([0.2, 0.8, 0.2], image[inside].shape), rtol=1e-6)
+
+    (tmp_path / "two.yaml").write_text(
+        "camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nobjects: [{mesh: two.obj}]\n")
+    out = run_cli("info", str(tmp_path / "two.yaml"), "--json")
+    assert out.returncode == 0, out.stderr
+    obj = json.loads(out.stdout)["objects"][0]
+    assert dict(zip(obj["materials"], obj["faces_per_material"])) == {"two.obj:red": 2, "two.obj:shiny_blue": 2}

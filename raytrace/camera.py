@@ -48,14 +48,13 @@ class CameraFrame:
         The result is component-major (Fortran order), the layout NumPy is fastest on for
         3-vectors (see surface.py).
         """
-        x = (pixel % self.width) + offset[:, 0]
-        y = (pixel // self.width) + offset[:, 1]
-        sx = 2.0 * x / self.width - 1.0          # -1 left edge, +1 right edge
-        sy = 1.0 - 2.0 * y / self.height         # +1 top edge, -1 bottom edge
+        row, col = np.divmod(pixel, self.width)
+        sx = (col + offset[:, 0]) * (2.0 / self.width) - 1.0       # -1 left edge, +1 right edge
+        sy = 1.0 - (row + offset[:, 1]) * (2.0 / self.height)      # +1 top edge, -1 bottom edge
         d = np.empty((3, len(sx)))
         for j in range(3):
             d[j] = self.forward[j] + sx * self.u[j] + sy * self.v[j]
-        d /= np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        d *= 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         return d.T
 
     def project(self, points: np.ndarray) -> np.ndarray:

@@ -110,8 +110,9 @@ def format_stats(prepared, stats, wall) -> str:
         f"{len(prepared.scene.lights)} lights",
         f"plan: {prepared.plan.describe()}",
         "rays: " + ", ".join(f"{k} {v:,}" for k, v in stats.rays.items()),
+        "work: " + ", ".join(f"{k.replace('_', ' ')} {v:,}" for k, v in getattr(stats, "work", {}).items()),
         "set-up (s): " + ", ".join(f"{k} {v:.3f}" for k, v in prepared.setup_seconds.items()),
-        "stages (thread-seconds): " + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
+        "stages (CPU seconds, summed over threads): " + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
         "wall (s): " + ", ".join(f"{k} {v:.3f}" for k, v in wall.items()),
     ]
     return "\n".join(lines)

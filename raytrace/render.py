@@ -146,7 +146,9 @@ class RenderStats:
                 mine[k] = mine.get(k, 0) + n
 
     def timed(self, stage: str, start: float) -> float:
-        now = time.perf_counter()
+        """Add the CPU time of this thread since ``start`` to ``stage``; returns the new start.
+        CPU time, not wall time, so a stage's share stays right on a loaded machine."""
+        now = time.thread_time()
         self.seconds[stage] = self.seconds.get(stage, 0.0) + now - start
         return now
 
@@ -219,7 +221,7 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
 def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samples: int,
                 options: RenderOptions, stats: RenderStats) -> np.ndarray:
     """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered."""
-    t = time.perf_counter()
+    t = time.thread_time()
     offsets = sample_offsets(pixels, samples).reshape(-1, 2)
     ray_pixel = np.repeat(pixels, samples) if samples > 1 else pixels
     directions = frame.directions(ray_pixel, offsets)          # (N, 3) float64, comp.-major
@@ -230,7 +232,7 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     t = stats.timed("intersect", t)
 
     color = shade_rays(prepared, hits, directions, options, stats, t)
-    t = time.perf_counter()
+    t = time.thread_time()
     out = color.reshape(len(pixels), samples, 3).mean(axis=1) if samples > 1 else color
     stats.timed("film", t)
     return out

@@ -29,13 +29,31 @@ def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
     length = np.sqrt(dot(h, h))
     ok = length > 0
     cos_h = np.where(ok, dot(n, h) / np.where(ok, length, 1), 0)
-    return np.where(ok, np.power(np.maximum(cos_h, 0), p), 0)
+    return np.where(ok, power(np.maximum(cos_h, 0), p), 0)
 
 
 def phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
     """Phong highlight ``max(0, e·r)^p`` with the mirror direction ``r = -l + 2(l·n)n``."""
     r = 2 * dot(l, n)[:, None] * n - l
-    return np.power(np.maximum(dot(e, r), 0), p)
+    return power(np.maximum(dot(e, r), 0), p)
+
+
+def power(x: np.ndarray, p) -> np.ndarray:
+    """``x**p`` for x >= 0, in x's dtype. A whole-number exponent (one for all, the usual
+    case) goes by binary exponentiation in float64, several times faster than np.power on
+    float32 and at least as accurate; anything else goes to np.power."""
+    if np.ndim(p) != 0 or p != int(p) or not 0 <= p <= 1 << 16:
+        return np.power(x, p)
+    k = int(p)
+    base = np.asarray(x, np.float64)
+    out = np.ones_like(base)
+    while k:
+        if k & 1:
+            out *= base
+        k >>= 1
+        if k:
+            base = base * base
+    return out.astype(np.result_type(x, np.float32), copy=False)
 
 
 def combine(diffuse_color, ambient, irradiance, specular_color, highlight):

@@ -118,6 +118,15 @@ def truth_render(scene: Scene, samples: int = config.TRUTH_SAMPLES,
     return color.reshape(height, width, 3)
 
 
+def discontinuous_pixels(scene: Scene, samples: int = 64, seed: int = config.TRUTH_SEED) -> np.ndarray:
+    """(H, W) bool: pixels with a discontinuity inside them (a silhouette, a plane's edge or a
+    shadow edge), found by ``samples`` stratified samples not all seeing the same object with
+    the same lights blocked."""
+    pixels = np.arange(scene.image.width * scene.image.height)
+    _, mixed = _render_pixels(scene, pixels, samples, seed, None)
+    return mixed.reshape(scene.image.height, scene.image.width)
+
+
 def _render_pixels(scene: Scene, pixels: np.ndarray, n: int, seed: int, threads: int | None):
     """(colour (P, 3) float64, mixed (P,) bool) of ``pixels``: box-filtered over ``n`` samples,
     and whether the samples of a pixel straddle a discontinuity. Chunks run on a thread pool

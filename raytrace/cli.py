@@ -49,6 +49,9 @@ def add_image_flags(p: argparse.ArgumentParser):
     p.add_argument("--width", type=int, help="image width in pixels (overrides image.width)")
     p.add_argument("--height", type=int, help="image height in pixels (overrides image.height)")
     p.add_argument("--samples", type=int, help="samples per pixel (overrides image.samples)")
+    p.add_argument("--adaptive", action="store_true",
+                   help="adaptive supersampling: the full samples only where neighbours differ "
+                        "(sets image.adaptive)")
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: every core)")
     p.add_argument("--no-terminator-fix", action="store_true",
                    help="turn off Hanika's shadow-terminator offset on smooth meshes")
@@ -71,6 +74,8 @@ def scene_with_overrides(args):
             if value <= 0:
                 raise SceneError(f"--{flag} must be positive", args.scene, f"image.{flag}")
             changes[flag] = value
+    if getattr(args, "adaptive", False):
+        changes["adaptive"] = True
     if args.threads is not None and args.threads <= 0:
         raise SceneError("--threads must be positive", args.scene)
     return scene.with_image(**changes) if changes else scene

@@ -26,6 +26,14 @@ DEFAULT_SPOT_INNER_DEGREES = 25.0   # half-angle inside which the spot is at ful
 # and with any thread count (the jitter of a sample depends only on its pixel, index and seed).
 SAMPLE_SEED = 0x5EED_1234
 
+# Adaptive supersampling (sampling.py) refines a pixel whose centre sample differs from a
+# neighbour's by more than this, per channel, in display-encoded units (clamped, ^(1/2.2)):
+# 4/255, four steps of an 8-bit PNG. On the showcase-like sphere scene (tests/test_truth.py) at
+# 160x120, 16 samples, thresholds 2/255 to 16/255 gave the same RMSE against the truth as
+# uniform 16 samples while refining 18% to 5.5% of the pixels; 32/255 started to leave
+# low-contrast edges aliased. 4/255 keeps a margin for scenes with weaker contrast.
+ADAPTIVE_CONTRAST = 4.0 / 255.0
+
 # The truth images of the accuracy tests and benchmark (analytic.truth_render): 256 stratified
 # samples (16x16) in every pixel, 1024 (32x32) in pixels with an edge in them. On smooth shading
 # the jittered estimate's error is about |grad f| / (N sqrt 12) per pixel, 16x below the

@@ -192,6 +192,9 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     tiles = [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)]
     image = np.empty((n_pixels, 3), dtype=np.float32)
     total = stats if stats is not None else RenderStats()
+    if scene.image.adaptive:  # extra samples only where the image needs them (sampling.py)
+        from .sampling import render_adaptive
+        return render_adaptive(prepared, frame, samples, options, total)[0]
 
     def run(tile):
         start, end = tile

@@ -37,6 +37,7 @@ class ImageSettings:
     height: int = config.DEFAULT_HEIGHT
     samples: int = config.DEFAULT_SAMPLES
     background: Vec3 = config.DEFAULT_BACKGROUND
+    adaptive: bool = False      # samples only where the image needs them (sampling.py)
 
 
 @dataclass(frozen=True)
@@ -266,12 +267,13 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
         r.fail("camera.up", "must not be parallel to the view direction")
     camera = Camera(position, look_at, up, fov)
 
-    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background"))
+    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background", "adaptive"))
     image = ImageSettings(
         width=r.number(img.get("width", config.DEFAULT_WIDTH), "image.width", positive=True, integer=True),
         height=r.number(img.get("height", config.DEFAULT_HEIGHT), "image.height", positive=True, integer=True),
         samples=r.number(img.get("samples", config.DEFAULT_SAMPLES), "image.samples", positive=True, integer=True),
         background=r.color(img.get("background", config.DEFAULT_BACKGROUND), "image.background"),
+        adaptive=r.boolean(img.get("adaptive", False), "image.adaptive"),
     )
 
     ambient = r.color(top.get("ambient", config.DEFAULT_AMBIENT), "ambient")

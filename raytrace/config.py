@@ -20,6 +20,14 @@ DEFAULT_PLANE_SIZE = 10.0
 DEFAULT_BOX_SIZE = 1.0
 DEFAULT_SPOT_OUTER_DEGREES = 30.0   # spot cone half-angle where the light reaches 0
 DEFAULT_SPOT_INNER_DEGREES = 25.0   # half-angle inside which the spot is at full strength
+# Gooch cool-to-warm shading (Gooch, Gooch, Shirley & Cohen, "A Non-Photorealistic Lighting
+# Model for Automatic Technical Illustration", SIGGRAPH 1998, section 4.2): k_blue = (0, 0, b),
+# k_yellow = (y, y, 0) with b = y = 0.4, alpha = 0.2, beta = 0.6, the values of the paper's figures.
+DEFAULT_GOOCH_COOL = (0.0, 0.0, 0.4)
+DEFAULT_GOOCH_WARM = (0.4, 0.4, 0.0)
+DEFAULT_GOOCH_ALPHA = 0.2
+DEFAULT_GOOCH_BETA = 0.6
+DEFAULT_SILHOUETTE_COLOR = (0.0, 0.0, 0.0)
 
 # --- Sampling --------------------------------------------------------------------------------
 # Seed of the per-pixel jitter hash. Fixed so the same scene gives the same image on every run

@@ -33,7 +33,7 @@ from .camera import CameraFrame, sample_offsets
 from .geometry import build_meshes
 from .lights import light_incidence
 from .scene import Light, Material, Scene
-from .shading import blinn_phong, dot, phong
+from .shading import blinn_phong, dot, gooch, phong, silhouette
 from .surface import (PackedGeometry, SurfaceInteraction, component_major, shadow_origins,
                       surface_interaction, take_rows)
 
@@ -55,13 +55,15 @@ class RenderPlan:
     two_sided: bool                    # any two-sided material
     smooth: bool                       # any object with interpolated normals
     lit: bool                          # any light at all (else: ambient only)
+    gooch: bool = False                # any Gooch material (shading.gooch, after the rest)
 
     def describe(self) -> str:
         return (f"lights with shadow rays: {list(self.shadow_lights) or 'none'}; "
                 f"highlights: {'yes' if self.specular else 'skipped'}; "
                 f"two-sided lights: {'yes' if self.two_sided else 'skipped'}; "
                 f"normal interpolation: {'yes' if self.smooth else 'skipped (all flat)'}; "
-                f"direct lighting: {'yes' if self.lit else 'skipped (ambient only)'}")
+                f"direct lighting: {'yes' if self.lit else 'skipped (ambient only)'}"
+                + ("; gooch tones: yes" if self.gooch else ""))
 
 
 @dataclass(frozen=True)
@@ -114,12 +116,16 @@ def prepare(scene: Scene) -> Prepared:
     accel = Accelerator(meshes)
     t3 = time.perf_counter()
     used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
+    # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch
+    # materials only runs no light loop at all.
+    lit = bool(scene.lights) and any(m.model != "gooch" for m in used)
     plan = RenderPlan(
-        shadow_lights=tuple(i for i, light in enumerate(scene.lights) if light.shadows),
-        specular=bool(scene.lights) and any(m.has_specular for m in used),
-        two_sided=bool(scene.lights) and any(m.two_sided for m in used),
+        shadow_lights=tuple(i for i, light in enumerate(scene.lights) if light.shadows and lit),
+        specular=lit and any(m.has_specular for m in used),
+        two_sided=lit and any(m.two_sided for m in used),
         smooth=bool(geometry.smooth.any()),
-        lit=bool(scene.lights),
+        lit=lit,
+        gooch=any(m.model == "gooch" for m in used),
     )
     return Prepared(scene, geometry, accel, materials, plan,
                     {"geometry": t1 - t0, "pack": t2 - t1, "embree": t3 - t2})
@@ -259,6 +265,8 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     t = stats.timed("surface", t)
 
     shaded = shade(prepared, surf, stats, t)
+    if prepared.plan.gooch:
+        shaded = with_gooch(prepared, surf, shaded)
     if every:
         return shaded
     color = np.empty((3, n), F32)
@@ -328,6 +336,34 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
             color[spec.rows] += c_p * highlight
     stats.timed("shade", t)
     return color
+
+
+def with_gooch(prepared: Prepared, surf: SurfaceInteraction, color) -> np.ndarray:
+    """``color`` (M, 3) with the hits of Gooch materials replaced by their cool-to-warm tone.
+
+    l is that of the scene's first light (the key light; its colour, falloff and shadows do
+    not enter Gooch's model), or the headlight l = e in a scene without lights."""
+    mats = prepared.materials
+    rows = np.flatnonzero(np.asarray([m.model == "gooch" for m in mats])[surf.material])
+    if len(rows) == 0:
+        return color
+    mat = surf.material[rows]
+    n, e = take_rows(surf.ns, rows), take_rows(surf.e, rows)
+    if prepared.scene.lights:
+        l, _, _ = incidence(prepared.scene.lights[0], take_rows(surf.p, rows), False)
+        n_dot_l = n @ l if l.ndim == 1 else dot(n, l)
+    else:
+        n_dot_l = dot(n, e)
+
+    def per_hit(attr):
+        return np.asarray([getattr(m, attr) for m in mats], F32)[mat]
+
+    tone = gooch(n_dot_l, per_hit("diffuse"), per_hit("cool"), per_hit("warm"),
+                 per_hit("alpha")[:, None], per_hit("beta")[:, None])
+    line = silhouette(dot(n, e), per_hit("silhouette"))
+    out = np.array(color, dtype=F32, order="F")     # ``color`` may be a read-only broadcast
+    out[rows] = np.where(line[:, None], per_hit("silhouette_color"), tone)
+    return out
 
 
 def highlights_of(plan: RenderPlan, table: MaterialTable, material, one) -> Highlights | None:

@@ -66,6 +66,8 @@ class Material:
 
     ``diffuse`` is c_r, ``specular`` c_p (RGB; zero means no highlight), ``exponent`` p,
     ``highlight`` ``blinn-phong`` or ``phong``; ``two_sided`` lights the surface from -l too.
+    ``model`` ``gooch``: cool-to-warm shading (shading.gooch) from ``cool``, ``warm``,
+    ``alpha``, ``beta``; hits with n_s·e below ``silhouette`` take ``silhouette_color``.
     """
 
     name: str = "default"
@@ -74,6 +76,13 @@ class Material:
     exponent: float = config.DEFAULT_EXPONENT
     highlight: str = "blinn-phong"
     two_sided: bool = False
+    model: str = "standard"             # "standard" (the textbook model) or "gooch"
+    cool: Vec3 = config.DEFAULT_GOOCH_COOL
+    warm: Vec3 = config.DEFAULT_GOOCH_WARM
+    alpha: float = config.DEFAULT_GOOCH_ALPHA
+    beta: float = config.DEFAULT_GOOCH_BETA
+    silhouette: float = 0.0             # n_s·e threshold of silhouette lines; 0 = none
+    silhouette_color: Vec3 = config.DEFAULT_SILHOUETTE_COLOR
 
     @property
     def has_specular(self) -> bool:
@@ -336,8 +345,31 @@ def _light(r: _Reader, item, key) -> Light:
     )
 
 
+_GOOCH_KEYS = ("cool", "warm", "alpha", "beta", "silhouette", "silhouette_color")
+
+
 def _material(r: _Reader, item, key, name) -> Material:
-    d = r.mapping(item, key, ("diffuse", "specular", "exponent", "highlight", "two_sided"))
+    d = r.mapping(item, key, ("diffuse", "specular", "exponent", "highlight", "two_sided", "model")
+                  + _GOOCH_KEYS)
+    model = r.choice(d.get("model", "standard"), f"{key}.model", ("standard", "gooch"))
+    if model == "gooch":
+        for k in ("specular", "exponent", "highlight", "two_sided"):
+            if k in d:
+                r.fail(f"{key}.{k}", "a gooch material has no highlight and is lit from one side")
+        return Material(
+            name=name, model=model,
+            diffuse=r.color(d.get("diffuse", config.DEFAULT_DIFFUSE), f"{key}.diffuse"),
+            cool=r.color(d.get("cool", config.DEFAULT_GOOCH_COOL), f"{key}.cool"),
+            warm=r.color(d.get("warm", config.DEFAULT_GOOCH_WARM), f"{key}.warm"),
+            alpha=r.number(d.get("alpha", config.DEFAULT_GOOCH_ALPHA), f"{key}.alpha", nonneg=True),
+            beta=r.number(d.get("beta", config.DEFAULT_GOOCH_BETA), f"{key}.beta", nonneg=True),
+            silhouette=_silhouette(r, d.get("silhouette", 0.0), f"{key}.silhouette"),
+            silhouette_color=r.color(d.get("silhouette_color", config.DEFAULT_SILHOUETTE_COLOR),
+                                     f"{key}.silhouette_color"),
+        )
+    for k in _GOOCH_KEYS:
+        if k in d:
+            r.fail(f"{key}.{k}", "only gooch materials (model: gooch) have this")
     return Material(
         name=name,
         diffuse=r.color(d.get("diffuse", config.DEFAULT_DIFFUSE), f"{key}.diffuse"),
@@ -346,6 +378,13 @@ def _material(r: _Reader, item, key, name) -> Material:
         highlight=r.choice(d.get("highlight", "blinn-phong"), f"{key}.highlight", ("blinn-phong", "phong")),
         two_sided=r.boolean(d.get("two_sided", False), f"{key}.two_sided"),
     )
+
+
+def _silhouette(r: _Reader, value, key) -> float:
+    v = r.number(value, key, nonneg=True)
+    if v >= 1.0:
+        r.fail(key, "must be below 1 (it is a threshold on n·e; 0.2 draws a thin line)")
+    return v
 
 
 _COMMON_OBJECT_KEYS = ("material", "transform", "normals", "normal_weighting", "crease_angle")

@@ -62,3 +62,23 @@ def combine(diffuse_color, ambient, irradiance, specular_color, highlight):
     ``irradiance`` is Σ c_l V max(0, n·l) and ``highlight`` Σ c_l V [n·l > 0] s, both (N, 3).
     """
     return diffuse_color * (ambient + irradiance) + specular_color * highlight
+
+
+def gooch(n_dot_l, diffuse_color, cool, warm, alpha, beta):
+    """Gooch cool-to-warm tone ``t k_warm + (1 - t) k_cool`` with ``t = (1 + n·l) / 2``.
+
+    ``k_cool = cool + alpha c_r`` and ``k_warm = warm + beta c_r`` (Gooch et al. 1998; Shirley &
+    Marschner, "Surface Shading", artistic shading). ``n_dot_l`` (N,); colours (N, 3) or (3,);
+    ``alpha``, ``beta`` scalars or (N, 1). Surfaces facing the light are warm, those facing away
+    cool; there is no ambient term and no shadowing.
+    """
+    t = (1 + n_dot_l)[:, None] / 2
+    k_cool = cool + alpha * diffuse_color
+    k_warm = warm + beta * diffuse_color
+    return t * k_warm + (1 - t) * k_cool
+
+
+def silhouette(n_dot_e, threshold) -> np.ndarray:
+    """True where a hit is on a silhouette line: the shading normal within ``acos(threshold)``
+    of perpendicular to the view (``n·e < threshold``, n facing the viewer)."""
+    return n_dot_e < threshold

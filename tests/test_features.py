@@ -247,3 +247,72 @@ def test_glb_base_colour_and_info_groups(tmp_path):
     assert out.returncode == 0, out.stderr
     obj = json.loads(out.stdout)["objects"][0]
     assert dict(zip(obj["materials"], obj["faces_per_material"])) == {"two.obj:red": 2, "two.obj:shiny_blue": 2}
+
+
+# --- Gooch shading -----------------------------------------------------------------------------
+
+def sphere_hits(scene, center, radius):
+    """(hit mask, true unit normal, unit direction toward the eye) per pixel centre."""
+    w, h = scene.image.width, scene.image.height
+    frame = CameraFrame.from_camera(scene.camera, w, h)
+    d = frame.directions(np.arange(w * h), np.full((w * h, 2), 0.5))
+    oc = frame.origin - np.asarray(center)
+    b = d @ oc
+    disc = b * b - (oc @ oc - radius ** 2)
+    hit = disc > 0
+    t = -b - np.sqrt(np.where(hit, disc, 0))
+    n = (oc + t[:, None] * d) / radius
+    return hit.reshape(h, w), n.reshape(h, w, 3), (-d).reshape(h, w, 3)
+
+
+def test_gooch_closed_form_on_a_sphere():
+    from raytrace.shading import gooch
+
+    mat = {"model": "gooch", "diffuse": [0.6, 0.3, 0.2], "cool": [0.0, 0.1, 0.5], "warm": [0.5, 0.4, 0.0],
+           "alpha": 0.25, "beta": 0.5, "silhouette": 0.25, "silhouette_color": [0.05, 0.05, 0.05]}
+    scene = scene_from_dict({
+        "camera": {"position": [0, 0, 4], "look_at": [0, 0, 0], "fov": 35},
+        "image": {"width": 80, "height": 80, "background": [1, 1, 1]},
+        "ambient": 0.5,                                    # Gooch has no ambient term
+        "lights": [{"type": "directional", "direction": [-1, -0.5, -0.6], "intensity": 3.0}],
+        "materials": {"g": mat},
+        "objects": [{"shape": "sphere", "radius": 1.0, "material": "g", "subdivisions": 6}],
+    })
+    image = render(scene, threads=1)
+    hit, n, e = sphere_hits(scene, (0, 0, 0), 1.0)
+    l = np.array([1, 0.5, 0.6]) / np.linalg.norm([1, 0.5, 0.6])
+    n_dot_l = n @ l
+    # the closed form, written out: t k_warm + (1 - t) k_cool, t = (1 + n.l) / 2
+    t = (1 + n_dot_l)[..., None] / 2
+    c_r = np.array(mat["diffuse"])
+    expected = t * (np.array(mat["warm"]) + 0.5 * c_r) + (1 - t) * (np.array(mat["cool"]) + 0.25 * c_r)
+    n_dot_e = np.einsum("ijk,ijk->ij", n, e)
+    body = hit & (n_dot_e > 0.35)                 # clear of the line and the tessellated rim
+    line = hit & (n_dot_e < 0.2) & (n_dot_e > 0.05)
+    assert body.sum() > 2000 and line.sum() > 50
+    # the icosphere's interpolated normals differ from the sphere's by < 1e-3 rad (6 subdivisions)
+    np.testing.assert_allclose(image[body], expected[body], atol=2e-3)
+    np.testing.assert_allclose(image[line], 0.05, atol=1e-6)
+    assert n_dot_l[body].min() < -0.4 and n_dot_l[body].max() > 0.95    # both ends are in view
+    np.testing.assert_array_equal(image[~hit], 1.0)       # the icosphere lies inside the sphere
+    # the pure function agrees with the formula
+    np.testing.assert_allclose(gooch(n_dot_l[body], c_r, mat["cool"], mat["warm"], 0.25, 0.5),
+                               expected[body], rtol=1e-12)
+
+
+def test_gooch_material_errors():
+    from raytrace.errors import SceneError
+
+    def load(mat):
+        return scene_from_dict({"camera": {"position": [0, 0, 4], "look_at": [0, 0, 0]},
+                                "materials": {"g": mat}, "objects": [{"shape": "sphere", "material": "g"}]},
+                               file="s.yaml")
+
+    with pytest.raises(SceneError, match=r"s.yaml: materials.g.specular: a gooch material has no highlight"):
+        load({"model": "gooch", "specular": 0.5})
+    with pytest.raises(SceneError, match=r"materials.g.cool: only gooch materials"):
+        load({"cool": [0, 0, 1]})
+    with pytest.raises(SceneError, match=r"materials.g.silhouette: must be below 1"):
+        load({"model": "gooch", "silhouette": 1.5})
+    with pytest.raises(SceneError, match=r"materials.g.model: expected one of standard, gooch"):
+        load({"model": "toon"})

@@ -84,3 +84,17 @@ TILE_RAYS = 16384
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR
 DEFAULT_PNG_BIT_DEPTH = 8
+
+# --- Turntables (raytrace/turntable.py) -------------------------------------------------------
+# 36 frames of 10 degrees each: the usual product-turntable step, smooth enough at 12 fps.
+DEFAULT_TURNTABLE_FRAMES = 36
+DEFAULT_TURNTABLE_DEGREES = 360.0
+# Frame rate of the GIF preview. GIF stores delays in whole centiseconds, so 12 fps is written
+# as 8 cs (12.5 fps); OpenImageIO rounds the same way.
+DEFAULT_TURNTABLE_FPS = 12.0
+# Longest side, in pixels, of a frame in the contact sheet and the GIF: previews, not the frames
+# (a 36-frame sheet of 256 px cells is 1.5k px wide; a GIF palette wastes more pixels anyway).
+TURNTABLE_PREVIEW_SIZE = 256
+# Pixels of background between the cells of the contact sheet, so frames with the same
+# background stay apart.
+TURNTABLE_SHEET_GAP = 2

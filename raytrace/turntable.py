@@ -1,0 +1,517 @@
+"""Turntables: a ring of viewpoints around the scene, rendered from one prepared scene.
+
+The camera orbits the scene's ``look_at`` point about the axis through it along the camera's
+``up``, keeping its distance and elevation; the lights stay fixed in the world (so highlights
+slide across the surface), or, with ``light_follows``, turn with the camera (a headlight).
+Angles are degrees, right-handed about ``up``: a positive angle moves the camera to its right.
+Frame ``i`` of ``frames`` is at ``start_angle + degrees * i / frames``, so a full turn does not
+repeat frame 0 at the end.
+
+    for angle, image in raytrace.turntable(scene, frames=36):
+        ...
+
+``render_frame(prepared, index, settings)`` renders one frame by index from a prepared scene
+(the unit of work for batch schedulers); ``write_turntable`` writes frames, a contact sheet and
+a GIF to a folder, resumably. Note: ``raytrace.turntable`` is the generator function; this
+module is ``sys.modules["raytrace.turntable"]``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import secrets
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+import OpenImageIO as oiio
+
+from . import config
+from .errors import SceneError
+from .image_io import read_image, to_display, write_image
+from .render import Prepared, RenderOptions, prepare, render
+from .scene import Light, Scene, _Reader
+
+SECTION = "turntable"
+FORMATS = ("png", "exr")
+MANIFEST = "turntable.json"
+SHEET = "sheet.png"
+GIF = "turntable.gif"
+
+
+@dataclass(frozen=True)
+class TurntableSettings:
+    """A ring of ``frames`` views over ``degrees`` from ``start_angle`` (degrees); ``fps`` is
+    the GIF preview's frame rate."""
+
+    frames: int = config.DEFAULT_TURNTABLE_FRAMES
+    degrees: float = config.DEFAULT_TURNTABLE_DEGREES
+    start_angle: float = 0.0
+    light_follows: bool = False
+    fps: float = config.DEFAULT_TURNTABLE_FPS
+
+    def angle(self, index: int) -> float:
+        """Orbit angle in degrees of frame ``index`` (0-based)."""
+        if not 0 <= index < self.frames:
+            raise IndexError(f"frame {index} of a {self.frames}-frame turntable")
+        return self.start_angle + self.degrees * index / self.frames
+
+    def angles(self) -> list[float]:
+        return [self.angle(i) for i in range(self.frames)]
+
+
+def settings_from_scene(scene: Scene, **overrides) -> TurntableSettings:
+    """The scene's ``turntable:`` section, validated, with ``overrides`` (those not None) on top.
+
+    Errors name the scene file and the key path, e.g. ``turntable.frames: must be positive``.
+    """
+    r = _Reader(scene.path)
+    d = r.mapping(scene.extra.get(SECTION), SECTION,
+                  ("frames", "degrees", "start_angle", "light_follows", "fps"))
+    kw = {}
+    if "frames" in d:
+        kw["frames"] = r.number(d["frames"], f"{SECTION}.frames", positive=True, integer=True)
+    if "degrees" in d:
+        kw["degrees"] = r.number(d["degrees"], f"{SECTION}.degrees")
+        if kw["degrees"] == 0.0:
+            r.fail(f"{SECTION}.degrees", "must not be zero")
+    if "start_angle" in d:
+        kw["start_angle"] = r.number(d["start_angle"], f"{SECTION}.start_angle")
+    if "light_follows" in d:
+        kw["light_follows"] = r.boolean(d["light_follows"], f"{SECTION}.light_follows")
+    if "fps" in d:
+        kw["fps"] = r.number(d["fps"], f"{SECTION}.fps", positive=True)
+    settings = TurntableSettings(**kw)
+    return check_overrides(settings, scene.path, **overrides)
+
+
+def check_overrides(settings: TurntableSettings, file: str = "", **overrides) -> TurntableSettings:
+    """``settings`` with the given values (those not None) replaced, validated like the YAML."""
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(changes) - set(TurntableSettings.__dataclass_fields__)
+    if unknown:
+        raise TypeError(f"unknown turntable setting(s): {', '.join(sorted(unknown))}")
+    out = replace(settings, **changes)
+    if isinstance(out.frames, bool) or not isinstance(out.frames, int) or out.frames <= 0:
+        raise SceneError("must be a positive whole number", file, f"{SECTION}.frames")
+    for key in ("degrees", "start_angle", "fps"):
+        if not math.isfinite(getattr(out, key)):
+            raise SceneError("must be finite", file, f"{SECTION}.{key}")
+    if out.degrees == 0.0:
+        raise SceneError("must not be zero", file, f"{SECTION}.degrees")
+    if out.fps <= 0.0:
+        raise SceneError("must be positive", file, f"{SECTION}.fps")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Orbit maths
+# --------------------------------------------------------------------------------------------
+
+def rotation(axis, degrees: float) -> np.ndarray:
+    """3x3 right-handed rotation by ``degrees`` about ``axis`` (Rodrigues' formula)."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    t = math.radians(degrees)
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(t) * kx + (1.0 - math.cos(t)) * (kx @ kx)
+
+
+def orbit_scene(scene: Scene, degrees: float, light_follows: bool = False) -> Scene:
+    """The scene seen from the camera turned by ``degrees`` about ``up`` through ``look_at``.
+
+    Whole turns (0, ±360, ...) return ``scene`` itself, so frame 0 is bit-for-bit a plain
+    render. With ``light_follows`` the lights' positions and directions turn the same way.
+    """
+    if math.remainder(degrees, 360.0) == 0.0:
+        return scene
+    cam = scene.camera
+    rot = rotation(cam.up, degrees)
+    pivot = np.asarray(cam.look_at, dtype=np.float64)
+
+    def turn_point(p):
+        return _vec(pivot + rot @ (np.asarray(p, dtype=np.float64) - pivot))
+
+    def turn_light(light: Light) -> Light:
+        return replace(light, position=turn_point(light.position),
+                       direction=_vec(rot @ np.asarray(light.direction, dtype=np.float64)))
+
+    out = scene.with_camera(position=turn_point(cam.position))
+    if light_follows:
+        out = replace(out, lights=tuple(turn_light(light) for light in scene.lights))
+    return out
+
+
+def _vec(a) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+# --------------------------------------------------------------------------------------------
+
+def frame_scene(scene: Scene, index: int, settings: TurntableSettings) -> tuple[float, Scene]:
+    """(angle, scene as seen by frame ``index``)."""
+    angle = settings.angle(index)
+    return angle, orbit_scene(scene, angle, settings.light_follows)
+
+
+def render_frame(prepared: Prepared, index: int, settings: TurntableSettings,
+                 options: RenderOptions | None = None) -> tuple[float, np.ndarray]:
+    """Render frame ``index`` (0-based) of the turntable of ``prepared.scene``.
+
+    Returns (angle in degrees, (H, W, 3) float32 linear RGB). Only the view (and, with
+    ``light_follows``, the lights) changes between frames: geometry, normals and the Embree
+    scene are the prepared ones.
+    """
+    angle, view = frame_scene(prepared.scene, index, settings)
+    return angle, render(view, options=options, prepared=prepared)
+
+
+def turntable(scene: Scene, frames: int | None = None, degrees: float | None = None,
+              start_angle: float | None = None, light_follows: bool | None = None, *,
+              options: RenderOptions | None = None, prepared: Prepared | None = None,
+              indices: Iterable[int] | None = None) -> Iterator[tuple[float, np.ndarray]]:
+    """Yield ``(angle, image)`` for each frame of a turntable of ``scene``.
+
+    Arguments left as None come from the scene's ``turntable:`` section, else the defaults
+    (36 frames, 360 degrees, start 0, lights fixed in the world). The scene is prepared once
+    (or pass ``prepared``); ``indices`` renders only those frames, in that order.
+    """
+    settings = settings_from_scene(scene, frames=frames, degrees=degrees,
+                                   start_angle=start_angle, light_follows=light_follows)
+    prepared = _prepared_for(scene, prepared)
+    for i in (range(settings.frames) if indices is None else indices):
+        yield render_frame(prepared, i, settings, options)
+
+
+def _prepared_for(scene: Scene, prepared: Prepared | None) -> Prepared:
+    """``prepared`` (built once, or now) with ``scene`` as its base scene: callers may pass a
+    preparation of the same geometry under other image settings (CLI overrides)."""
+    if prepared is None:
+        return prepare(scene)
+    if prepared.scene is scene:
+        return prepared
+    return Prepared(scene, prepared.geometry, prepared.accel, prepared.materials,
+                    prepared.plan, prepared.setup_seconds)
+
+
+# --------------------------------------------------------------------------------------------
+# A folder of frames, a contact sheet and a GIF
+# --------------------------------------------------------------------------------------------
+
+def frame_name(index: int, frames: int, fmt: str) -> str:
+    """``frame_007.png``: zero-padded to 3 digits, or more when ``frames`` needs them."""
+    digits = max(3, len(str(frames - 1)))
+    return f"frame_{index:0{digits}d}.{fmt}"
+
+
+def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: RenderOptions) -> dict:
+    """What the frames in a folder were rendered from; ``--resume`` refuses a mismatch."""
+    digest = ""
+    if scene.path and Path(scene.path).is_file():
+        digest = hashlib.sha256(Path(scene.path).read_bytes()).hexdigest()
+    img = scene.image
+    return {
+        "scene": str(Path(scene.path).resolve()) if scene.path else "",
+        "scene_sha256": digest,
+        "frames": settings.frames, "degrees": settings.degrees,
+        "start_angle": settings.start_angle, "light_follows": settings.light_follows,
+        "width": img.width, "height": img.height, "samples": img.samples,
+        "format": fmt, "terminator_fix": options.terminator_fix,
+        "angles": settings.angles(),
+    }
+
+
+@dataclass
+class TurntableRun:
+    """What ``write_turntable`` did: frame indices rendered and skipped, and seconds spent."""
+
+    rendered: list[int]
+    skipped: list[int]
+    setup_seconds: float
+    render_seconds: float
+    preview_seconds: float
+
+
+def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettings, *,
+                    fmt: str = "png", resume: bool = False, options: RenderOptions | None = None,
+                    progress: bool = False, float32: bool = False,
+                    bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
+                    prepared: Prepared | None = None) -> TurntableRun:
+    """Render the turntable into ``out_dir``: ``frame_000.<fmt>`` ..., ``sheet.png``,
+    ``turntable.gif`` and ``turntable.json`` (the settings and each frame's angle).
+
+    Every file is written atomically, so a present frame is a complete one: ``resume`` skips
+    frames already there (after checking the manifest matches). On KeyboardInterrupt the frame
+    being rendered is dropped and the exception propagates; the frames before it stay.
+    """
+    if fmt not in FORMATS:
+        raise SceneError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "", "format")
+    options = options or RenderOptions()
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise SceneError("output must be a folder", str(out))
+    out.mkdir(parents=True, exist_ok=True)
+    info = manifest(scene, settings, fmt, options)
+    manifest_path = out / MANIFEST
+    if resume and manifest_path.is_file():
+        _check_manifest(manifest_path, info)
+    _write_text_atomic(manifest_path, json.dumps(info, indent=1) + "\n")
+
+    names = [frame_name(i, settings.frames, fmt) for i in range(settings.frames)]
+    skipped = [i for i, n in enumerate(names) if resume and (out / n).is_file()]
+    todo = [i for i in range(settings.frames) if i not in set(skipped)]
+
+    t0 = time.perf_counter()
+    if todo:
+        prepared = _prepared_for(scene, prepared)
+    t1 = time.perf_counter()
+
+    previews: dict[int, np.ndarray] = {}
+    rendered: list[int] = []
+    bar = _progress(settings.frames, len(skipped), progress)
+    try:
+        for i in todo:
+            _, image = render_frame(prepared, i, settings, options)
+            write_image(out / names[i], image, float32=float32, bit_depth=bit_depth)
+            previews[i] = preview(image)
+            rendered.append(i)
+            bar.update(1)
+    except KeyboardInterrupt:
+        raise TurntableInterrupted(rendered, skipped, settings.frames) from None
+    finally:
+        bar.close()
+    t2 = time.perf_counter()
+
+    for i in skipped:
+        previews[i] = preview(read_image(out / names[i]))
+    ordered = [previews[i] for i in range(settings.frames)]
+    write_image(out / SHEET, contact_sheet(ordered, scene.image.background))
+    write_gif(out / GIF, ordered, settings.fps)
+    t3 = time.perf_counter()
+    return TurntableRun(rendered, skipped, t1 - t0, t2 - t1, t3 - t2)
+
+
+class TurntableInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``write_turntable``: which frames are complete on disk."""
+
+    def __init__(self, rendered: list[int], skipped: list[int], frames: int):
+        super().__init__(f"{len(rendered) + len(skipped)} of {frames} frames complete")
+        self.rendered, self.skipped, self.frames = rendered, skipped, frames
+
+
+def _check_manifest(path: Path, expected: dict) -> None:
+    try:
+        found = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SceneError(f"cannot read the manifest of the frames to resume: {exc}", str(path)) from None
+    for key, value in expected.items():
+        if key == "angles":
+            continue  # follows from frames, degrees and start_angle, compared on their own
+        if found.get(key) != value:
+            raise SceneError(f"--resume: these frames were rendered with {key} = {found.get(key)!r}, "
+                             f"not {value!r}; use another output folder, or drop --resume",
+                             str(path), key)
+
+
+def _progress(total: int, done: int, enabled: bool):
+    """A tqdm bar (frames done, rate, ETA) on stderr, or a silent stand-in."""
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, unit="frame", desc="turntable", file=sys.stderr,
+                dynamic_ncols=True, smoothing=0.1)
+
+
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def preview(image: np.ndarray, size: int = config.TURNTABLE_PREVIEW_SIZE) -> np.ndarray:
+    """The frame downsized (OpenImageIO's resize) so its longer side is at most ``size``."""
+    h, w = image.shape[:2]
+    scale = min(1.0, size / max(w, h))
+    if scale == 1.0:
+        return np.ascontiguousarray(image[:, :, :3], dtype=np.float32)
+    tw, th = max(1, round(w * scale)), max(1, round(h * scale))
+    src = _to_buf(image[:, :, :3])
+    small = oiio.ImageBufAlgo.resize(src, roi=oiio.ROI(0, tw, 0, th, 0, 1, 0, 3))
+    if small.has_error:
+        raise RuntimeError(f"OpenImageIO resize failed: {small.geterror()}")
+    # Lanczos rings below 0 at hard edges; clamp so previews stay valid colours
+    return np.clip(np.asarray(small.get_pixels(oiio.FLOAT), dtype=np.float32), 0.0, None)
+
+
+def sheet_grid(n: int) -> tuple[int, int]:
+    """(columns, rows) of the contact sheet of ``n`` frames: the squarest grid that holds them."""
+    cols = math.ceil(math.sqrt(n))
+    return cols, math.ceil(n / cols)
+
+
+def contact_sheet(frames: list[np.ndarray], background=(0.0, 0.0, 0.0),
+                  gap: int = config.TURNTABLE_SHEET_GAP) -> np.ndarray:
+    """All frames in a grid, row by row from the top left (OpenImageIO's paste), linear RGB."""
+    h = max(f.shape[0] for f in frames)
+    w = max(f.shape[1] for f in frames)
+    cols, rows = sheet_grid(len(frames))
+    spec = oiio.ImageSpec(cols * w + (cols + 1) * gap, rows * h + (rows + 1) * gap, 3, oiio.FLOAT)
+    sheet = oiio.ImageBuf(spec)
+    oiio.ImageBufAlgo.fill(sheet, tuple(float(c) for c in background))
+    for k, f in enumerate(frames):
+        r, c = divmod(k, cols)
+        if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0, _to_buf(f)):
+            raise RuntimeError(f"OpenImageIO paste failed: {sheet.geterror()}")
+    return np.asarray(sheet.get_pixels(oiio.FLOAT), dtype=np.float32)
+
+
+def write_gif(path: str | Path, frames: list[np.ndarray], fps: float) -> None:
+    """An animated, looping GIF of linear frames (sRGB-encoded, 8-bit) through OpenImageIO's
+    GIF writer, one subimage per frame; written to a temporary name, then renamed."""
+    path = Path(path)
+    h, w = frames[0].shape[:2]
+    spec = oiio.ImageSpec(w, h, 3, oiio.UINT8)
+    # GIF frame delay: OpenImageIO reads FramesPerSecond as a rational and rounds to centiseconds
+    num, den = _rational(fps)
+    spec.attribute("FramesPerSecond", oiio.TypeDesc("rational"), (num, den))
+    spec.attribute("gif:LoopCount", 0)  # 0: loop forever
+    tmp = _temp_beside(path)
+    try:
+        gif = oiio.ImageOutput.create(tmp)
+        if gif is None or not gif.supports("multiimage"):
+            raise SceneError("this OpenImageIO cannot write animated GIFs", str(path))
+        ok = gif.open(tmp, [spec] * len(frames))
+        for k, f in enumerate(frames):
+            if k > 0:
+                ok = ok and gif.open(tmp, spec, "AppendSubimage")
+            if f.shape[:2] != (h, w):  # frames of a run all have one size; guard resumed ones
+                f = _resize(f, w, h)
+            pixels = to_display(_to_buf(np.clip(f, 0.0, 1.0))).get_pixels(oiio.UINT8)
+            ok = ok and gif.write_image(pixels)
+        ok = gif.close() and ok
+        if not ok:
+            raise SceneError(f"cannot write GIF: {gif.geterror() or oiio.geterror()}", str(path))
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _rational(fps: float) -> tuple[int, int]:
+    if float(fps).is_integer():
+        return int(fps), 1
+    return round(fps * 1000), 1000
+
+
+def _resize(image: np.ndarray, w: int, h: int) -> np.ndarray:
+    small = oiio.ImageBufAlgo.resize(_to_buf(image), roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+    return np.asarray(small.get_pixels(oiio.FLOAT), dtype=np.float32)
+
+
+def _to_buf(pixels: np.ndarray) -> "oiio.ImageBuf":
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    h, w, c = pixels.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, oiio.FLOAT))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), pixels)
+    return buf
+
+
+def _temp_beside(path: Path) -> str:
+    """A new empty file next to ``path`` with the same extension (so OpenImageIO picks the
+    same format), created with the umask's permissions (mkstemp's are owner-only)."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return str(tmp)
+        except FileExistsError:
+            continue
+    raise SceneError("cannot create a temporary file", str(path))
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = _temp_beside(path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+# --------------------------------------------------------------------------------------------
+# The ``raytrace turntable`` sub-command
+# --------------------------------------------------------------------------------------------
+
+def add_command(subparsers) -> None:
+    import argparse
+
+    from .cli import add_image_flags, add_output_flags
+
+    p = subparsers.add_parser("turntable", help="render a ring of views around the scene "
+                              "(frames, a contact sheet and a GIF)")
+    p.add_argument("scene", help="the YAML scene file")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--frames", type=int, help=f"number of frames (turntable.frames; "
+                   f"default {config.DEFAULT_TURNTABLE_FRAMES})")
+    p.add_argument("--degrees", type=float, help="total orbit in degrees (turntable.degrees; "
+                   f"default {config.DEFAULT_TURNTABLE_DEGREES:g})")
+    p.add_argument("--start-angle", type=float, help="angle of frame 0 in degrees (turntable.start_angle; default 0)")
+    p.add_argument("--light-follows", action=argparse.BooleanOptionalAction, default=None,
+                   help="turn the lights with the camera (a headlight) instead of keeping them "
+                        "fixed in the world (turntable.light_follows)")
+    p.add_argument("--fps", type=float, help=f"GIF frame rate (turntable.fps; default {config.DEFAULT_TURNTABLE_FPS:g})")
+    p.add_argument("--format", choices=FORMATS, default="png", help="frame files: png (sRGB) or exr (linear)")
+    p.add_argument("--resume", action="store_true", help="skip frames already written in the output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    add_image_flags(p)
+    add_output_flags(p)
+    p.set_defaults(func=cmd_turntable)
+
+
+def cmd_turntable(args) -> int:
+    from .cli import render_options, scene_with_overrides
+
+    scene = scene_with_overrides(args)
+    for flag, value in (("frames", args.frames), ("fps", args.fps)):
+        if value is not None and value <= 0:
+            raise SceneError(f"--{flag} must be positive", args.scene, f"{SECTION}.{flag}")
+    if args.degrees == 0.0:
+        raise SceneError("--degrees must not be zero", args.scene, f"{SECTION}.degrees")
+    settings = settings_from_scene(scene, frames=args.frames, degrees=args.degrees,
+                                   start_angle=args.start_angle, light_follows=args.light_follows,
+                                   fps=args.fps)
+    progress = not args.quiet and sys.stderr.isatty()
+    try:
+        run = write_turntable(scene, args.output, settings, fmt=args.format, resume=args.resume,
+                              options=render_options(args), progress=progress, float32=args.float,
+                              bit_depth=args.bit_depth)
+    except TurntableInterrupted as stop:
+        done = len(stop.rendered) + len(stop.skipped)
+        print(f"raytrace: interrupted: {done} of {stop.frames} frames are complete in "
+              f"{args.output}; run again with --resume to finish", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        per = run.render_seconds / len(run.rendered) if run.rendered else 0.0
+        print(f"turntable: {len(run.rendered)} frames rendered, {len(run.skipped)} already there "
+              f"(of {settings.frames}) in {args.output}; set-up {run.setup_seconds:.2f} s, "
+              f"{per:.3f} s per frame, sheet and GIF {run.preview_seconds:.2f} s")
+    return 0

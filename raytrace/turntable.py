@@ -198,8 +198,7 @@ def _prepared_for(scene: Scene, prepared: Prepared | None) -> Prepared:
         return prepare(scene)
     if prepared.scene is scene:
         return prepared
-    return Prepared(scene, prepared.geometry, prepared.accel, prepared.materials,
-                    prepared.plan, prepared.setup_seconds)
+    return replace(prepared, scene=scene)
 
 
 # --------------------------------------------------------------------------------------------

@@ -2,6 +2,13 @@
 
 geomID = the object's index in the scene. Embree works in float32; rays start at tnear = 0
 (embreex has no tnear), so callers offset secondary-ray origins themselves (see surface.py).
+
+Embree traces in a frame translated by ``origin`` (``frame_origin``: the centre of the scene's
+bounding box): vertices go in as float32 ``v - origin`` and ray origins are given in that frame.
+float32 keeps 24 bits relative to a coordinate's magnitude, so a scene far from the world origin
+(1e5 away) would otherwise lose its small details (ulp(1e5) = 2**-7); centred, it traces as it
+would at the origin (pbrt-v4 renders in a translated "camera-world" space for the same reason).
+Hit distances, barycentrics, IDs and directions do not change under a translation.
 Queries are thread-safe and release the GIL, so the render pipeline calls them from a thread pool.
 """
 
@@ -31,14 +38,23 @@ class Hits:
     t: np.ndarray      # (N,) float32
 
 
-class Accelerator:
-    """The Embree scene of a list of world-space meshes."""
+def frame_origin(meshes) -> np.ndarray:
+    """The translation (3,) float64 of Embree's frame: the centre of the meshes' bounding box."""
+    lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
+    hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
+    return 0.5 * (lo + hi)
 
-    def __init__(self, meshes):
+
+class Accelerator:
+    """The Embree scene of a list of world-space meshes. ``origin``: the frame's translation
+    (default ``frame_origin(meshes)``); query origins are in the frame (world - origin)."""
+
+    def __init__(self, meshes, origin=None):
+        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
         self._scene = rtcore_scene.EmbreeScene()
         self._meshes = []   # embreex meshes must outlive the scene
         for mesh in meshes:
-            vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+            vertices = np.ascontiguousarray(mesh.vertices - self.origin, dtype=np.float32)
             faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
             self._meshes.append(_EmbreeMesh(self._scene, vertices, faces))
         # Embree builds its BVH lazily on the first query; do it now so the cost is counted as
@@ -47,7 +63,8 @@ class Accelerator:
         self._scene.run(probe, np.array([[0, 0, 1]], np.float32), output=1)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
-        """Closest hit of each ray. origins, directions: (N, 3); directions need not be unit."""
+        """Closest hit of each ray. origins (in the frame), directions: (N, 3); directions need
+        not be unit."""
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(directions, dtype=np.float32)
         r = self._scene.run(o, d, output=1)
@@ -61,7 +78,8 @@ class Accelerator:
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None) -> np.ndarray:
         """True where something lies between each origin and ``max_distance`` along its direction.
 
-        ``max_distance`` (N,) in units of the direction's length; None or inf means unbounded.
+        ``origins`` are in the frame; ``max_distance`` (N,) in units of the direction's length;
+        None or inf means unbounded.
         """
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(directions, dtype=np.float32)

@@ -56,12 +56,14 @@ TRUTH_SEED = 0x7_2075
 
 # --- Ray tracing robustness ------------------------------------------------------------------
 # Shadow-ray origins are pushed off the surface along the geometric normal by
-#     offset = SHADOW_OFFSET_RELATIVE * max(|P|_inf, |vertices of the hit triangle|_inf)
-# because embreex starts every ray at tnear = 0 (shared/embreex-notes.md), so the offset is the
-# only guard against self-intersection. float32 has a relative precision of 2**-24; Embree's
-# watertight test and our float32 copy of the vertices each add a few ulps, so 2**-18 (64 ulps)
-# leaves a wide margin while staying invisible (6e-6 of the scene's distance from the origin).
-# The same scale-with-|P| rule is the one used by Embree's tutorials and OSPRay, and follows
+#     offset = SHADOW_OFFSET_RELATIVE * max(|P - c|_inf, |vertices of the hit triangle - c|_inf)
+# where c is the centre of Embree's frame (accel.frame_origin): embreex starts every ray at
+# tnear = 0 (shared/embreex-notes.md), so the offset is the only guard against self-intersection,
+# and float32 error grows with the coordinates Embree sees. Measured (tools/stress.py, "acne vs
+# SHADOW_OFFSET_RELATIVE"), on tilted planes lit 80 degrees off the normal at scales 1e-4, 1, 1e4
+# and 1e5 from the origin: 2**-24 (one float32 ulp) leaves 156 of 76,800 pixels with acne,
+# 2**-22 none; 2**-18 keeps a 16x margin over that while staying invisible (4e-6 of the
+# scene's half-size). Scaling an epsilon with |P| is what Embree's tutorials and OSPRay do, after
 # Wächter & Binder, "A Fast and Robust Method for Avoiding Self-Intersection", RTG ch. 6.
 SHADOW_OFFSET_RELATIVE = 2.0 ** -18
 # Floor for geometry at the origin (|P| = 0): the smallest offset that still clears float32

@@ -23,7 +23,7 @@ import logging
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -236,7 +236,8 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     directions = frame.directions(ray_pixel, offsets)          # (N, 3) float64, comp.-major
     t = stats.timed("rays", t)
 
-    hits = prepared.accel.intersect(np.broadcast_to(frame.origin, directions.shape), directions)
+    eye = frame.origin - prepared.accel.origin                 # in Embree's frame (accel.py)
+    hits = prepared.accel.intersect(np.broadcast_to(eye, directions.shape), directions)
     stats.rays["primary"] += len(directions)
     t = stats.timed("intersect", t)
 
@@ -404,6 +405,8 @@ def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: 
               mirrored: bool, irradiance, highlight, stats: RenderStats, t: float) -> float:
     """Add one light's Lambert term to ``irradiance`` (M, 3) and its highlight to
     ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it."""
+    if light.type != "directional":  # surface points are in Embree's frame (surface.py)
+        light = replace(light, position=tuple(np.subtract(light.position, prepared.geometry.origin)))
     l, _, c_l = incidence(light, surf.p, mirrored)
     n_dot_l = surf.ns @ l if l.ndim == 1 else dot(surf.ns, l)
     lit = n_dot_l > 0

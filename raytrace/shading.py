@@ -24,18 +24,23 @@ def lambert(n_dot_l: np.ndarray) -> np.ndarray:
 
 
 def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
-    """Blinn-Phong highlight ``max(0, n·h)^p`` with ``h = (e+l)/|e+l|``; 0 where e + l = 0."""
+    """Blinn-Phong highlight ``max(0, n·h)^p`` with ``h = (e+l)/|e+l|``; 0 where e + l = 0.
+
+    0 wherever ``n·h <= 0``, for every p: with p = 0, ``0**0 = 1`` would put a full highlight
+    where the cosine is negative, where any p > 0 gives 0 (tools/stress.py, "exponent" cases)."""
     h = e + l
     length = np.sqrt(dot(h, h))
     ok = length > 0
     cos_h = np.where(ok, dot(n, h) / np.where(ok, length, 1), 0)
-    return np.where(ok, power(np.maximum(cos_h, 0), p), 0)
+    return np.where(cos_h > 0, power(np.maximum(cos_h, 0), p), 0)
 
 
 def phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
-    """Phong highlight ``max(0, e·r)^p`` with the mirror direction ``r = -l + 2(l·n)n``."""
+    """Phong highlight ``max(0, e·r)^p`` with the mirror direction ``r = -l + 2(l·n)n``; 0
+    wherever ``e·r <= 0``, for every p (as in ``blinn_phong``: continuous as p -> 0)."""
     r = 2 * dot(l, n)[:, None] * n - l
-    return power(np.maximum(dot(e, r), 0), p)
+    cos_r = dot(e, r)
+    return np.where(cos_r > 0, power(np.maximum(cos_r, 0), p), 0)
 
 
 def power(x: np.ndarray, p) -> np.ndarray:

@@ -1,10 +1,13 @@
 """Surface: from Embree's (geomID, primID, u, v) to the shading frame of each hit, and the
 origins of the shadow rays that leave it.
 
-Conventions: positions are world space, reconstructed from the triangle's vertices and the
-barycentrics (``(1-u-v)·v0 + u·v1 + v·v2``), which stays accurate far from the origin where
-``o + t·d`` loses the bits of ``t``. They are float32 from the float32 vertices Embree
-intersects, so a hit lies on the very triangle Embree hit. Both normals are unit and face the
+Conventions: positions are in Embree's frame (world space minus ``PackedGeometry.origin``, the
+centre of the scene's bounding box, accel.frame_origin), reconstructed from the triangle's
+vertices and the barycentrics (``(1-u-v)·v0 + u·v1 + v·v2``): such a point lies on the
+triangle to round-off, where ``o + t·d`` carries the float32 error of ``t`` off the surface
+(tools/stress.py, "hit position"). They are float32 from the float32 vertices Embree
+intersects, so a hit lies on the very triangle Embree hit; in the centred frame float32 keeps
+the precision a scene has at the origin wherever it sits in the world. Both normals are unit and face the
 viewer: they are flipped when the ray hits the back of a face.
 
 Layout: every (M, 3) array here is component-major (Fortran order: x of all hits, then y, then
@@ -14,12 +17,12 @@ rows of such arrays without a slow strided fancy-index.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import config
-from .accel import Hits
+from .accel import Hits, frame_origin
 from .shading import dot
 
 # Columns of PackedGeometry.records: one row per triangle, gathered with one np.take per tile.
@@ -38,12 +41,15 @@ class PackedGeometry:
     prim_offset: np.ndarray     # (n_objects,) int64
     smooth: np.ndarray          # (n_objects,) bool
     face_material: np.ndarray   # (F,) int32 index into the scene's material table
-    # (F, 13) float32 per triangle: v0, v1, v2, unit face normal, and the scale of its shadow
-    # offset, max(|v_i|_inf) (|P|_inf of any point of the triangle is at most that).
+    # (F, 13) float32 per triangle: v0, v1, v2 in Embree's frame, unit face normal, and the scale
+    # of its shadow offset, max(|v_i - origin|_inf) (|P - origin|_inf of any point of the
+    # triangle is at most that).
     records: np.ndarray | None = None
+    # (3,) float64: the translation of Embree's frame (accel.frame_origin); frame = world - origin
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
-    def from_meshes(cls, meshes, material_index) -> "PackedGeometry":
+    def from_meshes(cls, meshes, material_index, origin=None) -> "PackedGeometry":
         """``material_index`` maps a scene material's name, and each of the meshes' file
         materials (the Material itself), to its index in the material table."""
         counts = np.array([len(m.faces) for m in meshes], dtype=np.int64)
@@ -59,17 +65,20 @@ class PackedGeometry:
                 else np.repeat(m.face_normals[:, None, :], 3, axis=1).astype(np.float32)
                 for m in meshes])
         vertices = np.concatenate([m.vertices for m in meshes])
+        origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
         return cls(vertices, faces, face_normals, corner, prim_offset, smooth,
                    np.concatenate([_face_materials(m, material_index) for m in meshes]),
-                   triangle_records(vertices, faces, face_normals))
+                   triangle_records(vertices, faces, face_normals, origin), origin)
 
 
-def triangle_records(vertices, faces, face_normals) -> np.ndarray:
-    """The (F, 13) float32 rows of PackedGeometry.records, built in blocks to bound memory."""
+def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The (F, 13) float32 rows of PackedGeometry.records, built in blocks to bound memory.
+    Vertices are rounded as Embree's are (accel.Accelerator): float32(v - origin)."""
     out = np.empty((len(faces), _RECORD_WIDTH), dtype=np.float32)
+    origin = np.asarray(origin, dtype=np.float64)
     block = 1 << 18
     for s in range(0, len(faces), block):
-        tri = vertices[faces[s:s + block]]                          # (B, 3, 3) float64
+        tri = vertices[faces[s:s + block]] - origin                 # (B, 3, 3) float64
         out[s:s + block, :9] = tri.reshape(-1, 9)
         out[s:s + block, _NG] = face_normals[s:s + block]
         out[s:s + block, _SCALE] = np.abs(tri).max(axis=(1, 2))
@@ -188,14 +197,21 @@ def shadow_origins(surf: SurfaceInteraction, l: np.ndarray, index=None) -> np.nd
     """Origins (K, 3) float32, C order (as Embree takes them), of shadow rays toward unit
     directions ``l`` ((K, 3), or one (3,) direction for all).
 
-    The base point is pushed along the geometric normal, on the side the ray leaves by (pbrt's
-    rule), by the scale-aware offset: embreex starts rays at t = 0, so this is the only guard
-    against a surface shadowing itself.
+    The base point is pushed along the geometric normal by the scale-aware offset: embreex starts
+    rays at t = 0, so this is the only guard against a surface shadowing itself. The push goes to
+    the side the *shading* normal says the ray leaves by (Cycles' rule). pbrt's rule, the side of
+    the geometric normal, differs only where n_s·l > 0 > n_g·l, at a smooth surface's terminator:
+    there it puts the origin under the facet, which undoes Hanika's lift wherever the offset
+    exceeds the lift, and, seen from inside a closed mesh, pushes the origin out through the
+    shell. Measured with pbrt's rule (tests/test_stability.py): a coarse sphere 1e3 from the
+    frame centre wrongly shadowed at its terminator, and 23 of 3,072 pixels lit by a light
+    outside a sphere the camera is inside.
     """
     if index is None:
-        ng, base, offset = surf.ng, surf.lifted, surf.offset
+        ns, ng, base, offset = surf.ns, surf.ng, surf.lifted, surf.offset
     else:
-        ng, base, offset = take_rows(surf.ng, index), take_rows(surf.lifted, index), surf.offset[index]
-    cos = ng @ np.asarray(l, np.float32) if np.ndim(l) == 1 else dot(ng, l)
+        ns, ng = take_rows(surf.ns, index), take_rows(surf.ng, index)
+        base, offset = take_rows(surf.lifted, index), surf.offset[index]
+    cos = ns @ np.asarray(l, np.float32) if np.ndim(l) == 1 else dot(ns, l)
     side = np.where(cos >= 0, offset, -offset)[:, None]
     return np.ascontiguousarray(base + ng * side, dtype=np.float32)

@@ -3,8 +3,8 @@
 geomID = the object's index in the scene. Embree works in float32; rays start at tnear = 0
 (embreex has no tnear), so callers offset secondary-ray origins themselves (see surface.py).
 
-Embree traces in a frame translated by ``origin`` (``frame_origin``: the centre of the scene's
-bounding box): vertices go in as float32 ``v - origin`` and ray origins are given in that frame.
+Embree traces in a frame translated by ``origin`` (``frame_origin``: about the centre of the
+scene's bounding box): vertices go in as float32 ``v - origin`` and ray origins are given in that frame.
 float32 keeps 24 bits relative to a coordinate's magnitude, so a scene far from the world origin
 (1e5 away) would otherwise lose its small details (ulp(1e5) = 2**-7); centred, it traces as it
 would at the origin (pbrt-v4 renders in a translated "camera-world" space for the same reason).
@@ -14,6 +14,7 @@ Queries are thread-safe and release the GIL, so the render pipeline calls them f
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,10 +40,22 @@ class Hits:
 
 
 def frame_origin(meshes) -> np.ndarray:
-    """The translation (3,) float64 of Embree's frame: the centre of the meshes' bounding box."""
+    """The translation (3,) float64 of Embree's frame: the centre of the meshes' bounding box,
+    rounded to a multiple of the power of two ``g`` at or above its half-size.
+
+    The frame's coordinates then stay within 1.5 g (under 3 half-sizes) of its origin, so
+    float32 keeps the precision the scene would have at the world origin; and a scene already
+    around the world origin (centre nearer than g/2) keeps the world frame (0, 0, 0) exactly,
+    so adding a small object, or moving one within the scene, does not move the frame and
+    change every other object's rounding.
+    """
     lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
     hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
-    return 0.5 * (lo + hi)
+    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo))
+    if not half > 0.0:
+        return centre
+    grid = 2.0 ** math.ceil(math.log2(half))
+    return np.round(centre / grid) * grid
 
 
 class Accelerator:

@@ -113,7 +113,7 @@ def prepare(scene: Scene) -> Prepared:
     materials, index = material_table(scene, meshes)
     geometry = PackedGeometry.from_meshes(meshes, index)
     t2 = time.perf_counter()
-    accel = Accelerator(meshes)
+    accel = Accelerator(meshes, geometry.origin)
     t3 = time.perf_counter()
     used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch

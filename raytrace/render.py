@@ -351,7 +351,7 @@ def with_gooch(prepared: Prepared, surf: SurfaceInteraction, color) -> np.ndarra
     mat = surf.material[rows]
     n, e = take_rows(surf.ns, rows), take_rows(surf.e, rows)
     if prepared.scene.lights:
-        l, _, _ = incidence(prepared.scene.lights[0], take_rows(surf.p, rows), False)
+        l, _, _ = incidence(in_frame(prepared, prepared.scene.lights[0]), take_rows(surf.p, rows), False)
         n_dot_l = n @ l if l.ndim == 1 else dot(n, l)
     else:
         n_dot_l = dot(n, e)
@@ -390,6 +390,13 @@ def subset(surf: SurfaceInteraction, rows) -> SurfaceInteraction:
                               surf.material[rows], surf.offset[rows], take_rows(surf.lifted, rows))
 
 
+def in_frame(prepared: Prepared, light: Light) -> Light:
+    """``light`` with its position in Embree's frame, where surface points are (surface.py)."""
+    if light.type == "directional":
+        return light
+    return replace(light, position=tuple(np.subtract(light.position, prepared.geometry.origin)))
+
+
 def incidence(light: Light, p, mirrored: bool):
     """(l, distance, c_l) at points p: for a directional light one (3,) l and c_l and no
     distance; otherwise (M, 3) component-major float32 l and c_l and (M,) distance."""
@@ -405,8 +412,7 @@ def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: 
               mirrored: bool, irradiance, highlight, stats: RenderStats, t: float) -> float:
     """Add one light's Lambert term to ``irradiance`` (M, 3) and its highlight to
     ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it."""
-    if light.type != "directional":  # surface points are in Embree's frame (surface.py)
-        light = replace(light, position=tuple(np.subtract(light.position, prepared.geometry.origin)))
+    light = in_frame(prepared, light)
     l, _, c_l = incidence(light, surf.p, mirrored)
     n_dot_l = surf.ns @ l if l.ndim == 1 else dot(surf.ns, l)
     lit = n_dot_l > 0

@@ -95,6 +95,12 @@ def test_recentred_frame_keeps_origin_accuracy_at_1e5():
     assert world["bary"][0] > 1000 * centred["bary"][0]      # float32 world positions at 1e5
 
 
+def test_point_and_spot_lit_scene_renders_the_same_moved_1e5_away():
+    biggest, differing = stress.translation_invariance(1e5, 96, 72)
+    assert differing == 0
+    assert biggest <= 1e-4
+
+
 # --- shadow terminator --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("subdivisions", [1, 2, 3, 4])

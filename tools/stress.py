@@ -278,6 +278,22 @@ def offset_sweep(exponents=(16, 18, 20, 22, 24, 26), width=160, height=120):
     return out
 
 
+def translation_invariance(shift=1e5, width=160, height=120):
+    """The sphere-on-a-plane scene lit by a point and a spot light, with shadows and highlights,
+    against the same scene with camera, lights and objects all moved by ``shift`` along
+    (1, 1, 1). Returns (largest pixel difference, pixels differing by more than 1e-4)."""
+    def scene(t):
+        d = sphere_scene(1.0, t, width=width, height=height, materials={"s": {"specular": 0.5, "exponent": 40}},
+                         sphere_material="s")
+        d["lights"] = [{"type": "point", "position": [t - 1.5, t + 3.0, t + 1.0], "intensity": 12.0},
+                       {"type": "spot", "position": [t + 2.0, t + 3.0, t + 2.0], "direction": [-1.0, -1.5, -1.0],
+                        "intensity": 10.0, "outer_angle": 25.0, "inner_angle": 15.0}]
+        return d
+    a, b = img(scene(0.0)), img(scene(shift))
+    diff = np.abs(a - b)
+    return float(diff.max()), int(np.any(diff > 1e-4, axis=2).sum())
+
+
 def light_in_plane(width=96, height=72):
     """n·l = 0: a plane lit exactly edge-on, with Phong and Blinn-Phong highlights. Every plane
     pixel must be c_r·c_a exactly. Returns the largest deviation over plane pixels."""
@@ -618,6 +634,13 @@ def run_cases(quick: bool, only: list[str]):
                 n, cov, mx = terminator(s, fix, *size)
                 yield Row(f"terminator icosphere {s} fix {'on' if fix else 'off'}",
                           f"{n} of {cov} px change with shadows (max {mx:.3g})", (n == 0) if fix else None)
+
+    @case("translation")
+    def _translation():
+        for shift in (1e3, 1e5):
+            mx, n = translation_invariance(shift, *size)
+            yield Row(f"point+spot scene moved by {shift:g}", f"max |d| vs at origin {mx:.2g}; {n} px differ > 1e-4",
+                      n == 0)
 
     @case("acne offset")
     def _offset():

@@ -3,6 +3,7 @@ in world space), the folder outputs, --resume, Ctrl-C and the turntable: section
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import signal
@@ -312,7 +313,9 @@ def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(tt, "render_frame", counting)
     assert cli.main(args + ["--resume"]) == 0
     assert calls == [1, 3]
-    assert "2 frames rendered, 2 already there (of 4)" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "2 frames rendered, 2 already there (of 4)" in captured.out
+    assert captured.err == ""                                # stderr is no terminal: no bar
     assert {i: os.stat(out / f"frame_{i:03d}.png").st_ino for i in (0, 2)} == kept   # untouched
     for i in range(4):
         assert np.array_equal(pixels(out / f"frame_{i:03d}.png"), first[i])
@@ -335,6 +338,25 @@ def test_resume_refuses_frames_of_other_settings(tmp_path, capsys):
     assert err.startswith(f"raytrace: error: {out / 'turntable.json'}: frames: --resume: ")
     assert "frames = 3, not 6" in err
     assert not (out / "frame_005.png").exists()
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar_on_a_terminal_only_without_quiet(tmp_path, monkeypatch):
+    scene = write_scene(tmp_path)
+    args = ["turntable", str(scene), "--frames", "3", "-o", str(tmp_path / "out")]
+    for quiet in (False, True):
+        terminal = FakeTerminal()
+        monkeypatch.setattr(sys, "stderr", terminal)
+        assert cli.main(args + (["--quiet"] if quiet else [])) == 0
+        shown = terminal.getvalue()
+        if quiet:
+            assert shown == ""
+        else:
+            assert "3/3" in shown and "frame/s" in shown    # frames done and rate
 
 
 def test_ctrl_c_stops_cleanly_with_no_partial_frame(tmp_path):

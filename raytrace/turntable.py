@@ -25,7 +25,7 @@ import os
 import secrets
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -211,21 +211,24 @@ def frame_name(index: int, frames: int, fmt: str) -> str:
     return f"frame_{index:0{digits}d}.{fmt}"
 
 
-def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: RenderOptions) -> dict:
-    """What the frames in a folder were rendered from; ``--resume`` refuses a mismatch."""
+def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: RenderOptions,
+             float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH) -> dict:
+    """What the frames in a folder were rendered from (JSON-ready); ``--resume`` refuses a
+    folder whose manifest differs in any of it."""
     digest = ""
     if scene.path and Path(scene.path).is_file():
         digest = hashlib.sha256(Path(scene.path).read_bytes()).hexdigest()
-    img = scene.image
-    return {
+    info = {
         "scene": str(Path(scene.path).resolve()) if scene.path else "",
         "scene_sha256": digest,
         "frames": settings.frames, "degrees": settings.degrees,
         "start_angle": settings.start_angle, "light_follows": settings.light_follows,
-        "width": img.width, "height": img.height, "samples": img.samples,
+        **asdict(scene.image),            # width, height, samples, background, ...
         "format": fmt, "terminator_fix": options.terminator_fix,
+        "float32": bool(float32 and fmt == "exr"), "bit_depth": bit_depth if fmt == "png" else None,
         "angles": settings.angles(),
     }
+    return json.loads(json.dumps(info))   # tuples as lists, as read back from the file
 
 
 @dataclass
@@ -258,7 +261,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     if out.exists() and not out.is_dir():
         raise SceneError("output must be a folder", str(out))
     out.mkdir(parents=True, exist_ok=True)
-    info = manifest(scene, settings, fmt, options)
+    info = manifest(scene, settings, fmt, options, float32, bit_depth)
     manifest_path = out / MANIFEST
     if resume and manifest_path.is_file():
         _check_manifest(manifest_path, info)
@@ -315,6 +318,9 @@ def _check_manifest(path: Path, expected: dict) -> None:
         if key == "angles":
             continue  # follows from frames, degrees and start_angle, compared on their own
         if found.get(key) != value:
+            if key == "scene_sha256":
+                raise SceneError("--resume: the scene file changed since these frames were rendered; "
+                                 "use another output folder, or drop --resume", str(path), key)
             raise SceneError(f"--resume: these frames were rendered with {key} = {found.get(key)!r}, "
                              f"not {value!r}; use another output folder, or drop --resume",
                              str(path), key)

@@ -338,6 +338,14 @@ def test_resume_refuses_frames_of_other_settings(tmp_path, capsys):
     assert err.startswith(f"raytrace: error: {out / 'turntable.json'}: frames: --resume: ")
     assert "frames = 3, not 6" in err
     assert not (out / "frame_005.png").exists()
+    for flags, key in ((["--samples", "4"], "samples"), (["--adaptive"], "adaptive"),
+                       (["--bit-depth", "16"], "bit_depth"), (["--light-follows"], "light_follows")):
+        assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet",
+                         "--resume"] + flags) == 2
+        assert f"turntable.json: {key}: --resume: " in capsys.readouterr().err
+    scene.write_text(scene.read_text() + "\n# an edit\n")
+    assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet", "--resume"]) == 2
+    assert "scene_sha256: --resume: " in capsys.readouterr().err
 
 
 class FakeTerminal(io.StringIO):

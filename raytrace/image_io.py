@@ -69,6 +69,9 @@ def read_image(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise SceneError("no such image file", str(path))
     buf = oiio.ImageBuf(str(path))
+    # Read as float: colour-converting an 8-bit buffer in place would store the linear values
+    # in 8 bits too (1/255 steps in the darks: 11% error at sRGB level 36).
+    buf.read(0, 0, True, oiio.FLOAT)
     if buf.has_error:
         raise SceneError(f"cannot read image: {buf.geterror().splitlines()[0]}", str(path))
     if path.suffix.lower() in (".png", ".jpg", ".jpeg"):

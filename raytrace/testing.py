@@ -1,0 +1,233 @@
+"""Image regression testing: ``assert_image_matches(render, reference)``, a pytest plugin.
+
+Installed with raytrace, the plugin is loaded by pytest automatically (the ``pytest11`` entry
+point ``raytrace`` in pyproject.toml; turn it off with ``-p no:raytrace``). It adds
+
+- the fixture ``assert_image_matches(render, reference, tolerance=None, name=None)``: compares a
+  render (an (H, W, 3) linear array, or an image file) with a reference image file, and on
+  failure writes the render and a heat map of the differences to the failures folder and raises
+  AssertionError naming the scene, the figures and those paths;
+- ``--update-references``: (re)write the reference files from the renders instead of comparing;
+- the ini option ``raytrace_failures`` (default ``tests/failures``, relative to the rootdir):
+  where failed renders and heat maps go (keep it git-ignored).
+
+Without pytest, call :func:`assert_image_matches` directly. The helpers the project's own
+regression suite uses (the reference render settings and the perturbations that must fail) are
+here too, so ``tools/update_references.py`` and the tests render the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import config
+
+FAILURES_INI = "raytrace_failures"
+DEFAULT_FAILURES = "tests/failures"
+
+
+class ReferenceMissing(AssertionError):
+    """The reference image does not exist (create it with ``--update-references``)."""
+
+
+def assert_image_matches(render, reference: str | Path, tolerance=None, *, name: str | None = None,
+                         failures_dir: str | Path | None = None, update: bool = False,
+                         create_hint: str = "run pytest with --update-references") -> "Comparison":
+    """Assert that ``render`` matches the reference image file ``reference``.
+
+    ``render``: (H, W, 3) linear float array or an image path. ``tolerance``: a
+    ``raytrace.compare.Tolerance`` (default: the thresholds in ``raytrace.config``). ``name``
+    labels the messages (default: the reference's file stem). With ``update``, the render is
+    written as the reference (EXR: half float) and nothing is compared. On failure, when
+    ``failures_dir`` is given, ``<name>.exr`` (the render) and ``<name>.diff.png`` (the heat map)
+    are written there. Returns the Comparison (None when updating).
+    """
+    from .compare import Tolerance, compare_images, write_heat_map
+    from .errors import SceneError
+    from .image_io import read_image, write_image
+
+    reference = Path(reference)
+    name = name or reference.stem
+    tolerance = tolerance or Tolerance()
+    image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
+    if update:
+        write_image(reference, image)
+        return None
+    if not reference.is_file():
+        raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
+    expected = read_image(reference)
+    try:
+        result = compare_images(expected, image, tolerance, names=(str(reference), name))
+    except SceneError as exc:
+        raise AssertionError(f"{name}: {exc}; if the change is intended, {create_hint}") from None
+    if result.passed:
+        return result
+    where = ""
+    if failures_dir is not None:
+        failures_dir = Path(failures_dir)
+        out, diff = failures_dir / f"{name}.exr", failures_dir / f"{name}.diff.png"
+        write_image(out, image)
+        write_heat_map(diff, expected, image, tolerance)
+        where = f"\n  render:    {out}\n  heat map:  {diff}"
+    raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"
+                         f"  compare: raytrace compare {reference} {out if where else '<render>'}\n"
+                         f"  if the change is intended, {create_hint}")
+
+
+# --------------------------------------------------------------------------------------------
+# pytest plugin hooks
+# --------------------------------------------------------------------------------------------
+
+def pytest_addoption(parser):
+    group = parser.getgroup("raytrace", "image regression (raytrace.testing)")
+    group.addoption("--update-references", action="store_true", default=False,
+                    help="write reference images from the current renders instead of comparing")
+    parser.addini(FAILURES_INI, f"folder for failed renders and heat maps (default {DEFAULT_FAILURES})",
+                  default=DEFAULT_FAILURES)
+
+
+def _fixture():
+    import pytest
+
+    @pytest.fixture(name="assert_image_matches")
+    def assert_image_matches_fixture(request):
+        """``assert_image_matches(render, reference, tolerance=None, name=None)``: see
+        raytrace.testing.assert_image_matches."""
+        cfg = request.config
+        failures = Path(cfg.rootpath) / cfg.getini(FAILURES_INI)
+        update = cfg.getoption("update_references")
+
+        def check(render, reference, tolerance=None, *, name=None,
+                  create_hint="run pytest with --update-references"):
+            return assert_image_matches(render, reference, tolerance, name=name, failures_dir=failures,
+                                        update=update, create_hint=create_hint)
+        return check
+
+    return assert_image_matches_fixture
+
+
+try:  # the fixture exists only where pytest does; the functions above work without it
+    assert_image_matches_fixture = _fixture()
+except ImportError:  # pragma: no cover
+    pass
+
+
+# --------------------------------------------------------------------------------------------
+# The project's regression suite: reference renders and the changes they must catch
+# --------------------------------------------------------------------------------------------
+
+def reference_scene(scene):
+    """The scene at the reference size: ``config.REFERENCE_WIDTH`` wide, the scene's aspect
+    ratio, at most ``config.REFERENCE_MAX_SAMPLES`` samples per pixel."""
+    w, h = scene.image.width, scene.image.height
+    width = config.REFERENCE_WIDTH
+    height = max(1, round(width * h / w))
+    return scene.with_image(width=width, height=height,
+                            samples=min(scene.image.samples, config.REFERENCE_MAX_SAMPLES))
+
+
+def render_reference(scene, threads: int | None = None, prepared=None) -> np.ndarray:
+    """Render ``scene`` (a Scene, already at reference size) the way its reference is made.
+    ``prepared``: a ``render.prepare`` of a scene with the same geometry and materials."""
+    from .render import render
+
+    return render(scene, threads=threads, prepared=prepared)
+
+
+def rotate_light(light, degrees: float, pivot=(0.0, 0.0, 0.0)):
+    """The light turned by ``degrees``: a directional (or spot) light's direction tilts about
+    the axis perpendicular to it and to y (it rises or sinks); a point or spot light's position
+    turns about the vertical axis through ``pivot``."""
+    a = math.radians(degrees)
+    changes = {}
+    if light.type in ("directional", "spot"):
+        d = np.asarray(light.direction, dtype=np.float64)
+        d = d / np.linalg.norm(d)
+        axis = np.cross(d, [0.0, 1.0, 0.0])
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.cross(d, [1.0, 0.0, 0.0])
+        changes["direction"] = tuple(float(x) for x in _rodrigues(d, axis / np.linalg.norm(axis), a))
+    if light.type in ("point", "spot"):
+        rel = np.asarray(light.position, dtype=np.float64) - pivot
+        changes["position"] = tuple(float(x) for x in _rodrigues(rel, np.array([0.0, 1.0, 0.0]), a) + pivot)
+    return replace(light, **changes)
+
+
+def _rodrigues(v, k, a):
+    return v * math.cos(a) + np.cross(k, v) * math.sin(a) + k * (k @ v) * (1 - math.cos(a))
+
+
+def _key_light(scene) -> int:
+    """Index of the light that most likely dominates: the largest colour times intensity
+    (point and spot lights divided by their squared distance to the camera's target)."""
+    target = np.asarray(scene.camera.look_at)
+
+    def strength(light):
+        s = max(light.color) * light.intensity
+        if light.type != "directional":
+            s /= max(float(np.sum((np.asarray(light.position) - target) ** 2)), 1e-12)
+        return s
+    return max(range(len(scene.lights)), key=lambda i: strength(scene.lights[i]))
+
+
+def perturbations(scene) -> dict:
+    """The small real changes the regression suite must catch, as {name: changed Scene or a
+    string saying why this change does not apply to the scene}.
+
+    ``light``: the key light turned by ``config.PERTURB_LIGHT_DEGREES``. ``exponent``: every
+    highlight's exponent times ``config.PERTURB_EXPONENT_FACTOR`` (64 -> 48). ``normals``: every
+    object with averaged normals switches its weighting (angle <-> area, uniform -> angle);
+    objects with exact or file normals switch to flat ones, and flat ones to smooth.
+    """
+    out = {}
+    if scene.lights:
+        k = _key_light(scene)
+        lights = list(scene.lights)
+        lights[k] = rotate_light(lights[k], config.PERTURB_LIGHT_DEGREES, scene.camera.look_at)
+        out["light"] = replace(scene, lights=tuple(lights))
+    else:
+        out["light"] = "no lights"
+
+    specular = {n: m for n, m in scene.materials.items() if m.has_specular}
+    if scene.lights and specular:
+        mats = dict(scene.materials)
+        for n, m in specular.items():
+            mats[n] = replace(m, exponent=m.exponent * config.PERTURB_EXPONENT_FACTOR)
+        out["exponent"] = replace(scene, materials=mats)
+    else:
+        out["exponent"] = "no highlights"
+
+    objects = tuple(_switch_normals(o) for o in scene.objects)
+    out["normals"] = replace(scene, objects=objects) if objects != scene.objects else "no curved objects"
+    return out
+
+
+_OTHER_WEIGHTING = {"angle": "area", "area": "angle", "uniform": "angle"}
+
+
+def _switch_normals(obj):
+    if obj.shape in ("plane", "box") and obj.normals in ("auto", "flat"):
+        return obj                      # flat by nature: no normal mode to switch
+    if obj.normals == "flat":
+        return replace(obj, normals="smooth")
+    if obj.normals == "file" or (obj.normals == "auto" and _has_exact_normals(obj)):
+        # Exact -> averaged normals on a fine mesh is no visible change (an 81,920-triangle
+        # icosphere at 160x120: at most 4.1e-4 in display values, tools/measure_thresholds.py),
+        # so the other normal mode, flat, is the switch these objects must catch.
+        return replace(obj, normals="flat")
+    return replace(obj, normal_weighting=_OTHER_WEIGHTING[obj.normal_weighting])
+
+
+def _has_exact_normals(obj) -> bool:
+    """True when ``normals: auto`` uses normals from the shape or the file (not averaged)."""
+    if obj.shape == "sphere":
+        return True
+    if obj.shape == "mesh":
+        from .geometry import load_mesh_file
+
+        return load_mesh_file(obj.mesh)[2] is not None
+    return False

@@ -1,0 +1,261 @@
+"""raytrace.compare and ``raytrace compare``: figures against hand-computed values, FLIP against
+NVIDIA's reference implementation, the heat map, and the command's exit statuses."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from raytrace import config
+from raytrace.compare import Tolerance, compare_images, heat_map
+from raytrace.cli import main
+from raytrace.errors import SceneError
+from raytrace.image_io import read_image, write_image
+
+
+def srgb_encode(x):
+    """IEC 61966-2-1 sRGB encoding, written out to check OpenImageIO's colour management."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_decode(y):
+    y = np.asarray(y, dtype=np.float64)
+    return np.where(y <= 0.04045, y / 12.92, np.power((y + 0.055) / 1.055, 2.4))
+
+
+def grey(value, h=100, w=100):
+    return np.full((h, w, 3), value, dtype=np.float32)
+
+
+def test_identical_images_pass_with_zero_error():
+    img = np.random.default_rng(1).random((40, 50, 3)).astype(np.float32)
+    c = compare_images(img, img)
+    assert c.passed and c.verdict == "PASS"
+    assert (c.mean_error, c.max_error, c.fail_pixels, c.warn_pixels, c.flip) == (0.0, 0.0, 0, 0, 0.0)
+    assert c.psnr == math.inf and (c.width, c.height) == (50, 40)
+
+
+@pytest.mark.parametrize("count, passes", [(50, True), (51, False)])
+def test_fail_percent_counts_pixels_not_channels(count, passes):
+    # 10,000 pixels, limit 0.5% = 50 pixels: each changed pixel moves all three channels
+    ref = grey(0.2)
+    test = ref.copy()
+    test.reshape(-1, 3)[:count] += 0.01
+    c = compare_images(ref, test, Tolerance(fail=0.004, fail_percent=0.5, space="linear",
+                                            neighbourhood=math.inf))
+    assert c.fail_pixels == count and c.passed is passes and c.too_many_pixels is not passes
+    assert c.fail_fraction_percent == pytest.approx(count / 100)
+    assert c.mean_error == pytest.approx(0.01 * count / 10_000, rel=1e-4)
+    assert c.max_error == pytest.approx(0.01, rel=1e-4)
+    assert c.rms_error == pytest.approx(0.01 * math.sqrt(count / 10_000), rel=1e-4)
+
+
+def test_max_location_and_psnr():
+    ref = grey(0.5, 30, 40)
+    test = ref.copy()
+    test[7, 31, 2] += 0.25                       # y=7, x=31, channel B
+    c = compare_images(ref, test, Tolerance(space="linear", neighbourhood=math.inf))
+    assert c.max_at == (31, 7, "B") and c.max_error == pytest.approx(0.25)
+    mse = 0.25 ** 2 / (30 * 40 * 3)
+    assert c.psnr == pytest.approx(10 * math.log10(1.0 / mse), rel=1e-4)
+    assert c.fail_pixels == 1 and c.passed          # 1 of 1,200 pixels: under 0.2%
+
+
+def test_neighbourhood_test_catches_a_change_confined_to_a_few_pixels():
+    # one channel of one pixel off by 0.1: 1 of 10,000 pixels, but its 3x3 mean is 0.1 / 3 / 9
+    ref = grey(0.5)
+    test = ref.copy()
+    test[40, 60, 0] += 0.1
+    c = compare_images(ref, test, Tolerance(space="linear"))
+    assert c.fail_pixels == 1 and not c.too_many_pixels
+    assert c.neighbourhood_max == pytest.approx(0.1 / 27, rel=1e-4)
+    assert abs(c.neighbourhood_at[0] - 60) <= 1 and abs(c.neighbourhood_at[1] - 40) <= 1
+    assert c.too_strong_somewhere and not c.passed
+    assert "worst 3x3 mean error 0.0037 (limit 0.001) around (x=" in c.summary()
+    assert compare_images(ref, test, Tolerance(space="linear", neighbourhood=0.004)).passed
+    # at the border the edge pixels repeat (OpenImageIO's convolve): a corner pixel fills 4 of
+    # the 9 places of the window centred on it
+    corner = ref.copy()
+    corner[0, 0, :] += 0.09
+    assert compare_images(ref, corner, Tolerance(space="linear")).neighbourhood_max == pytest.approx(0.04, rel=1e-4)
+
+
+def test_display_space_compares_srgb_encoded_values():
+    # linear values chosen so that their sRGB encodings differ by exactly 0.01 and 0.003
+    base = srgb_encode(0.2)
+    ref = grey(0.2)
+    fail = grey(float(srgb_decode(base + 0.01)))
+    warn = grey(float(srgb_decode(base + 0.003)))
+    c = compare_images(ref, fail)
+    assert c.max_error == pytest.approx(0.01, abs=2e-6) and c.fail_pixels == 10_000 and not c.passed
+    c = compare_images(ref, warn, Tolerance(neighbourhood=math.inf))
+    assert c.max_error == pytest.approx(0.003, abs=2e-6)
+    assert (c.fail_pixels, c.warn_pixels, c.passed, c.verdict) == (0, 10_000, True, "WARN")
+    # in linear values the same pair differs by much less than in display values near black
+    assert compare_images(ref, fail, Tolerance(space="linear")).max_error < 0.01
+
+
+def test_display_space_clamps_and_linear_space_does_not():
+    ref, test = grey(2.0, 10, 10), grey(3.0, 10, 10)
+    assert compare_images(ref, test).max_error == 0.0
+    assert compare_images(ref, test, Tolerance(space="linear")).max_error == pytest.approx(1.0)
+
+
+def test_non_finite_pixels_fail():
+    ref = grey(0.3, 20, 20)
+    test = ref.copy()
+    test[3, 4, 1] = np.nan
+    test[5, 6, 0] = np.inf
+    c = compare_images(ref, test)
+    assert c.nonfinite_pixels == 2 and not c.passed and "2 non-finite pixels" in c.summary()
+
+
+def test_size_and_channel_mismatches_are_errors():
+    with pytest.raises(SceneError, match=r"b\.exr: size mismatch: 10x8 \(a\.exr\) vs 10x9"):
+        compare_images(grey(0, 8, 10), grey(0, 9, 10), names=("a.exr", "b.exr"))
+    with pytest.raises(SceneError, match="channel mismatch"):
+        compare_images(grey(0, 8, 10), np.zeros((8, 10, 1), np.float32))
+
+
+def test_flip_matches_nvidia_reference_implementation():
+    """OpenImageIO's FLIP_diff against NVIDIA's own (flip-evaluator), on a render and the
+    render with its highlight exponent changed."""
+    flip_evaluator = pytest.importorskip("flip_evaluator")
+    from dataclasses import replace
+
+    from raytrace.image_io import _buffer, to_display
+    from raytrace.render import render
+    from raytrace.scene import load_scene
+    from conftest import SCENES
+
+    scene = load_scene(SCENES / "sphere.yaml").with_image(width=96, height=72, samples=1)
+    mats = {k: replace(m, exponent=m.exponent * 0.5) for k, m in scene.materials.items()}
+    a, b = render(scene), render(replace(scene, materials=mats))
+    ours = compare_images(a, b).flip
+    da = to_display(_buffer(np.clip(a, 0, 1), None)).get_pixels()
+    db = to_display(_buffer(np.clip(b, 0, 1), None)).get_pixels()
+    _, theirs, _ = flip_evaluator.evaluate(da, db, "LDR", applyMagma=False)
+    assert ours > 0.003 and ours == pytest.approx(theirs, rel=1e-3)
+
+
+def test_heat_map_is_dark_where_equal_and_bright_at_the_fail_threshold():
+    ref = grey(0.5, 10, 10)
+    test = ref.copy()
+    test[2, 3] = float(srgb_decode(srgb_encode(0.5) + 2 * config.COMPARE_FAIL))   # over: full scale
+    test[6, 7] = float(srgb_decode(srgb_encode(0.5) + 0.5 * config.COMPARE_FAIL))  # half way
+    hm = heat_map(ref, test)
+    assert hm.shape == (10, 10, 3)
+    lum = hm.sum(axis=2)
+    assert lum[0, 0] < 0.01 and lum[2, 3] > 2.0 and 0.05 < lum[6, 7] < lum[2, 3]
+    assert np.count_nonzero(lum > 0.01) == 2
+
+
+# --------------------------------------------------------------------------------------------
+# The command
+# --------------------------------------------------------------------------------------------
+
+def run(*args):
+    """The command in a fresh interpreter: exit status, stdout and stderr end to end."""
+    return subprocess.run([sys.executable, "-m", "raytrace", "compare", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def run_here(capsys, *args):
+    """The command in this process (cheaper): (exit status, stdout, stderr)."""
+    try:
+        status = main(["compare", *map(str, args)])
+    except SystemExit as exc:          # argparse's usage errors
+        status = exc.code
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+@pytest.fixture
+def images(tmp_path):
+    ref = np.random.default_rng(2).uniform(0.05, 0.9, (60, 80, 3)).astype(np.float32)
+    slight = ref.copy()
+    # 9 scattered pixels (0.19%: under the 0.2% limit) brighter by 0.005 in display values:
+    # their 3x3 means are 0.005 / 9, under the 1e-3 limit
+    rows, cols = np.meshgrid([10, 30, 50], [10, 40, 70], indexing="ij")
+    slight[rows, cols] = srgb_decode(srgb_encode(ref[rows, cols]) + 0.005)
+    changed = ref.copy()
+    changed[10:20, 10:30] *= 1.5               # 200 pixels (4.2%)
+    paths = {}
+    for name, img in (("ref", ref), ("slight", slight), ("changed", changed)):
+        paths[name] = tmp_path / f"{name}.exr"
+        write_image(paths[name], img)
+    paths["png"] = tmp_path / "ref.png"
+    write_image(paths["png"], ref)
+    paths["small"] = tmp_path / "small.exr"
+    write_image(paths["small"], ref[:50])
+    return paths
+
+
+def test_cli_pass(images):
+    r = run(images["ref"], images["slight"])
+    assert r.returncode == 0, r.stderr
+    assert "pixels over fail 0.004: 9 (0.188%, limit 0.2%)" in r.stdout
+    assert "PSNR" in r.stdout and "FLIP mean" in r.stdout and r.stdout.rstrip().endswith("WARN")
+
+
+def test_cli_png_against_exr(images, capsys):
+    # The PNG is 8-bit sRGB: every pixel within half a level (0.00196) of the EXR in display
+    # values, so no pixel fails; but that rounding averages ~1e-3 over any 3x3 pixels of this
+    # noise image, over the default 3x3 limit, so comparing with a PNG takes a looser one.
+    status, out, err = run_here(capsys, images["ref"], images["png"])
+    assert "pixels over fail 0.004: 0 " in out, out + err
+    assert float(out.split("max ")[1].split()[0]) <= 0.5 / 255 + 2e-4
+    assert status == 1 and out.rstrip().endswith("FAIL")
+    assert run_here(capsys, images["ref"], images["png"], "--neighbourhood", "2.5e-3")[0] == 0
+
+
+def test_cli_fail_and_diff_heat_map(images, tmp_path):
+    diff = tmp_path / "diff.png"
+    r = run(images["ref"], images["changed"], "--diff", diff)
+    assert r.returncode == 1, r.stderr
+    assert "pixels over fail 0.004: 200 (4.167%, limit 0.2%)" in r.stdout and r.stdout.rstrip().endswith(diff.name)
+    hm = read_image(diff).sum(axis=2)
+    assert hm.shape == (60, 80)
+    changed = np.zeros((60, 80), bool)
+    changed[10:20, 10:30] = True
+    assert hm[changed].min() > 1.0 and hm[~changed].max() < 0.01
+
+
+def test_cli_thresholds_from_flags(images, capsys):
+    # 4.2% of pixels changed, strongly: it takes both limits raised (or off) to pass
+    assert run_here(capsys, images["ref"], images["changed"], "--failpercent", "5")[0] == 1
+    assert run_here(capsys, images["ref"], images["changed"], "--failpercent", "5", "--neighbourhood", "inf")[0] == 0
+    assert run_here(capsys, images["ref"], images["changed"], "--fail", "1.0", "--neighbourhood", "0.5")[0] == 0
+    assert run_here(capsys, images["ref"], images["slight"], "--failpercent", "0.1")[0] == 1
+    assert run_here(capsys, images["ref"], images["slight"], "--neighbourhood", "5e-4")[0] == 1
+    status, out, _ = run_here(capsys, images["ref"], images["slight"], "--linear", "--neighbourhood", "0.01")
+    assert status == 0 and "compared in linear values" in out
+
+
+def test_cli_bad_input_exits_2_with_one_line(images, tmp_path):
+    diff = tmp_path / "d.png"
+    r = run(images["ref"], tmp_path / "nope.exr", "--diff", diff)
+    assert r.returncode == 2 and r.stdout == "" and not diff.exists()
+    assert r.stderr == f"raytrace: error: {tmp_path / 'nope.exr'}: no such image file\n"
+
+
+@pytest.mark.parametrize("case", ["size", "bad-flag", "bad-diff", "not-an-image"])
+def test_cli_bad_inputs(images, tmp_path, capsys, case):
+    diff = tmp_path / "d.png"
+    junk = tmp_path / "junk.png"
+    junk.write_text("not a PNG")
+    args = {"size": (images["ref"], images["small"], "--diff", diff),
+            "bad-flag": (images["ref"], images["slight"], "--fail", "-1"),
+            "bad-diff": (images["ref"], images["slight"], "--diff", tmp_path / "d.txt"),
+            "not-an-image": (junk, images["ref"], "--diff", diff)}[case]
+    status, out, err = run_here(capsys, *args)
+    assert status == 2 and out == "" and not diff.exists()
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    expect = {"size": "small.exr: size mismatch: 80x60", "bad-flag": "fail must be a finite number >= 0",
+              "bad-diff": "d.txt: the heat map must end in", "not-an-image": "junk.png: cannot read image"}[case]
+    assert expect in err

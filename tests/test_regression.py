@@ -1,0 +1,130 @@
+"""Regression suite: every scene in scenes/ against its reference image in tests/references/.
+
+- each scene's render matches its reference (thresholds: raytrace.config, "Image comparison");
+- a real change to each scene (key light turned 2 degrees, exponents 64 -> 48, normal mode
+  switched) fails that comparison, with a message naming the scene, the figures and the files;
+- the references of scenes with a closed form (spheres and planes) match the exact image.
+
+Regenerate references with ``python tools/update_references.py [scenes/NAME.yaml]`` or
+``python -m pytest tests/test_regression.py --update-references``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import REFERENCES, reference_path, scene_files, update_command
+from raytrace import config
+from raytrace.analytic import NoClosedForm, analytic_objects, analytic_render, edge_mask
+from raytrace.compare import Tolerance, compare_images
+from raytrace.image_io import read_image
+from raytrace.render import prepare
+from raytrace.scene import load_scene
+from raytrace.testing import ReferenceMissing, assert_image_matches, perturbations, reference_scene, render_reference
+
+SCENES = scene_files()
+IDS = [p.stem for p in SCENES]
+
+
+@pytest.fixture(scope="module")
+def reference_renders():
+    """Renders of the scenes at reference size, made once for the module."""
+    cache = {}
+
+    def get(path):
+        if path not in cache:
+            scene = reference_scene(load_scene(path))
+            prepared = prepare(scene)
+            cache[path] = (scene, prepared, render_reference(scene, prepared=prepared))
+        return cache[path]
+    return get
+
+
+def test_there_are_scenes_and_references_for_all_of_them():
+    assert SCENES, "no scenes in scenes/"
+    missing = [p for p in SCENES if not reference_path(p).is_file()]
+    assert not missing, "scenes without a reference image: " + "; ".join(
+        f"{p.name} (create it: {update_command(p)})" for p in missing)
+    stale = sorted({r.stem for r in REFERENCES.glob("*.exr")} - set(IDS))
+    assert not stale, f"references without a scene (delete them): {', '.join(stale)}"
+
+
+@pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
+def test_render_matches_reference(scene_file, reference_renders, assert_image_matches):
+    _, _, image = reference_renders(scene_file)
+    assert_image_matches(image, reference_path(scene_file), name=scene_file.stem,
+                         create_hint=f"run {update_command(scene_file)}")
+
+
+@pytest.mark.parametrize("change", ["light", "exponent", "normals"])
+@pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
+def test_a_real_change_fails_with_a_useful_message(scene_file, change, reference_renders, tmp_path):
+    reference = reference_path(scene_file)
+    if not reference.is_file():
+        pytest.fail(f"{scene_file.name} has no reference; create it: {update_command(scene_file)}")
+    scene, prepared, _ = reference_renders(scene_file)
+    changed = perturbations(scene)[change]
+    if isinstance(changed, str):
+        pytest.skip(f"{scene_file.name}: {change} change does not apply ({changed})")
+    # a turned light needs no new geometry; other changes are prepared afresh
+    image = render_reference(changed, prepared=prepared if change == "light" else None)
+    with pytest.raises(AssertionError) as failure:
+        assert_image_matches(image, reference, name=scene_file.stem, failures_dir=tmp_path,
+                             create_hint=f"run {update_command(scene_file)}")
+    message = str(failure.value)
+    render_out, diff_out = tmp_path / f"{scene_file.stem}.exr", tmp_path / f"{scene_file.stem}.diff.png"
+    assert message.startswith(f"{scene_file.stem}: image differs from {reference}")
+    assert "FAIL: " in message and "pixels (" in message and f"limit {config.COMPARE_FAIL_PERCENT:g}%" in message and "PSNR" in message
+    assert str(render_out) in message and str(diff_out) in message
+    assert update_command(scene_file) in message
+    # the written render is the changed image (half float), the heat map is the image's size
+    assert abs(read_image(render_out) - image).max() <= 1e-3 * max(1.0, float(image.max()))
+    assert read_image(diff_out).shape[:2] == image.shape[:2]
+
+
+def test_a_missing_reference_fails_with_the_command_to_create_it(tmp_path, reference_renders):
+    scene_file = SCENES[0]
+    _, _, image = reference_renders(scene_file)
+    with pytest.raises(ReferenceMissing) as failure:
+        assert_image_matches(image, tmp_path / "nothing.exr", name="new_scene",
+                             create_hint="run python tools/update_references.py scenes/new_scene.yaml")
+    assert str(failure.value) == (f"new_scene: no reference image {tmp_path / 'nothing.exr'}; to create it, "
+                                  "run python tools/update_references.py scenes/new_scene.yaml")
+
+
+def _closed_form(path):
+    try:
+        analytic_objects(load_scene(path))
+        return True
+    except NoClosedForm:
+        return False
+
+
+CLOSED_FORM = [p for p in SCENES if _closed_form(p)]
+
+
+def test_some_scene_has_a_closed_form():
+    assert CLOSED_FORM, "no scene of spheres and planes left to check the references against"
+
+
+@pytest.mark.parametrize("scene_file", CLOSED_FORM, ids=[p.stem for p in CLOSED_FORM])
+def test_reference_matches_the_closed_form(scene_file):
+    """The stored reference, not only stable but right: it passes the same comparison against
+    the exact image of spheres and planes (raytrace.analytic) that renders must pass against
+    it, and away from silhouettes and shadow edges (where tessellation moves outlines by a
+    fraction of a pixel) no pixel at all is over the fail threshold. Measured on sphere.yaml:
+    6 of 19,200 pixels over 0.004, all within 1.5 pixels of an edge; elsewhere at most 4.6e-4."""
+    scene = reference_scene(load_scene(scene_file))
+    exact = analytic_render(scene)
+    reference = read_image(reference_path(scene_file))
+    # tessellation moves silhouettes by a fraction of a pixel: a few pixels differ there, so the
+    # 3x3 test (made for changes confined to a few pixels) applies only away from the edges
+    result = compare_images(exact, reference, Tolerance(neighbourhood=math.inf))
+    assert result.passed, f"{scene_file.stem}: reference differs from the closed form: {result.summary()}"
+    edges = edge_mask(scene)[:, :, None]
+    interior = compare_images(exact, np.where(edges, exact, reference), Tolerance(fail_percent=0.0))
+    assert interior.passed, (f"{scene_file.stem}: away from edges, reference differs from the closed form: "
+                             f"{interior.summary()}")

@@ -182,13 +182,21 @@ def turntable(scene: Scene, frames: int | None = None, degrees: float | None = N
 
     Arguments left as None come from the scene's ``turntable:`` section, else the defaults
     (36 frames, 360 degrees, start 0, lights fixed in the world). The scene is prepared once
-    (or pass ``prepared``); ``indices`` renders only those frames, in that order.
+    (or pass ``prepared``) when the first frame is asked for; ``indices`` renders only those
+    frames, in that order. Bad settings raise SceneError here, before anything is rendered.
     """
     settings = settings_from_scene(scene, frames=frames, degrees=degrees,
                                    start_angle=start_angle, light_follows=light_follows)
-    prepared = _prepared_for(scene, prepared)
-    for i in (range(settings.frames) if indices is None else indices):
-        yield render_frame(prepared, i, settings, options)
+    order = list(range(settings.frames) if indices is None else indices)
+    for i in order:
+        settings.angle(i)   # IndexError now for a frame the turntable does not have
+
+    def frames_of(prepared):
+        prepared = _prepared_for(scene, prepared)
+        for i in order:
+            yield render_frame(prepared, i, settings, options)
+
+    return frames_of(prepared)
 
 
 def _prepared_for(scene: Scene, prepared: Prepared | None) -> Prepared:

@@ -428,6 +428,10 @@ def test_bad_turntable_key_from_the_command_line(tmp_path):
 def test_api_checks_arguments_like_the_yaml():
     scene = sphere_scene({}, (0, -1, 0))
     with pytest.raises(SceneError, match=r"turntable\.frames"):
-        next(raytrace.turntable(scene, frames=0))
+        raytrace.turntable(scene, frames=0)           # at the call, before any frame
     with pytest.raises(SceneError, match=r"turntable\.degrees: must be finite"):
-        next(raytrace.turntable(scene, degrees=math.inf))
+        raytrace.turntable(scene, degrees=math.inf)
+    with pytest.raises(IndexError):
+        raytrace.turntable(scene, frames=4, indices=[1, 4])
+    small = scene.with_image(width=16, height=16)
+    assert [a for a, _ in raytrace.turntable(small, frames=4, indices=[3, 1])] == [270.0, 90.0]

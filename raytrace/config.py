@@ -97,6 +97,10 @@ DEFAULT_TURNTABLE_FPS = 12.0
 # Longest side, in pixels, of a frame in the contact sheet and the GIF: previews, not the frames
 # (a 36-frame sheet of 256 px cells is 1.5k px wide; a GIF palette wastes more pixels anyway).
 TURNTABLE_PREVIEW_SIZE = 256
+# OpenImageIO filter that downsizes frames to previews. "triangle" does not ring (no negative
+# lobes) and took 68 ms per 400x300 frame against 273 ms for resize's default lanczos3 (measured
+# here, load average 9 on 2 cores); a preview does not need lanczos3's sharpness.
+TURNTABLE_PREVIEW_FILTER = "triangle"
 # Pixels of background between the cells of the contact sheet, so frames with the same
 # background stay apart.
 TURNTABLE_SHEET_GAP = 2

@@ -359,12 +359,7 @@ def preview(image: np.ndarray, size: int = config.TURNTABLE_PREVIEW_SIZE) -> np.
     if scale == 1.0:
         return np.ascontiguousarray(image[:, :, :3], dtype=np.float32)
     tw, th = max(1, round(w * scale)), max(1, round(h * scale))
-    src = _to_buf(image[:, :, :3])
-    small = oiio.ImageBufAlgo.resize(src, roi=oiio.ROI(0, tw, 0, th, 0, 1, 0, 3))
-    if small.has_error:
-        raise RuntimeError(f"OpenImageIO resize failed: {small.geterror()}")
-    # Lanczos rings below 0 at hard edges; clamp so previews stay valid colours
-    return np.clip(np.asarray(small.get_pixels(oiio.FLOAT), dtype=np.float32), 0.0, None)
+    return _resize(image[:, :, :3], tw, th)
 
 
 def sheet_grid(n: int) -> tuple[int, int]:
@@ -431,7 +426,11 @@ def _rational(fps: float) -> tuple[int, int]:
 
 
 def _resize(image: np.ndarray, w: int, h: int) -> np.ndarray:
-    small = oiio.ImageBufAlgo.resize(_to_buf(image), roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+    """``image`` resized to w x h by OpenImageIO, with the preview filter."""
+    small = oiio.ImageBufAlgo.resize(_to_buf(image), filtername=config.TURNTABLE_PREVIEW_FILTER,
+                                     roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+    if small.has_error:
+        raise RuntimeError(f"OpenImageIO resize failed: {small.geterror()}")
     return np.asarray(small.get_pixels(oiio.FLOAT), dtype=np.float32)
 
 

@@ -292,6 +292,18 @@ def test_exr_frames_and_large_frames_are_downsized_in_previews(tmp_path):
     assert (sheet.width, sheet.height) == (2 * size + 3 * 2, size // 2 + 2 * 2)
 
 
+def test_preview_downsizes_without_moving_or_scaling_the_image():
+    # a linear ramp in x (value = pixel-centre x / width) stays the same ramp: the filter is
+    # normalised and symmetric, and the preview covers the same extent as the frame
+    w, h = 400, 100
+    ramp = np.broadcast_to(((np.arange(w) + 0.5) / w)[None, :, None], (h, w, 3)).astype(np.float32)
+    small = tt.preview(ramp, size=160)
+    assert small.shape == (40, 160, 3)
+    expected = (np.arange(160) + 0.5) / 160
+    np.testing.assert_allclose(small[20, 4:-4, 0], expected[4:-4], atol=1e-4)   # away from the borders
+    assert tt.preview(ramp, size=400) is not ramp and np.array_equal(tt.preview(ramp, size=400), ramp)
+
+
 def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"

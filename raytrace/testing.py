@@ -174,12 +174,14 @@ def _key_light(scene) -> int:
     return max(range(len(scene.lights)), key=lambda i: strength(scene.lights[i]))
 
 
-def perturbations(scene) -> dict:
+def perturbations(scene, workdir: str | Path | None = None) -> dict:
     """The small real changes the regression suite must catch, as {name: changed Scene or a
     string saying why this change does not apply to the scene}.
 
     ``light``: the key light turned by ``config.PERTURB_LIGHT_DEGREES``. ``exponent``: every
-    highlight's exponent times ``config.PERTURB_EXPONENT_FACTOR`` (64 -> 48). ``normals``: every
+    highlight's exponent times ``config.PERTURB_EXPONENT_FACTOR`` (64 -> 48): the scene's
+    materials, and those an OBJ's MTL gives an object that names none (through a copy of the
+    OBJ and MTL written under ``workdir``, a new temporary folder if None). ``normals``: every
     object with averaged normals switches its weighting (angle <-> area, uniform -> angle);
     objects with exact or file normals switch to flat ones, and flat ones to smooth.
     """
@@ -192,18 +194,95 @@ def perturbations(scene) -> dict:
     else:
         out["light"] = "no lights"
 
+    factor = config.PERTURB_EXPONENT_FACTOR
     specular = {n: m for n, m in scene.materials.items() if m.has_specular}
-    if scene.lights and specular:
-        mats = dict(scene.materials)
-        for n, m in specular.items():
-            mats[n] = replace(m, exponent=m.exponent * config.PERTURB_EXPONENT_FACTOR)
-        out["exponent"] = replace(scene, materials=mats)
+    mats = dict(scene.materials)
+    for n, m in specular.items():
+        mats[n] = replace(m, exponent=m.exponent * factor)
+    objects = list(scene.objects)
+    for i, obj in enumerate(objects):
+        if obj.shape == "mesh" and obj.material == "" and obj.mesh.lower().endswith(".obj"):
+            if workdir is None:
+                import tempfile
+
+                workdir = tempfile.mkdtemp(prefix="raytrace-perturb-")
+            copy = _obj_with_exponents(Path(obj.mesh), factor, Path(workdir) / f"object{i}")
+            if copy is not None:
+                objects[i] = replace(obj, mesh=str(copy))
+    if scene.lights and (specular or objects != list(scene.objects)):
+        out["exponent"] = replace(scene, materials=mats, objects=tuple(objects))
     else:
         out["exponent"] = "no highlights"
 
     objects = tuple(_switch_normals(o) for o in scene.objects)
     out["normals"] = replace(scene, objects=objects) if objects != scene.objects else "no curved objects"
     return out
+
+
+_MTL_MAPS = ("map_", "bump", "disp", "decal", "refl")
+
+
+def _obj_with_exponents(obj: Path, factor: float, folder: Path) -> Path | None:
+    """A copy of the OBJ file ``obj`` in ``folder`` whose MTL materials with a highlight (Ks not
+    zero, illum not 0 or 1) have ``Ns`` times ``factor``; None when it has no such material.
+    Texture paths in the MTL are made absolute so the copy finds them."""
+    lines = obj.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
+    changed = False
+    for k, line in enumerate(lines):
+        words = line.split()
+        if not words or words[0] != "mtllib":
+            continue
+        names = []
+        for name in words[1:]:
+            mtl = obj.parent / name
+            if not mtl.is_file():
+                names.append(str(mtl))
+                continue
+            text, edited = _mtl_with_exponents(mtl, factor)
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / mtl.name).write_text(text, encoding="utf-8")
+            names.append(mtl.name)
+            changed |= edited
+        lines[k] = "mtllib " + " ".join(names) + "\n"
+    if not changed:
+        return None
+    out = folder / obj.name
+    out.write_text("".join(lines), encoding="utf-8")
+    return out
+
+
+def _mtl_with_exponents(mtl: Path, factor: float) -> tuple[str, bool]:
+    blocks, current = [], None
+    for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
+        words = line.split()
+        if words and words[0] == "newmtl":
+            current = {"lines": [line], "ks": False, "illum": 2, "ns": None}
+            blocks.append(current)
+            continue
+        if current is None:
+            blocks.append({"lines": [line], "ks": False, "illum": 0, "ns": None})
+            continue
+        if words and words[0].startswith(_MTL_MAPS) and len(words) > 1:
+            path = mtl.parent / words[-1]
+            if path.exists():
+                line = line[: line.rindex(words[-1])] + str(path.resolve())
+        if words and words[0] == "Ks":
+            current["ks"] = any(float(w) != 0.0 for w in words[1:4])
+        elif words and words[0] == "illum":
+            current["illum"] = int(float(words[1]))
+        elif words and words[0] == "Ns":
+            current["ns"] = len(current["lines"])
+        current["lines"].append(line)
+    edited = False
+    for b in blocks:
+        if b["ks"] and b["illum"] not in (0, 1):
+            if b["ns"] is None:
+                b["lines"].append(f"Ns {config.DEFAULT_EXPONENT * factor!r}")
+            else:
+                value = float(b["lines"][b["ns"]].split()[1])
+                b["lines"][b["ns"]] = f"Ns {value * factor!r}"
+            edited = True
+    return "\n".join(line for b in blocks for line in b["lines"]) + "\n", edited
 
 
 _OTHER_WEIGHTING = {"angle": "area", "area": "angle", "uniform": "angle"}

@@ -66,7 +66,7 @@ def test_a_real_change_fails_with_a_useful_message(scene_file, change, reference
     if not reference.is_file():
         pytest.fail(f"{scene_file.name} has no reference; create it: {update_command(scene_file)}")
     scene, prepared, _ = reference_renders(scene_file)
-    changed = perturbations(scene)[change]
+    changed = perturbations(scene, tmp_path / "perturbed")[change]
     if isinstance(changed, str):
         pytest.skip(f"{scene_file.name}: {change} change does not apply ({changed})")
     # a turned light needs no new geometry; other changes are prepared afresh

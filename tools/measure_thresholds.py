@@ -62,11 +62,12 @@ def main(argv):
         row("run to run", a, b)
         row("1 vs 2 threads", a, c)
         row("half reference", half, a)
-        for name, changed in perturbations(scene).items():
-            if isinstance(changed, str):
-                print(f"  {name:<22} (not applicable: {changed})")
-                continue
-            row(name, half, render_reference(changed, threads=2))
+        with tempfile.TemporaryDirectory() as tmp:
+            for name, changed in perturbations(scene, tmp).items():
+                if isinstance(changed, str):
+                    print(f"  {name:<22} (not applicable: {changed})")
+                    continue
+                row(name, half, render_reference(changed, threads=2))
 
 
 if __name__ == "__main__":

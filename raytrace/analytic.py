@@ -32,6 +32,9 @@ class NoClosedForm(ValueError):
 def analytic_objects(scene: Scene):
     """(kind, params) of each object in world space; raises NoClosedForm for anything else."""
     out = []
+    for name, m in scene.materials.items():
+        if getattr(m, "model", "standard") != "standard":
+            raise NoClosedForm(f"materials.{name}: only the textbook model has a closed form here")
     for obj in scene.objects:
         t = obj.transform
         if obj.shape not in ("sphere", "plane"):

@@ -40,14 +40,19 @@ def second_difference(image: np.ndarray) -> np.ndarray:
     the full step on both sides of an edge: a straight edge crossing a pixel separates its
     centre from a neighbour's, and never from both neighbours on one line.
     """
-    v = np.clip(np.nan_to_num(image, nan=0.0), 0.0, 1.0) ** (1.0 / 2.2)
-    pad = np.pad(v, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    # channel-major float32 planes: elementwise maxima over 2-D planes are much faster than
+    # reductions over a length-3 last axis
+    planes = np.clip(np.nan_to_num(np.moveaxis(np.asarray(image, np.float32), 2, 0), nan=0.0), 0.0, 1.0)
+    v = np.power(planes, np.float32(1.0 / 2.2))
+    pad = np.pad(v, ((0, 0), (1, 1), (1, 1)), mode="edge")
     h, w = image.shape[:2]
-    out = np.zeros((h, w), dtype=v.dtype)
+    out = np.zeros((h, w), dtype=np.float32)
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        prev = pad[1 - dy:1 - dy + h, 1 - dx:1 - dx + w]
-        nxt = pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-        np.maximum(out, np.abs(prev + nxt - 2.0 * v).max(axis=2), out=out)
+        d = pad[:, 1 - dy:1 - dy + h, 1 - dx:1 - dx + w] + pad[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        d -= 2.0 * v
+        np.abs(d, out=d)
+        for c in d:
+            np.maximum(out, c, out=out)
     return out
 
 

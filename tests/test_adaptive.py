@@ -75,7 +75,7 @@ def test_uniform_error_at_a_fraction_of_the_rays(case):
 def test_second_difference_ignores_gradients_and_finds_steps():
     ramp = np.linspace(0.0, 1.0, 8) ** 2.2                   # linear in display units
     image = np.repeat(np.repeat(ramp[None, :, None], 5, axis=0), 3, axis=2).astype(np.float64)
-    assert second_difference(image)[:, 1:-1].max() == pytest.approx(0.0, abs=1e-12)
+    assert second_difference(image)[:, 1:-1].max() == pytest.approx(0.0, abs=1e-6)   # float32
     step = np.zeros((5, 8, 3))
     step[:, 4:] = 0.25
     d = second_difference(step)

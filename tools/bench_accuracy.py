@@ -1,0 +1,488 @@
+"""Time against error: every way of rendering a scene, how long it takes, how far from the truth.
+
+    pip install -e ".[bench]"            # matplotlib, flip-evaluator, mitsuba
+    python tools/bench_accuracy.py       # a few minutes on 2 cores
+
+Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spheres and planes,
+256 stratified samples per pixel and 1024 in edge pixels):
+- ``sphere``: showcase-like: a Blinn-Phong sphere on a ground plane, a key light with shadows
+  and a fill light. Sweeps icosphere subdivisions 1-7, samples per pixel 1-64 (1 = the pixel
+  centre, more = stratified-jittered), adaptive sampling, the normal weighting of averaged
+  normals, and the shading precision.
+- ``diffuse``: the same sphere and plane, Lambert only, one directional light with shadows, no
+  ambient: the scene Mitsuba 3 renders exactly (``direct`` integrator, ``directional`` emitter of
+  irradiance pi c_l on a ``diffuse`` BSDF gives c_r c_l cos theta, with shadows). Ours (uniform and
+  adaptive) and Mitsuba's scalar_rgb and llvm_ad_rgb at 1-256 samples, all in this one process.
+- ``showcase`` (the bunny, scenes/showcase.yaml at a smaller size): no closed form, so its
+  reference is our own uniform 256-sample render of the same mesh: adaptive against uniform.
+
+Times are medians of 2-9 renders of an already-prepared scene (2 threads for everyone;
+scene set-up is reported apart). Errors: RMSE of the linear image, the 99th percentile of the
+absolute per-channel error, and mean FLIP (flip-evaluator, LDR, on the sRGB-encoded image).
+Writes a CSV, a plot (time against RMSE, Pareto front marked) and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from raytrace.analytic import truth_render  # noqa: E402
+from raytrace.camera import CameraFrame  # noqa: E402
+from raytrace.render import RenderOptions, RenderStats, prepare, render  # noqa: E402
+from raytrace.sampling import render_adaptive  # noqa: E402
+from raytrace.scene import load_scene, scene_from_dict  # noqa: E402
+
+THREADS = 2
+
+
+# --------------------------------------------------------------------------------------------
+# Scenes
+# --------------------------------------------------------------------------------------------
+
+def sphere_scene(width, height, samples=16, subdivisions=6, normals="auto", weighting="angle",
+                 diffuse_only=False):
+    key = {"direction": [-0.6, -1.0, -0.5], "color": [1.0, 0.96, 0.9], "shadows": True}
+    sphere = {"shape": "sphere", "center": [0, 0.7, 0], "radius": 0.7, "subdivisions": subdivisions,
+              "material": "ball", "normals": normals, "normal_weighting": weighting}
+    floor = {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 40, "material": "floor"}
+    if diffuse_only:
+        return scene_from_dict({
+            "camera": {"position": [0.0, 1.4, 4.2], "look_at": [0.0, 0.7, 0.0], "fov": 35},
+            "image": {"width": width, "height": height, "samples": samples},
+            "lights": [key],
+            "materials": {"ball": {"diffuse": [0.8, 0.55, 0.45]}, "floor": {"diffuse": 0.6}},
+            "objects": [sphere, floor]})
+    return scene_from_dict({
+        "camera": {"position": [0.0, 1.4, 4.2], "look_at": [0.0, 0.7, 0.0], "fov": 35},
+        "image": {"width": width, "height": height, "samples": samples, "background": [0.02, 0.02, 0.03]},
+        "ambient": [0.06, 0.06, 0.07],
+        "lights": [key, {"direction": [0.8, -0.4, 0.3], "color": [0.2, 0.25, 0.35], "shadows": False}],
+        "materials": {"ball": {"diffuse": [0.8, 0.55, 0.45], "specular": 0.5, "exponent": 64},
+                      "floor": {"diffuse": 0.6}},
+        "objects": [sphere, floor]})
+
+
+def mitsuba_dict(scene, mi, samples):
+    """The diffuse scene for Mitsuba 3: its own exact sphere and rectangle, the same camera and
+    box-filtered film, a stratified sampler, direct lighting with one emitter sample."""
+    T = mi.ScalarTransform4f
+    cam = scene.camera
+    sphere, plane = scene.objects
+    d = {"type": "scene",
+         "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+         "sensor": {"type": "perspective", "fov": cam.fov, "fov_axis": "y",
+                    "to_world": T().look_at(origin=list(cam.position), target=list(cam.look_at), up=list(cam.up)),
+                    "film": {"type": "hdrfilm", "width": scene.image.width, "height": scene.image.height,
+                             "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+                    "sampler": {"type": "stratified", "sample_count": samples}},
+         "ball": {"type": "sphere", "center": list(sphere.center), "radius": sphere.radius,
+                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb",
+                                                             "value": list(scene.materials["ball"].diffuse)}}},
+         # Mitsuba's rectangle is [-1, 1]^2 in z = 0 facing +z: rotated to face +y, scaled to size
+         "floor": {"type": "rectangle",
+                   "to_world": T().translate(list(plane.center)).rotate([1, 0, 0], -90).scale(plane.size[0] / 2),
+                   "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb",
+                                                              "value": list(scene.materials["floor"].diffuse)}}}}
+    for i, light in enumerate(scene.lights):
+        d[f"light{i}"] = {"type": "directional", "direction": list(light.direction),
+                          "irradiance": {"type": "rgb",
+                                         "value": [math.pi * c * light.intensity for c in light.color]}}
+    return d
+
+
+# --------------------------------------------------------------------------------------------
+# Measuring
+# --------------------------------------------------------------------------------------------
+
+def median_time(fn, first, warm=False):
+    """(median seconds, last result) of repeated calls of ``fn``, whose first (warm-up) call
+    took ``first`` seconds: about 1.5 s of repeats, 3 to 9 of them (quick renders are the
+    noisiest on a shared machine); renders over 4 s are run once more and the first counts too,
+    unless ``warm`` says it was a warm-up (a JIT compile)."""
+    repeats = max(3, min(9, int(1.5 / max(first, 1e-3)))) if first < 4.0 else 1
+    times = [] if warm or first < 4.0 else [first]
+    result = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), result
+
+
+def srgb(image):
+    """The image clamped to [0, 1] and sRGB-encoded by OpenImageIO (what FLIP's LDR mode takes)."""
+    import OpenImageIO as oiio
+
+    from raytrace.image_io import to_display
+
+    h, w, _ = image.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 3), np.ascontiguousarray(np.clip(image, 0, 1), np.float32))
+    return np.asarray(to_display(buf).get_pixels(oiio.FLOAT), np.float32)
+
+
+class Errors:
+    """RMSE, 99th-percentile absolute error and mean FLIP against one truth image."""
+
+    def __init__(self, truth):
+        self.truth = truth.astype(np.float64)
+        self.truth_srgb = srgb(truth)
+        try:
+            import flip_evaluator
+            self.flip = flip_evaluator
+        except ImportError:
+            self.flip = None
+
+    def __call__(self, image):
+        diff = image.astype(np.float64) - self.truth
+        out = {"rmse": float(np.sqrt((diff ** 2).mean())),
+               "p99": float(np.percentile(np.abs(diff), 99)), "flip": float("nan")}
+        if self.flip is not None:
+            _, mean, _ = self.flip.evaluate(self.truth_srgb, srgb(image), "LDR", inputsRGB=True,
+                                            applyMagma=False)
+            out["flip"] = float(mean)
+        return out
+
+
+def ours(scene, prepared, options, adaptive=False):
+    def run():
+        stats = RenderStats()
+        if adaptive:
+            frame = CameraFrame.from_camera(scene.camera, scene.image.width, scene.image.height)
+            image, _ = render_adaptive(prepared, frame, scene.image.samples, options, stats)
+        else:
+            image = render(scene, options=options, prepared=prepared, stats=stats)
+        return image, stats
+    return run
+
+
+def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, adaptive=False,
+                 options=None, **fields):
+    t = time.perf_counter()
+    prepared = prepared or prepare(scene)
+    setup = time.perf_counter() - t
+    options = options or RenderOptions(threads=THREADS)
+    run = ours(scene, prepared, options, adaptive)
+    t = time.perf_counter()
+    image, stats = run()
+    first = time.perf_counter() - t
+    seconds, (image, stats) = median_time(run, first)
+    row = {"scene": scene_name, "group": group, "label": label, "renderer": "raytrace",
+           "pattern": "adaptive" if adaptive else ("centre" if scene.image.samples == 1 else "stratified"),
+           "samples": scene.image.samples, "seconds": seconds, "setup_seconds": setup,
+           "primary_rays": stats.rays["primary"], **fields, **errors(image)}
+    rows.append(row)
+    print(f"  {scene_name:8s} {label:34s} {seconds:8.3f} s  rays {row['primary_rays']:>9,}  "
+          f"RMSE {row['rmse']:.5f}  p99 {row['p99']:.4f}  FLIP {row['flip']:.4f}", flush=True)
+    return image, prepared
+
+
+def pareto(rows):
+    """Mark the rows no other row beats on both time and RMSE."""
+    for r in rows:
+        r["pareto"] = not any(o is not r and o["seconds"] <= r["seconds"] and o["rmse"] <= r["rmse"]
+                              and (o["seconds"] < r["seconds"] or o["rmse"] < r["rmse"]) for o in rows)
+
+
+# --------------------------------------------------------------------------------------------
+# The benchmark
+# --------------------------------------------------------------------------------------------
+
+def sweep_sphere(rows, width, height, max_subdivisions):
+    print(f"\n== sphere ({width}x{height}): truth ...", flush=True)
+    t = time.perf_counter()
+    truth = truth_render(sphere_scene(width, height), threads=THREADS)
+    print(f"  truth: {time.perf_counter() - t:.1f} s", flush=True)
+    errors = Errors(truth)
+    fixed = {"subdivisions": 6, "normals": "file", "weighting": "", "dtype": "float32"}
+
+    prep6 = None
+    for s in range(1, max_subdivisions + 1):
+        scene = sphere_scene(width, height, 16, s)
+        f = dict(fixed, subdivisions=s)
+        image, prep = measure_ours(rows, errors, "sphere", "subdivisions", f"subdiv {s}, 16 spp", scene, **f)
+        if s == 6:
+            prep6 = prep
+
+    base = sphere_scene(width, height, 1, 6)
+    prep6 = prep6 or prepare(base)
+    for n in (1, 2, 4, 8, 16, 32, 64):
+        scene = base.with_image(samples=n)
+        label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
+        measure_ours(rows, errors, "sphere", "samples", label, scene, prep6, **fixed)
+    for n in (4, 16, 64):
+        scene = base.with_image(samples=n)
+        measure_ours(rows, errors, "sphere", "adaptive", f"adaptive {n} spp", scene, prep6, adaptive=True, **fixed)
+
+    for s in (2, 4):
+        for w in ("angle", "area", "uniform"):
+            scene = sphere_scene(width, height, 16, s, normals="smooth", weighting=w)
+            measure_ours(rows, errors, "sphere", "normals", f"subdiv {s}, averaged ({w})", scene,
+                         **dict(fixed, subdivisions=s, normals="smooth", weighting=w))
+
+    scene = base.with_image(samples=16)
+    img32 = render(scene, options=RenderOptions(threads=THREADS), prepared=prep6)
+    img64, _ = measure_ours(rows, errors, "sphere", "dtype", "float64 shading, 16 spp", scene, prep6,
+                            options=RenderOptions(threads=THREADS, dtype=np.float64),
+                            **dict(fixed, dtype="float64"))
+    same = np.array_equal(img32, img64)
+    rows[-1]["note"] = "identical to float32: the pipeline shades in float32 only" if same else ""
+    if same:
+        print("  (RenderOptions(dtype=float64) renders the same image: the pipeline is float32-only)")
+    pareto([r for r in rows if r["scene"] == "sphere"])
+    return truth
+
+
+def sweep_diffuse(rows, width, height, mitsuba):
+    print(f"\n== diffuse ({width}x{height}): truth ...", flush=True)
+    t = time.perf_counter()
+    scene = sphere_scene(width, height, 1, 6, diffuse_only=True)
+    truth = truth_render(scene, threads=THREADS)
+    print(f"  truth: {time.perf_counter() - t:.1f} s", flush=True)
+    errors = Errors(truth)
+    fixed = {"subdivisions": 6, "normals": "file", "weighting": "", "dtype": "float32"}
+    prep = prepare(scene)
+    for n in (1, 4, 16, 64, 256):
+        label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
+        measure_ours(rows, errors, "diffuse", "uniform", label, scene.with_image(samples=n), prep, **fixed)
+    for n in (4, 16, 64, 256):
+        measure_ours(rows, errors, "diffuse", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
+                     prep, adaptive=True, **fixed)
+    if mitsuba:
+        for variant in ("scalar_rgb", "llvm_ad_rgb"):
+            run_mitsuba(rows, errors, scene, variant)
+
+
+def run_mitsuba(rows, errors, scene, variant):
+    try:
+        import drjit as dr
+        import mitsuba as mi
+        mi.set_variant(variant)
+        dr.set_thread_count(THREADS)
+    except Exception as exc:  # say why, never hide it
+        print(f"  mitsuba {variant}: cannot run here: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+        return
+    for n in (1, 4, 16, 64, 256):
+        t = time.perf_counter()
+        ms = mi.load_dict(mitsuba_dict(scene, mi, n))
+        setup = time.perf_counter() - t
+
+        def run(ms=ms, n=n):
+            return np.array(mi.render(ms, spp=n, seed=0))   # np.array forces the evaluation
+
+        t = time.perf_counter()
+        image = run()                                        # llvm: compiles the kernel
+        first = time.perf_counter() - t
+        seconds, image = median_time(run, first, warm=variant.startswith("llvm"))
+        row = {"scene": "diffuse", "group": "mitsuba", "label": f"mitsuba {variant} {n} spp",
+               "renderer": f"mitsuba {variant}", "pattern": "stratified", "samples": n,
+               "seconds": seconds, "setup_seconds": setup, "primary_rays": scene.image.width * scene.image.height * n,
+               "subdivisions": "", "normals": "exact sphere", "weighting": "", "dtype": "float32",
+               "note": f"first render {first:.2f} s", **errors(image)}
+        rows.append(row)
+        print(f"  {'diffuse':8s} {row['label']:34s} {seconds:8.3f} s  RMSE {row['rmse']:.5f}  "
+              f"p99 {row['p99']:.4f}  FLIP {row['flip']:.4f}  ({row['note']})", flush=True)
+
+
+def sweep_showcase(rows, width, height):
+    print(f"\n== showcase bunny ({width}x{height}): reference = our uniform 256 spp ...", flush=True)
+    scene = load_scene(ROOT / "scenes" / "showcase.yaml").with_image(width=width, height=height)
+    prep = prepare(scene)
+    t = time.perf_counter()
+    reference = render(scene.with_image(samples=256), options=RenderOptions(threads=THREADS), prepared=prep)
+    print(f"  reference: {time.perf_counter() - t:.1f} s", flush=True)
+    errors = Errors(reference)
+    fixed = {"subdivisions": "", "normals": "file", "weighting": "", "dtype": "float32"}
+    for n in (1, 4, 16, 64):
+        label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
+        measure_ours(rows, errors, "showcase", "uniform", label, scene.with_image(samples=n), prep, **fixed)
+    for n in (16, 64):
+        measure_ours(rows, errors, "showcase", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
+                     prep, adaptive=True, **fixed)
+
+
+# --------------------------------------------------------------------------------------------
+# Reporting
+# --------------------------------------------------------------------------------------------
+
+FIELDS = ["scene", "group", "label", "renderer", "pattern", "samples", "subdivisions", "normals",
+          "weighting", "dtype", "seconds", "setup_seconds", "primary_rays", "rmse", "p99", "flip",
+          "pareto", "note"]
+
+
+def write_csv(rows, path):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def print_table(rows, title):
+    print(f"\n{title}")
+    print(f"  {'setting':36s} {'time (s)':>9s} {'rays':>10s} {'RMSE':>8s} {'p99':>7s} {'FLIP':>7s}  front")
+    for r in sorted(rows, key=lambda r: r["seconds"]):
+        print(f"  {r['label']:36s} {r['seconds']:9.3f} {r['primary_rays']:10,} {r['rmse']:8.5f} "
+              f"{r['p99']:7.4f} {r['flip']:7.4f}  {'*' if r.get('pareto') else ''}")
+
+
+def time_to_reach(rs, level):
+    """Seconds a renderer needs for RMSE ``level``: interpolated log-log between the two settings
+    of its time/error front that bracket the level; its fastest setting if that is already below
+    the level (it cannot go faster); None if no setting reaches it."""
+    front = sorted([r for r in rs if not any(o["seconds"] <= r["seconds"] and o["rmse"] < r["rmse"]
+                                             for o in rs if o is not r)], key=lambda r: r["seconds"])
+    if not front or front[-1]["rmse"] > level:
+        return None, ""
+    if front[0]["rmse"] <= level:
+        return front[0]["seconds"], short(front[0])
+    for a, b in zip(front, front[1:]):
+        if a["rmse"] > level >= b["rmse"]:
+            f = math.log(a["rmse"] / level) / math.log(a["rmse"] / b["rmse"])
+            seconds = math.exp(math.log(a["seconds"]) + f * math.log(b["seconds"] / a["seconds"]))
+            return seconds, f"{short(a)} .. {short(b)}"
+    return None, ""
+
+
+def short(r):
+    return r["label"].replace("stratified ", "").replace("mitsuba ", "").replace(" spp", "")
+
+
+def equal_error(rows):
+    """For each error level (Mitsuba llvm's RMSE at 1-256 spp, else our uniform ones), the time
+    each renderer needs to reach it."""
+    diffuse = [r for r in rows if r["scene"] == "diffuse"]
+    by = {"raytrace": [r for r in diffuse if r["renderer"] == "raytrace"],
+          "mitsuba scalar_rgb": [r for r in diffuse if r["renderer"] == "mitsuba scalar_rgb"],
+          "mitsuba llvm_ad_rgb": [r for r in diffuse if r["renderer"] == "mitsuba llvm_ad_rgb"]}
+    levels = sorted({r["rmse"] for r in by["mitsuba llvm_ad_rgb"]}, reverse=True) or \
+        sorted({r["rmse"] for r in by["raytrace"] if r["group"] == "uniform"}, reverse=True)
+    print("\nEqual error (diffuse scene): seconds to reach each RMSE, interpolated log-log along each")
+    print("renderer's own time/error front (the settings bracketing the level in brackets)")
+    print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  {'Mitsuba scalar_rgb':>30s}  "
+          f"{'Mitsuba llvm_ad_rgb':>30s}  {'llvm/ours':>9s} {'scalar/ours':>11s}")
+    out = []
+    for level in levels:
+        got = {name: time_to_reach(rs, level) for name, rs in by.items()}
+        o, s, l = got["raytrace"][0], got["mitsuba scalar_rgb"][0], got["mitsuba llvm_ad_rgb"][0]
+        cell = lambda g: f"{g[0]:7.3f} s [{g[1]}]" if g[0] is not None else "not reached"
+        print(f"  {level:8.5f}  {cell(got['raytrace']):>36s}  {cell(got['mitsuba scalar_rgb']):>30s}  "
+              f"{cell(got['mitsuba llvm_ad_rgb']):>30s}  "
+              f"{(f'{l / o:.2f}x' if o and l else '-'):>9s} {(f'{s / o:.2f}x' if o and s else '-'):>11s}")
+        out.append({"level": level, **{k: v[0] for k, v in got.items()}})
+    return out
+
+
+def plot(rows, path):
+    try:
+        import matplotlib
+        import matplotlib.ticker
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed (pip install -e '.[bench]'): no plot")
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2))
+    ax = axes[0]
+    sphere = [r for r in rows if r["scene"] == "sphere"]
+    markers = {"subdivisions": "o", "samples": "s", "adaptive": "D", "normals": "^", "dtype": "x"}
+    for group, marker in markers.items():
+        rs = [r for r in sphere if r["group"] == group]
+        if rs:
+            ax.scatter([r["seconds"] for r in rs], [r["rmse"] for r in rs], marker=marker, label=group, s=36)
+    front = sorted([r for r in sphere if r.get("pareto")], key=lambda r: r["seconds"])
+    ax.plot([r["seconds"] for r in front], [r["rmse"] for r in front], "k--", lw=1, drawstyle="steps-post",
+            label="Pareto front")
+    for r in front:
+        ax.annotate(r["label"], (r["seconds"], r["rmse"]), fontsize=7, xytext=(4, 3), textcoords="offset points")
+    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
+           title="showcase-like sphere scene: every setting")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+    ax = axes[1]
+    diffuse = [r for r in rows if r["scene"] == "diffuse"]
+    curves = [("raytrace uniform", lambda r: r["renderer"] == "raytrace" and r["group"] == "uniform", "s-"),
+              ("raytrace adaptive", lambda r: r["group"] == "adaptive", "D-"),
+              ("Mitsuba 3 scalar_rgb", lambda r: r["renderer"] == "mitsuba scalar_rgb", "o--"),
+              ("Mitsuba 3 llvm_ad_rgb", lambda r: r["renderer"] == "mitsuba llvm_ad_rgb", "^--")]
+    for name, pick, style in curves:
+        rs = sorted([r for r in diffuse if pick(r)], key=lambda r: r["samples"])
+        if rs:
+            ax.plot([r["seconds"] for r in rs], [r["rmse"] for r in rs], style, label=name, ms=5)
+            for r in rs:
+                ax.annotate(str(r["samples"]), (r["seconds"], r["rmse"]), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
+           title="diffuse scene: raytrace vs Mitsuba 3 (labels: samples per pixel)")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"\nplot: {path}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=int, nargs=2, default=(200, 150), metavar=("W", "H"),
+                    help="image size of the closed-form scenes (default 200 150)")
+    ap.add_argument("--showcase-size", type=int, nargs=2, default=(240, 180), metavar=("W", "H"),
+                    help="image size of the bunny showcase (default 240 180)")
+    ap.add_argument("--max-subdivisions", type=int, default=7)
+    ap.add_argument("--no-mitsuba", action="store_true")
+    ap.add_argument("--no-showcase", action="store_true")
+    ap.add_argument("--csv", default=str(ROOT / "docs" / "bench_accuracy.csv"))
+    ap.add_argument("--plot", default=str(ROOT / "docs" / "time_vs_error.png"))
+    args = ap.parse_args(argv)
+    start = time.perf_counter()
+    print(f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
+    rows = []
+    w, h = args.size
+    sweep_sphere(rows, w, h, args.max_subdivisions)
+    sweep_diffuse(rows, w, h, not args.no_mitsuba)
+    if not args.no_showcase:
+        sweep_showcase(rows, *args.showcase_size)
+        pareto([r for r in rows if r["scene"] == "showcase"])
+    pareto([r for r in rows if r["scene"] == "diffuse"])
+
+    print_table([r for r in rows if r["scene"] == "sphere"], "sphere scene (showcase-like), * = on the Pareto front")
+    print_table([r for r in rows if r["scene"] == "diffuse"], "diffuse scene, ours and Mitsuba 3")
+    if not args.no_showcase:
+        print_table([r for r in rows if r["scene"] == "showcase"], "showcase bunny (reference: ours at 256 spp)")
+    equal_error(rows)
+    for name in ("sphere", "showcase"):
+        u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
+                  and r["samples"] == 16), None)
+        a = next((r for r in rows if r["scene"] == name and r["pattern"] == "adaptive" and r["samples"] == 16), None)
+        if u and a:
+            print(f"\nadaptive 16 vs uniform 16 ({name}): time {a['seconds'] / u['seconds']:.2f}x, "
+                  f"rays {a['primary_rays'] / u['primary_rays']:.2f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
+                  f"FLIP {a['flip'] / u['flip']:.3f}x")
+    Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, args.csv)
+    print(f"csv: {args.csv}")
+    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    plot(rows, args.plot)
+    print(f"\ntotal {time.perf_counter() - start:.0f} s; "
+          f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,6 +1,6 @@
 """Time against error: every way of rendering a scene, how long it takes, how far from the truth.
 
-    pip install -e ".[bench]"            # matplotlib, flip-evaluator, mitsuba
+    pip install -e ".[test,bench]"       # flip-evaluator (test), matplotlib, mitsuba
     python tools/bench_accuracy.py       # a few minutes on 2 cores
 
 Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spheres and planes,
@@ -18,7 +18,7 @@ Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spher
 
 Times are medians of 2-9 renders of an already-prepared scene (2 threads for everyone;
 scene set-up is reported apart). Errors: RMSE of the linear image, the 99th percentile of the
-absolute per-channel error, and mean FLIP (flip-evaluator, LDR, on the sRGB-encoded image).
+absolute per-channel error, and mean FLIP (raytrace.compare, LDR, on the sRGB-encoded image).
 Writes a CSV, a plot (time against RMSE, Pareto front marked) and prints the tables.
 """
 
@@ -121,39 +121,20 @@ def median_time(fn, first, warm=False):
     return statistics.median(times), result
 
 
-def srgb(image):
-    """The image clamped to [0, 1] and sRGB-encoded by OpenImageIO (what FLIP's LDR mode takes)."""
-    import OpenImageIO as oiio
-
-    from raytrace.image_io import to_display
-
-    h, w, _ = image.shape
-    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
-    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 3), np.ascontiguousarray(np.clip(image, 0, 1), np.float32))
-    return np.asarray(to_display(buf).get_pixels(oiio.FLOAT), np.float32)
-
-
 class Errors:
-    """RMSE, 99th-percentile absolute error and mean FLIP against one truth image."""
+    """RMSE, 99th-percentile absolute error and mean FLIP against one truth image (FLIP: LDR, on
+    the display-encoded images, through raytrace.compare, i.e. OpenImageIO's FLIP_diff)."""
 
     def __init__(self, truth):
         self.truth = truth.astype(np.float64)
-        self.truth_srgb = srgb(truth)
-        try:
-            import flip_evaluator
-            self.flip = flip_evaluator
-        except ImportError:
-            self.flip = None
 
     def __call__(self, image):
+        from raytrace.compare import compare_images
+
         diff = image.astype(np.float64) - self.truth
-        out = {"rmse": float(np.sqrt((diff ** 2).mean())),
-               "p99": float(np.percentile(np.abs(diff), 99)), "flip": float("nan")}
-        if self.flip is not None:
-            _, mean, _ = self.flip.evaluate(self.truth_srgb, srgb(image), "LDR", inputsRGB=True,
-                                            applyMagma=False)
-            out["flip"] = float(mean)
-        return out
+        return {"rmse": float(np.sqrt((diff ** 2).mean())),
+                "p99": float(np.percentile(np.abs(diff), 99)),
+                "flip": float(compare_images(self.truth.astype(np.float32), image.astype(np.float32)).flip)}
 
 
 def ours(scene, prepared, options, adaptive=False):

@@ -42,7 +42,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     ``render``: (H, W, 3) linear float array or an image path. ``tolerance``: a
     ``raytrace.compare.Tolerance`` (default: the thresholds in ``raytrace.config``). ``name``
     labels the messages (default: the reference's file stem). With ``update``, the render is
-    written as the reference (EXR: half float) and nothing is compared. On failure, when
+    written as the reference (EXR: half float; left alone when the render is within one
+    half-float step of it) and nothing is compared. On failure, when
     ``failures_dir`` is given, ``<name>.exr`` (the render) and ``<name>.diff.png`` (the heat map)
     are written there. Returns the Comparison (None when updating).
     """
@@ -55,7 +56,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     tolerance = tolerance or Tolerance()
     image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
     if update:
-        write_image(reference, image)
+        if not (reference.is_file() and within_half_float(read_image(reference), image)):
+            write_image(reference, image)
         return None
     if not reference.is_file():
         raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
@@ -76,6 +78,17 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"
                          f"  compare: raytrace compare {reference} {out if where else '<render>'}\n"
                          f"  if the change is intended, {create_hint}")
+
+
+def within_half_float(stored: np.ndarray, image: np.ndarray) -> bool:
+    """True when ``image`` is within one half-float step of the half-float file's ``stored``
+    pixels: rewriting the file would change nothing but round-off (and churn it in git)."""
+    stored, image = np.asarray(stored), np.asarray(image)
+    return stored.shape == image.shape and bool(np.all(
+        np.abs(stored - image) <= HALF_STEP * np.abs(image) + np.finfo(np.float16).smallest_subnormal))
+
+
+HALF_STEP = 2.0 ** -10       # spacing of half floats relative to the value (10-bit mantissa)
 
 
 # --------------------------------------------------------------------------------------------

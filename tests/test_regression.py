@@ -12,11 +12,13 @@ Regenerate references with ``python tools/update_references.py [scenes/NAME.yaml
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from conftest import REFERENCES, reference_path, scene_files, update_command
+from conftest import REFERENCES, ROOT, SCENES as SCENES_DIR, reference_path, scene_files, update_command
 from raytrace import config
 from raytrace.analytic import NoClosedForm, analytic_objects, analytic_render, edge_mask
 from raytrace.compare import Tolerance, compare_images
@@ -43,20 +45,21 @@ def reference_renders():
     return get
 
 
+@pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
+def test_render_matches_reference(scene_file, reference_renders, assert_image_matches):
+    _, _, image = reference_renders(scene_file)
+    assert_image_matches(image, reference_path(scene_file), name=scene_file.stem,
+                         create_hint=f"run {update_command(scene_file)}")
+
+
 def test_there_are_scenes_and_references_for_all_of_them():
+    # after the renders above, so that --update-references has written the missing ones
     assert SCENES, "no scenes in scenes/"
     missing = [p for p in SCENES if not reference_path(p).is_file()]
     assert not missing, "scenes without a reference image: " + "; ".join(
         f"{p.name} (create it: {update_command(p)})" for p in missing)
     stale = sorted({r.stem for r in REFERENCES.glob("*.exr")} - set(IDS))
     assert not stale, f"references without a scene (delete them): {', '.join(stale)}"
-
-
-@pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
-def test_render_matches_reference(scene_file, reference_renders, assert_image_matches):
-    _, _, image = reference_renders(scene_file)
-    assert_image_matches(image, reference_path(scene_file), name=scene_file.stem,
-                         create_hint=f"run {update_command(scene_file)}")
 
 
 @pytest.mark.parametrize("change", ["light", "exponent", "normals"])
@@ -128,3 +131,25 @@ def test_reference_matches_the_closed_form(scene_file):
     interior = compare_images(exact, np.where(edges, exact, reference), Tolerance(fail_percent=0.0))
     assert interior.passed, (f"{scene_file.stem}: away from edges, reference differs from the closed form: "
                              f"{interior.summary()}")
+
+
+def test_update_mode_writes_a_reference_that_then_matches(tmp_path, reference_renders):
+    _, _, image = reference_renders(SCENES[0])
+    reference = tmp_path / "refs" / "made.exr"
+    assert assert_image_matches(image, reference, update=True) is None and reference.is_file()
+    assert assert_image_matches(image, reference).passed
+    assert np.abs(read_image(reference) - image).max() <= 2.0 ** -11 * max(1.0, float(image.max()))
+
+
+def test_update_references_tool_reproduces_the_committed_reference(tmp_path):
+    """One command regenerates a reference, and it is the committed one to within one
+    half-float step (the renderer's float32 round-off moves as the code changes)."""
+    tool = [sys.executable, str(ROOT / "tools" / "update_references.py"), "--out", str(tmp_path)]
+    scene = SCENES_DIR / "sphere.yaml"
+    first = subprocess.run(tool + [str(scene)], capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == f"{tmp_path / 'sphere.exr'} (160x120, 4 spp): new"
+    made, committed = read_image(tmp_path / "sphere.exr"), read_image(reference_path(scene))
+    assert np.all(np.abs(made - committed) <= 2.0 ** -10 * np.abs(committed) + 2.0 ** -24)
+    again = subprocess.run(tool + [str(scene)], capture_output=True, text=True)
+    assert again.stdout.strip() == f"{tmp_path / 'sphere.exr'}: unchanged (within half-float rounding)"

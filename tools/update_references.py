@@ -20,21 +20,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
-
 from raytrace.compare import compare_images  # noqa: E402
 from raytrace.errors import SceneError  # noqa: E402
 from raytrace.image_io import read_image, write_image  # noqa: E402
 from raytrace.scene import load_scene  # noqa: E402
-from raytrace.testing import reference_scene, render_reference  # noqa: E402
+from raytrace.testing import reference_scene, render_reference, within_half_float  # noqa: E402
 
 REFERENCES = ROOT / "tests" / "references"
-HALF_ULP = 2.0 ** -10                   # spacing of half floats relative to the value
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenes", nargs="*", help="scene files (default: every scenes/*.yaml)")
+    parser.add_argument("--out", type=Path, default=REFERENCES,
+                        help="folder of the references (default: tests/references)")
     parser.add_argument("--force", action="store_true",
                         help="rewrite references even where the render is within half-float rounding of them")
     args = parser.parse_args(argv)
@@ -43,24 +42,28 @@ def main(argv=None) -> int:
         for path in scenes:
             scene = reference_scene(load_scene(path))
             image = render_reference(scene)
-            out = REFERENCES / f"{path.stem}.exr"
+            out = args.out / f"{path.stem}.exr"
             change = "new"
             if out.is_file():
                 old = read_image(out)
-                if not args.force and old.shape == image.shape and np.all(
-                        np.abs(old - image) <= HALF_ULP * np.abs(image) + np.finfo(np.float16).smallest_subnormal):
+                if not args.force and within_half_float(old, image):
                     # within one half-float step: rewriting would only churn the file in git
-                    print(f"{out.relative_to(ROOT)}: unchanged (within half-float rounding)")
+                    print(f"{_shown(out)}: unchanged (within half-float rounding)")
                     continue
                 change = (compare_images(old, image).summary() if old.shape[:2] == image.shape[:2]
                           else f"size changed from {old.shape[1]}x{old.shape[0]}")
             write_image(out, image)
-            print(f"{out.relative_to(ROOT)} ({scene.image.width}x{scene.image.height}, "
+            print(f"{_shown(out)} ({scene.image.width}x{scene.image.height}, "
                   f"{scene.image.samples} spp): {change}")
     except SceneError as exc:
         print(f"update_references: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _shown(path: Path) -> str:
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 if __name__ == "__main__":

@@ -259,8 +259,9 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     ``turntable.gif`` and ``turntable.json`` (the settings and each frame's angle).
 
     Every file is written atomically, so a present frame is a complete one: ``resume`` skips
-    frames already there (after checking the manifest matches). On KeyboardInterrupt the frame
-    being rendered is dropped and the exception propagates; the frames before it stay.
+    frames already there (after checking the manifest matches); without it, the folder's
+    frames are removed first and all rendered again. On KeyboardInterrupt the frame being
+    rendered is dropped and TurntableInterrupted propagates; the frames before it stay.
     """
     if fmt not in FORMATS:
         raise SceneError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "", "format")
@@ -276,8 +277,15 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     _write_text_atomic(manifest_path, json.dumps(info, indent=1) + "\n")
 
     names = [frame_name(i, settings.frames, fmt) for i in range(settings.frames)]
-    skipped = [i for i, n in enumerate(names) if resume and (out / n).is_file()]
-    todo = [i for i in range(settings.frames) if i not in set(skipped)]
+    present = {i for i, n in enumerate(names) if (out / n).is_file()}
+    if not resume:
+        # Frames of an earlier run stay only if they belong to this one: a fresh run that is
+        # interrupted must not leave old frames for a later --resume to take as its own.
+        for i in sorted(present):
+            (out / names[i]).unlink()
+        present = set()
+    skipped = sorted(present)
+    todo = [i for i in range(settings.frames) if i not in present]
 
     t0 = time.perf_counter()
     if todo:

@@ -340,6 +340,29 @@ def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
     assert calls == [0, 1, 2, 3]
 
 
+def test_an_interrupted_fresh_run_leaves_no_old_frame_for_resume(tmp_path, monkeypatch):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    assert cli.main(["turntable", str(scene), "--frames", "3", "--start-angle", "45", "-o", str(out), "--quiet"]) == 0
+    real = tt.render_frame
+
+    def stop_at_1(prepared, index, *a, **kw):
+        if index == 1:
+            raise KeyboardInterrupt
+        return real(prepared, index, *a, **kw)
+
+    monkeypatch.setattr(tt, "render_frame", stop_at_1)
+    args = ["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet"]
+    assert cli.main(args) == 130
+    assert sorted(p.name for p in out.glob("frame_*")) == ["frame_000.png"]   # 45-degree frames gone
+    monkeypatch.setattr(tt, "render_frame", real)
+    assert cli.main(args + ["--resume"]) == 0
+    fresh = tmp_path / "fresh"
+    assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(fresh), "--quiet"]) == 0
+    for i in range(3):
+        assert np.array_equal(pixels(out / f"frame_{i:03d}.png"), pixels(fresh / f"frame_{i:03d}.png"))
+
+
 def test_resume_refuses_frames_of_other_settings(tmp_path, capsys):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"

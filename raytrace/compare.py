@@ -2,14 +2,15 @@
 where they differ. The ``raytrace compare`` sub-command.
 
 Built on OpenImageIO: ``ImageBufAlgo.compare`` for the error statistics and the per-pixel
-fail/warn counts, ``ImageBufAlgo.FLIP_diff`` for NVIDIA's perceptual FLIP score (it matches the
-reference implementation, the ``flip-evaluator`` package, to 1e-4 per pixel; tests/test_compare.py
-checks it), ``color_map`` for the heat map.
+fail/warn counts, ``ImageBufAlgo.FLIP_diff`` for NVIDIA's perceptual FLIP score (its mean agrees
+with NVIDIA's reference implementation, the ``flip-evaluator`` package, to 0.1% in
+tests/test_compare.py; per pixel the two differed by at most 7e-5 on a sphere render), and
+``color_map`` for the heat map.
 
 Space: by default both images are compared as they are seen, *display-encoded*: linear values
 clamped to [0, 1] and sRGB-encoded (what a PNG of the render holds), so one threshold means
-the same visible step in shadows and highlights, and the Blender-style thresholds in
-``raytrace.config`` (in 8-bit levels: 0.016 = 4/255) apply. ``space="linear"`` compares the raw
+the same visible step in shadows and highlights, and thresholds count 8-bit levels (ours in
+``raytrace.config``: 0.004 ~ 1/255; Blender's 0.016 = 4/255). ``space="linear"`` compares the raw
 linear values instead (for HDR images, where clamping would hide differences above 1).
 
 Conventions: images are (H, W, C) float arrays of *linear* values (``raytrace.image_io``'s
@@ -31,7 +32,7 @@ import OpenImageIO as oiio
 
 from . import config
 from .errors import SceneError
-from .image_io import LINEAR, SRGB, _buffer, read_image, to_display, write_image
+from .image_io import _buffer, read_image, to_display, write_image
 
 SPACES = ("display", "linear")
 
@@ -191,10 +192,9 @@ def heat_map(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | Non
     mapped = oiio.ImageBufAlgo.color_map(_buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0, "magma")
     if mapped.has_error:
         raise RuntimeError(f"OpenImageIO color_map failed: {mapped.geterror()}")
-    # The colour map's values are display (sRGB-encoded) colours; store them as linear so the
-    # image writers' encoding gives back the map's own colours.
-    linear = oiio.ImageBufAlgo.colorconvert(mapped, SRGB, LINEAR)
-    return np.asarray(linear.get_pixels(oiio.FLOAT))
+    # OpenImageIO's maps are linear values (its magma at 1.0 is matplotlib's sRGB (0.987, 0.991,
+    # 0.749) decoded: (0.971, 0.981, 0.522)), so the image writers' sRGB encoding shows the map.
+    return np.asarray(mapped.get_pixels(oiio.FLOAT))
 
 
 def write_heat_map(path: str | Path, reference: np.ndarray, test: np.ndarray,

@@ -34,8 +34,8 @@ from .geometry import build_meshes
 from .lights import light_incidence
 from .scene import Light, Material, Scene
 from .shading import blinn_phong, dot, gooch, phong, silhouette
-from .surface import (PackedGeometry, SurfaceInteraction, component_major, shadow_origins,
-                      surface_interaction, take_rows)
+from .surface import (PackedGeometry, SurfaceInteraction, add_rows, component_major, scaled,
+                      shadow_origins, surface_interaction, take_rows)
 
 log = logging.getLogger("raytrace")
 
@@ -323,10 +323,10 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
             hl = None if sub_spec is None else np.zeros((3, len(sided) if sub_spec.rows is None
                                                            else len(sub_spec.rows)), F32).T
             t = add_light(prepared, light, sub, sub_spec, True, irr, hl, stats, t)
-            irradiance[sided] += irr
+            add_rows(irradiance, sided, irr)
             if hl is not None:
                 target = sided if sub_spec.rows is None else sided[sub_spec.rows]
-                highlight[target if spec.rows is None else np.searchsorted(spec.rows, target)] += hl
+                add_rows(highlight, target if spec.rows is None else np.searchsorted(spec.rows, target), hl)
 
     color = c_r * (ambient + irradiance)
     if highlight is not None:
@@ -334,7 +334,7 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
         if spec.rows is None:
             color += c_p * highlight
         else:
-            color[spec.rows] += c_p * highlight
+            add_rows(color, spec.rows, c_p * highlight)
     stats.timed("shade", t)
     return color
 
@@ -434,7 +434,7 @@ def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: 
         if blocked.any():
             lit[blocked if rows is None else rows[blocked]] = False
         t = stats.timed("shadow", t)
-    irradiance += c_l * np.where(lit, n_dot_l, F32(0))[:, None]
+    irradiance += scaled(c_l, np.where(lit, n_dot_l, F32(0)))
     if spec is not None:
         rows = spec.rows
         pick = (lambda a: a) if rows is None else (lambda a: take_rows(a, rows))
@@ -443,7 +443,7 @@ def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: 
         s = highlight_term(n, e, ls, spec.exponent, spec.phong)
         visible = lit if rows is None else lit[rows]
         c = c_l if c_l.ndim == 1 else pick(c_l)
-        highlight += c * np.where(visible, s, F32(0))[:, None]
+        highlight += scaled(c, np.where(visible, s, F32(0)))
         stats.work["highlights"] += len(s)
     return stats.timed("shade", t)
 

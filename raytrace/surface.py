@@ -90,6 +90,26 @@ def take_rows(a: np.ndarray, index) -> np.ndarray:
     return np.take(a.T, index, axis=1).T
 
 
+def put_rows(a: np.ndarray, index, values: np.ndarray):
+    """``a[index] = values`` for component-major (M, k) arrays: a column at a time, 4x faster
+    than NumPy's fancy assignment over the strided rows."""
+    for j in range(a.shape[1]):
+        a[:, j][index] = values[:, j]
+
+
+def add_rows(a: np.ndarray, index, values: np.ndarray):
+    """``a[index] += values`` (``index`` without repeats) for component-major (M, k) arrays."""
+    for j in range(a.shape[1]):
+        column = a[:, j]
+        column[index] += values[:, j]
+
+
+def scaled(c: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``c * w[:, None]``, component-major: a colour ``c`` ((3,) for all, or (M, 3)) times
+    per-hit weights ``w`` (M,). (With a (3,) colour NumPy would lay the product out row-major.)"""
+    return (c[:, None] * w).T if c.ndim == 1 else c * w[:, None]
+
+
 def component_major(a: np.ndarray) -> np.ndarray:
     return np.asfortranarray(a)
 
@@ -135,7 +155,7 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
     e = -component_major(np.asarray(directions, dtype=np.float32))
 
     ng = rec[:, _NG]
-    sign = np.where(dot(ng, e) < 0, np.float32(-1.0), np.float32(1.0))[:, None]
+    sign = (np.float32(1.0) - np.float32(2.0) * (dot(ng, e) < 0))[:, None]    # -1: back face
     ng = ng * sign
 
     ns, lifted, interpolated = ng, p, 0
@@ -160,7 +180,7 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
                 ns = ns_k
             else:
                 ns = ng.copy(order="F")
-                ns[idx] = ns_k
+                put_rows(ns, idx, ns_k)
             if terminator_fix:
                 p_k = p if every else take_rows(p, idx)
                 corners = (v0, v1, v2) if every else tuple(take_rows(c, idx) for c in (v0, v1, v2))
@@ -169,7 +189,7 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
                     lifted = lift_k
                 else:
                     lifted = p.copy(order="F")
-                    lifted[idx] = lift_k
+                    put_rows(lifted, idx, lift_k)
 
     offset = (np.float32(config.SHADOW_OFFSET_RELATIVE) * rec[:, _SCALE]
               + np.float32(config.SHADOW_OFFSET_ABSOLUTE))

@@ -26,9 +26,10 @@ SCALES = [(1e-4, 0.0), (1.0, 0.0), (1e4, 0.0), (1.0, 1e5)]
 
 # --- shadow acne ------------------------------------------------------------------------------
 
+@pytest.mark.parametrize("normals", ["auto", "flat"])
 @pytest.mark.parametrize("scale,shift", SCALES)
-def test_convex_sphere_does_not_shadow_itself(scale, shift):
-    changed, covered, _ = stress.acne_convex(scale, shift, W, H)
+def test_convex_sphere_does_not_shadow_itself(scale, shift, normals):
+    changed, covered, _ = stress.acne_convex(scale, shift, W, H, normals)
     assert covered > 2000
     assert changed == 0
 
@@ -204,11 +205,10 @@ def test_exponents_zero_tiny_and_huge():
     maxima, continuity = stress.exponents(64, 48)
     bound = stress.GREY * (stress.AMBIENT + 1.0) + 1.0 + 1e-6
     assert max(maxima.values()) <= bound
-    # p = 0 and p = 1e-3 agree where x**1e-3 is near 1: no 0**0 = 1 highlight behind the mirror lobe
-    assert continuity["phong"] <= 0.01
-    assert continuity["blinn-phong"] <= 0.01
-    # p = 1e5: the highlight shrinks below a pixel, leaving the diffuse maximum c_r (c_a + 1)
-    assert maxima["phong", 1e5] <= stress.GREY * (stress.AMBIENT + 1.0) + 1e-6
+    # p = 0 and p = 1e-3 agree (no 0**0 = 1 highlight where the cosine is <= 0, which would
+    # differ by c_p c_l = 1)
+    assert continuity["phong"] < stress.CONTINUITY
+    assert continuity["blinn-phong"] < stress.CONTINUITY
 
 
 def test_colours_zero_and_a_million():

@@ -147,9 +147,10 @@ def shadow_difference(d: dict, **options) -> tuple[int, int, float]:
 # Measurements
 # --------------------------------------------------------------------------------------------
 
-def acne_convex(scale, shift, width=160, height=120):
-    """A lone sphere (convex): pixels that change when shadows are turned on. Right: 0."""
-    return shadow_difference(sphere_scene(scale, shift, plane=False, width=width, height=height))
+def acne_convex(scale, shift, width=160, height=120, normals="auto"):
+    """A lone sphere (convex; smooth normals by default, or ``normals="flat"``): pixels that
+    change when shadows are turned on. Right: 0."""
+    return shadow_difference(sphere_scene(scale, shift, plane=False, width=width, height=height, normals=normals))
 
 
 def plane_pixels(d: dict):
@@ -474,10 +475,16 @@ def camera_inside(width=96, height=72):
     return dev, n
 
 
+# p = 0 against p = 1e-3: x**1e-3 > 0.902 for every positive float32 x (>= 1.4e-45), so with
+# c_p = c_l = 1 the two differ by less than 0.1 where x > 0; a 0**0 = 1 highlight where x <= 0
+# would differ by 1.
+CONTINUITY = 0.1
+
+
 def exponents(width=96, height=72):
     """Highlights with exponents 0, 1e-3 and 1e5 (Phong and Blinn-Phong) on a sphere. Returns
     {(highlight, p): largest value}, and per highlight the largest difference between p = 0 and
-    p = 1e-3 (continuity in p: x**1e-3 >= 0.99 for x >= 4.4e-5)."""
+    p = 1e-3 (continuity in p; see CONTINUITY)."""
     out, images = {}, {}
     for hl in ("phong", "blinn-phong"):
         for p in (0.0, 1e-3, 1e5):
@@ -620,9 +627,10 @@ def run_cases(quick: bool, only: list[str]):
     @case("acne")
     def _acne():
         for scale, shift in ((1e-4, 0), (1, 0), (1e4, 0), (1, 1e5)):
-            n, cov, mx = acne_convex(scale, shift, *size)
-            yield Row(f"acne convex sphere scale {scale:g} shift {shift:g}",
-                      f"{n} of {cov} px change with shadows (max {mx:.3g})", n == 0)
+            for normals in ("auto", "flat"):
+                n, cov, mx = acne_convex(scale, shift, *size, normals=normals)
+                yield Row(f"acne convex sphere scale {scale:g} shift {shift:g}{' flat' if normals == 'flat' else ''}",
+                          f"{n} of {cov} px change with shadows (max {mx:.3g})", n == 0)
             dark, nl, lit, ns = acne_plane(scale, shift, *size)
             yield Row(f"acne plane scale {scale:g} shift {shift:g}",
                       f"{dark} of {nl} lit px dark; {lit} of {ns} shadow px lit", dark == 0 and lit == 0 and nl > 0 and ns > 0)
@@ -705,7 +713,7 @@ def run_cases(quick: bool, only: list[str]):
         for hl in ("phong", "blinn-phong"):
             yield Row(f"exponents 0, 1e-3, 1e5 ({hl})",
                       "max " + ", ".join(f"{maxima[hl, p]:.3g}" for p in (0.0, 1e-3, 1e5)) + f"; |p=0 - p=1e-3| {cont[hl]:.2g}",
-                      max(maxima[hl, p] for p in (0.0, 1e-3, 1e5)) <= bound and cont[hl] <= 0.01)
+                      max(maxima[hl, p] for p in (0.0, 1e-3, 1e5)) <= bound and cont[hl] < CONTINUITY)
         zero, rel, big = colour_extremes(*size)
         yield Row("colours 0 and 1e6", f"black max {zero:g}; c_l=1e6 vs 1e6 x c_l=1: rel err {rel:.2g}; max {big:.3g}",
                   zero == 0 and rel <= 1e-6)

@@ -187,9 +187,17 @@ def _key_light(scene) -> int:
     return max(range(len(scene.lights)), key=lambda i: strength(scene.lights[i]))
 
 
+PERTURBATIONS = ("light", "exponent", "normals")
+
+
 def perturbations(scene, workdir: str | Path | None = None) -> dict:
-    """The small real changes the regression suite must catch, as {name: changed Scene or a
-    string saying why this change does not apply to the scene}.
+    """Every change of :func:`perturbation`, as {name: changed Scene or why it does not apply}."""
+    return {name: perturbation(scene, name, workdir) for name in PERTURBATIONS}
+
+
+def perturbation(scene, name: str, workdir: str | Path | None = None):
+    """One of the small real changes the regression suite must catch: the changed Scene, or a
+    string saying why this change does not apply to the scene.
 
     ``light``: the key light turned by ``config.PERTURB_LIGHT_DEGREES``. ``exponent``: every
     highlight's exponent times ``config.PERTURB_EXPONENT_FACTOR`` (64 -> 48): the scene's
@@ -198,38 +206,38 @@ def perturbations(scene, workdir: str | Path | None = None) -> dict:
     object with averaged normals switches its weighting (angle <-> area, uniform -> angle);
     objects with exact or file normals switch to flat ones, and flat ones to smooth.
     """
-    out = {}
-    if scene.lights:
+    if name == "light":
+        if not scene.lights:
+            return "no lights"
         k = _key_light(scene)
         lights = list(scene.lights)
         lights[k] = rotate_light(lights[k], config.PERTURB_LIGHT_DEGREES, scene.camera.look_at)
-        out["light"] = replace(scene, lights=tuple(lights))
-    else:
-        out["light"] = "no lights"
+        return replace(scene, lights=tuple(lights))
 
-    factor = config.PERTURB_EXPONENT_FACTOR
-    specular = {n: m for n, m in scene.materials.items() if m.has_specular}
-    mats = dict(scene.materials)
-    for n, m in specular.items():
-        mats[n] = replace(m, exponent=m.exponent * factor)
-    objects = list(scene.objects)
-    for i, obj in enumerate(objects):
-        if obj.shape == "mesh" and obj.material == "" and obj.mesh.lower().endswith(".obj"):
-            if workdir is None:
-                import tempfile
+    if name == "exponent":
+        factor = config.PERTURB_EXPONENT_FACTOR
+        specular = {n: m for n, m in scene.materials.items() if m.has_specular}
+        mats = dict(scene.materials)
+        for n, m in specular.items():
+            mats[n] = replace(m, exponent=m.exponent * factor)
+        objects = list(scene.objects)
+        for i, obj in enumerate(objects):
+            if obj.shape == "mesh" and obj.material == "" and obj.mesh.lower().endswith(".obj"):
+                if workdir is None:
+                    import tempfile
 
-                workdir = tempfile.mkdtemp(prefix="raytrace-perturb-")
-            copy = _obj_with_exponents(Path(obj.mesh), factor, Path(workdir) / f"object{i}")
-            if copy is not None:
-                objects[i] = replace(obj, mesh=str(copy))
-    if scene.lights and (specular or objects != list(scene.objects)):
-        out["exponent"] = replace(scene, materials=mats, objects=tuple(objects))
-    else:
-        out["exponent"] = "no highlights"
+                    workdir = tempfile.mkdtemp(prefix="raytrace-perturb-")
+                copy = _obj_with_exponents(Path(obj.mesh), factor, Path(workdir) / f"object{i}")
+                if copy is not None:
+                    objects[i] = replace(obj, mesh=str(copy))
+        if scene.lights and (specular or objects != list(scene.objects)):
+            return replace(scene, materials=mats, objects=tuple(objects))
+        return "no highlights"
 
-    objects = tuple(_switch_normals(o) for o in scene.objects)
-    out["normals"] = replace(scene, objects=objects) if objects != scene.objects else "no curved objects"
-    return out
+    if name == "normals":
+        objects = tuple(_switch_normals(o) for o in scene.objects)
+        return replace(scene, objects=objects) if objects != scene.objects else "no curved objects"
+    raise ValueError(f"unknown perturbation {name!r} (one of {', '.join(PERTURBATIONS)})")
 
 
 _MTL_MAPS = ("map_", "bump", "disp", "decal", "refl")

@@ -25,7 +25,8 @@ from raytrace.compare import Tolerance, compare_images
 from raytrace.image_io import read_image
 from raytrace.render import prepare
 from raytrace.scene import load_scene
-from raytrace.testing import ReferenceMissing, assert_image_matches, perturbations, reference_scene, render_reference
+from raytrace.testing import (PERTURBATIONS, ReferenceMissing, assert_image_matches, perturbation, reference_scene,
+                              render_reference)
 
 SCENES = scene_files()
 IDS = [p.stem for p in SCENES]
@@ -62,14 +63,14 @@ def test_there_are_scenes_and_references_for_all_of_them():
     assert not stale, f"references without a scene (delete them): {', '.join(stale)}"
 
 
-@pytest.mark.parametrize("change", ["light", "exponent", "normals"])
+@pytest.mark.parametrize("change", PERTURBATIONS)
 @pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
 def test_a_real_change_fails_with_a_useful_message(scene_file, change, reference_renders, tmp_path):
     reference = reference_path(scene_file)
     if not reference.is_file():
         pytest.fail(f"{scene_file.name} has no reference; create it: {update_command(scene_file)}")
     scene, prepared, _ = reference_renders(scene_file)
-    changed = perturbations(scene, tmp_path / "perturbed")[change]
+    changed = perturbation(scene, change, tmp_path / "perturbed")
     if isinstance(changed, str):
         pytest.skip(f"{scene_file.name}: {change} change does not apply ({changed})")
     # a turned light needs no new geometry; other changes are prepared afresh

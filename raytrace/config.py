@@ -101,9 +101,10 @@ TURNTABLE_PREVIEW_SIZE = 256
 # lobes) and took 68 ms per 400x300 frame against 273 ms for resize's default lanczos3 (measured
 # here, load average 9 on 2 cores); a preview does not need lanczos3's sharpness.
 TURNTABLE_PREVIEW_FILTER = "triangle"
-# Pixels of background between the cells of the contact sheet, so frames with the same
-# background stay apart.
+# Pixels between the cells of the contact sheet, and their colour (linear; a mid grey, 124/255
+# in sRGB), so that frames stay apart whatever their background.
 TURNTABLE_SHEET_GAP = 2
+TURNTABLE_SHEET_GAP_COLOR = (0.2, 0.2, 0.2)
 
 # --- Image comparison (raytrace compare, the regression suite) -------------------------------
 # Differences are of one channel of display values (clamped to [0, 1], sRGB-encoded, as in a PNG;

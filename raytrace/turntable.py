@@ -311,7 +311,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     for i in skipped:
         previews[i] = preview(read_image(out / names[i]))
     ordered = [previews[i] for i in range(settings.frames)]
-    write_image(out / SHEET, contact_sheet(ordered, scene.image.background))
+    write_image(out / SHEET, contact_sheet(ordered))
     write_gif(out / GIF, ordered, settings.fps)
     t3 = time.perf_counter()
     return TurntableRun(rendered, skipped, t1 - t0, t2 - t1, t3 - t2)
@@ -376,7 +376,7 @@ def sheet_grid(n: int) -> tuple[int, int]:
     return cols, math.ceil(n / cols)
 
 
-def contact_sheet(frames: list[np.ndarray], background=(0.0, 0.0, 0.0),
+def contact_sheet(frames: list[np.ndarray], gap_color=config.TURNTABLE_SHEET_GAP_COLOR,
                   gap: int = config.TURNTABLE_SHEET_GAP) -> np.ndarray:
     """All frames in a grid, row by row from the top left (OpenImageIO's paste), linear RGB."""
     h = max(f.shape[0] for f in frames)
@@ -384,7 +384,7 @@ def contact_sheet(frames: list[np.ndarray], background=(0.0, 0.0, 0.0),
     cols, rows = sheet_grid(len(frames))
     spec = oiio.ImageSpec(cols * w + (cols + 1) * gap, rows * h + (rows + 1) * gap, 3, oiio.FLOAT)
     sheet = oiio.ImageBuf(spec)
-    oiio.ImageBufAlgo.fill(sheet, tuple(float(c) for c in background))
+    oiio.ImageBufAlgo.fill(sheet, tuple(float(c) for c in gap_color))
     for k, f in enumerate(frames):
         r, c = divmod(k, cols)
         if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0, _to_buf(f)):

@@ -264,6 +264,9 @@ def test_folder_frames_sheet_and_gif(tmp_path, capsys):
         r, c = divmod(k, 3)
         cell = sheet[gap + r * (30 + gap):][:30, gap + c * (40 + gap):][:, :40]
         assert np.array_equal(cell, pixels(out / f"frame_{k:03d}.png")), k
+    # gaps (and the empty sixth cell) in the gap colour: 0.2 linear is 124 in 8-bit sRGB
+    assert (sheet[:gap] == 124).all() and (sheet[:, :gap] == 124).all()
+    assert (sheet[gap + 30 + gap:, gap + 2 * (40 + gap):] == 124).all()
     # animated GIF: one subimage per frame, 10 fps (GIF delay 10 cs), looping
     gif = oiio.ImageInput.open(str(out / "turntable.gif"))
     specs = []

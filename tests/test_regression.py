@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -154,3 +155,53 @@ def test_update_references_tool_reproduces_the_committed_reference(tmp_path):
     assert np.all(np.abs(made - committed) <= 2.0 ** -10 * np.abs(committed) + 2.0 ** -24)
     again = subprocess.run(tool + [str(scene)], capture_output=True, text=True)
     assert again.stdout.strip() == f"{tmp_path / 'sphere.exr'}: unchanged (within half-float rounding)"
+
+
+def test_the_light_change_is_a_two_degree_turn():
+    from raytrace.scene import Light
+    from raytrace.testing import rotate_light
+
+    def angle(a, b):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        return math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+
+    sun = Light(type="directional", direction=(-0.5, -1.0, -0.4))
+    turned = rotate_light(sun, config.PERTURB_LIGHT_DEGREES)
+    assert angle(sun.direction, turned.direction) == pytest.approx(2.0, abs=1e-9)
+    assert turned.direction[1] != sun.direction[1]                 # it rises or sinks
+    overhead = rotate_light(Light(type="directional", direction=(0.0, -3.0, 0.0)), 2.0)
+    assert angle((0, -1, 0), overhead.direction) == pytest.approx(2.0, abs=1e-9)
+    pivot = (1.0, 0.5, -2.0)
+    spot = Light(type="spot", position=(3.0, 4.0, -2.0), direction=(-0.3, -1.0, -0.1))
+    moved = rotate_light(spot, 2.0, pivot)
+    rel_a, rel_b = np.subtract(spot.position, pivot), np.subtract(moved.position, pivot)
+    assert rel_b[1] == pytest.approx(rel_a[1])                        # about the vertical axis
+    assert angle(rel_a[[0, 2]], rel_b[[0, 2]]) == pytest.approx(2.0, abs=1e-9)
+    assert angle(spot.direction, moved.direction) == pytest.approx(2.0, abs=1e-9)
+    assert (moved.color, moved.intensity, moved.inner_angle) == (spot.color, spot.intensity, spot.inner_angle)
+
+
+def test_the_exponent_change_reaches_the_mtl_and_nothing_else(tmp_path):
+    from raytrace.scene import scene_from_dict
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "tex.png").write_bytes(b"")
+    (src / "part.obj").write_text("mtllib part.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl shiny\nf 1 2 3\n")
+    (src / "part.mtl").write_text("\n".join([
+        "newmtl shiny", "Kd 0.5 0.5 0.5", "Ks 0.5 0.5 0.5", "Ns 64", "map_Kd tex.png",
+        "newmtl matte", "Kd 0.5 0.5 0.5", "Ks 0 0 0", "Ns 10",
+        "newmtl lambert", "Kd 0.5 0.5 0.5", "Ks 0.5 0.5 0.5", "Ns 10", "illum 1",
+        "newmtl default_exponent", "Kd 0.5 0.5 0.5", "Ks 0.2 0.2 0.2"]) + "\n")
+    scene = scene_from_dict({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]},
+                             "lights": [{"type": "directional", "direction": [0, 0, -1]}],
+                             "objects": [{"mesh": "part.obj"}, {"shape": "plane"}]},
+                            file="t.yaml", base_dir=src)
+    changed = perturbation(scene, "exponent", tmp_path / "work")
+    copy = Path(changed.objects[0].mesh)
+    assert copy.parent.parent == tmp_path / "work" and changed.objects[1:] == scene.objects[1:]
+    assert copy.read_text() == (src / "part.obj").read_text()
+    edited = copy.with_suffix(".mtl").read_text().splitlines()
+    assert edited[3] == "Ns 48.0" and edited[4] == f"map_Kd {(src / 'tex.png').resolve()}"
+    assert edited[8] == "Ns 10" and edited[12] == "Ns 10"         # no highlight: Ks 0, illum 1
+    assert edited[-1] == f"Ns {config.DEFAULT_EXPONENT * 0.75!r}"  # MTL without Ns: the default

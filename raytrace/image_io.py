@@ -98,6 +98,10 @@ def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     os.close(fd)
+    # mkstemp creates the file owner-only; give the image the permissions a plain open() would
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     try:
         if not buf.write(tmp, fmt):
             raise SceneError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))

@@ -216,14 +216,16 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
 
     workers = options.threads or os.cpu_count() or 1
     if workers == 1 or len(tiles) == 1:
-        results = map(run, tiles)
+        for r in map(run, tiles):
+            total.add(r)
     else:
         pool = ThreadPoolExecutor(max_workers=workers)
-        results = pool.map(run, tiles)
-    for r in results:
-        total.add(r)
-    if workers > 1 and len(tiles) > 1:
-        pool.shutdown()
+        try:
+            for r in pool.map(run, tiles):
+                total.add(r)
+        finally:
+            # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them
+            pool.shutdown(wait=True, cancel_futures=True)
     return image.reshape(height, width, 3)
 
 

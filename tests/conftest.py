@@ -2,11 +2,12 @@
 
 The plugin ``raytrace.testing`` (``assert_image_matches`` fixture, ``--update-references``)
 is normally loaded through its ``pytest11`` entry point; an install made before the entry point
-existed gets it from here instead.
+existed, or a run with PYTEST_DISABLE_PLUGIN_AUTOLOAD set, gets it from here instead.
 """
 
 from __future__ import annotations
 
+import os
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -14,7 +15,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"
 REFERENCES = Path(__file__).resolve().parent / "references"
 
-if not any(ep.value == "raytrace.testing" for ep in entry_points(group="pytest11")):
+if (os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD")
+        or not any(ep.value == "raytrace.testing" for ep in entry_points(group="pytest11"))):
     pytest_plugins = ["raytrace.testing"]
 
 

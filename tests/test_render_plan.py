@@ -116,3 +116,16 @@ def test_same_image_and_counts_for_any_tiling_and_thread_count(threads, tile_ray
     image, stats = run(scene, threads=threads, tile_rays=tile_rays)
     np.testing.assert_array_equal(image, ref)
     assert stats.rays == ref_stats.rays and stats.work == ref_stats.work
+
+
+@pytest.mark.parametrize("p", [0, 1, 2, 7, 32, 64.0, 1000, 12.5, np.float32(40)])
+def test_power_is_x_to_the_p_to_float32_round_off(p):
+    from raytrace.shading import power
+
+    x = np.concatenate([[0.0, 1.0], np.linspace(0, 1, 1001)[1:-1] ** 0.5]).astype(np.float32)
+    exact = np.power(x.astype(np.float64), float(p))
+    got = power(x, p)
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, exact, rtol=2 ** -23, atol=1e-38)
+    per_hit = power(x, np.full(len(x), p, np.float32))       # one exponent per hit: np.power
+    np.testing.assert_allclose(per_hit, exact, rtol=4 * 2 ** -23, atol=1e-38)

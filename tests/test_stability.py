@@ -193,6 +193,13 @@ def test_open_mesh_inside_is_lit():
     assert changed == 0
 
 
+def test_published_open_mesh_stays_bounded_and_finite():
+    over, guarded, covered = stress.real_open_meshes(("suzanne",), 64, 48)["suzanne"]
+    assert covered > 300
+    assert over <= 1e-6
+    assert guarded == 0
+
+
 def test_camera_inside_a_closed_mesh():
     err_outside_light, changed_inside_light = stress.camera_inside(64, 48)
     assert err_outside_light <= 1e-7     # all in shadow: no light leaks through the shell

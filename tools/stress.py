@@ -460,6 +460,38 @@ def open_bowl(subdivisions=3, width=96, height=72):
     return n, covered
 
 
+def fit_to_unit(path) -> dict:
+    """A transform that puts a mesh file's bounding box centred at the origin, 2 units across."""
+    from raytrace.geometry import load_mesh_file
+
+    v, _, _ = load_mesh_file(path)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    s = 2.0 / float((hi - lo).max())
+    return {"scale": s, "translate": (-s * 0.5 * (lo + hi)).tolist()}
+
+
+def real_open_meshes(names=("suzanne", "bunny"), width=96, height=72):
+    """Published meshes that are not closed manifolds (scenes/meshes: suzanne is open with
+    non-manifold parts, the bunny has holes in its base), smooth averaged normals, a highlight,
+    shadows, seen from the front and from below (through the holes). Returns {name: (largest
+    value over the bound c_r (c_a + 1) + c_p, renders that needed the NaN guard, pixels
+    covered)}."""
+    out = {}
+    for name in names:
+        path = str(ROOT / "scenes" / "meshes" / f"{name}.obj")
+        before = nonfinite_warnings()
+        worst, covered = -np.inf, 0
+        for camera in (((0.0, 0.4, 3.0), (0.0, 0.0, 0.0)), ((0.3, -3.0, 0.5), (0.0, 0.0, 0.0))):
+            d = mesh_scene(path, camera=camera, width=width, height=height,
+                           material={"specular": 0.5, "exponent": 30})
+            d["objects"][0]["transform"] = fit_to_unit(path)
+            a = img(d)
+            worst = max(worst, float(a.max()) - (GREY * (AMBIENT + 1.0) + 0.5))
+            covered += int(np.any(a > 0, axis=2).sum())
+        out[name] = (worst, nonfinite_warnings() - before, covered)
+    return out
+
+
 def camera_inside(width=96, height=72):
     """The camera at the centre of a closed icosphere. A directional light outside: every pixel
     must be c_r·c_a (all in shadow). A point light at the camera: shadows must change nothing.
@@ -702,6 +734,10 @@ def run_cases(quick: bool, only: list[str]):
                   unit <= 1e-6 and over == 0 and cov > 0)
         n, cov = open_bowl()
         yield Row("open mesh (bowl lit from above)", f"{n} of {cov} px change with shadows", n == 0 and cov > 0)
+        for name, (over, guarded, cov) in real_open_meshes().items():
+            yield Row(f"open/non-manifold published mesh: {name}",
+                      f"max over bound {over:.2g}; {guarded} renders hit the NaN guard; {cov} px",
+                      over <= 1e-6 and guarded == 0 and cov > 0)
         dev, n = camera_inside()
         yield Row("camera inside a closed mesh", f"outside light: max err vs c_r c_a {dev:.2g}; inside light: {n} px change",
                   dev <= 1e-7 and n == 0)
@@ -733,7 +769,7 @@ def run_cases(quick: bool, only: list[str]):
         runs, threads, tiles = determinism(*size)
         yield Row("identical run to run / 1 vs 2 threads", f"{runs} / {threads} values differ",
                   runs == threads == 0)
-        yield Row("same with 1,000-ray tiles (render.py's claim)", f"{tiles} values differ", None)
+        yield Row("same with 1,000-ray tiles", f"{tiles} values differ", None)
 
     @case("finite")
     def _finite():

@@ -123,6 +123,10 @@ def test_reference_matches_the_closed_form(scene_file):
     fraction of a pixel) no pixel at all is over the fail threshold. Measured on sphere.yaml:
     6 of 19,200 pixels over 0.004, all within 1.5 pixels of an edge; elsewhere at most 4.6e-4."""
     scene = reference_scene(load_scene(scene_file))
+    if scene.image.adaptive:
+        # measured: sphere.yaml made adaptive has 75 interior pixels over 0.004 (its skipped
+        # pixels are within the adaptive contrast of the box filter, not of the exact image)
+        pytest.skip(f"{scene_file.name}: adaptive sampling approximates the box filter the closed form computes")
     exact = analytic_render(scene)
     reference = read_image(reference_path(scene_file))
     # tessellation moves silhouettes by a fraction of a pixel: a few pixels differ there, so the

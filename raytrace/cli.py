@@ -60,6 +60,22 @@ def add_image_flags(p: argparse.ArgumentParser):
 def add_output_flags(p: argparse.ArgumentParser):
     p.add_argument("--float", action="store_true", help="EXR: write 32-bit float instead of half")
     p.add_argument("--bit-depth", type=int, choices=(8, 16), default=8, help="PNG bits per channel")
+    p.add_argument("--exposure", type=float, default=0.0,
+                   help="scale the image by 2**EV before writing (stops; EXR and PNG)")
+    p.add_argument("--display", choices=("srgb", "aces"), default="srgb",
+                   help="PNG display transform (OpenImageIO/OCIO): srgb = plain sRGB encoding, "
+                        "aces = ACES 2.0 SDR tone mapping")
+
+
+def output_settings(args) -> dict:
+    """write_image keywords from the flags of ``add_output_flags``, validated."""
+    import math
+
+    exposure = getattr(args, "exposure", 0.0)
+    if not math.isfinite(exposure) or abs(exposure) > 64:
+        raise SceneError("--exposure must be a finite number of stops (at most ±64)", getattr(args, "scene", ""))
+    return {"float32": args.float, "bit_depth": args.bit_depth, "exposure": exposure,
+            "display": getattr(args, "display", "srgb")}
 
 
 def scene_with_overrides(args):
@@ -101,7 +117,7 @@ def cmd_render(args) -> int:
     stats = RenderStats()
     image = render(scene, options=render_options(args), prepared=prepared, stats=stats)
     t2 = time.perf_counter()
-    write_image(out, image, float32=args.float, bit_depth=args.bit_depth)
+    write_image(out, image, **output_settings(args))
     t3 = time.perf_counter()
     if args.stats:
         print(format_stats(prepared, stats, {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))

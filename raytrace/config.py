@@ -86,6 +86,7 @@ TILE_RAYS = 16384
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR
 DEFAULT_PNG_BIT_DEPTH = 8
+DEFAULT_DISPLAY = "srgb"            # PNG display transform (image_io.DISPLAYS): plain sRGB encoding
 
 # --- Turntables (raytrace/turntable.py) -------------------------------------------------------
 # 36 frames of 10 degrees each: the usual product-turntable step, smooth enough at 12 fps.

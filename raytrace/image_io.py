@@ -26,38 +26,66 @@ SRGB = "srgb_rec709_scene"  # sRGB transfer function, Rec.709 primaries
 
 
 def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
-                bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH, channels: list[str] | None = None) -> None:
-    """Write an (H, W, C) linear float image; the format follows the extension."""
+                bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH, channels: list[str] | None = None,
+                exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY,
+                float_channels: tuple[int, ...] = ()) -> None:
+    """Write an (H, W, C) linear float image; the format follows the extension.
+
+    ``exposure`` (stops) scales the colour channels (the first three) by ``2**exposure`` in
+    every format. ``display`` is the PNG's display transform (``DISPLAYS``). EXR channels in
+    ``float_channels`` (depth, ids) are 32-bit float even in a half file. An ``A`` channel is
+    the alpha of premultiplied colour.
+    """
     path = Path(path)
     ext = path.suffix.lower()
-    pixels = np.ascontiguousarray(rgb, dtype=np.float32)
+    pixels = np.array(rgb, dtype=np.float32)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
     h, w, c = pixels.shape
+    if exposure:
+        pixels[..., :3] *= np.float32(2.0 ** exposure)
     if ext == ".exr":
         fmt = oiio.FLOAT if float32 else oiio.HALF
         if not float32:
-            over = np.abs(pixels) > config.HALF_MAX
+            halves = np.ones(c, bool)
+            halves[list(float_channels)] = False
+            over = (np.abs(pixels) > config.HALF_MAX) & halves
             if over.any():
                 log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float to keep them",
                             path, int(over.sum()), config.HALF_MAX)
-                pixels = np.clip(pixels, -config.HALF_MAX, config.HALF_MAX)
+                pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX), pixels)
+            if float_channels:
+                fmt = [oiio.HALF if half else oiio.FLOAT for half in halves]
         buf = _buffer(pixels, channels)
     elif ext == ".png":
         if bit_depth not in (8, 16):
             raise SceneError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
         fmt = oiio.UINT8 if bit_depth == 8 else oiio.UINT16
-        buf = _buffer(np.clip(pixels, 0.0, 1.0), channels)
-        buf = to_display(buf)
+        buf = _buffer(np.clip(pixels, 0.0, None), channels)
+        buf = oiio.ImageBufAlgo.clamp(to_display(buf, display), 0.0, 1.0)
     else:
         fmt = oiio.FLOAT
         buf = _buffer(pixels, channels)
     _atomic_write(buf, path, fmt)
 
 
-def to_display(buf: "oiio.ImageBuf") -> "oiio.ImageBuf":
-    """Linear -> sRGB-encoded, with OpenImageIO's colour management (alpha left linear)."""
-    out = oiio.ImageBufAlgo.colorconvert(buf, LINEAR, SRGB)
+# Display transforms for PNG, through OpenImageIO's built-in OCIO config. "srgb": the sRGB
+# transfer function, values above 1 clip (the plain encoding of a linear image). "aces": the
+# config's "ACES 2.0 - SDR 100 nits (Rec.709)" view of its "sRGB - Display", a filmic tone
+# curve that rolls highlights off instead of clipping them.
+DISPLAYS = ("srgb", "aces")
+_OCIO_VIEWS = {"aces": ("sRGB - Display", "ACES 2.0 - SDR 100 nits (Rec.709)")}
+
+
+def to_display(buf: "oiio.ImageBuf", display: str = "srgb") -> "oiio.ImageBuf":
+    """Linear -> display-encoded, with OpenImageIO's colour management (``DISPLAYS``). Alpha
+    stays linear; premultiplied colour is un-premultiplied for the transform and re-multiplied."""
+    if display == "srgb":
+        out = oiio.ImageBufAlgo.colorconvert(buf, LINEAR, SRGB)
+    elif display in _OCIO_VIEWS:
+        out = oiio.ImageBufAlgo.ociodisplay(buf, *_OCIO_VIEWS[display], LINEAR)
+    else:
+        raise SceneError(f"unknown display transform {display!r} (expected one of {', '.join(DISPLAYS)})")
     if out.has_error:
         raise RuntimeError(f"OpenImageIO colour conversion failed: {out.geterror()}")
     return out
@@ -84,6 +112,10 @@ def _buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":
     spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
     if channels:
         spec.channelnames = tuple(channels)
+        if "A" in channels:
+            spec.alpha_channel = list(channels).index("A")
+        if "Z" in channels:
+            spec.z_channel = list(channels).index("Z")
     elif c == 4:
         spec.channelnames = ("R", "G", "B", "A")
         spec.alpha_channel = 3
@@ -103,7 +135,12 @@ def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)
     try:
-        if not buf.write(tmp, fmt):
+        if isinstance(fmt, list):       # one format per channel (EXR: half colour, float ids)
+            buf.set_write_format(fmt)
+            ok = buf.write(tmp)
+        else:
+            ok = buf.write(tmp, fmt)
+        if not ok:
             raise SceneError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))
         os.replace(tmp, path)
     except BaseException:

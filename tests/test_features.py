@@ -316,3 +316,38 @@ def test_gooch_material_errors():
         load({"model": "gooch", "silhouette": 1.5})
     with pytest.raises(SceneError, match=r"materials.g.model: expected one of standard, gooch"):
         load({"model": "toon"})
+
+
+# --- exposure and display transforms ------------------------------------------------------------
+
+def srgb_encode(x):
+    x = np.clip(x, 0, 1)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+
+
+def test_exposure_and_display_transform(tmp_path):
+    from raytrace.image_io import read_image, write_image
+    import OpenImageIO as oiio
+
+    ramp = np.linspace(0.0, 4.0, 64, dtype=np.float32)
+    image = np.repeat(np.stack([ramp, ramp * 0.5, ramp * 0.25], -1)[None], 2, axis=0)
+    write_image(tmp_path / "plain.png", image, bit_depth=16)
+    write_image(tmp_path / "ev.png", image, bit_depth=16, exposure=-2.0)
+    write_image(tmp_path / "ev.exr", image, float32=True, exposure=1.5)
+    write_image(tmp_path / "aces.png", image, bit_depth=16, display="aces")
+
+    def png(name):
+        return np.asarray(oiio.ImageBuf(str(tmp_path / name)).get_pixels(oiio.FLOAT))
+
+    np.testing.assert_allclose(png("plain.png"), srgb_encode(image), atol=1 / 65535 + 1e-6)
+    np.testing.assert_allclose(png("ev.png"), srgb_encode(image / 4), atol=1 / 65535 + 1e-6)
+    np.testing.assert_allclose(read_image(tmp_path / "ev.exr"), image * 2 ** 1.5, rtol=1e-7)
+    aces = png("aces.png")[0, :, 1]
+    # a tone curve: monotone, rolls off instead of clipping (distinct values above linear 1),
+    # and darker than plain sRGB at mid grey
+    assert np.all(np.diff(aces) >= 0) and len(np.unique(aces[ramp * 0.5 > 1.0])) > 10
+    assert aces.max() < 1.0 and png("plain.png")[0, ramp * 0.5 > 1.0, 1].min() == 1.0
+    mid = np.argmin(np.abs(ramp * 0.5 - 0.18))
+    assert aces[mid] < srgb_encode(ramp[mid] * 0.5)
+    bad = run_cli("render", str(SCENES / "point_spot.yaml"), "-o", str(tmp_path / "x.png"), "--exposure", "nan")
+    assert bad.returncode == 2 and "--exposure" in bad.stderr and not (tmp_path / "x.png").exists()

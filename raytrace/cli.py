@@ -52,6 +52,11 @@ def add_image_flags(p: argparse.ArgumentParser):
     p.add_argument("--adaptive", action="store_true",
                    help="adaptive supersampling: the full samples only where neighbours differ "
                         "(sets image.adaptive)")
+    p.add_argument("--aov", metavar="NAMES",
+                   help="auxiliary passes as named EXR channels, comma-separated: depth, normal, albedo, "
+                        "object_id, primitive_id, shadow, diffuse, specular, or all (sets image.aovs)")
+    p.add_argument("--alpha", action="store_true",
+                   help="write an alpha channel; the background becomes transparent (sets image.alpha)")
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: every core)")
     p.add_argument("--no-terminator-fix", action="store_true",
                    help="turn off Hanika's shadow-terminator offset on smooth meshes")
@@ -92,6 +97,14 @@ def scene_with_overrides(args):
             changes[flag] = value
     if getattr(args, "adaptive", False):
         changes["adaptive"] = True
+    if getattr(args, "aov", None):
+        from .aov import parse_aovs
+        try:
+            changes["aovs"] = parse_aovs(args.aov)
+        except ValueError as exc:
+            raise SceneError(f"--aov: {exc}", args.scene, "image.aovs") from None
+    if getattr(args, "alpha", False):
+        changes["alpha"] = True
     if args.threads is not None and args.threads <= 0:
         raise SceneError("--threads must be positive", args.scene)
     return scene.with_image(**changes) if changes else scene
@@ -111,17 +124,36 @@ def cmd_render(args) -> int:
     if not out.lower().endswith((".exr", ".png", ".tif", ".tiff", ".hdr")):
         raise SceneError("output must end in .exr or .png (or .tif, .hdr)", out)
     scene = scene_with_overrides(args)
+    if scene.image.aovs and not out.lower().endswith(".exr") and not args.aov:
+        # AOVs listed in the scene file: a PNG preview of the same scene still works
+        log.warning("%s: image.aovs not written: only an .exr output has named channels", args.scene)
+        scene = scene.with_image(aovs=())
+    channels = _channel_settings(scene, out)
     t0 = time.perf_counter()
     prepared = prepare(scene)
     t1 = time.perf_counter()
     stats = RenderStats()
     image = render(scene, options=render_options(args), prepared=prepared, stats=stats)
     t2 = time.perf_counter()
-    write_image(out, image, **output_settings(args))
+    write_image(out, image, **output_settings(args), **channels)
     t3 = time.perf_counter()
     if args.stats:
         print(format_stats(prepared, stats, {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))
     return 0
+
+
+def _channel_settings(scene, out: str) -> dict:
+    """write_image keywords for the AOV and alpha channels of ``scene`` (aov.py); AOVs need EXR."""
+    from .aov import layout_of
+
+    layout = layout_of(scene)
+    if layout is None:
+        return {}
+    if layout.aovs and not out.lower().endswith(".exr"):
+        raise SceneError("AOVs are written as named EXR channels: use an .exr output", out, "image.aovs")
+    if out.lower().endswith(".hdr"):
+        raise SceneError("an .hdr file has no alpha channel: use .exr or .png", out, "image.alpha")
+    return {"channels": list(layout.names), "float_channels": layout.float_channels}
 
 
 def format_stats(prepared, stats, wall) -> str:

@@ -45,7 +45,8 @@ def scene_info(prepared) -> dict:
         "lights": [_light(light) for light in scene.lights],
         "materials": [_material(m) for m in prepared.materials if m.name in used],
         "image": {"width": img.width, "height": img.height, "samples": img.samples,
-                  "background": list(img.background)},
+                  "background": list(img.background), "aovs": list(img.aovs), "alpha": img.alpha,
+                  "channels": list(_channels(scene))},
         "ambient": list(scene.ambient),
         "plan": {
             "summary": plan.describe(),
@@ -55,6 +56,13 @@ def scene_info(prepared) -> dict:
             "shadow_rays_at_most": primary * len(plan.shadow_lights),
         },
     }
+
+
+def _channels(scene):
+    from .aov import layout_of
+
+    layout = layout_of(scene)
+    return ("R", "G", "B") if layout is None else layout.names
 
 
 def _light(light) -> dict:
@@ -106,7 +114,8 @@ def format_info(info: dict) -> str:
         rest = ", ".join(f"{k} {vec(v) if isinstance(v, list) else v}" for k, v in m.items() if k != "name")
         lines.append(f"  {m['name']}: {rest}")
     img, plan = info["image"], info["plan"]
-    lines.append(f"image: {img['width']}x{img['height']}, {img['samples']} samples per pixel")
+    lines.append(f"image: {img['width']}x{img['height']}, {img['samples']} samples per pixel, "
+                 f"channels {' '.join(img['channels'])}")
     lines.append(f"plan: {plan['summary']}")
     lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} shadow")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ import numpy as np
 
 from . import config
 from .accel import Accelerator, Hits
+from .aov import attach, channel_count, film, layout_of
 from .camera import CameraFrame, sample_offsets
 from .geometry import build_meshes
 from .lights import light_incidence
@@ -182,7 +183,8 @@ def material_table(scene: Scene, meshes):
 
 def render(scene: Scene, threads: int | None = None, options: RenderOptions | None = None,
            prepared: Prepared | None = None, stats: RenderStats | None = None) -> np.ndarray:
-    """Render ``scene`` to an (H, W, 3) float32 linear-RGB image (unclamped)."""
+    """Render ``scene`` to an (H, W, 3) float32 linear-RGB image (unclamped); with AOVs or
+    alpha in ``scene.image``, to (H, W, C): the channels ``aov.layout_of(scene).names``."""
     options = options or RenderOptions(threads=threads)
     if threads is not None:
         options = RenderOptions(threads, options.terminator_fix, options.dtype, options.tile_rays)
@@ -196,7 +198,8 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     n_pixels = width * height
     per_tile = max(1, options.tile_rays // samples)
     tiles = [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)]
-    image = np.empty((n_pixels, 3), dtype=np.float32)
+    channels = channel_count(scene)
+    image = np.empty((n_pixels, channels), dtype=np.float32)
     total = stats if stats is not None else RenderStats()
     if scene.image.adaptive:  # extra samples only where the image needs them (sampling.py)
         from .sampling import render_adaptive
@@ -226,12 +229,13 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
         finally:
             # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them
             pool.shutdown(wait=True, cancel_futures=True)
-    return image.reshape(height, width, 3)
+    return image.reshape(height, width, channels)
 
 
 def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samples: int,
                 options: RenderOptions, stats: RenderStats) -> np.ndarray:
-    """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered."""
+    """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered
+    ((P, C) with the AOV channels of aov.layout_of)."""
     t = time.thread_time()
     offsets = sample_offsets(pixels, samples).reshape(-1, 2)
     ray_pixel = np.repeat(pixels, samples) if samples > 1 else pixels
@@ -243,21 +247,28 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     stats.rays["primary"] += len(directions)
     t = stats.timed("intersect", t)
 
-    color = shade_rays(prepared, hits, directions, options, stats, t)
+    layout = layout_of(prepared.scene) if (prepared.scene.image.aovs or prepared.scene.image.alpha) else None
+    color = shade_rays(prepared, hits, directions, options, stats, t, layout)
     t = time.thread_time()
-    out = color.reshape(len(pixels), samples, 3).mean(axis=1) if samples > 1 else color
+    if layout is not None:
+        out = film(color, len(pixels), samples, offsets, layout)
+    else:
+        out = color.reshape(len(pixels), samples, 3).mean(axis=1) if samples > 1 else color
     stats.timed("film", t)
     return out
 
 
 def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOptions,
-               stats: RenderStats, t: float) -> np.ndarray:
-    """Colour (N, 3) of each ray: the background for misses, the shading model for hits."""
+               stats: RenderStats, t: float, layout=None) -> np.ndarray:
+    """Colour (N, 3) of each ray: the background for misses, the shading model for hits; with
+    an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray."""
     n = len(directions)
-    background = np.asarray(prepared.scene.image.background, F32)
+    # with alpha the background is transparent black (premultiplied colour)
+    background = np.asarray((0, 0, 0) if prepared.scene.image.alpha else prepared.scene.image.background, F32)
     hit = np.flatnonzero(hits.geom >= 0)
     if len(hit) == 0:
-        return np.broadcast_to(background, (n, 3))
+        color = np.broadcast_to(background, (n, 3))
+        return color if layout is None else attach(layout, prepared, color, hits, hit, None, None)
     every = len(hit) == n
     if not every:  # nothing is computed for misses
         hits = Hits(hits.geom[hit], hits.prim[hit], hits.u[hit], hits.v[hit], hits.t[hit])
@@ -267,15 +278,18 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     stats.work["interpolated_normals"] += surf.interpolated
     t = stats.timed("surface", t)
 
-    shaded = shade(prepared, surf, stats, t)
+    parts = None if layout is None else {}
+    shaded = shade(prepared, surf, stats, t, parts)
     if prepared.plan.gooch:
         shaded = with_gooch(prepared, surf, shaded)
     if every:
-        return shaded
-    color = np.empty((3, n), F32)
-    color[:] = background[:, None]
-    color[:, hit] = shaded.T
-    return color.T
+        color = shaded
+    else:
+        color = np.empty((3, n), F32)
+        color[:] = background[:, None]
+        color[:, hit] = shaded.T
+        color = color.T
+    return color if layout is None else attach(layout, prepared, color, hits, hit, surf, parts)
 
 
 # --------------------------------------------------------------------------------------------
@@ -291,8 +305,11 @@ class Highlights:
     phong: object               # False/True for all, or (S,) bool
 
 
-def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: float) -> np.ndarray:
-    """Colour (M, 3) float32, component-major, of the hits ``surf``."""
+def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: float,
+          parts: dict | None = None) -> np.ndarray:
+    """Colour (M, 3) float32, component-major, of the hits ``surf``. A ``parts`` dict receives
+    the components (M, ...) the AOVs need: ``albedo`` c_r, ``irradiance`` Σ c_l V max(0, n·l),
+    ``specular`` c_p Σ c_l V s and ``shadow`` (M, lights) visibility."""
     scene, plan, table = prepared.scene, prepared.plan, prepared.table
     m = len(surf.material)
     one = surf.material[0] if surf.material.min() == surf.material.max() else None
@@ -306,6 +323,9 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
 
     ambient = np.asarray(scene.ambient, F32)
     c_r = per_hit(table.diffuse)
+    if parts is not None:
+        parts.update(albedo=np.broadcast_to(c_r, (m, 3)), irradiance=np.zeros((m, 3), F32),
+                     specular=np.zeros((m, 3), F32), shadow=np.zeros((m, len(scene.lights)), bool))
     if not plan.lit:
         color = np.broadcast_to(c_r * ambient, (m, 3))
         stats.timed("shade", t)
@@ -316,7 +336,8 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
     highlight = None if spec is None else np.zeros((3, m if spec.rows is None else len(spec.rows)), F32).T
     sided = (np.flatnonzero(table.two_sided[surf.material]) if plan.two_sided else ())
     for k, light in enumerate(scene.lights):
-        t = add_light(prepared, light, surf, spec, False, irradiance, highlight, stats, t)
+        seen = None if parts is None else parts["shadow"][:, k]
+        t = add_light(prepared, light, surf, spec, False, irradiance, highlight, stats, t, seen)
         if len(sided):
             # Two-sided: the same light mirrored through the surface, on the two-sided hits
             sub = subset(surf, sided)
@@ -324,19 +345,26 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: f
             irr = np.zeros((3, len(sided)), F32).T
             hl = None if sub_spec is None else np.zeros((3, len(sided) if sub_spec.rows is None
                                                            else len(sub_spec.rows)), F32).T
-            t = add_light(prepared, light, sub, sub_spec, True, irr, hl, stats, t)
+            seen_sub = None if parts is None else np.zeros(len(sided), bool)
+            t = add_light(prepared, light, sub, sub_spec, True, irr, hl, stats, t, seen_sub)
+            if parts is not None:
+                parts["shadow"][sided, k] |= seen_sub
             add_rows(irradiance, sided, irr)
             if hl is not None:
                 target = sided if sub_spec.rows is None else sided[sub_spec.rows]
                 add_rows(highlight, target if spec.rows is None else np.searchsorted(spec.rows, target), hl)
 
     color = c_r * (ambient + irradiance)
+    if parts is not None:
+        parts["irradiance"] = irradiance
     if highlight is not None:
         c_p = per_hit(table.specular, spec.rows)
         if spec.rows is None:
             color += c_p * highlight
         else:
             add_rows(color, spec.rows, c_p * highlight)
+        if parts is not None:
+            parts["specular"][slice(None) if spec.rows is None else spec.rows] = c_p * highlight
     stats.timed("shade", t)
     return color
 
@@ -411,9 +439,11 @@ def incidence(light: Light, p, mirrored: bool):
 
 
 def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: Highlights | None,
-              mirrored: bool, irradiance, highlight, stats: RenderStats, t: float) -> float:
+              mirrored: bool, irradiance, highlight, stats: RenderStats, t: float,
+              seen=None) -> float:
     """Add one light's Lambert term to ``irradiance`` (M, 3) and its highlight to
-    ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it."""
+    ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it.
+    ``seen`` (M,) bool, when given, is set where the light reaches the point (shadow AOV)."""
     light = in_frame(prepared, light)
     l, _, c_l = incidence(light, surf.p, mirrored)
     n_dot_l = surf.ns @ l if l.ndim == 1 else dot(surf.ns, l)
@@ -436,6 +466,8 @@ def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: 
         if blocked.any():
             lit[blocked if rows is None else rows[blocked]] = False
         t = stats.timed("shadow", t)
+    if seen is not None:
+        seen |= lit
     irradiance += scaled(c_l, np.where(lit, n_dot_l, F32(0)))
     if spec is not None:
         rows = spec.rows

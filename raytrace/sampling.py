@@ -68,13 +68,13 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     width, height = frame.width, frame.height
     everything = np.arange(width * height)
     first = _render_pixels(render_tile, prepared, frame, everything, 1, options, stats)
-    image = first.reshape(height, width, 3)
+    image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
     counts = np.ones((height, width), dtype=np.int32)
     if samples <= 1:
         return image, counts
-    refine = np.flatnonzero(second_difference(image) > contrast)
+    refine = np.flatnonzero(second_difference(image[..., :3]) > contrast)
     if len(refine):
-        flat = image.reshape(-1, 3)
+        flat = image.reshape(width * height, -1)
         flat[refine] = _render_pixels(render_tile, prepared, frame, refine, samples, options, stats)
         counts.reshape(-1)[refine] = samples
     return image, counts
@@ -84,7 +84,9 @@ def _render_pixels(render_tile, prepared, frame, pixels, samples, options, stats
     """Colours (P, 3) float32 of ``pixels`` with ``samples`` each, in tiles on a thread pool."""
     per_tile = max(1, options.tile_rays // samples)
     tiles = [pixels[s:s + per_tile] for s in range(0, len(pixels), per_tile)]
-    out = np.empty((len(pixels), 3), dtype=np.float32)
+    from .aov import channel_count
+
+    out = np.empty((len(pixels), channel_count(prepared.scene)), dtype=np.float32)
 
     def run(i):
         tile_stats = type(stats)()

@@ -38,6 +38,8 @@ class ImageSettings:
     samples: int = config.DEFAULT_SAMPLES
     background: Vec3 = config.DEFAULT_BACKGROUND
     adaptive: bool = False      # samples only where the image needs them (sampling.py)
+    aovs: tuple[str, ...] = ()  # auxiliary passes written beside the colour (aov.py)
+    alpha: bool = False         # an alpha channel; the background is then transparent
 
 
 @dataclass(frozen=True)
@@ -276,13 +278,16 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
         r.fail("camera.up", "must not be parallel to the view direction")
     camera = Camera(position, look_at, up, fov)
 
-    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background", "adaptive"))
+    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background", "adaptive",
+                                                "aovs", "alpha"))
     image = ImageSettings(
         width=r.number(img.get("width", config.DEFAULT_WIDTH), "image.width", positive=True, integer=True),
         height=r.number(img.get("height", config.DEFAULT_HEIGHT), "image.height", positive=True, integer=True),
         samples=r.number(img.get("samples", config.DEFAULT_SAMPLES), "image.samples", positive=True, integer=True),
         background=r.color(img.get("background", config.DEFAULT_BACKGROUND), "image.background"),
         adaptive=r.boolean(img.get("adaptive", False), "image.adaptive"),
+        aovs=_aovs(r, img.get("aovs", []), "image.aovs"),
+        alpha=r.boolean(img.get("alpha", False), "image.alpha"),
     )
 
     ambient = r.color(top.get("ambient", config.DEFAULT_AMBIENT), "ambient")
@@ -310,6 +315,18 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
 
     extra = {k: top[k] for k in EXTRA_SECTIONS if k in top}
     return Scene(camera, image, ambient, lights, materials, objects, file, extra)
+
+
+def _aovs(r: _Reader, value, key) -> tuple[str, ...]:
+    from .aov import AOV_NAMES
+
+    if value == "all":
+        return AOV_NAMES
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        r.fail(key, f"expected a list of AOV names, got {_kind(value)}")
+    return tuple(r.choice(v, f"{key}[{i}]", AOV_NAMES) for i, v in enumerate(value))
 
 
 def _light(r: _Reader, item, key) -> Light:

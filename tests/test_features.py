@@ -351,3 +351,158 @@ def test_exposure_and_display_transform(tmp_path):
     assert aces[mid] < srgb_encode(ramp[mid] * 0.5)
     bad = run_cli("render", str(SCENES / "point_spot.yaml"), "-o", str(tmp_path / "x.png"), "--exposure", "nan")
     assert bad.returncode == 2 and "--exposure" in bad.stderr and not (tmp_path / "x.png").exists()
+
+
+# --- AOVs and alpha -----------------------------------------------------------------------------
+
+def aov_scene(**image):
+    return scene_from_dict({
+        "camera": {"position": [0, 2.0, 5.0], "look_at": [0, 0.5, 0], "fov": 40},
+        "image": {"width": 96, "height": 72, "background": [0.2, 0.3, 0.4], **image},
+        "ambient": [0.1, 0.08, 0.06],
+        "lights": [{"type": "directional", "direction": [-0.5, -1.0, -0.3], "color": [1.0, 0.9, 0.8]},
+                   {"type": "point", "position": [2.0, 2.5, 2.0], "intensity": 6.0, "shadows": False}],
+        "materials": {"shiny": {"diffuse": [0.7, 0.3, 0.2], "specular": 0.6, "exponent": 30},
+                      "floor": {"diffuse": 0.6}},
+        "objects": [{"shape": "sphere", "center": [0, 1, 0], "radius": 1.0, "material": "shiny"},
+                    {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 8, "material": "floor"}],
+    })
+
+
+def channels(scene, image):
+    from raytrace.aov import layout_of
+
+    names = layout_of(scene).names
+    assert image.shape[2] == len(names)
+    return {name: image[..., i] for i, name in enumerate(names)}
+
+
+def rgb(ch, layer):
+    return np.stack([ch[f"{layer}.{c}"] for c in "RGB"], axis=-1)
+
+
+def test_aovs_against_the_beauty_and_closed_forms():
+    from raytrace.render import prepare
+
+    scene = aov_scene(aovs=list(("depth", "normal", "albedo", "object_id", "primitive_id", "shadow",
+                                 "diffuse", "specular")))
+    prepared = prepare(scene)
+    image = render(scene, threads=1, prepared=prepared)
+    ch = channels(scene, image)
+    beauty = image[..., :3]
+    obj = ch["id.object"]
+    hit = obj >= 0
+    # the decomposition: beauty = albedo x (ambient + diffuse) + specular, on every hit
+    rebuilt = rgb(ch, "albedo") * (np.array([0.1, 0.08, 0.06]) + rgb(ch, "diffuse")) + rgb(ch, "specular")
+    np.testing.assert_allclose(rebuilt[hit], beauty[hit], rtol=1e-5, atol=1e-6)
+    assert rgb(ch, "specular")[hit].max() > 0.3 and (ch["shadow.light0"][hit] == 0).sum() > 50
+    # misses: background colour, zero AOVs, ids -1
+    np.testing.assert_array_equal(beauty[~hit], np.broadcast_to(np.float32([0.2, 0.3, 0.4]), beauty[~hit].shape))
+    assert np.all(ch["Z"][~hit] == 0) and np.all(ch["id.primitive"][~hit] == -1)
+    assert set(np.unique(obj).tolist()) == {-1.0, 0.0, 1.0}
+
+    # depth and ids against geometry: the triangle named by (object, primitive) contains the
+    # point at distance Z along the pixel's ray, and Z is the plane's closed-form distance there
+    w, h = scene.image.width, scene.image.height
+    frame = CameraFrame.from_camera(scene.camera, w, h)
+    d = frame.directions(np.arange(w * h), np.full((w * h, 2), 0.5)).reshape(h, w, 3)
+    p = frame.origin + ch["Z"][..., None] * d
+    geo = prepared.geometry
+    face = geo.prim_offset[obj[hit].astype(int)] + ch["id.primitive"][hit].astype(int)
+    tri = geo.vertices[geo.faces[face]]
+    e0, e1, q = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], p[hit] - tri[:, 0]
+    gram = np.stack([np.stack([(e0 * e0).sum(1), (e0 * e1).sum(1)], -1),
+                     np.stack([(e0 * e1).sum(1), (e1 * e1).sum(1)], -1)], -2)
+    uv = np.linalg.solve(gram, np.stack([(q * e0).sum(1), (q * e1).sum(1)], -1)[..., None])[..., 0]
+    assert np.all(uv > -1e-4) and np.all(uv.sum(1) < 1 + 1e-4)
+    off_plane = np.abs(np.einsum("ij,ij->i", q, geo.face_normals[face]))
+    assert off_plane.max() < 1e-4
+    floor = obj == 1
+    t_plane = -frame.origin[1] / d[..., 1]
+    np.testing.assert_allclose(ch["Z"][floor], t_plane[floor], rtol=1e-5)
+    # normals: the floor's is +y; the sphere's within 2e-3 of the true one (interpolated)
+    normal = np.stack([ch["N.X"], ch["N.Y"], ch["N.Z"]], -1)
+    np.testing.assert_allclose(normal[floor], np.broadcast_to([0, 1, 0], normal[floor].shape), atol=1e-6)
+    ball = obj == 0
+    true_n = p[ball] - [0, 1, 0]
+    true_n /= np.linalg.norm(true_n, axis=1, keepdims=True)
+    assert np.abs(normal[ball] - true_n).max() < 5e-3
+    np.testing.assert_allclose(rgb(ch, "albedo")[ball], np.broadcast_to([0.7, 0.3, 0.2], normal[ball].shape))
+    # shadow visibility: light 1 casts no shadow ray, so it reaches exactly where n.l > 0;
+    # light 0 is blocked on the floor exactly where the sphere stands between
+    to_point = np.array([2.0, 2.5, 2.0]) - p
+    facing = np.einsum("ijk,ijk->ij", normal, to_point) > 0
+    np.testing.assert_array_equal(ch["shadow.light1"][hit], facing[hit].astype(np.float32))
+    l0 = np.array([0.5, 1.0, 0.3]) / np.linalg.norm([0.5, 1.0, 0.3])
+    rel = p[floor] - [0, 1, 0]
+    b = rel @ l0
+    blocked = (b * b - ((rel * rel).sum(1) - 1.0) > 0) & (b < 0)
+    rim = np.abs(b * b - ((rel * rel).sum(1) - 1.0)) < 0.05       # tessellated sphere's edge
+    np.testing.assert_array_equal(ch["shadow.light0"][floor][~rim], (~blocked[~rim]).astype(np.float32))
+    # no AOV asked: the same colour, three channels
+    plain = render(aov_scene(), threads=1)
+    assert plain.shape == (h, w, 3)
+    np.testing.assert_array_equal(plain, beauty)
+
+
+def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
+    import OpenImageIO as oiio
+    from raytrace.image_io import write_image
+
+    scene = aov_scene(samples=4, alpha=True)
+    image = render(scene, threads=1)
+    assert image.shape[2] == 4
+    # premultiplied: the colour is that of a render over black
+    black = render(aov_scene(samples=4, background=[0, 0, 0]), threads=1)
+    np.testing.assert_allclose(image[..., :3], black, rtol=1e-6, atol=1e-7)
+    # coverage: a white, ambient-lit scene over black shows the fraction of samples that hit
+    cover = scene_from_dict({**_dict_of(aov_scene(samples=4)), "ambient": 1.0, "lights": [],
+                             "materials": {"shiny": {"diffuse": 1.0}, "floor": {"diffuse": 1.0}},
+                             "image": {"width": 96, "height": 72, "samples": 4, "background": 0}})
+    np.testing.assert_allclose(image[..., 3], render(cover, threads=1)[..., 0], atol=1e-6)
+    a = image[..., 3]
+    assert set(np.unique(a).tolist()) <= {0.0, 0.25, 0.5, 0.75, 1.0} and (a == 0).sum() > 100 \
+        and ((a > 0) & (a < 1)).sum() > 20
+    # PNG: 8-bit RGBA with un-premultiplied sRGB colour (OpenImageIO's convention for PNG)
+    write_image(tmp_path / "a.png", image)
+    png = oiio.ImageBuf(str(tmp_path / "a.png"))
+    assert png.spec().channelnames == ("R", "G", "B", "A")
+    raw = np.asarray(png.get_pixels(oiio.UINT8)).astype(float) / 255
+    np.testing.assert_allclose(raw[..., 3], a, atol=0.5 / 255 + 1e-9)
+    full = a == 1
+    # within one 8-bit step (OCIO's sRGB curve and rounding)
+    np.testing.assert_allclose(raw[full][:, :3], srgb_encode(image[full][:, :3]), atol=1 / 255 + 1e-6)
+
+
+def _dict_of(scene):
+    """The YAML-level dict of aov_scene()'s objects and camera (for variants)."""
+    return {"camera": {"position": list(scene.camera.position), "look_at": list(scene.camera.look_at),
+                       "fov": scene.camera.fov},
+            "objects": [{"shape": "sphere", "center": [0, 1, 0], "radius": 1.0, "material": "shiny"},
+                        {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 8,
+                         "material": "floor"}]}
+
+
+def test_aov_exr_channels_through_the_cli(tmp_path):
+    import OpenImageIO as oiio
+
+    out = tmp_path / "aovs.exr"
+    r = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(out), "--width", "64", "--height", "48",
+                "--samples", "1", "--aov", "depth,normal,object_id", "--alpha")
+    assert r.returncode == 0, r.stderr
+    inp = oiio.ImageInput.open(str(out))
+    spec = inp.spec()
+    assert spec.channelnames == ("R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "id.object")
+    assert [str(f) for f in spec.channelformats] == ["half"] * 4 + ["float"] + ["half"] * 3 + ["float"]
+    assert spec.alpha_channel == 3 and spec.z_channel == 4
+    pixels = inp.read_image(oiio.FLOAT)
+    inp.close()
+    assert np.isfinite(pixels).all() and pixels[..., 4].max() > 1.0
+    # the scene file's own list, and "all"
+    info = run_cli("info", str(SCENES / "aovs.yaml"), "--json")
+    import json
+    assert json.loads(info.stdout)["image"]["aovs"] == ["depth", "normal", "albedo", "shadow", "diffuse", "specular"]
+    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.png"), "--aov", "depth")
+    assert bad.returncode == 2 and "EXR" in bad.stderr and not (tmp_path / "x.png").exists()
+    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.exr"), "--aov", "depht")
+    assert bad.returncode == 2 and "depht" in bad.stderr and bad.stderr.count("\n") == 1

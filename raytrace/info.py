@@ -77,10 +77,16 @@ def _light(light) -> dict:
     return out
 
 
+_GOOCH_ONLY = ("cool", "warm", "alpha", "beta", "silhouette", "silhouette_color")
+_STANDARD_ONLY = ("specular", "exponent", "highlight", "two_sided")
+
+
 def _material(m) -> dict:
+    """The material's parameters that its model uses."""
+    skip = ("name",) + (_STANDARD_ONLY if m.model == "gooch" else _GOOCH_ONLY)
     out = {"name": m.name}
     for k, v in vars(m).items():
-        if k != "name":
+        if k not in skip:
             out[k] = list(v) if isinstance(v, tuple) else v
     return out
 

@@ -148,7 +148,9 @@ def render_reference(scene, threads: int | None = None, prepared=None) -> np.nda
     ``prepared``: a ``render.prepare`` of a scene with the same geometry and materials."""
     from .render import render
 
-    return render(scene, threads=threads, prepared=prepared)
+    # the colour only: a scene's AOV channels (aov.py) are checked against the colour and closed
+    # forms in tests/test_features.py
+    return render(scene, threads=threads, prepared=prepared)[..., :3]
 
 
 def rotate_light(light, degrees: float, pivot=(0.0, 0.0, 0.0)):

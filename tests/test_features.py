@@ -506,3 +506,35 @@ def test_aov_exr_channels_through_the_cli(tmp_path):
     assert bad.returncode == 2 and "EXR" in bad.stderr and not (tmp_path / "x.png").exists()
     bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.exr"), "--aov", "depht")
     assert bad.returncode == 2 and "depht" in bad.stderr and bad.stderr.count("\n") == 1
+
+
+def test_aov_decomposition_with_two_sided_phong_and_spot_light():
+    # A two-sided card lit from behind by a spot light, a Phong sphere and a Gooch sphere: the
+    # decomposition holds wherever the textbook model shades, and the lighting AOVs are 0 on Gooch.
+    scene = scene_from_dict({
+        "camera": {"position": [0, 0.5, 5], "look_at": [0, 0.5, 0], "fov": 45},
+        "image": {"width": 80, "height": 60, "aovs": "all"},
+        "ambient": 0.05,
+        "lights": [{"type": "spot", "position": [0, 1, -3], "direction": [0, -0.2, 1], "intensity": 20,
+                    "inner_angle": 30, "outer_angle": 50},
+                   {"type": "directional", "direction": [0.3, -1, -0.5]}],
+        "materials": {"card": {"diffuse": [0.2, 0.7, 0.3], "specular": 0.3, "two_sided": True},
+                      "ph": {"diffuse": 0.5, "specular": [0.5, 0.4, 0.3], "exponent": 12, "highlight": "phong"},
+                      "g": {"model": "gooch", "diffuse": 0.5}},
+        "objects": [{"shape": "plane", "center": [-1.2, 0.5, 0], "normal": [0, 0, 1], "size": 1.6, "material": "card"},
+                    {"shape": "sphere", "center": [0.9, 0.5, 0], "radius": 0.6, "material": "ph"},
+                    {"shape": "sphere", "center": [0.9, 1.6, -1], "radius": 0.4, "material": "g"}],
+    })
+    image = render(scene, threads=1)
+    ch = channels(scene, image)
+    obj = ch["id.object"]
+    textbook = (obj == 0) | (obj == 1)
+    rebuilt = rgb(ch, "albedo") * (0.05 + rgb(ch, "diffuse")) + rgb(ch, "specular")
+    np.testing.assert_allclose(rebuilt[textbook], image[..., :3][textbook], rtol=1e-5, atol=1e-6)
+    card = obj == 0
+    # the card faces the camera; only its back is lit by the spot: two-sided light reaches it
+    assert ch["shadow.light0"][card].mean() > 0.9 and rgb(ch, "diffuse")[card].max() > 0.1
+    gooch = obj == 2
+    assert gooch.sum() > 20
+    for name in ("diffuse.R", "specular.G", "shadow.light0", "shadow.light1"):
+        assert np.all(ch[name][gooch] == 0)

@@ -108,9 +108,23 @@ def test_spot_cone_edge():
 
 # --- raytrace info ------------------------------------------------------------------------------
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "raytrace", *args], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
+def run_cli(*args, subprocess_run=False):
+    """Run ``raytrace ARGS``: in this process by default (the command's own code, without the
+    seconds of a fresh interpreter's imports), or as ``python -m raytrace`` with
+    ``subprocess_run``. Returns an object with returncode, stdout and stderr."""
+    if subprocess_run:
+        return subprocess.run([sys.executable, "-m", "raytrace", *args], capture_output=True, text=True,
+                              cwd=ROOT, timeout=120)
+    import contextlib
+    import io
+    import types
+
+    from raytrace.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def test_info_describes_the_scene_without_rendering(tmp_path):
@@ -139,7 +153,7 @@ def test_info_describes_the_scene_without_rendering(tmp_path):
     assert 0 < stats.rays["shadow"] <= info["plan"]["shadow_rays_at_most"] == 2 * 40 * 30 * 4
     text = run_cli("info", str(SCENES / "point_spot.yaml"))
     assert "triangles: 20,494" in text.stdout and "cone 20 to 28 degrees" in text.stdout
-    bad = run_cli("info", str(tmp_path / "missing.yaml"))
+    bad = run_cli("info", str(tmp_path / "missing.yaml"), subprocess_run=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "missing.yaml" in bad.stderr
 
 

@@ -34,13 +34,17 @@ DEFAULT_SILHOUETTE_COLOR = (0.0, 0.0, 0.0)
 # and with any thread count (the jitter of a sample depends only on its pixel, index and seed).
 SAMPLE_SEED = 0x5EED_1234
 
-# Adaptive supersampling (sampling.py) refines a pixel whose centre sample differs from a
-# neighbour's by more than this, per channel, in display-encoded units (clamped, ^(1/2.2)):
-# 4/255, four steps of an 8-bit PNG. On the showcase-like sphere scene (tests/test_truth.py) at
-# 160x120, 16 samples, thresholds 2/255 to 16/255 gave the same RMSE against the truth as
-# uniform 16 samples while refining 18% to 5.5% of the pixels; 32/255 started to leave
-# low-contrast edges aliased. 4/255 keeps a margin for scenes with weaker contrast.
-ADAPTIVE_CONTRAST = 4.0 / 255.0
+# Adaptive supersampling (sampling.py) refines a pixel whose centre sample is off the line
+# through two opposite neighbours by more than ADAPTIVE_CONTRAST, per channel, in display-encoded
+# units (clamped, ^(1/2.2)), and then every pixel within ADAPTIVE_GROW pixels of one. Measured
+# at 16 samples (README, "Time against error"): on the sphere scenes at 200x150 thresholds of
+# 4/255 to 16/255 all give uniform 16's RMSE to 4 digits with 0.10-0.11 of its rays (32/255:
+# +0.6% to +2.6% RMSE). On the bunny showcase at 240x180 the centre pass misses sub-pixel detail
+# that no threshold finds (1.07x uniform 16's RMSE at 1/255 to 8/255, 13% of the squared error
+# in unrefined pixels); growing the refined set by one pixel brings it to 1.00x at 8/255 with
+# 0.37 of the rays, for 0.15 instead of 0.11 of the rays on the spheres.
+ADAPTIVE_CONTRAST = 8.0 / 255.0
+ADAPTIVE_GROW = 1
 
 # The truth images of the accuracy tests and benchmark (analytic.truth_render): 256 stratified
 # samples (16x16) in every pixel, 1024 (32x32) in pixels with an edge in them. On smooth shading

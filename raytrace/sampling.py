@@ -4,12 +4,14 @@ Direct lighting from point, spot and directional lights has no noise: a pixel's 
 across the pixel only where the image is discontinuous (silhouettes, shadow edges) or steep
 (highlight rims). So the image is first rendered with one sample at each pixel centre; a pixel
 whose centre colour is off the line through two opposite neighbours' by more than
-``config.ADAPTIVE_CONTRAST`` (``second_difference``, in display-encoded units) is rendered again
-with the scene's full ``samples`` stratified samples (camera.sample_offsets), which replace its
-centre sample. Smooth gradients keep their one sample (there the centre is the pixel's average
-to second order); every pixel a straight edge crosses is refined unless the edge's two sides
-look alike (and then it costs little error); features thinner than a pixel that fall between
-centres are missed.
+``config.ADAPTIVE_CONTRAST`` (``second_difference``, in display-encoded units), and every pixel
+within ``config.ADAPTIVE_GROW`` pixels of one, is rendered again with the scene's full
+``samples`` stratified samples (camera.sample_offsets), which replace its centre sample.
+Smooth gradients keep their one sample (there the centre is the pixel's average to second
+order); every pixel a straight edge crosses is refined unless the edge's two sides look alike
+(and then it costs little error); growing the set catches most sub-pixel detail next to what
+was found (features thinner than a pixel that fall between centres far from anything else are
+missed).
 
 Deterministic: the refined set is a function of the first-pass image, and each pixel's
 samples depend only on the pixel and the seed, so the result is the same for every run,
@@ -56,8 +58,20 @@ def second_difference(image: np.ndarray) -> np.ndarray:
     return out
 
 
+def grown(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """(H, W) bool: ``mask`` and every pixel within ``pixels`` (Chebyshev distance) of it."""
+    out = mask.copy()
+    for _ in range(pixels):
+        pad = np.pad(out, 1)
+        h, w = out.shape
+        for dy in range(3):
+            for dx in range(3):
+                out |= pad[dy:dy + h, dx:dx + w]
+    return out
+
+
 def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
-                    contrast: float = config.ADAPTIVE_CONTRAST):
+                    contrast: float = config.ADAPTIVE_CONTRAST, grow: int = config.ADAPTIVE_GROW):
     """(image (H, W, 3) float32, samples per pixel (H, W) int32) of an adaptive render.
 
     ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a
@@ -72,7 +86,7 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     counts = np.ones((height, width), dtype=np.int32)
     if samples <= 1:
         return image, counts
-    refine = np.flatnonzero(second_difference(image[..., :3]) > contrast)
+    refine = np.flatnonzero(grown(second_difference(image[..., :3]) > contrast, grow))
     if len(refine):
         flat = image.reshape(width * height, -1)
         flat[refine] = _render_pixels(render_tile, prepared, frame, refine, samples, options, stats)

@@ -170,6 +170,23 @@ def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, a
     return image, prepared
 
 
+def interleaved_ratio(scene, prepared, pairs=7):
+    """Median over ``pairs`` back-to-back (uniform, adaptive) renders of adaptive time / uniform
+    time: on a shared machine the load changes between sweeps, less within a pair."""
+    options = RenderOptions(threads=THREADS)
+    uniform, adaptive = ours(scene, prepared, options), ours(scene, prepared, options, adaptive=True)
+    uniform(), adaptive()
+    ratios = []
+    for _ in range(pairs):
+        t0 = time.perf_counter()
+        uniform()
+        t1 = time.perf_counter()
+        adaptive()
+        t2 = time.perf_counter()
+        ratios.append((t2 - t1) / (t1 - t0))
+    return statistics.median(ratios), min(ratios), max(ratios)
+
+
 def pareto(rows):
     """Mark the rows no other row beats on both time and RMSE."""
     for r in rows:
@@ -223,7 +240,7 @@ def sweep_sphere(rows, width, height, max_subdivisions):
     if same:
         print("  (RenderOptions(dtype=float64) renders the same image: the pipeline is float32-only)")
     pareto([r for r in rows if r["scene"] == "sphere"])
-    return truth
+    return base.with_image(samples=16), prep6
 
 
 def sweep_diffuse(rows, width, height, mitsuba):
@@ -292,6 +309,7 @@ def sweep_showcase(rows, width, height):
     for n in (16, 64):
         measure_ours(rows, errors, "showcase", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
                      prep, adaptive=True, **fixed)
+    return scene.with_image(samples=16), prep
 
 
 # --------------------------------------------------------------------------------------------
@@ -435,10 +453,10 @@ def main(argv=None):
     print(f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     rows = []
     w, h = args.size
-    sweep_sphere(rows, w, h, args.max_subdivisions)
+    pairs = {"sphere": sweep_sphere(rows, w, h, args.max_subdivisions)}
     sweep_diffuse(rows, w, h, not args.no_mitsuba)
     if not args.no_showcase:
-        sweep_showcase(rows, *args.showcase_size)
+        pairs["showcase"] = sweep_showcase(rows, *args.showcase_size)
         pareto([r for r in rows if r["scene"] == "showcase"])
     pareto([r for r in rows if r["scene"] == "diffuse"])
 
@@ -452,7 +470,9 @@ def main(argv=None):
                   and r["samples"] == 16), None)
         a = next((r for r in rows if r["scene"] == name and r["pattern"] == "adaptive" and r["samples"] == 16), None)
         if u and a:
-            print(f"\nadaptive 16 vs uniform 16 ({name}): time {a['seconds'] / u['seconds']:.2f}x, "
+            med, lo, hi = interleaved_ratio(*pairs[name])
+            print(f"\nadaptive 16 vs uniform 16 ({name}): time {med:.2f}x (median of 7 back-to-back pairs, "
+                  f"{lo:.2f}-{hi:.2f}; {a['seconds'] / u['seconds']:.2f}x from the sweep), "
                   f"rays {a['primary_rays'] / u['primary_rays']:.2f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
                   f"FLIP {a['flip'] / u['flip']:.3f}x")
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)

@@ -220,7 +220,8 @@ def frame_name(index: int, frames: int, fmt: str) -> str:
 
 
 def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: RenderOptions,
-             float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH) -> dict:
+             float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
+             exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY) -> dict:
     """What the frames in a folder were rendered from (JSON-ready); ``--resume`` refuses a
     folder whose manifest differs in any of it."""
     digest = ""
@@ -234,6 +235,7 @@ def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: Rende
         **asdict(scene.image),            # width, height, samples, background, ...
         "format": fmt, "terminator_fix": options.terminator_fix,
         "float32": bool(float32 and fmt == "exr"), "bit_depth": bit_depth if fmt == "png" else None,
+        "exposure": exposure, "display": display if fmt == "png" else None,
         "angles": settings.angles(),
     }
     return json.loads(json.dumps(info))   # tuples as lists, as read back from the file
@@ -254,6 +256,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
                     fmt: str = "png", resume: bool = False, options: RenderOptions | None = None,
                     progress: bool = False, float32: bool = False,
                     bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
+                    exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY,
                     prepared: Prepared | None = None) -> TurntableRun:
     """Render the turntable into ``out_dir``: ``frame_000.<fmt>`` ..., ``sheet.png``,
     ``turntable.gif`` and ``turntable.json`` (the settings and each frame's angle).
@@ -270,7 +273,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     if out.exists() and not out.is_dir():
         raise SceneError("output must be a folder", str(out))
     out.mkdir(parents=True, exist_ok=True)
-    info = manifest(scene, settings, fmt, options, float32, bit_depth)
+    info = manifest(scene, settings, fmt, options, float32, bit_depth, exposure, display)
     manifest_path = out / MANIFEST
     if resume and manifest_path.is_file():
         _check_manifest(manifest_path, info)
@@ -298,8 +301,10 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     try:
         for i in todo:
             _, image = render_frame(prepared, i, settings, options)
-            write_image(out / names[i], image, float32=float32, bit_depth=bit_depth)
-            previews[i] = preview(image)
+            write_image(out / names[i], image, float32=float32, bit_depth=bit_depth,
+                        exposure=exposure, display=display)
+            # previews show what the frames show (skipped frames are read back exposed)
+            previews[i] = preview(image * np.float32(2.0 ** exposure) if exposure else image)
             rendered.append(i)
             bar.update(1)
     except KeyboardInterrupt:
@@ -508,7 +513,7 @@ def add_command(subparsers) -> None:
 
 
 def cmd_turntable(args) -> int:
-    from .cli import render_options, scene_with_overrides
+    from .cli import output_settings, render_options, scene_with_overrides
 
     scene = scene_with_overrides(args)
     for flag, value in (("frames", args.frames), ("fps", args.fps)):
@@ -520,10 +525,11 @@ def cmd_turntable(args) -> int:
                                    start_angle=args.start_angle, light_follows=args.light_follows,
                                    fps=args.fps)
     progress = not args.quiet and sys.stderr.isatty()
+    out = output_settings(args)
     try:
         run = write_turntable(scene, args.output, settings, fmt=args.format, resume=args.resume,
-                              options=render_options(args), progress=progress, float32=args.float,
-                              bit_depth=args.bit_depth)
+                              options=render_options(args), progress=progress, float32=out["float32"],
+                              bit_depth=out["bit_depth"], exposure=out["exposure"], display=out["display"])
     except TurntableInterrupted as stop:
         done = len(stop.rendered) + len(stop.skipped)
         print(f"raytrace: interrupted: {done} of {stop.frames} frames are complete in "

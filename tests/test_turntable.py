@@ -4,6 +4,7 @@ in world space), the folder outputs, --resume, Ctrl-C and the turntable: section
 from __future__ import annotations
 
 import io
+from pathlib import Path
 import math
 import os
 import signal
@@ -473,3 +474,22 @@ def test_api_checks_arguments_like_the_yaml():
         raytrace.turntable(scene, frames=4, indices=[1, 4])
     small = scene.with_image(width=16, height=16)
     assert [a for a, _ in raytrace.turntable(small, frames=4, indices=[3, 1])] == [270.0, 90.0]
+
+
+def test_exposure_reaches_the_frames(tmp_path):
+    """--exposure 1 doubles every frame's linear values (EXR, so no clamping or encoding)."""
+    import OpenImageIO as oiio
+
+    from raytrace.cli import main
+
+    scene = Path(__file__).resolve().parent.parent / "scenes" / "turntable.yaml"
+    plain, bright = tmp_path / "plain", tmp_path / "bright"
+    common = ["turntable", str(scene), "--frames", "2", "--width", "32", "--height", "24",
+              "--format", "exr", "--float", "--quiet"]
+    assert main(common + ["-o", str(plain)]) == 0
+    assert main(common + ["-o", str(bright), "--exposure", "1"]) == 0
+    for name in ("frame_000.exr", "frame_001.exr"):
+        a = oiio.ImageBuf(str(plain / name)).get_pixels(oiio.FLOAT)
+        b = oiio.ImageBuf(str(bright / name)).get_pixels(oiio.FLOAT)
+        assert a.max() > 0.1
+        np.testing.assert_allclose(b, 2 * a, rtol=1e-6)

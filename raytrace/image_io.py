@@ -9,14 +9,13 @@ Other extensions OpenImageIO writes (``.tif``, ``.hdr``, ...) are written as flo
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
 from . import config
+from .atomic import atomic_output
 from .errors import SceneError
 
 log = logging.getLogger("raytrace")
@@ -125,16 +124,9 @@ def _buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":
 
 
 def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
-    """Write to a temporary file beside ``path`` (same extension, so OpenImageIO picks the same
-    format), then rename: an interrupted write never leaves a truncated ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
-    os.close(fd)
-    # mkstemp creates the file owner-only; give the image the permissions a plain open() would
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    try:
+    """Write through a temporary file beside ``path``: an interrupted write never leaves a
+    truncated ``path``."""
+    with atomic_output(path) as tmp:
         if isinstance(fmt, list):       # one format per channel (EXR: half colour, float ids)
             buf.set_write_format(fmt)
             ok = buf.write(tmp)
@@ -142,10 +134,3 @@ def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
             ok = buf.write(tmp, fmt)
         if not ok:
             raise SceneError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise

@@ -164,7 +164,6 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
         every = bool(smooth.all())
         idx = None if every else np.flatnonzero(smooth)
         if every or len(idx):
-            sl = slice(None) if every else idx
             cn = np.take(geo.corner_normals, prim if every else prim[idx], axis=0)   # (K, 3, 3)
             cn = np.ascontiguousarray(cn.transpose(1, 2, 0))       # (corner, component, K)
             cn = tuple(c.T for c in cn)                            # per corner, (K, 3) comp.-major

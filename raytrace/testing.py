@@ -21,10 +21,14 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import config
+
+if TYPE_CHECKING:
+    from .compare import Comparison
 
 FAILURES_INI = "raytrace_failures"
 DEFAULT_FAILURES = "tests/failures"

@@ -21,8 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import secrets
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -33,6 +31,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from . import config
+from .atomic import atomic_output, write_text
 from .errors import SceneError
 from .image_io import read_image, to_display, write_image
 from .render import Prepared, RenderOptions, prepare, render
@@ -277,7 +276,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     manifest_path = out / MANIFEST
     if resume and manifest_path.is_file():
         _check_manifest(manifest_path, info)
-    _write_text_atomic(manifest_path, json.dumps(info, indent=1) + "\n")
+    write_text(manifest_path, json.dumps(info, indent=1) + "\n")
 
     names = [frame_name(i, settings.frames, fmt) for i in range(settings.frames)]
     present = {i for i, n in enumerate(names) if (out / n).is_file()}
@@ -407,8 +406,7 @@ def write_gif(path: str | Path, frames: list[np.ndarray], fps: float) -> None:
     num, den = _rational(fps)
     spec.attribute("FramesPerSecond", oiio.TypeDesc("rational"), (num, den))
     spec.attribute("gif:LoopCount", 0)  # 0: loop forever
-    tmp = _temp_beside(path)
-    try:
+    with atomic_output(path) as tmp:
         gif = oiio.ImageOutput.create(tmp)
         if gif is None or not gif.supports("multiimage"):
             raise SceneError("this OpenImageIO cannot write animated GIFs", str(path))
@@ -423,13 +421,6 @@ def write_gif(path: str | Path, frames: list[np.ndarray], fps: float) -> None:
         ok = gif.close() and ok
         if not ok:
             raise SceneError(f"cannot write GIF: {gif.geterror() or oiio.geterror()}", str(path))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def _rational(fps: float) -> tuple[int, int]:
@@ -453,33 +444,6 @@ def _to_buf(pixels: np.ndarray) -> "oiio.ImageBuf":
     buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, oiio.FLOAT))
     buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), pixels)
     return buf
-
-
-def _temp_beside(path: Path) -> str:
-    """A new empty file next to ``path`` with the same extension (so OpenImageIO picks the
-    same format), created with the umask's permissions (mkstemp's are owner-only)."""
-    for _ in range(100):
-        tmp = path.parent / f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
-        try:
-            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-            return str(tmp)
-        except FileExistsError:
-            continue
-    raise SceneError("cannot create a temporary file", str(path))
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = _temp_beside(path)
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 # --------------------------------------------------------------------------------------------

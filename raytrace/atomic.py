@@ -1,0 +1,51 @@
+"""Atomic file output: write to a temporary file beside the target, rename when complete.
+
+A reader (or a ``--resume``) never sees a truncated file: the target either does not exist or
+is complete, because ``os.replace`` within one folder is atomic on POSIX and Windows.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from pathlib import Path
+
+from .errors import SceneError
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path):
+    """Yield a temporary path next to ``path`` (same extension, so format-by-extension writers
+    such as OpenImageIO pick the same format); rename it to ``path`` when the block succeeds,
+    delete it when the block raises (KeyboardInterrupt included)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _new_temp(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write a UTF-8 text file atomically."""
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+
+def _new_temp(path: Path) -> str:
+    """A new empty file beside ``path``, created with the umask's permissions (mkstemp's
+    would be owner-only, and the renamed output would keep them)."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return str(tmp)
+        except FileExistsError:
+            continue
+    raise SceneError("cannot create a temporary file", str(path))

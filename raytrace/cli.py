@@ -14,7 +14,7 @@ log = logging.getLogger("raytrace")
 
 # Each of these modules defines ``add_command(subparsers)`` that adds its sub-command and sets
 # ``func`` (a function of the parsed args returning the exit status). Add new commands here.
-COMMAND_MODULES: list[str] = ["raytrace.info", "raytrace.turntable", "raytrace.compare"]
+COMMAND_MODULES: list[str] = ["raytrace.info", "raytrace.turntable", "raytrace.compare", "raytrace.batch"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -154,3 +154,16 @@ REFERENCE_MAX_SAMPLES = 4           # the scene's samples per pixel, capped
 # The real changes the suite must catch (tests/test_regression.py, tools/measure_thresholds.py).
 PERTURB_LIGHT_DEGREES = 2.0
 PERTURB_EXPONENT_FACTOR = 0.75      # 64 -> 48
+
+# --- Batches (raytrace/batch.py) --------------------------------------------------------------
+# Prepared scenes (meshes, normals, Embree scene) each worker process keeps, least recently used
+# dropped first. Frames are submitted job by job, so a worker needs one or two at a time; 4 is
+# slack for interleaving, and bounds memory (the showcase, 69k triangles, adds 16 MB of RSS per
+# prepared copy, measured).
+BATCH_SCENE_CACHE_SIZE = 4
+# Render threads per frame on a Dask worker unless --threads says otherwise. The cluster's
+# parallelism is its worker threads, one frame each (`--workers N` starts N one-thread processes,
+# `dask worker` defaults to a thread per core), so a frame's own thread pool would oversubscribe.
+BATCH_WORKER_RENDER_THREADS = 1
+# Seconds to wait for a Dask scheduler given by --scheduler before reporting it unreachable.
+BATCH_CONNECT_TIMEOUT_SECONDS = 10

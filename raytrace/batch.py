@@ -452,6 +452,7 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
             runner(tasks, collect, client)
         finally:
             bar.close()
+    _remove_orphan_temps(tasks)
     for r in results:
         r.frames = [done[r.index][i] for i in sorted(done[r.index])]
         if r.error is None and len(r.frames) != r.expected:
@@ -462,6 +463,26 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
     out.mkdir(parents=True, exist_ok=True)
     _write_json_atomic(out / RESULT, batch.to_dict())
     return batch
+
+
+def _remove_orphan_temps(tasks: list[FrameTask]) -> None:
+    """Delete the temporary files of this batch's frames that a worker which died while writing
+    left behind (image_io names them ``.<stem>.<random>.tmp<suffix>`` beside the frame)."""
+    frames: dict[Path, set[tuple[str, str]]] = {}
+    for t in tasks:
+        p = Path(t.path)
+        frames.setdefault(p.parent, set()).add((p.stem, p.suffix))
+    for folder, names in frames.items():
+        if not folder.is_dir():
+            continue
+        for tmp in folder.glob(".*.tmp.*"):
+            stem, _, rest = tmp.name[1:].partition(".")
+            suffix = tmp.name[tmp.name.rfind(".tmp.") + 4:]
+            if (stem, suffix) in names and ".tmp." in rest:
+                try:
+                    tmp.unlink()
+                except OSError:
+                    pass
 
 
 def _run_here(tasks: list[FrameTask], collect: Callable[[FrameResult], bool], client=None):

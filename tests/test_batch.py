@@ -18,6 +18,11 @@ import raytrace
 import raytrace.batch as batch
 from raytrace.errors import SceneError
 
+try:
+    from distributed import WorkerPlugin
+except ImportError:  # the cluster tests skip; the rest run
+    WorkerPlugin = object
+
 SCENE = """\
 camera: {position: [0.3, 1.2, 3.0], look_at: [0, 0.4, 0], fov: 40}
 image: {width: 40, height: 30, samples: 1, background: [0.05, 0.05, 0.1]}
@@ -183,30 +188,47 @@ def _worker_builds():
     return sum(b._CACHE.builds.values())
 
 
-def _arm_kill(marker: str, victim: str):
-    """On every worker: after writing the frame ``victim``, the first worker to do so dies
-    (os._exit) before it can report the frame done."""
-    import raytrace.batch as b
+class _Saboteur(WorkerPlugin):
+    """A Dask worker plugin (so a restarted worker gets it too): every frame written is logged
+    to ``log``; the first worker to write ``after`` dies (os._exit) right after renaming it into
+    place, before it can report it done; the first to reach ``during`` dies halfway through
+    writing it, leaving a truncated temporary file beside it."""
 
-    real = b.write_image
+    name = "raytrace-test-saboteur"
 
-    def write_then_die(path, *args, **kwargs):
-        real(path, *args, **kwargs)
-        if str(path) == victim:
-            try:
-                os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-            except FileExistsError:
-                return
-            os._exit(1)
+    def __init__(self, folder: str, after: str, during: str):
+        self.folder, self.after, self.during = folder, after, during
 
-    write_then_die.real = real
-    b.write_image = write_then_die
+    def _once(self, tag):
+        try:
+            os.close(os.open(os.path.join(self.folder, f"killed-{tag}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            return True
+        except FileExistsError:
+            return False
 
+    def setup(self, worker):
+        import raytrace.batch as b
 
-def _disarm():
-    import raytrace.batch as b
+        real = self.real = b.write_image
 
-    b.write_image = getattr(b.write_image, "real", b.write_image)
+        def write(path, *args, **kwargs):
+            if str(path) == self.during and self._once("during"):
+                p = Path(path)
+                p.parent.mkdir(parents=True, exist_ok=True)
+                (p.parent / f".{p.stem}.dying.tmp{p.suffix}").write_bytes(b"\x76\x2f\x31\x01half")
+                os._exit(1)
+            real(path, *args, **kwargs)
+            with open(os.path.join(self.folder, "writes.log"), "a") as f:
+                f.write(f"{path}\n")
+            if str(path) == self.after and self._once("after"):
+                os._exit(1)
+
+        b.write_image = write
+
+    def teardown(self, worker):
+        import raytrace.batch as b
+
+        b.write_image = self.real
 
 
 def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(scenes, client):
@@ -223,27 +245,29 @@ def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(sce
     assert no_temp_files(scenes / "out") == []
 
 
-def test_a_worker_killed_mid_batch_loses_no_frame(scenes, client):
+def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
     jobs = batch.load_jobs(write_jobs(scenes, ["sphere.yaml"] * 8))
     out = scenes / "out"
-    victim = str(out / batch.job_folder(jobs[3], len(jobs)) / "image.exr")
-    marker = scenes / "killed"
-    client.run(_arm_kill, str(marker), victim)
+    frame = [str(out / batch.job_folder(j, len(jobs)) / "image.exr") for j in jobs]
+    client.register_plugin(_Saboteur(str(scenes), after=frame[2], during=frame[5]), name=_Saboteur.name)
     try:
         result = batch.run_batch(jobs, out, client=client, fmt="exr", float32=True)
     finally:
-        client.run(_disarm)
-    assert marker.exists()                      # a worker did die, right after writing the victim
+        client.unregister_worker_plugin(_Saboteur.name)
+    assert (scenes / "killed-after").exists() and (scenes / "killed-during").exists()
     assert all(j.ok for j in result.jobs), [j.error for j in result.jobs]
     listed = [f for j in result.jobs for f in j.frames]
-    assert len(listed) == len(set(listed)) == 8, listed
-    # the re-run of the victim's task found it complete and kept it
-    assert result.kept == 1, result.to_dict()
+    assert listed == frame
+    # every frame was written exactly once: a re-run found frame 2 (and any frame its worker
+    # had finished but not yet reported) complete and kept it; frame 5 was never renamed
+    writes = (scenes / "writes.log").read_text().splitlines()
+    assert sorted(writes) == frame, writes
+    assert result.kept >= 1, result.to_dict()
     expect = raytrace.render(raytrace.load_scene(scenes / "sphere.yaml"))
     for f in listed:
         np.testing.assert_array_equal(read(f), expect)
-    assert sorted(p.name for p in out.rglob("*.exr")) == ["image.exr"] * 8, list(out.rglob("*"))
-    assert no_temp_files(out) == []
+    # the dying write's temporary file was cleaned up
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [batch.RESULT] + ["image.exr"] * 8
 
 
 def test_bad_jobs_fail_alone_on_the_cluster_through_the_cli(scenes, client):

@@ -6,11 +6,13 @@ in-process or on a Dask cluster (``dask.distributed``).
       - {scene: b.yaml, turntable: {frames: 36}}   # out/001-b/frame_000.png ... frame_035.png
       - {scene: c.yaml, turntable: true, image: {width: 320}, format: exr}
 
-Paths are relative to the job file. The unit of work is one frame (a plain render is a job of
-one frame). A frame task loads its scene (a YAML parse, milliseconds) and takes the prepared
-scene (meshes, normals, Embree scene) from a cache local to the worker process, keyed by the
-scene's content: the scene file's bytes and each mesh file's path, size and mtime. So a worker
-builds a scene once for all the frames of it that it gets, and rebuilds it if a file changes.
+Paths are relative to the job file. The client reads and validates every scene; the unit of
+work is one frame (a plain render is a job of one frame), and a frame task carries its scene
+(the parsed description, a few kB). A worker takes the prepared scene (meshes, normals, Embree
+scene) from a cache local to its process, keyed by the scene's content: its objects, materials
+and lights, and each mesh file's path, size and mtime (and those of files beside it with the
+same name, e.g. an OBJ's .mtl). So a worker builds a scene once for all the frames of it that it
+gets, and again only if something it depends on changed.
 
 Frames are written by the workers themselves, atomically (temporary name, then rename), to the
 output folder, which must therefore be on storage the workers share with the client; with
@@ -163,14 +165,15 @@ class FrameTask:
 
     job: int
     frame: int                                  # turntable frame index; 0 for a single render
-    scene: str                                  # the scene file (workers read it themselves)
-    image: tuple[tuple[str, int], ...]          # image overrides, applied after the file's
+    scene: Scene                                # validated by the client, overrides applied
     turntable: Any                              # turntable.TurntableSettings, or None
     options: RenderOptions
     path: str                                   # the output file
     float32: bool = False
     bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH
     gather: bool = False                        # return the pixels instead of writing them
+    exposure: float = 0.0                       # stops, applied when writing (image_io)
+    display: str = config.DEFAULT_DISPLAY
     marker: str = ""                            # the run marker (see _RunMarker)
     token: str = ""
 
@@ -228,23 +231,29 @@ class SceneCache:
 
 
 def scene_key(scene: Scene) -> str:
-    """What a prepared scene depends on: the scene file's bytes, and each mesh file's path,
-    size and modification time (a stat, not a read: meshes can be large). Image and camera
-    settings are not part of it: prepare() does not use them."""
-    h = sha256()
-    if scene.path and Path(scene.path).is_file():
-        h.update(Path(scene.path).read_bytes())
-    else:  # a scene built in Python: its own description
-        h.update(repr((scene.lights, sorted(scene.materials.items()), scene.objects)).encode())
+    """What a prepared scene depends on: the scene's objects, materials and lights (prepare()
+    reads nothing else of it: camera and image settings change per frame), and for each mesh
+    the path, size and modification time of its file and of the files beside it with the same
+    name (an OBJ's .mtl): a stat, not a read, as meshes can be large."""
+    h = sha256(repr((scene.objects, sorted(scene.materials.items()), scene.lights)).encode())
     for obj in scene.objects:
         if obj.shape == "mesh":
-            h.update(obj.mesh.encode())
+            mesh = Path(obj.mesh)
             try:
-                st = os.stat(obj.mesh)
-                h.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
+                files = sorted({mesh, *mesh.parent.glob(f"{_glob_escape(mesh.stem)}.*")})
             except OSError:
-                h.update(b"missing")   # prepare() reports it
+                files = [mesh]
+            for f in files:
+                try:
+                    st = f.stat()
+                    h.update(f"{f}:{st.st_size}:{st.st_mtime_ns};".encode())
+                except OSError:
+                    h.update(f"{f}:missing;".encode())   # prepare() reports a missing mesh
     return h.hexdigest()
+
+
+def _glob_escape(name: str) -> str:
+    return "".join(f"[{c}]" if c in "*?[" else c for c in name)
 
 
 _CACHE = SceneCache()           # one per process: per Dask worker, or the client in-process
@@ -263,9 +272,7 @@ def render_frame_task(task: FrameTask) -> FrameResult:
             if _written_since(task.path, started):
                 result.kept = True
                 return result
-        scene = load_scene(task.scene)
-        if task.image:
-            scene = scene.with_image(**dict(task.image))
+        scene = task.scene
         prepared = replace(_CACHE.get(scene), scene=scene)
         if task.turntable is not None:
             from .turntable import render_frame
@@ -276,11 +283,16 @@ def render_frame_task(task: FrameTask) -> FrameResult:
         if task.gather:
             result.image = image
         else:
-            write_image(task.path, image, float32=task.float32, bit_depth=task.bit_depth)
+            write_image(task.path, image, **_write_kwargs(task))
     except SceneError as exc:
         result.error = str(exc)
     result.seconds = time.perf_counter() - t0
     return result
+
+
+def _write_kwargs(task: FrameTask) -> dict:
+    return {"float32": task.float32, "bit_depth": task.bit_depth, "exposure": task.exposure,
+            "display": task.display}
 
 
 def _check_marker(task: FrameTask) -> int:
@@ -350,7 +362,8 @@ class BatchResult:
 def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
          image: Mapping[str, int] | None = None, options: RenderOptions | None = None,
          float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
-         gather: bool = False) -> tuple[list[JobResult], list[FrameTask]]:
+         gather: bool = False, exposure: float = 0.0,
+         display: str = config.DEFAULT_DISPLAY) -> tuple[list[JobResult], list[FrameTask]]:
     """Each job's result (failed already if its scene does not load) and its frame tasks.
 
     ``image`` overrides apply to every job, after the job's own (the command line's flags).
@@ -380,9 +393,8 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
             res.error = str(exc)
             continue
         res.expected = len(paths)
-        frozen = tuple(sorted(overrides.items()))
-        tasks += [FrameTask(job.index, i, job.scene, frozen, settings, options, str(p),
-                            float32, bit_depth, gather) for i, p in enumerate(paths)]
+        tasks += [FrameTask(job.index, i, scene, settings, options, str(p), float32, bit_depth, gather,
+                            exposure, display) for i, p in enumerate(paths)]
     return results, tasks
 
 
@@ -411,48 +423,41 @@ class _RunMarker:
 def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "png",
               image: Mapping[str, int] | None = None, options: RenderOptions | None = None,
               float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
-              gather: bool = False, progress: bool = False) -> BatchResult:
+              gather: bool = False, progress: bool = False, exposure: float = 0.0,
+              display: str = config.DEFAULT_DISPLAY) -> BatchResult:
     """Render every frame of every job into ``out_dir``; return what was written.
 
     ``client``: a ``distributed.Client`` to run on its cluster, or None to run here. A job
     whose scene is bad fails with its one-line error (``JobResult.error``) and its remaining
     frames are cancelled; the other jobs complete. ``out_dir/batch.json`` records the result.
+    On a cluster, ``options.threads`` None means BATCH_WORKER_RENDER_THREADS per frame.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise SceneError("output must be a folder", str(out))
-    if options is None and client is not None:
-        options = RenderOptions(threads=config.BATCH_WORKER_RENDER_THREADS)
-    results, tasks = plan(jobs, out, fmt=fmt, image=image, options=options, float32=float32,
-                          bit_depth=bit_depth, gather=gather and client is not None)
+    results, tasks = plan(jobs, out, fmt=fmt, image=image, options=_cluster_options(options, client),
+                          float32=float32, bit_depth=bit_depth, gather=gather and client is not None,
+                          exposure=exposure, display=display)
     t0 = time.perf_counter()
     batch = BatchResult(results)
     by_job = {r.index: r for r in results}
     done: dict[int, dict[int, str]] = {r.index: {} for r in results}
-    bar = _progress(len(tasks), progress)
     builds_before = sum(_CACHE.builds.values())
-    with _RunMarker(out) as marker:
-        tasks = [replace(t, marker=str(marker.path), token=marker.token) for t in tasks]
-        runner = _run_here if client is None else _run_on_cluster
 
-        def collect(result: FrameResult) -> bool:
-            """Record one finished frame; False if its job has failed (cancel the rest)."""
-            job = by_job[result.job]
-            bar.update(1)
-            if result.error is not None:
-                job.error = job.error or result.error
-                return False
-            if result.image is not None:   # gathered: the client writes it
-                write_image(result.path, result.image, float32=float32, bit_depth=bit_depth)
-            done[result.job][result.frame] = result.path
-            batch.kept += result.kept
-            return True
+    def collect(result: FrameResult) -> bool:
+        job = by_job[result.job]
+        if result.error is not None:
+            job.error = job.error or result.error
+            return False
+        done[result.job][result.frame] = result.path
+        batch.kept += result.kept
+        return True
 
-        try:
-            runner(tasks, collect, client)
-        finally:
-            bar.close()
-    _remove_orphan_temps(tasks)
+    bar = _progress(len(tasks), progress)
+    try:
+        execute(tasks, out, collect, client, bar)
+    finally:
+        bar.close()
     for r in results:
         r.frames = [done[r.index][i] for i in sorted(done[r.index])]
         if r.error is None and len(r.frames) != r.expected:
@@ -463,6 +468,64 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
     out.mkdir(parents=True, exist_ok=True)
     _write_json_atomic(out / RESULT, batch.to_dict())
     return batch
+
+
+def render_frames_on_cluster(client, scene: Scene, settings, paths: Mapping[int, str | Path], *,
+                             options: RenderOptions | None = None, float32: bool = False,
+                             bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH, exposure: float = 0.0,
+                             display: str = config.DEFAULT_DISPLAY, gather: bool = False,
+                             done: list[int] | None = None, bar=None) -> list[int]:
+    """Render turntable frames ``paths`` (index -> output file) of ``scene`` on the cluster of
+    ``client``, written as ``run_batch`` writes them; return the indices done, in the order
+    they completed (also appended to ``done`` as they do). Raises the frames' SceneError."""
+    done = [] if done is None else done
+    if not paths:
+        return done
+    out = Path(next(iter(paths.values()))).parent
+    options = _cluster_options(options, client)
+    tasks = [FrameTask(0, i, scene, settings, options, str(p), float32, bit_depth, gather, exposure, display)
+             for i, p in paths.items()]
+    errors: list[str] = []
+
+    def collect(result: FrameResult) -> bool:
+        if result.error is not None:
+            errors.append(result.error)
+            return False
+        done.append(result.frame)
+        return True
+
+    execute(tasks, out, collect, client, bar or _NoBar())
+    if errors:
+        raise SceneError(errors[0])
+    return done
+
+
+def _cluster_options(options: RenderOptions | None, client) -> RenderOptions:
+    options = options or RenderOptions()
+    if client is not None and options.threads is None:
+        options = replace(options, threads=config.BATCH_WORKER_RENDER_THREADS)
+    return options
+
+
+def execute(tasks: list[FrameTask], out: Path, collect: Callable[[FrameResult], bool], client=None,
+            bar=None) -> None:
+    """Run frame tasks here (``client`` None) or on the cluster, passing each result to
+    ``collect`` as it completes (writing gathered pixels first); when ``collect`` returns
+    False the job's remaining frames are cancelled. Cleans up after workers that died."""
+    bar = bar or _NoBar()
+
+    def finish(result: FrameResult) -> bool:
+        bar.update(1)
+        if result.error is None and result.image is not None:   # gathered: the client writes it
+            write_image(result.path, result.image, **_write_kwargs(result_task[result.job, result.frame]))
+            result.image = None
+        return collect(result)
+
+    result_task = {(t.job, t.frame): t for t in tasks}
+    with _RunMarker(out) as marker:
+        tasks = [replace(t, marker=str(marker.path), token=marker.token) for t in tasks]
+        (_run_here if client is None else _run_on_cluster)(tasks, finish, client)
+    _remove_orphan_temps(tasks)
 
 
 def _remove_orphan_temps(tasks: list[FrameTask]) -> None:
@@ -634,6 +697,8 @@ def add_command(subparsers) -> None:
 
 
 def cmd_batch(args) -> int:
+    from .cli import output_settings, render_options
+
     jobs = load_jobs(args.jobs)
     image = {}
     for flag in IMAGE_KEYS:
@@ -642,17 +707,19 @@ def cmd_batch(args) -> int:
             if value <= 0:
                 raise SceneError(f"--{flag} must be positive", args.jobs)
             image[flag] = value
+    for flag in ("adaptive", "alpha"):
+        if getattr(args, flag, False):
+            image[flag] = True
+    if getattr(args, "aov", None):
+        raise SceneError("--aov is not supported by batches yet (render the scene on its own)", args.jobs)
+    written = output_settings(args)
     if args.threads is not None and args.threads <= 0:
         raise SceneError("--threads must be positive", args.jobs)
-    cluster = args.scheduler is not None or args.workers is not None
-    threads = args.threads if args.threads is not None else (
-        config.BATCH_WORKER_RENDER_THREADS if cluster else None)
-    options = RenderOptions(threads=threads, terminator_fix=not args.no_terminator_fix)
+    options = render_options(args)   # threads None: every core here, one per frame on a cluster
     progress = not args.quiet and sys.stderr.isatty()
     with connect(args.scheduler, args.workers) as client:
         result = run_batch(jobs, args.output, client=client, fmt=args.format, image=image,
-                           options=options, float32=args.float, bit_depth=args.bit_depth,
-                           gather=args.gather, progress=progress)
+                           options=options, gather=args.gather, progress=progress, **written)
     for job in result.failed:
         print(f"raytrace: error: {jobs[job.index].key} failed: {job.error}", file=sys.stderr)
     if not args.quiet:

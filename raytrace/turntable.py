@@ -256,7 +256,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
                     progress: bool = False, float32: bool = False,
                     bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
                     exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY,
-                    prepared: Prepared | None = None) -> TurntableRun:
+                    prepared: Prepared | None = None, client=None, gather: bool = False) -> TurntableRun:
     """Render the turntable into ``out_dir``: ``frame_000.<fmt>`` ..., ``sheet.png``,
     ``turntable.gif`` and ``turntable.json`` (the settings and each frame's angle).
 
@@ -264,6 +264,8 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     frames already there (after checking the manifest matches); without it, the folder's
     frames are removed first and all rendered again. On KeyboardInterrupt the frame being
     rendered is dropped and TurntableInterrupted propagates; the frames before it stay.
+    With a ``distributed.Client`` the frames render on its cluster (raytrace/batch.py: written
+    by the workers, or with ``gather`` sent back and written here).
     """
     if fmt not in FORMATS:
         raise SceneError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "", "format")
@@ -290,7 +292,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     todo = [i for i in range(settings.frames) if i not in present]
 
     t0 = time.perf_counter()
-    if todo:
+    if todo and client is None:
         prepared = _prepared_for(scene, prepared)
     t1 = time.perf_counter()
 
@@ -298,7 +300,14 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     rendered: list[int] = []
     bar = _progress(settings.frames, len(skipped), progress)
     try:
-        for i in todo:
+        if client is not None:  # each worker prepares the scene itself; previews read back below
+            from .batch import render_frames_on_cluster
+
+            render_frames_on_cluster(client, scene, settings, {i: out / names[i] for i in todo},
+                                     options=options, float32=float32, bit_depth=bit_depth,
+                                     exposure=exposure, display=display, gather=gather,
+                                     done=rendered, bar=bar)
+        for i in todo if client is None else ():
             _, image = render_frame(prepared, i, settings, options)
             write_image(out / names[i], image, float32=float32, bit_depth=bit_depth,
                         exposure=exposure, display=display)
@@ -312,7 +321,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
         bar.close()
     t2 = time.perf_counter()
 
-    for i in skipped:
+    for i in skipped + (rendered if client is not None else []):
         previews[i] = preview(read_image(out / names[i]))
     ordered = [previews[i] for i in range(settings.frames)]
     write_image(out / SHEET, contact_sheet(ordered))
@@ -453,6 +462,7 @@ def _to_buf(pixels: np.ndarray) -> "oiio.ImageBuf":
 def add_command(subparsers) -> None:
     import argparse
 
+    from .batch import add_cluster_flags
     from .cli import add_image_flags, add_output_flags
 
     p = subparsers.add_parser("turntable", help="render a ring of views around the scene "
@@ -471,6 +481,7 @@ def add_command(subparsers) -> None:
     p.add_argument("--format", choices=FORMATS, default="png", help="frame files: png (sRGB) or exr (linear)")
     p.add_argument("--resume", action="store_true", help="skip frames already written in the output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    add_cluster_flags(p)
     add_image_flags(p)
     add_output_flags(p)
     p.set_defaults(func=cmd_turntable)
@@ -490,10 +501,14 @@ def cmd_turntable(args) -> int:
                                    fps=args.fps)
     progress = not args.quiet and sys.stderr.isatty()
     out = output_settings(args)
+    from .batch import connect
+
     try:
-        run = write_turntable(scene, args.output, settings, fmt=args.format, resume=args.resume,
-                              options=render_options(args), progress=progress, float32=out["float32"],
-                              bit_depth=out["bit_depth"], exposure=out["exposure"], display=out["display"])
+        with connect(args.scheduler, args.workers) as client:   # None: render here
+            run = write_turntable(scene, args.output, settings, fmt=args.format, resume=args.resume,
+                                  options=render_options(args), progress=progress, float32=out["float32"],
+                                  bit_depth=out["bit_depth"], exposure=out["exposure"],
+                                  display=out["display"], client=client, gather=args.gather)
     except TurntableInterrupted as stop:
         done = len(stop.rendered) + len(stop.skipped)
         print(f"raytrace: interrupted: {done} of {stop.frames} frames are complete in "

@@ -17,6 +17,7 @@ import pytest
 import raytrace
 import raytrace.batch as batch
 from raytrace.errors import SceneError
+from raytrace.image_io import write_image
 
 try:
     from distributed import WorkerPlugin
@@ -102,14 +103,6 @@ def test_bad_job_files_name_the_key(tmp_path, jobs, where):
     assert str(err.value).startswith(f"{path}: {where}")
 
 
-def test_bad_job_file_through_the_cli_is_one_line_and_writes_nothing(tmp_path):
-    path = write_jobs(tmp_path, [{"scene": "a.yaml", "turntable": {"degrees": 0}}])
-    proc = cli("batch", path, "-o", tmp_path / "out")
-    assert proc.returncode == 2
-    assert proc.stderr.strip() == f"raytrace: error: {path}: jobs[0].turntable.degrees: must not be zero"
-    assert not (tmp_path / "out").exists()
-
-
 # --------------------------------------------------------------------------------------------
 # In-process
 # --------------------------------------------------------------------------------------------
@@ -134,35 +127,78 @@ def test_in_process_batch_matches_plain_renders_and_builds_each_scene_once(scene
     assert no_temp_files(out) == []
 
 
+def turntable_frames(scene_file, **kw):
+    return [image for _, image in raytrace.turntable(raytrace.load_scene(scene_file), **kw)]
+
+
+def test_in_process_turntable_job_matches_raytrace_turntable(scenes):
+    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "mesh.yaml", "turntable": {"frames": 3, "degrees": 90}}]))
+    result = batch.run_batch(jobs, scenes / "out", fmt="exr", float32=True, exposure=1.0)
+    job = result.jobs[0]
+    assert job.ok and job.angles == [0.0, 30.0, 60.0]
+    assert [Path(f).name for f in job.frames] == ["frame_000.exr", "frame_001.exr", "frame_002.exr"]
+    for f, image in zip(job.frames, turntable_frames(scenes / "mesh.yaml", frames=3, degrees=90)):
+        np.testing.assert_array_equal(read(f), 2 * image)     # --exposure 1: one stop up, exactly x2
+
+
+def test_temporary_files_of_dead_writers_are_removed(scenes):
+    folder = scenes / "out" / "000-sphere"
+    folder.mkdir(parents=True)
+    orphan = folder / ".frame_001.k2x9_a.tmp.png"      # how image_io names its temporary files
+    orphan.write_bytes(b"\x89PNG half")
+    unrelated = [folder / ".notes.tmp.txt", folder / ".frame_009.zz.tmp.png", folder / "keep.png"]
+    for f in unrelated:
+        f.write_bytes(b"x")
+    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 2}}]))
+    assert batch.run_batch(jobs, scenes / "out").jobs[0].ok
+    assert not orphan.exists() and all(f.exists() for f in unrelated)
+
+
 def test_scene_key_follows_content(scenes):
-    mesh_scene = raytrace.load_scene(scenes / "mesh.yaml")
-    key = batch.scene_key(mesh_scene)
-    assert batch.scene_key(mesh_scene.with_image(width=7)) == key          # view settings: same
-    assert batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml")) == key
+    def key():
+        return batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml"))
+
+    first = key()
+    assert batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml").with_image(width=7)) == first
+    (scenes / "mesh.yaml").write_text("# a comment changes nothing that is built\n" + MESH_SCENE)
+    assert key() == first
+    (scenes / "mesh.yaml").write_text(MESH_SCENE.replace("specular: 0.5", "specular: 0.4"))
+    second = key()                                                          # a material: rebuild
+    assert second != first
     st = os.stat(scenes / "tetra.obj")
     os.utime(scenes / "tetra.obj", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    assert batch.scene_key(mesh_scene) != key                               # mesh touched: rebuild
-    key = batch.scene_key(mesh_scene)
-    (scenes / "mesh.yaml").write_text(MESH_SCENE + "\n# edited\n")                # scene edited: rebuild
-    assert batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml")) != key
+    third = key()                                                           # mesh touched: rebuild
+    assert third != second
+    (scenes / "tetra.mtl").write_text("newmtl x\nKd 1 0 0\n")
+    assert key() != third                                                   # its .mtl: rebuild
+    fourth = key()
+    (scenes / "other.obj").write_text(TRI_OBJ)                             # another mesh: no
+    assert key() == fourth
 
 
-def test_in_process_needs_no_dask(scenes):
-    path = write_jobs(scenes, ["sphere.yaml"])
-    blocked = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None; "
-               "from raytrace.cli import main; sys.exit(main(sys.argv[1:]))")
-
-    def run(*args):
-        return subprocess.run([sys.executable, "-c", blocked, "batch", str(path), *map(str, args)],
-                              capture_output=True, text=True, timeout=120)
-
-    proc = run("-o", scenes / "out", "--quiet")
-    assert proc.returncode == 0, proc.stderr
-    assert (scenes / "out" / "000-sphere" / "image.png").is_file()
-    proc = run("-o", scenes / "out2", "--workers", 2)
-    assert proc.returncode == 2
-    assert proc.stderr.strip() == ("raytrace: error: running on a Dask cluster needs dask.distributed: "
-                                   "pip install 'raytrace[distributed]'")
+def test_the_command_without_dask_in_process_and_its_errors(scenes):
+    """One interpreter with Dask made unimportable runs: a batch in-process, the same with
+    --workers (a one-line error), and a bad job file (one line, exit 2, nothing written)."""
+    good = write_jobs(scenes, ["sphere.yaml"])
+    bad = write_jobs(scenes, [{"scene": "a.yaml", "turntable": {"degrees": 0}}], name="bad.yaml")
+    runs = [["batch", good, "-o", scenes / "out", "--quiet"],
+            ["batch", good, "-o", scenes / "out2", "--workers", 2],
+            ["batch", bad, "-o", scenes / "out3"]]
+    script = ("import sys, json; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"
+              "from raytrace.cli import main\n"
+              "for argv in json.loads(sys.argv[1]):\n"
+              "    code = main(argv); print(code, flush=True); print('--', file=sys.stderr, flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps([[str(a) for a in r] for r in runs])],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["0", "2", "2"], proc.stderr
+    errors = [e.strip() for e in proc.stderr.split("--\n")]
+    assert errors[:3] == ["",
+                          "raytrace: error: running on a Dask cluster needs dask.distributed: "
+                          "pip install 'raytrace[distributed]'",
+                          f"raytrace: error: {bad}: jobs[0].turntable.degrees: must not be zero"]
+    write_image(scenes / "direct.png", raytrace.render(raytrace.load_scene(scenes / "sphere.yaml")))
+    np.testing.assert_array_equal(read(scenes / "out" / "000-sphere" / "image.png"), read(scenes / "direct.png"))
+    assert not (scenes / "out2").exists() and not (scenes / "out3").exists()
 
 
 # --------------------------------------------------------------------------------------------
@@ -190,21 +226,13 @@ def _worker_builds():
 
 class _Saboteur(WorkerPlugin):
     """A Dask worker plugin (so a restarted worker gets it too): every frame written is logged
-    to ``log``; the first worker to write ``after`` dies (os._exit) right after renaming it into
-    place, before it can report it done; the first to reach ``during`` dies halfway through
-    writing it, leaving a truncated temporary file beside it."""
+    to ``log``; the first worker to write frame ``victim`` dies (os._exit) right after renaming
+    it into place, before it can report it done."""
 
     name = "raytrace-test-saboteur"
 
-    def __init__(self, folder: str, after: str, during: str):
-        self.folder, self.after, self.during = folder, after, during
-
-    def _once(self, tag):
-        try:
-            os.close(os.open(os.path.join(self.folder, f"killed-{tag}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-            return True
-        except FileExistsError:
-            return False
+    def __init__(self, folder: str, victim: str):
+        self.folder, self.victim = folder, victim
 
     def setup(self, worker):
         import raytrace.batch as b
@@ -212,15 +240,14 @@ class _Saboteur(WorkerPlugin):
         real = self.real = b.write_image
 
         def write(path, *args, **kwargs):
-            if str(path) == self.during and self._once("during"):
-                p = Path(path)
-                p.parent.mkdir(parents=True, exist_ok=True)
-                (p.parent / f".{p.stem}.dying.tmp{p.suffix}").write_bytes(b"\x76\x2f\x31\x01half")
-                os._exit(1)
             real(path, *args, **kwargs)
             with open(os.path.join(self.folder, "writes.log"), "a") as f:
                 f.write(f"{path}\n")
-            if str(path) == self.after and self._once("after"):
+            if str(path) == self.victim:
+                try:
+                    os.close(os.open(os.path.join(self.folder, "killed"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+                except FileExistsError:
+                    return
                 os._exit(1)
 
         b.write_image = write
@@ -232,52 +259,61 @@ class _Saboteur(WorkerPlugin):
 
 
 def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(scenes, client):
-    jobs = batch.load_jobs(write_jobs(scenes, ["sphere.yaml", "mesh.yaml"] * 3))
+    jobs = batch.load_jobs(write_jobs(scenes, [
+        {"scene": "sphere.yaml", "turntable": {"frames": 6, "light_follows": True}},
+        "mesh.yaml", {"scene": "mesh.yaml", "turntable": {"frames": 4, "start_angle": 45}}, "sphere.yaml"]))
     before = sum(client.run(_worker_builds).values())
     result = batch.run_batch(jobs, scenes / "out", client=client, fmt="exr", float32=True)
-    assert all(j.ok for j in result.jobs)
-    expect = {"sphere": raytrace.render(raytrace.load_scene(scenes / "sphere.yaml")),
-              "mesh": raytrace.render(raytrace.load_scene(scenes / "mesh.yaml"))}
-    for job, spec in zip(result.jobs, jobs):
-        np.testing.assert_array_equal(read(job.frames[0]), expect[spec.name])
-    # 2 scenes, 2 workers: at most one build of each scene on each worker
+    assert all(j.ok for j in result.jobs), [j.error for j in result.jobs]
+    expect = [turntable_frames(scenes / "sphere.yaml", frames=6, light_follows=True),
+              [raytrace.render(raytrace.load_scene(scenes / "mesh.yaml"))],
+              turntable_frames(scenes / "mesh.yaml", frames=4, start_angle=45),
+              [raytrace.render(raytrace.load_scene(scenes / "sphere.yaml"))]]
+    for job, images in zip(result.jobs, expect):
+        assert len(job.frames) == len(images)
+        for f, image in zip(job.frames, images):
+            np.testing.assert_array_equal(read(f), image)
+    # 2 scenes, 2 workers: at most one build of each scene on each worker, for 12 frames
     assert 2 <= sum(client.run(_worker_builds).values()) - before <= 4
     assert no_temp_files(scenes / "out") == []
 
 
 def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
-    jobs = batch.load_jobs(write_jobs(scenes, ["sphere.yaml"] * 8))
+    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 8}}]))
     out = scenes / "out"
-    frame = [str(out / batch.job_folder(j, len(jobs)) / "image.exr") for j in jobs]
-    client.register_plugin(_Saboteur(str(scenes), after=frame[2], during=frame[5]), name=_Saboteur.name)
+    frame = [str(out / "000-sphere" / f"frame_{i:03d}.exr") for i in range(8)]
+    client.register_plugin(_Saboteur(str(scenes), victim=frame[2]), name=_Saboteur.name)
     try:
         result = batch.run_batch(jobs, out, client=client, fmt="exr", float32=True)
     finally:
         client.unregister_worker_plugin(_Saboteur.name)
-    assert (scenes / "killed-after").exists() and (scenes / "killed-during").exists()
+    assert (scenes / "killed").exists()         # a worker did die, right after writing frame 2
     assert all(j.ok for j in result.jobs), [j.error for j in result.jobs]
     listed = [f for j in result.jobs for f in j.frames]
     assert listed == frame
     # every frame was written exactly once: a re-run found frame 2 (and any frame its worker
-    # had finished but not yet reported) complete and kept it; frame 5 was never renamed
+    # had finished but not yet reported) complete and kept it
     writes = (scenes / "writes.log").read_text().splitlines()
     assert sorted(writes) == frame, writes
     assert result.kept >= 1, result.to_dict()
-    expect = raytrace.render(raytrace.load_scene(scenes / "sphere.yaml"))
-    for f in listed:
-        np.testing.assert_array_equal(read(f), expect)
-    # the dying write's temporary file was cleaned up
-    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [batch.RESULT] + ["image.exr"] * 8
+    for f, image in zip(listed, turntable_frames(scenes / "sphere.yaml", frames=8)):
+        np.testing.assert_array_equal(read(f), image)
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [batch.RESULT] + [Path(f).name for f in frame]
 
 
-def test_bad_jobs_fail_alone_on_the_cluster_through_the_cli(scenes, client):
+def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, capsys):
+    # main() in this process: a second interpreter would spend seconds importing Dask again
+    from raytrace.cli import main
+
     (scenes / "wide.yaml").write_text(SCENE.replace("fov: 40", "fov: 200"))
     (scenes / "nomesh.yaml").write_text(MESH_SCENE.replace("tetra.obj", "gone.obj"))
     path = write_jobs(scenes, ["sphere.yaml", "wide.yaml", "nomesh.yaml", "mesh.yaml"])
     out = scenes / "out"
-    proc = cli("batch", path, "-o", out, "--scheduler", client.cluster.scheduler_address, "--format", "exr", "--float")
-    assert proc.returncode == 1, proc.stderr
-    errors = proc.stderr.strip().splitlines()
+    code = main(["batch", str(path), "-o", str(out), "--scheduler", client.cluster.scheduler_address,
+                 "--format", "exr", "--float"])
+    captured = capsys.readouterr()
+    assert code == 1, captured.err
+    errors = captured.err.strip().splitlines()
     assert errors == [
         f"raytrace: error: jobs[1] failed: {scenes / 'wide.yaml'}: camera.fov: must be below 180 degrees",
         f"raytrace: error: jobs[2] failed: {scenes / 'nomesh.yaml'}: objects[1].mesh: "
@@ -298,3 +334,20 @@ def test_gathered_frames_are_written_by_the_client(scenes, client):
     assert result.jobs[0].ok
     np.testing.assert_array_equal(read(result.jobs[0].frames[0]),
                                   raytrace.render(raytrace.load_scene(scenes / "mesh.yaml")))
+
+
+def test_turntable_command_on_the_cluster_matches_in_process(scenes, client):
+    tt = sys.modules["raytrace.turntable"]
+    scene = raytrace.load_scene(scenes / "mesh.yaml")
+    here = scenes / "here"
+    tt.write_turntable(scene, here, tt.settings_from_scene(scene, frames=3), fmt="exr", float32=True)
+    out = scenes / "there"
+    proc = cli("turntable", scenes / "mesh.yaml", "-o", out, "--frames", 3, "--format", "exr", "--float",
+               "--scheduler", client.cluster.scheduler_address, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    names = [f"frame_{i:03d}.exr" for i in range(3)] + [tt.SHEET]
+    for name in names:
+        np.testing.assert_array_equal(read(out / name), read(here / name))
+    assert json.loads((out / tt.MANIFEST).read_text()) == json.loads((here / tt.MANIFEST).read_text())
+    assert (out / tt.GIF).read_bytes() == (here / tt.GIF).read_bytes()
+    assert no_temp_files(out) == []

@@ -649,6 +649,7 @@ def connect(scheduler: str | None = None, workers: int | None = None):
                                  scheduler) from None
             stack.enter_context(client)
         else:
+            stack.enter_context(_fast_malloc_on_workers())
             cluster = stack.enter_context(LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                 dashboard_address=None))
@@ -662,6 +663,19 @@ def connect(scheduler: str | None = None, workers: int | None = None):
         with stack:
             yield client
     return managed()
+
+
+def _fast_malloc_on_workers():
+    """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which stops glibc from
+    raising its mmap threshold: every large temporary array of a render is then mapped and
+    unmapped afresh, and a frame took 1.6-1.8x as long (tools/bench_batch.py; 0.92-1.05 s
+    against 0.58 s, the teapot at 640x480 on one thread). Workers of our LocalCluster keep the
+    other settings and glibc's default."""
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return dask.config.set({"distributed.nanny.pre-spawn-environ": environ})
 
 
 def add_cluster_flags(p) -> None:

@@ -1,7 +1,7 @@
 """Speed-up of a batch on a local Dask cluster (2 worker processes, 1 thread each) against the
 same batch in-process (all cores in one process, and one thread), measured in one run.
 
-    python tools/bench_batch.py [--frames 12] [--width 240] [--height 180] [--repeats 3]
+    python tools/bench_batch.py [--frames 8] [--width 640] [--height 480] [--repeats 3]
 
 The batch: a turntable of the showcase (bunny, 69k triangles) and one of scenes/turntable.yaml
 (the teapot), ``--frames`` each, written as PNGs to a temporary folder. Every repeat starts
@@ -38,9 +38,9 @@ def _clear_cache():
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=12, help="frames per turntable")
-    ap.add_argument("--width", type=int, default=240)
-    ap.add_argument("--height", type=int, default=180)
+    ap.add_argument("--frames", type=int, default=8, help="frames per turntable")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
@@ -61,6 +61,8 @@ def main() -> int:
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
     t0 = time.perf_counter()
+    fast_malloc = batch._fast_malloc_on_workers()   # as `raytrace batch --workers N` starts them
+    fast_malloc.__enter__()
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
     client = Client(cluster)

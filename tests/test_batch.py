@@ -307,7 +307,8 @@ def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, 
 
     (scenes / "wide.yaml").write_text(SCENE.replace("fov: 40", "fov: 200"))
     (scenes / "nomesh.yaml").write_text(MESH_SCENE.replace("tetra.obj", "gone.obj"))
-    path = write_jobs(scenes, ["sphere.yaml", "wide.yaml", "nomesh.yaml", "mesh.yaml"])
+    path = write_jobs(scenes, ["sphere.yaml", "wide.yaml", {"scene": "nomesh.yaml", "turntable": {"frames": 6}},
+                               "mesh.yaml"])
     out = scenes / "out"
     code = main(["batch", str(path), "-o", str(out), "--scheduler", client.cluster.scheduler_address,
                  "--format", "exr", "--float"])

@@ -264,6 +264,7 @@ def render_frame_task(task: FrameTask) -> FrameResult:
     """Run one frame task (on a Dask worker, or in-process). A bad scene comes back as the
     result's ``error``; anything else raises."""
     t0 = time.perf_counter()
+    _undo_malloc_trim()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     result = FrameResult(task.job, task.frame, task.path, worker=worker)
     try:
@@ -288,6 +289,30 @@ def render_frame_task(task: FrameTask) -> FrameResult:
         result.error = str(exc)
     result.seconds = time.perf_counter() - t0
     return result
+
+
+_MALLOC_TUNED = False
+
+
+def _undo_malloc_trim() -> None:
+    """Once per process: if Dask's nanny set MALLOC_TRIM_THRESHOLD_ (it does for every worker
+    it starts, e.g. under `dask worker`), give glibc back the thresholds its dynamic tuning
+    reaches, so a render's large temporary arrays are reused instead of mapped afresh each
+    time (see _fast_malloc_on_workers for what it costs)."""
+    global _MALLOC_TUNED
+    if _MALLOC_TUNED:
+        return
+    _MALLOC_TUNED = True
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, config.BATCH_WORKER_MMAP_THRESHOLD)   # M_MMAP_THRESHOLD
+        libc.mallopt(-1, config.BATCH_WORKER_TRIM_THRESHOLD)   # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass   # not glibc: nothing to undo
 
 
 def _write_kwargs(task: FrameTask) -> dict:

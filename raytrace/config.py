@@ -165,5 +165,12 @@ BATCH_SCENE_CACHE_SIZE = 4
 # parallelism is its worker threads, one frame each (`--workers N` starts N one-thread processes,
 # `dask worker` defaults to a thread per core), so a frame's own thread pool would oversubscribe.
 BATCH_WORKER_RENDER_THREADS = 1
+# glibc malloc thresholds restored on Dask workers started with MALLOC_TRIM_THRESHOLD_ (Dask's
+# nanny sets 65536, which freezes glibc's dynamic thresholds; frames took 1.7x as long). 32 MiB
+# is the ceiling glibc's dynamic mmap threshold grows to on 64-bit (DEFAULT_MMAP_THRESHOLD_MAX),
+# and glibc keeps its trim threshold at twice the mmap threshold. Measured: the teapot at
+# 640x480 on one thread, 0.94-1.02 s with the nanny's setting, 0.54 s with these, 0.55 s default.
+BATCH_WORKER_MMAP_THRESHOLD = 32 * 2**20
+BATCH_WORKER_TRIM_THRESHOLD = 64 * 2**20
 # Seconds to wait for a Dask scheduler given by --scheduler before reporting it unreachable.
 BATCH_CONNECT_TIMEOUT_SECONDS = 10

@@ -78,22 +78,10 @@ class Job:
 
 def load_jobs(path: str | Path) -> list[Job]:
     """Read and validate a job file. Raises SceneError naming the file and the key path."""
-    import yaml
+    from .scene import read_yaml
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError("no such file", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read: {exc}", str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SceneError(f"malformed YAML: {problem}", str(path), where) from None
+    data = read_yaml(path)
     return jobs_from_dict(data, file=str(path), base_dir=path.parent)
 
 

@@ -231,8 +231,9 @@ def _kind(value) -> str:
             list: "a list", dict: "a mapping"}.get(type(value), type(value).__name__)
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read and validate a YAML scene file. Raises SceneError naming the file and key."""
+def read_yaml(path: str | Path):
+    """The parsed YAML document of ``path``. Raises SceneError naming the file (and the line of
+    a syntax error) for a missing, unreadable or malformed file."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -241,13 +242,18 @@ def load_scene(path: str | Path) -> Scene:
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"cannot read: {exc}", str(path)) from None
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise SceneError(f"malformed YAML: {problem}", str(path), where) from None
-    return scene_from_dict(data, file=str(path), base_dir=path.parent)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a YAML scene file. Raises SceneError naming the file and key."""
+    path = Path(path)
+    return scene_from_dict(read_yaml(path), file=str(path), base_dir=path.parent)
 
 
 def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> Scene:

@@ -40,22 +40,18 @@ class CameraFrame:
         half_w = half_h * width / height
         return cls(eye, right * half_w, up * half_h, forward, width, height)
 
-    def directions(self, pixel: np.ndarray, offset: np.ndarray) -> np.ndarray:
-        """Unit world-space directions (N, 3) float64 of rays through raster points.
+    def directions(self, pixel: np.ndarray, offset: np.ndarray, dtype=np.float64) -> np.ndarray:
+        """Unit world-space directions (N, 3), row-major, of rays through raster points.
 
         ``pixel``: (N,) flattened pixel indices; ``offset``: (N, 2) position inside the pixel,
-        each in [0, 1) (0.5, 0.5 is the centre).
-        The result is component-major (Fortran order), the layout NumPy is fastest on for
-        3-vectors (see surface.py).
+        each in [0, 1) (0.5, 0.5 is the centre). Computed in float64 (kernels.directions).
         """
-        row, col = np.divmod(pixel, self.width)
-        sx = (col + offset[:, 0]) * (2.0 / self.width) - 1.0       # -1 left edge, +1 right edge
-        sy = 1.0 - (row + offset[:, 1]) * (2.0 / self.height)      # +1 top edge, -1 bottom edge
-        d = np.empty((3, len(sx)))
-        for j in range(3):
-            d[j] = self.forward[j] + sx * self.u[j] + sy * self.v[j]
-        d *= 1.0 / np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        return d.T
+        from . import kernels
+
+        out = np.empty((len(pixel), 3), dtype)
+        kernels.directions(np.asarray(pixel, np.int64), np.ascontiguousarray(offset, np.float64), 1,
+                           self.width, self.height, self.forward, self.u, self.v, out)
+        return out
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Raster coordinates (N, 2) (x right, y down, in pixels) of world points in front."""
@@ -77,27 +73,13 @@ def sample_offsets(pixel: np.ndarray, samples: int, seed: int = config.SAMPLE_SE
     """Positions (P, samples, 2) in [0, 1)^2 of each pixel's samples.
 
     One sample: the pixel centre. More: stratified and jittered, one sample per cell of a
-    ``stratification(samples)`` grid, the jitter a hash of (seed, pixel, sample), so every pixel
-    gets the same samples in every run, whatever the tiling or the thread count.
+    ``stratification(samples)`` grid, the jitter a hash of (seed, pixel, sample) (SplitMix64's
+    finaliser, Steele et al. 2014; kernels.sample_offsets), so every pixel gets the same samples
+    in every run, whatever the tiling or the thread count.
     """
-    pixel = np.asarray(pixel, dtype=np.uint64)
-    if samples == 1:
-        return np.full((len(pixel), 1, 2), 0.5)
+    from . import kernels
+
     cols, rows = stratification(samples)
-    s = np.arange(samples, dtype=np.uint64)
-    key = pixel[:, None] * np.uint64(samples) + s[None, :]
-    jx = uniform_hash(key, seed, 0)
-    jy = uniform_hash(key, seed, 1)
-    cx = (s % np.uint64(cols)).astype(np.float64)
-    cy = (s // np.uint64(cols)).astype(np.float64)
-    return np.stack([(cx + jx) / cols, (cy + jy) / rows], axis=-1)
-
-
-def uniform_hash(key: np.ndarray, seed: int, stream: int) -> np.ndarray:
-    """Uniform floats in [0, 1) from uint64 keys: SplitMix64's finaliser (Steele et al. 2014)."""
-    with np.errstate(over="ignore"):
-        z = key * np.uint64(2) + np.uint64(stream) + np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z = z ^ (z >> np.uint64(31))
-    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+    out = np.empty((len(pixel) * samples, 2))
+    kernels.sample_offsets(np.asarray(pixel, np.int64), samples, cols, rows, seed, out)
+    return out.reshape(len(pixel), samples, 2)

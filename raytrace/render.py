@@ -13,8 +13,9 @@ stop after the intersection, flat objects never interpolate normals, materials w
 highlight never evaluate one, lights with ``shadows: false`` and points facing away from a light
 cast no shadow ray, an ambient-only scene has no light loop at all.
 
-Vectors inside a tile are (N, 3) float32 arrays in component-major (Fortran) order, the layout
-NumPy's ufuncs and einsum run fastest on (see surface.py).
+Per-hit work is compiled loops (kernels.py), one pass per stage, which release the GIL like
+Embree does; vectors inside a tile are (N, 3) row-major arrays, float32 unless
+``RenderOptions.dtype`` asks for float64.
 """
 
 from __future__ import annotations
@@ -30,13 +31,12 @@ import numpy as np
 from . import config
 from .accel import Accelerator, Hits
 from .aov import attach, channel_count, film, layout_of
-from .camera import CameraFrame, sample_offsets
+from .camera import CameraFrame, stratification
 from .geometry import build_meshes
 from .lights import light_incidence
 from .scene import Light, Material, Scene
-from .shading import blinn_phong, dot, gooch, phong, silhouette
-from .surface import (PackedGeometry, SurfaceInteraction, add_rows, component_major, scaled,
-                      shadow_origins, surface_interaction, take_rows)
+from .shading import dot, gooch, silhouette
+from .surface import PackedGeometry, SurfaceInteraction, surface_interaction
 
 log = logging.getLogger("raytrace")
 
@@ -80,8 +80,8 @@ class MaterialTable:
 
     @classmethod
     def from_materials(cls, materials) -> "MaterialTable":
-        return cls(np.asfortranarray([m.diffuse for m in materials], F32),
-                   np.asfortranarray([m.specular for m in materials], F32),
+        return cls(np.asarray([m.diffuse for m in materials], F32),
+                   np.asarray([m.specular for m in materials], F32),
                    np.asarray([m.exponent for m in materials], F32),
                    np.asarray([m.highlight == "phong" for m in materials]),
                    np.asarray([m.two_sided for m in materials]),
@@ -164,7 +164,7 @@ class RenderStats:
 class RenderOptions:
     threads: int | None = None          # None: every core
     terminator_fix: bool = True         # Hanika's shadow-terminator offset on smooth meshes
-    dtype: type = np.float32            # shading precision (float32 only; kept for callers)
+    dtype: type = np.float32            # per-hit arrays (positions, normals, light sums): float32/64
     tile_rays: int = config.TILE_RAYS
 
 
@@ -236,18 +236,30 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
                 options: RenderOptions, stats: RenderStats) -> np.ndarray:
     """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered
     ((P, C) with the AOV channels of aov.layout_of)."""
+    from . import kernels
+
     t = time.thread_time()
-    offsets = sample_offsets(pixels, samples).reshape(-1, 2)
-    ray_pixel = np.repeat(pixels, samples) if samples > 1 else pixels
-    directions = frame.directions(ray_pixel, offsets)          # (N, 3) float64, comp.-major
+    pixels = np.asarray(pixels, np.int64)
+    cols, rows = stratification(samples)
+    offsets = np.empty((len(pixels) * samples, 2))
+    kernels.sample_offsets(pixels, samples, cols, rows, config.SAMPLE_SEED, offsets)
+    # unit directions, row-major, as Embree and the kernels read them (camera.py's conventions)
+    directions = np.empty((len(offsets), 3), F32)
+    kernels.directions(pixels, offsets, samples, frame.width, frame.height, frame.forward,
+                       frame.u, frame.v, directions)
     t = stats.timed("rays", t)
 
     eye = frame.origin - prepared.accel.origin                 # in Embree's frame (accel.py)
+    # embreex takes the ray count from the origins: one row each (directions may share one)
     hits = prepared.accel.intersect(np.broadcast_to(eye, directions.shape), directions)
     stats.rays["primary"] += len(directions)
     t = stats.timed("intersect", t)
 
     layout = layout_of(prepared.scene) if (prepared.scene.image.aovs or prepared.scene.image.alpha) else None
+    if options.dtype != F32:
+        directions = np.empty((len(offsets), 3), options.dtype)
+        kernels.directions(pixels, offsets, samples, frame.width, frame.height, frame.forward,
+                           frame.u, frame.v, directions)
     color = shade_rays(prepared, hits, directions, options, stats, t, layout)
     t = time.thread_time()
     if layout is not None:
@@ -260,164 +272,119 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
 
 def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOptions,
                stats: RenderStats, t: float, layout=None) -> np.ndarray:
-    """Colour (N, 3) of each ray: the background for misses, the shading model for hits; with
-    an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray."""
+    """Colour (N, 3) float32 of each ray: the background for misses, the shading model for
+    hits; with an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray."""
     n = len(directions)
     # with alpha the background is transparent black (premultiplied colour)
     background = np.asarray((0, 0, 0) if prepared.scene.image.alpha else prepared.scene.image.background, F32)
-    hit = np.flatnonzero(hits.geom >= 0)
+    color = np.empty((n, 3), F32)
+    color[:] = background
+    hit = np.flatnonzero(hits.geom >= 0)       # nothing is computed for misses
     if len(hit) == 0:
-        color = np.broadcast_to(background, (n, 3))
         return color if layout is None else attach(layout, prepared, color, hits, hit, None, None)
-    every = len(hit) == n
-    if not every:  # nothing is computed for misses
-        hits = Hits(hits.geom[hit], hits.prim[hit], hits.u[hit], hits.v[hit], hits.t[hit])
-        directions = take_rows(directions, hit)
-    surf = surface_interaction(prepared.geometry, hits, directions, options.terminator_fix)
+    surf = surface_interaction(prepared.geometry, hits, directions, options.terminator_fix,
+                               options.dtype, rows=hit)
     stats.work["hits"] += len(hit)
     stats.work["interpolated_normals"] += surf.interpolated
     t = stats.timed("surface", t)
 
     parts = None if layout is None else {}
-    shaded = shade(prepared, surf, stats, t, parts)
+    shade(prepared, surf, hit, color, stats, t, parts)
     if prepared.plan.gooch:
-        shaded = with_gooch(prepared, surf, shaded)
-    if every:
-        color = shaded
-    else:
-        color = np.empty((3, n), F32)
-        color[:] = background[:, None]
-        color[:, hit] = shaded.T
-        color = color.T
-    return color if layout is None else attach(layout, prepared, color, hits, hit, surf, parts)
+        with_gooch(prepared, surf, hit, color)
+    if layout is None:
+        return color
+    return attach(layout, prepared, color, Hits(*(a[hit] for a in (hits.geom, hits.prim, hits.u, hits.v, hits.t))),
+                  hit, surf, parts)
 
 
 # --------------------------------------------------------------------------------------------
 # Shading: c = c_r (c_a + Σ c_l V max(0, n·l)) + c_p Σ c_l V [n·l > 0] s   (shading.py)
 # --------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Highlights:
-    """Which hits of a tile evaluate a highlight, and with what: ``rows`` None means all."""
+def shade(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color: np.ndarray,
+          stats: RenderStats, t: float, parts: dict | None = None) -> float:
+    """Write the colour of the hits ``surf`` (of the rays ``rows``) into ``color`` (N, 3).
 
-    rows: np.ndarray | None
-    exponent: object            # a float for all, or (S,) float32
-    phong: object               # False/True for all, or (S,) bool
+    Per light: the cosines and shadow rays of the hits facing it (kernels.facing), Embree's
+    occlusion test, then Lambert and the highlights where it arrives (kernels.accumulate);
+    last the material colours (kernels.combine). A ``parts`` dict receives the components
+    (M, ...) the AOVs need: ``albedo`` c_r, ``irradiance`` Σ c_l V max(0, n·l), ``specular``
+    c_p Σ c_l V s and ``shadow`` (M, lights) visibility. Returns the new stage start."""
+    from . import kernels
 
-
-def shade(prepared: Prepared, surf: SurfaceInteraction, stats: RenderStats, t: float,
-          parts: dict | None = None) -> np.ndarray:
-    """Colour (M, 3) float32, component-major, of the hits ``surf``. A ``parts`` dict receives
-    the components (M, ...) the AOVs need: ``albedo`` c_r, ``irradiance`` Σ c_l V max(0, n·l),
-    ``specular`` c_p Σ c_l V s and ``shadow`` (M, lights) visibility."""
     scene, plan, table = prepared.scene, prepared.plan, prepared.table
-    m = len(surf.material)
-    one = surf.material[0] if surf.material.min() == surf.material.max() else None
-
-    def per_hit(values, rows=None):
-        """A material property per hit (or one value when the tile has one material)."""
-        if one is not None:
-            return values[one]
-        mat = surf.material if rows is None else surf.material[rows]
-        return take_rows(values, mat) if values.ndim == 2 else values[mat]
-
-    ambient = np.asarray(scene.ambient, F32)
-    c_r = per_hit(table.diffuse)
+    m, dtype = len(rows), surf.p.dtype
+    irradiance = np.zeros((m, 3), dtype)
+    highlight = np.zeros((m, 3) if plan.specular else (1, 3), dtype)
     if parts is not None:
-        parts.update(albedo=np.broadcast_to(c_r, (m, 3)), irradiance=np.zeros((m, 3), F32),
-                     specular=np.zeros((m, 3), F32), shadow=np.zeros((m, len(scene.lights)), bool))
-    if not plan.lit:
-        color = np.broadcast_to(c_r * ambient, (m, 3))
-        stats.timed("shade", t)
-        return color
-
-    spec = highlights_of(plan, table, surf.material, one) if plan.specular else None
-    irradiance = np.zeros((3, m), F32).T
-    highlight = None if spec is None else np.zeros((3, m if spec.rows is None else len(spec.rows)), F32).T
-    sided = (np.flatnonzero(table.two_sided[surf.material]) if plan.two_sided else ())
-    for k, light in enumerate(scene.lights):
-        seen = None if parts is None else parts["shadow"][:, k]
-        t = add_light(prepared, light, surf, spec, False, irradiance, highlight, stats, t, seen)
-        if len(sided):
-            # Two-sided: the same light mirrored through the surface, on the two-sided hits
-            sub = subset(surf, sided)
-            sub_spec = None if spec is None else highlights_of(plan, table, sub.material, None)
-            irr = np.zeros((3, len(sided)), F32).T
-            hl = None if sub_spec is None else np.zeros((3, len(sided) if sub_spec.rows is None
-                                                           else len(sub_spec.rows)), F32).T
-            seen_sub = None if parts is None else np.zeros(len(sided), bool)
-            t = add_light(prepared, light, sub, sub_spec, True, irr, hl, stats, t, seen_sub)
+        parts["shadow"] = np.zeros((m, len(scene.lights)), bool)
+    if plan.lit:
+        cos, flip = np.empty(m, dtype), np.empty(m, bool)
+        rays = (m if plan.shadow_lights else 0, 3)
+        origins, dirs = np.empty(rays, F32), np.empty(rays, F32)
+        ray_rows = np.empty(rays[0], np.intp)
+        for k, light in enumerate(scene.lights):
+            light = in_frame(prepared, light)
+            l, c_l = incidence(light, surf.p, dtype)
+            shadows = k in plan.shadow_lights
+            n_rays = kernels.facing(surf.ns, surf.ng, surf.lifted, surf.offset, l, surf.material,
+                                    table.two_sided, shadows, cos, flip, origins, dirs, ray_rows)
+            visible = cos > 0
+            stats.work["light_evaluations"] += m
+            t = stats.timed("shade", t)
+            if n_rays:
+                max_d = None
+                if light.type != "directional":
+                    max_d = (np.linalg.norm(np.asarray(light.position, F32) - origins[:n_rays], axis=1)
+                             * F32(config.SHADOW_DISTANCE_SHRINK))
+                # one direction for all when it is the same for all (a directional light, no
+                # two-sided flips): Embree then reads 12 bytes instead of a row per ray
+                same = len(l) == 1 and not (plan.two_sided and flip.any())
+                blocked = prepared.accel.occluded(origins[:n_rays], l if same else dirs[:n_rays], max_d)
+                stats.rays["shadow"] += n_rays
+                visible[ray_rows[:n_rays][blocked]] = False
+                t = stats.timed("shadow", t)
             if parts is not None:
-                parts["shadow"][sided, k] |= seen_sub
-            add_rows(irradiance, sided, irr)
-            if hl is not None:
-                target = sided if sub_spec.rows is None else sided[sub_spec.rows]
-                add_rows(highlight, target if spec.rows is None else np.searchsorted(spec.rows, target), hl)
-
-    color = c_r * (ambient + irradiance)
+                parts["shadow"][:, k] = visible
+            stats.work["highlights"] += kernels.accumulate(
+                visible, cos, flip, l, c_l, surf.ns, surf.e, surf.material, table.has_specular,
+                table.exponent, table.phong, irradiance, highlight)
+    kernels.combine(rows, surf.material, table.diffuse, table.specular,
+                    np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular, color)
     if parts is not None:
+        parts["albedo"] = table.diffuse[surf.material]
         parts["irradiance"] = irradiance
-    if highlight is not None:
-        c_p = per_hit(table.specular, spec.rows)
-        if spec.rows is None:
-            color += c_p * highlight
-        else:
-            add_rows(color, spec.rows, c_p * highlight)
-        if parts is not None:
-            parts["specular"][slice(None) if spec.rows is None else spec.rows] = c_p * highlight
-    stats.timed("shade", t)
-    return color
+        parts["specular"] = (table.specular[surf.material] * highlight if plan.specular
+                             else np.zeros((m, 3), F32))
+    return stats.timed("shade", t)
 
 
-def with_gooch(prepared: Prepared, surf: SurfaceInteraction, color) -> np.ndarray:
-    """``color`` (M, 3) with the hits of Gooch materials replaced by their cool-to-warm tone.
+def with_gooch(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color: np.ndarray):
+    """Replace the colour (in ``color`` (N, 3), at the rays ``rows`` of the hits ``surf``) of
+    the hits on Gooch materials by their cool-to-warm tone (shading.gooch).
 
     l is that of the scene's first light (the key light; its colour, falloff and shadows do
     not enter Gooch's model), or the headlight l = e in a scene without lights."""
     mats = prepared.materials
-    rows = np.flatnonzero(np.asarray([m.model == "gooch" for m in mats])[surf.material])
-    if len(rows) == 0:
-        return color
-    mat = surf.material[rows]
-    n, e = take_rows(surf.ns, rows), take_rows(surf.e, rows)
+    g = np.flatnonzero(np.asarray([m.model == "gooch" for m in mats])[surf.material])
+    if len(g) == 0:
+        return
+    mat = surf.material[g]
+    n, e = surf.ns[g].astype(np.float64), surf.e[g].astype(np.float64)
     if prepared.scene.lights:
-        l, _, _ = incidence(in_frame(prepared, prepared.scene.lights[0]), take_rows(surf.p, rows), False)
-        n_dot_l = n @ l if l.ndim == 1 else dot(n, l)
+        l, _ = incidence(in_frame(prepared, prepared.scene.lights[0]), surf.p[g], np.float64)
+        n_dot_l = dot(n, l)
     else:
         n_dot_l = dot(n, e)
 
     def per_hit(attr):
-        return np.asarray([getattr(m, attr) for m in mats], F32)[mat]
+        return np.asarray([getattr(m, attr) for m in mats], np.float64)[mat]
 
     tone = gooch(n_dot_l, per_hit("diffuse"), per_hit("cool"), per_hit("warm"),
                  per_hit("alpha")[:, None], per_hit("beta")[:, None])
     line = silhouette(dot(n, e), per_hit("silhouette"))
-    out = np.array(color, dtype=F32, order="F")     # ``color`` may be a read-only broadcast
-    out[rows] = np.where(line[:, None], per_hit("silhouette_color"), tone)
-    return out
-
-
-def highlights_of(plan: RenderPlan, table: MaterialTable, material, one) -> Highlights | None:
-    """The hits that have a highlight, with their exponents and models (None: no hit has one)."""
-    if one is not None:
-        if not table.has_specular[one]:
-            return None
-        return Highlights(None, float(table.exponent[one]), bool(table.phong[one]))
-    has = table.has_specular[material]
-    rows = None if has.all() else np.flatnonzero(has)
-    if rows is not None and len(rows) == 0:
-        return None
-    mat = material if rows is None else material[rows]
-    exps, models = table.exponent[table.has_specular], table.phong[table.has_specular]
-    exponent = float(exps[0]) if (exps == exps[0]).all() else table.exponent[mat]
-    model = bool(models[0]) if (models == models[0]).all() else table.phong[mat]
-    return Highlights(rows, exponent, model)
-
-
-def subset(surf: SurfaceInteraction, rows) -> SurfaceInteraction:
-    """The hits ``rows`` of ``surf``."""
-    return SurfaceInteraction(*(take_rows(a, rows) for a in (surf.p, surf.ng, surf.ns, surf.e)),
-                              surf.material[rows], surf.offset[rows], take_rows(surf.lifted, rows))
+    color[rows[g]] = np.where(line[:, None], per_hit("silhouette_color"), tone)
 
 
 def in_frame(prepared: Prepared, light: Light) -> Light:
@@ -427,69 +394,13 @@ def in_frame(prepared: Prepared, light: Light) -> Light:
     return replace(light, position=tuple(np.subtract(light.position, prepared.geometry.origin)))
 
 
-def incidence(light: Light, p, mirrored: bool):
-    """(l, distance, c_l) at points p: for a directional light one (3,) l and c_l and no
-    distance; otherwise (M, 3) component-major float32 l and c_l and (M,) distance."""
+def incidence(light: Light, p, dtype):
+    """(l, c_l) at points p (M, 3): for a directional light (1, 3) rows for all, otherwise
+    (M, 3) (lights.light_incidence); row-major, of ``dtype``."""
     if light.type == "directional":
         d = np.asarray(light.direction, np.float64)
-        l = (-d / np.linalg.norm(d)).astype(F32)
-        return (-l if mirrored else l), None, (np.asarray(light.color, np.float64) * light.intensity).astype(F32)
-    l, dist, c = light_incidence(light, p, mirrored)
-    return component_major(l.astype(F32)), dist, component_major(np.asarray(c, F32))
-
-
-def add_light(prepared: Prepared, light: Light, surf: SurfaceInteraction, spec: Highlights | None,
-              mirrored: bool, irradiance, highlight, stats: RenderStats, t: float,
-              seen=None) -> float:
-    """Add one light's Lambert term to ``irradiance`` (M, 3) and its highlight to
-    ``highlight`` (the rows of ``spec``), casting shadow rays only from points facing it.
-    ``seen`` (M,) bool, when given, is set where the light reaches the point (shadow AOV)."""
-    light = in_frame(prepared, light)
-    l, _, c_l = incidence(light, surf.p, mirrored)
-    n_dot_l = surf.ns @ l if l.ndim == 1 else dot(surf.ns, l)
-    lit = n_dot_l > 0
-    n_lit = int(np.count_nonzero(lit))
-    stats.work["light_evaluations"] += len(lit)
-    t = stats.timed("shade", t)
-    if n_lit == 0:
-        return t
-    if light.shadows:
-        rows = None if n_lit == len(lit) else np.flatnonzero(lit)
-        to_light = l if l.ndim == 1 or rows is None else take_rows(l, rows)
-        origins = shadow_origins(surf, to_light, rows)
-        max_d = None
-        if light.type != "directional":
-            max_d = (np.linalg.norm(np.asarray(light.position) - origins, axis=1)
-                     * config.SHADOW_DISTANCE_SHRINK)
-        blocked = prepared.accel.occluded(origins, np.atleast_2d(to_light), max_d)
-        stats.rays["shadow"] += len(origins)
-        if blocked.any():
-            lit[blocked if rows is None else rows[blocked]] = False
-        t = stats.timed("shadow", t)
-    if seen is not None:
-        seen |= lit
-    irradiance += scaled(c_l, np.where(lit, n_dot_l, F32(0)))
-    if spec is not None:
-        rows = spec.rows
-        pick = (lambda a: a) if rows is None else (lambda a: take_rows(a, rows))
-        n, e = pick(surf.ns), pick(surf.e)
-        ls = l if l.ndim == 1 else pick(l)
-        s = highlight_term(n, e, ls, spec.exponent, spec.phong)
-        visible = lit if rows is None else lit[rows]
-        c = c_l if c_l.ndim == 1 else pick(c_l)
-        highlight += scaled(c, np.where(visible, s, F32(0)))
-        stats.work["highlights"] += len(s)
-    return stats.timed("shade", t)
-
-
-def highlight_term(n, e, l, exponent, phong_model) -> np.ndarray:
-    """s per hit: Blinn-Phong or Phong (shading.py), per hit when the tile mixes them."""
-    if isinstance(phong_model, bool):
-        return (phong if phong_model else blinn_phong)(n, e, np.broadcast_to(l, n.shape), exponent)
-    s = np.empty(len(n), F32)
-    lb = np.broadcast_to(l, n.shape)
-    for model, mask in ((phong, phong_model), (blinn_phong, ~phong_model)):
-        if mask.any():
-            p = exponent if np.ndim(exponent) == 0 else exponent[mask]
-            s[mask] = model(n[mask], e[mask], lb[mask], p)
-    return s
+        l = -d / np.linalg.norm(d)
+        c = np.asarray(light.color, np.float64) * light.intensity
+        return l[None, :].astype(dtype), c[None, :].astype(dtype)
+    l, _, c = light_incidence(light, p)
+    return np.ascontiguousarray(l, dtype), np.ascontiguousarray(c, dtype)

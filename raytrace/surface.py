@@ -6,13 +6,13 @@ centre of the scene's bounding box, accel.frame_origin), reconstructed from the 
 vertices and the barycentrics (``(1-u-v)·v0 + u·v1 + v·v2``): such a point lies on the
 triangle to round-off, where ``o + t·d`` carries the float32 error of ``t`` off the surface
 (tools/stress.py, "hit position"). They are float32 from the float32 vertices Embree
-intersects, so a hit lies on the very triangle Embree hit; in the centred frame float32 keeps
-the precision a scene has at the origin wherever it sits in the world. Both normals are unit and face the
-viewer: they are flipped when the ray hits the back of a face.
+intersects (computed in float64 from them, stored in the pipeline's dtype), so a hit lies on
+the very triangle Embree hit; in the centred frame float32 keeps the precision a scene has at
+the origin wherever it sits in the world. Both normals are unit and face the viewer: they are
+flipped when the ray hits the back of a face.
 
-Layout: every (M, 3) array here is component-major (Fortran order: x of all hits, then y, then
-z), which is what NumPy's ufuncs and einsum run fastest on for 3-vectors; ``take_rows`` gathers
-rows of such arrays without a slow strided fancy-index.
+The per-hit work is one compiled pass (kernels.surface); this module owns the packed geometry
+it reads and the conventions.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import numpy as np
 
 from . import config
 from .accel import Hits, frame_origin
-from .shading import dot
 
 # Columns of PackedGeometry.records: one row per triangle, gathered with one np.take per tile.
 _V0, _V1, _V2, _NG, _SCALE = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), 12
@@ -85,35 +84,6 @@ def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> n
     return out
 
 
-def take_rows(a: np.ndarray, index) -> np.ndarray:
-    """``a[index]`` for a component-major (M, k) array, keeping that layout."""
-    return np.take(a.T, index, axis=1).T
-
-
-def put_rows(a: np.ndarray, index, values: np.ndarray):
-    """``a[index] = values`` for component-major (M, k) arrays: a column at a time, 4x faster
-    than NumPy's fancy assignment over the strided rows."""
-    for j in range(a.shape[1]):
-        a[:, j][index] = values[:, j]
-
-
-def add_rows(a: np.ndarray, index, values: np.ndarray):
-    """``a[index] += values`` (``index`` without repeats) for component-major (M, k) arrays."""
-    for j in range(a.shape[1]):
-        column = a[:, j]
-        column[index] += values[:, j]
-
-
-def scaled(c: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``c * w[:, None]``, component-major: a colour ``c`` ((3,) for all, or (M, 3)) times
-    per-hit weights ``w`` (M,). (With a (3,) colour NumPy would lay the product out row-major.)"""
-    return (c[:, None] * w).T if c.ndim == 1 else c * w[:, None]
-
-
-def component_major(a: np.ndarray) -> np.ndarray:
-    return np.asfortranarray(a)
-
-
 def _face_materials(mesh, material_index) -> np.ndarray:
     """(F,) int32 material-table index of each face of one mesh."""
     if mesh.face_material is None:
@@ -126,7 +96,7 @@ def _face_materials(mesh, material_index) -> np.ndarray:
 class SurfaceInteraction:
     """Hits (M of them) with their shading frame. ``e`` points toward the eye.
 
-    Vectors are (M, 3) float32, component-major (see the module docstring)."""
+    Vectors are (M, 3) row-major arrays of the pipeline's dtype (float32 unless asked)."""
 
     p: np.ndarray          # (M, 3) hit position
     ng: np.ndarray         # (M, 3) geometric normal, toward the viewer
@@ -139,59 +109,30 @@ class SurfaceInteraction:
 
 
 def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
-                        terminator_fix: bool = True, dtype=np.float32) -> SurfaceInteraction:
-    """Shading frames of the rays that hit (``hits.geom >= 0``); ``directions`` (M, 3) are theirs.
+                        terminator_fix: bool = True, dtype=np.float32,
+                        rows: np.ndarray | None = None) -> SurfaceInteraction:
+    """Shading frames of the rays ``rows`` (default: every ray; all must hit) of a batch with
+    ``hits`` and unit ``directions`` (N, 3).
 
     Only hits on smooth objects pay for normal interpolation (and Hanika's lift, which only
-    shadow rays use, when ``terminator_fix``)."""
-    geom = hits.geom
-    prim = hits.prim if len(geo.prim_offset) == 1 else geo.prim_offset[geom] + hits.prim
-    rec = component_major(np.take(geo.records, prim, axis=0))       # (M, 13)
-    u = hits.u.astype(np.float32, copy=False)[:, None]
-    v = hits.v.astype(np.float32, copy=False)[:, None]
-    w = np.float32(1.0) - u - v
-    v0, v1, v2 = rec[:, _V0], rec[:, _V1], rec[:, _V2]
-    p = w * v0 + u * v1 + v * v2
-    e = -component_major(np.asarray(directions, dtype=np.float32))
+    shadow rays use, when ``terminator_fix``); the work is kernels.surface, one pass per hit.
+    """
+    from . import kernels
 
-    ng = rec[:, _NG]
-    sign = (np.float32(1.0) - np.float32(2.0) * (dot(ng, e) < 0))[:, None]    # -1: back face
-    ng = ng * sign
-
-    ns, lifted, interpolated = ng, p, 0
-    if geo.corner_normals is not None:
-        smooth = geo.smooth[geom]
-        every = bool(smooth.all())
-        idx = None if every else np.flatnonzero(smooth)
-        if every or len(idx):
-            cn = np.take(geo.corner_normals, prim if every else prim[idx], axis=0)   # (K, 3, 3)
-            cn = np.ascontiguousarray(cn.transpose(1, 2, 0))       # (corner, component, K)
-            cn = tuple(c.T for c in cn)                            # per corner, (K, 3) comp.-major
-            b = (w, u, v) if every else (w[idx], u[idx], v[idx])
-            s = sign if every else sign[idx]
-            interp = (b[0] * cn[0] + b[1] * cn[1] + b[2] * cn[2]) * s
-            length = np.sqrt(dot(interp, interp))[:, None]
-            ok = length > 1e-12
-            ng_k = ng if every else take_rows(ng, idx)
-            ns_k = np.where(ok, interp / np.where(ok, length, np.float32(1.0)), ng_k)
-            interpolated = len(ns_k)
-            if every:
-                ns = ns_k
-            else:
-                ns = ng.copy(order="F")
-                put_rows(ns, idx, ns_k)
-            if terminator_fix:
-                p_k = p if every else take_rows(p, idx)
-                corners = (v0, v1, v2) if every else tuple(take_rows(c, idx) for c in (v0, v1, v2))
-                lift_k = hanika_lift(p_k, corners, tuple(c * s for c in cn), b)
-                if every:
-                    lifted = lift_k
-                else:
-                    lifted = p.copy(order="F")
-                    put_rows(lifted, idx, lift_k)
-
-    offset = (np.float32(config.SHADOW_OFFSET_RELATIVE) * rec[:, _SCALE]
-              + np.float32(config.SHADOW_OFFSET_ABSOLUTE))
+    if rows is None:
+        rows = np.arange(len(hits.geom))
+    geom = hits.geom[rows]
+    prim = hits.prim[rows] if len(geo.prim_offset) == 1 else geo.prim_offset[geom] + hits.prim[rows]
+    smooth = geo.smooth[geom]
+    m = len(rows)
+    p, ng, ns, e, lifted = (np.empty((m, 3), dtype) for _ in range(5))
+    offset = np.empty(m, dtype)
+    corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
+    kernels.surface(geo.records, corner, smooth, prim, hits.u, hits.v,
+                    np.ascontiguousarray(directions), rows, bool(terminator_fix),
+                    config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
+                    p, ng, ns, e, lifted, offset)
+    interpolated = int(np.count_nonzero(smooth)) if geo.corner_normals is not None else 0
     return SurfaceInteraction(p, ng, ns, e, geo.face_material[prim], offset, lifted, interpolated)
 
 
@@ -203,34 +144,23 @@ def hanika_lift(p, corners, corner_normals, bary):
     barycentrics: ``p' = p - Σ_i b_i min(0, (p - p_i)·n_i) n_i``. Flat regions are unchanged;
     on convex regions p' lies above the facet, so the shadow ray clears the neighbouring facets
     that cause jagged terminators on coarse meshes. ``corners``, ``corner_normals`` and ``bary``
-    are the three corners' (K, 3) positions, (K, 3) unit normals and (K, 1) barycentrics.
+    are the three corners' (K, 3) positions, (K, 3) unit normals and (K, 1) barycentrics; the
+    result (K, 3) float64 comes from the kernel the renderer runs (kernels._lift_one).
     """
-    lifted = p
-    for p_i, n_i, b_i in zip(corners, corner_normals, bary):
-        below = np.minimum(dot(p - p_i, n_i), 0)[:, None]
-        lifted = lifted - (b_i * below) * n_i
-    return lifted
+    from . import kernels
+
+    stack = lambda xs: np.ascontiguousarray(np.stack([np.asarray(x, np.float64) for x in xs], axis=1))
+    b = np.ascontiguousarray(np.concatenate([np.asarray(x, np.float64).reshape(-1, 1) for x in bary], axis=1))
+    return kernels.hanika_lift(np.ascontiguousarray(p, dtype=np.float64), stack(corners),
+                               stack(corner_normals), b)
 
 
-def shadow_origins(surf: SurfaceInteraction, l: np.ndarray, index=None) -> np.ndarray:
-    """Origins (K, 3) float32, C order (as Embree takes them), of shadow rays toward unit
-    directions ``l`` ((K, 3), or one (3,) direction for all).
-
-    The base point is pushed along the geometric normal by the scale-aware offset: embreex starts
-    rays at t = 0, so this is the only guard against a surface shadowing itself. The push goes to
-    the side the *shading* normal says the ray leaves by (Cycles' rule). pbrt's rule, the side of
-    the geometric normal, differs only where n_s·l > 0 > n_g·l, at a smooth surface's terminator:
-    there it puts the origin under the facet, which undoes Hanika's lift wherever the offset
-    exceeds the lift, and, seen from inside a closed mesh, pushes the origin out through the
-    shell. Measured with pbrt's rule (tests/test_stability.py): a coarse sphere 1e3 from the
-    frame centre wrongly shadowed at its terminator, and 23 of 3,072 pixels lit by a light
-    outside a sphere the camera is inside.
-    """
-    if index is None:
-        ns, ng, base, offset = surf.ns, surf.ng, surf.lifted, surf.offset
-    else:
-        ns, ng = take_rows(surf.ns, index), take_rows(surf.ng, index)
-        base, offset = take_rows(surf.lifted, index), surf.offset[index]
-    cos = ns @ np.asarray(l, np.float32) if np.ndim(l) == 1 else dot(ns, l)
-    side = np.where(cos >= 0, offset, -offset)[:, None]
-    return np.ascontiguousarray(base + ng * side, dtype=np.float32)
+# Shadow-ray origins (kernels.facing): the base point (Hanika's lift, or p) is pushed along the
+# geometric normal by the scale-aware offset: embreex starts rays at t = 0, so this is the only
+# guard against a surface shadowing itself. The push goes to the side the *shading* normal says
+# the ray leaves by (Cycles' rule). pbrt's rule, the side of the geometric normal, differs only
+# where n_s·l > 0 > n_g·l, at a smooth surface's terminator: there it puts the origin under the
+# facet, which undoes Hanika's lift wherever the offset exceeds the lift, and, seen from inside a
+# closed mesh, pushes the origin out through the shell. Measured with pbrt's rule
+# (tests/test_stability.py): a coarse sphere 1e3 from the frame centre wrongly shadowed at its
+# terminator, and 23 of 3,072 pixels lit by a light outside a sphere the camera is inside.

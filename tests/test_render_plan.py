@@ -80,14 +80,20 @@ def test_skipping_shadows_changes_nothing_where_nothing_occludes():
     np.testing.assert_array_equal(on, off)
 
 
-def test_highlights_only_where_a_material_has_specular():
+def test_highlights_only_where_a_specular_material_is_lit():
     ball = {"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "subdivisions": 3, "material": "ball"}
     _, plain = run(floor_scene([SUN, UNDER]))
     assert plain.work["highlights"] == 0
-    image, stats = run(floor_scene([SUN, UNDER], extra=[ball]))
-    # a highlight is evaluated once per light on every ball hit, and nowhere else
-    assert stats.work["highlights"] == 2 * stats.work["interpolated_normals"]
-    assert 0 < stats.work["interpolated_normals"] < stats.work["hits"]
+    scene = floor_scene([SUN, UNDER], extra=[ball])
+    image, stats = run(scene)
+    # a highlight is evaluated for each light at every ball hit the light reaches (it faces the
+    # light and its shadow ray is free: the shadow AOV), and nowhere else
+    aov = render(scene.with_image(aovs=("object_id", "shadow")))
+    on_ball = aov[..., 3] == 1
+    reached = sum(int((on_ball & (aov[..., 4 + k] == 1)).sum()) for k in range(2))
+    assert 0 < reached < 2 * on_ball.sum()        # UNDER reaches no ball hit seen from above
+    assert stats.work["highlights"] == reached
+    assert 0 < stats.work["interpolated_normals"] == on_ball.sum() < stats.work["hits"]
     assert np.isfinite(image).all()
 
 

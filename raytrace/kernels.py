@@ -1,0 +1,260 @@
+"""Per-hit kernels of the render pipeline, compiled by Numba.
+
+Each kernel is one loop over the hits of a tile that does what NumPy would do in a dozen
+passes over (M, 3) temporaries: the per-hit work (normal interpolation, Hanika's lift, the
+shadow-ray origins, Lambert and the highlights) then costs about as much as reading its inputs.
+They release the GIL (``nogil``), so the tiles on render.py's thread pool run them in parallel,
+and they are compiled once per machine and dtype (``cache=True``: in ``__pycache__``).
+
+They implement the equations of shading.py and surface.py's docstrings; shading.py's NumPy
+functions stay the reference (analytic.py renders with them, and the tests compare the two).
+Conventions as there: vectors are (M, 3) row-major arrays, unit, in Embree's frame; ``e``
+points toward the eye, ``l`` toward the light, normals face the viewer. Arithmetic is float64
+in registers; the arrays between stages have the pipeline's dtype (RenderOptions.dtype).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+
+# Columns of surface.PackedGeometry.records: v0, v1, v2, unit face normal, offset scale.
+_NG, _SCALE = 9, 12
+
+
+@njit(**_JIT)
+def hanika_lift(p, corners, normals, bary):
+    """Lifted points (K, 3) float64 of points ``p`` (K, 3) on triangles with corners
+    ``corners`` (K, 3, 3), unit corner normals ``normals`` (K, 3, 3) and barycentrics ``bary``
+    (K, 3): ``p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k`` (surface.hanika_lift; the same
+    arithmetic as in ``surface``)."""
+    out = np.empty((p.shape[0], 3))
+    for i in range(p.shape[0]):
+        for a in range(3):
+            out[i, a] = p[i, a]
+        for k in range(3):
+            below = 0.0
+            for a in range(3):
+                below += (p[i, a] - corners[i, k, a]) * normals[i, k, a]
+            if below < 0.0:
+                for a in range(3):
+                    out[i, a] -= bary[i, k] * below * normals[i, k, a]
+    return out
+
+
+@njit(**_JIT)
+def surface(records, corner, smooth, prim, u, v, d, rows, lift, rel, absolute,
+            p, ng, ns, e, lifted, offset):
+    """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays).
+
+    records (F, 13) float32 per triangle (surface.PackedGeometry.records); corner (F, 3, 3)
+    unit corner normals (any shape when no object is smooth); smooth (M,) bool, prim (M,) the
+    packed triangle of each hit; u, v (N,) Embree's barycentrics and d (N, 3) the unit ray
+    directions of the tile's rays. Fills p, ng, ns, e, lifted (M, 3) and offset (M,):
+    ``p = (1-u-v) v0 + u v1 + v v2``; ``ng`` the face normal flipped toward ``e = -d``; ``ns``
+    the corner normals interpolated with the same barycentrics, times the same sign, made unit
+    (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
+    when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
+    """
+    q = np.empty(3)
+    b = np.empty(3)
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        t = prim[i]
+        b[1] = u[j]
+        b[2] = v[j]
+        b[0] = 1.0 - b[1] - b[2]
+        facing = 0.0
+        for a in range(3):
+            q[a] = b[0] * records[t, a] + b[1] * records[t, 3 + a] + b[2] * records[t, 6 + a]
+            p[i, a] = q[a]
+            e[i, a] = -d[j, a]
+            facing += records[t, _NG + a] * e[i, a]
+        sign = -1.0 if facing < 0.0 else 1.0
+        for a in range(3):
+            ng[i, a] = sign * records[t, _NG + a]
+        offset[i] = rel * records[t, _SCALE] + absolute
+        if not smooth[i]:
+            for a in range(3):
+                ns[i, a] = ng[i, a]
+                lifted[i, a] = q[a]
+            continue
+        n0 = 0.0
+        n1 = 0.0
+        n2 = 0.0
+        for k in range(3):
+            n0 += b[k] * corner[t, k, 0]
+            n1 += b[k] * corner[t, k, 1]
+            n2 += b[k] * corner[t, k, 2]
+        length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if length > 1e-12:
+            s = sign / length
+            ns[i, 0] = n0 * s
+            ns[i, 1] = n1 * s
+            ns[i, 2] = n2 * s
+        else:
+            for a in range(3):
+                ns[i, a] = ng[i, a]
+        # Hanika's lift (surface.hanika_lift): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k
+        for a in range(3):
+            lifted[i, a] = q[a]
+        if lift:
+            for k in range(3):
+                below = 0.0
+                for a in range(3):
+                    below += (q[a] - records[t, 3 * k + a]) * corner[t, k, a]
+                below *= sign
+                if below < 0.0:
+                    w = b[k] * below * sign
+                    for a in range(3):
+                        lifted[i, a] -= w * corner[t, k, a]
+
+
+@njit(**_JIT)
+def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows):
+    """One light's cosines and shadow rays; returns how many shadow rays it wrote.
+
+    l (1, 3) for every hit (a directional light) or (M, 3), unit, toward the light. Sets
+    ``cos[i] = ns·l``, or ``-ns·l`` with ``flip[i]`` where the material is two-sided and the
+    light is behind (its mirror image lights the back: the two-sided ``|n·l|``). With
+    ``want_rays``, every hit with ``cos > 0`` gets a shadow ray: origin ``lifted + offset·ng``
+    (pushed to the side the ray leaves by, which is ng's since ns·l > 0: surface.shadow_origins),
+    direction ``±l``, written compactly to origins, dirs and rows (the hit's number).
+    """
+    per_hit = l.shape[0] > 1
+    k = 0
+    for i in range(ns.shape[0]):
+        li = i if per_hit else 0
+        c = ns[i, 0] * l[li, 0] + ns[i, 1] * l[li, 1] + ns[i, 2] * l[li, 2]
+        f = False
+        if c < 0.0 and two_sided[mat[i]]:
+            c = -c
+            f = True
+        cos[i] = c
+        flip[i] = f
+        if want_rays and c > 0.0:
+            sgn = -1.0 if f else 1.0
+            for a in range(3):
+                origins[k, a] = lifted[i, a] + offset[i] * ng[i, a]
+                dirs[k, a] = sgn * l[li, a]
+            rows[k] = i
+            k += 1
+    return k
+
+
+@njit(**_JIT)
+def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
+               irradiance, highlight):
+    """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
+
+    ``irradiance += c_l cos`` (Lambert, cos = max(0, n·l) where visible) and, on materials with
+    a highlight, ``highlight += c_l s``: Blinn-Phong ``s = max(0, n·h)^p``, ``h = (e+l)/|e+l|``
+    (0 where e + l = 0), or Phong ``s = max(0, e·r)^p``, ``r = 2(n·l)n - l``; s = 0 where the
+    cosine is not positive, for every p (shading.blinn_phong, shading.phong). l (1, 3) or (M, 3)
+    as in ``facing`` (negated where ``flip``); c_l (1, 3) or (M, 3).
+    """
+    per_l = l.shape[0] > 1
+    per_c = c_l.shape[0] > 1
+    count = 0
+    for i in range(ns.shape[0]):
+        if not visible[i]:
+            continue
+        ci = i if per_c else 0
+        for a in range(3):
+            irradiance[i, a] += c_l[ci, a] * cos[i]
+        m = mat[i]
+        if not has_specular[m]:
+            continue
+        count += 1
+        li = i if per_l else 0
+        sgn = -1.0 if flip[i] else 1.0
+        lx, ly, lz = sgn * l[li, 0], sgn * l[li, 1], sgn * l[li, 2]
+        nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
+        ex, ey, ez = e[i, 0], e[i, 1], e[i, 2]
+        if phong[m]:
+            two_nl = 2.0 * cos[i]
+            x = ex * (two_nl * nx - lx) + ey * (two_nl * ny - ly) + ez * (two_nl * nz - lz)
+        else:
+            hx, hy, hz = ex + lx, ey + ly, ez + lz
+            length = math.sqrt(hx * hx + hy * hy + hz * hz)
+            x = (nx * hx + ny * hy + nz * hz) / length if length > 0.0 else 0.0
+        if x > 0.0:
+            s = x ** np.float64(exponent[m])
+            for a in range(3):
+                highlight[i, a] += c_l[ci, a] * s
+    return count
+
+
+@njit(**_JIT)
+def combine(rows, mat, diffuse, specular, ambient, irradiance, highlight, with_highlight, color):
+    """``color[rows[i]] = c_r (c_a + irradiance) + c_p highlight`` for each hit i, c_r and c_p
+    those of its material (shading.combine); ``highlight`` is read only ``with_highlight``."""
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        m = mat[i]
+        for a in range(3):
+            c = diffuse[m, a] * (ambient[a] + irradiance[i, a])
+            if with_highlight:
+                c += specular[m, a] * highlight[i, a]
+            color[j, a] = c
+
+
+# --------------------------------------------------------------------------------------------
+# Camera rays (camera.py's conventions)
+# --------------------------------------------------------------------------------------------
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+@njit(**_JIT)
+def _uniform(key, seed, stream):
+    """A uniform float in [0, 1) from a uint64 key: SplitMix64's finaliser (Steele et al. 2014)."""
+    z = key * np.uint64(2) + np.uint64(stream) + np.uint64(seed) * _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    z = z ^ (z >> np.uint64(31))
+    return np.float64(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(**_JIT)
+def sample_offsets(pixels, samples, cols, rows, seed, out):
+    """Fill ``out`` (P * samples, 2) with each pixel's sample positions in [0, 1)^2: the centre
+    for one sample, else one per cell of a cols x rows grid, jittered by the hash of
+    (seed, pixel, sample) (camera.sample_offsets)."""
+    for i in range(pixels.shape[0]):
+        for s in range(samples):
+            j = i * samples + s
+            if samples == 1:
+                out[j, 0] = 0.5
+                out[j, 1] = 0.5
+                continue
+            key = np.uint64(pixels[i]) * np.uint64(samples) + np.uint64(s)
+            out[j, 0] = (s % cols + _uniform(key, seed, 0)) / cols
+            out[j, 1] = (s // cols + _uniform(key, seed, 1)) / rows
+
+
+@njit(**_JIT)
+def directions(pixels, offsets, samples, width, height, forward, u, v, out):
+    """Fill ``out`` (P * samples, 3) with the unit directions through pixel ``pixels[i]`` at
+    ``offsets[i * samples + s]``: ``normalize(forward + sx u + sy v)``, sx from -1 (left edge)
+    to 1, sy from 1 (top edge) to -1 (camera.CameraFrame.directions)."""
+    for i in range(pixels.shape[0]):
+        row = pixels[i] // width
+        col = pixels[i] - row * width
+        for s in range(samples):
+            j = i * samples + s
+            sx = (col + offsets[j, 0]) * (2.0 / width) - 1.0
+            sy = 1.0 - (row + offsets[j, 1]) * (2.0 / height)
+            x = forward[0] + sx * u[0] + sy * v[0]
+            y = forward[1] + sx * u[1] + sy * v[1]
+            z = forward[2] + sx * u[2] + sy * v[2]
+            r = 1.0 / math.sqrt(x * x + y * y + z * z)
+            out[j, 0] = x * r
+            out[j, 1] = y * r
+            out[j, 2] = z * r

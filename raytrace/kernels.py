@@ -147,6 +147,22 @@ def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, orig
 
 
 @njit(**_JIT)
+def _power(x, p):
+    """``x**p`` for x > 0: a whole-number p up to 2^16 by binary exponentiation (several times
+    faster than pow, and as accurate in float64), anything else by pow (shading.power)."""
+    k = int(p)
+    if k != p or k < 0 or k > 65536:
+        return x ** np.float64(p)
+    out = 1.0
+    while k:
+        if k & 1:
+            out *= x
+        k >>= 1
+        x *= x
+    return out
+
+
+@njit(**_JIT)
 def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
                irradiance, highlight):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
@@ -183,16 +199,22 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
             length = math.sqrt(hx * hx + hy * hy + hz * hz)
             x = (nx * hx + ny * hy + nz * hz) / length if length > 0.0 else 0.0
         if x > 0.0:
-            s = x ** np.float64(exponent[m])
+            s = _power(x, exponent[m])
             for a in range(3):
                 highlight[i, a] += c_l[ci, a] * s
     return count
 
 
 @njit(**_JIT)
-def combine(rows, mat, diffuse, specular, ambient, irradiance, highlight, with_highlight, color):
-    """``color[rows[i]] = c_r (c_a + irradiance) + c_p highlight`` for each hit i, c_r and c_p
-    those of its material (shading.combine); ``highlight`` is read only ``with_highlight``."""
+def combine(geom, rows, mat, diffuse, specular, ambient, irradiance, highlight, with_highlight,
+            background, color):
+    """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),
+    and ``c_r (c_a + irradiance) + c_p highlight`` at hit i (ray ``rows[i]``), c_r and c_p those
+    of its material (shading.combine); ``highlight`` is read only ``with_highlight``."""
+    for j in range(geom.shape[0]):
+        if geom[j] < 0:
+            for a in range(3):
+                color[j, a] = background[a]
     for i in range(rows.shape[0]):
         j = rows[i]
         m = mat[i]

@@ -20,6 +20,7 @@ Embree does; vectors inside a tile are (N, 3) row-major arrays, float32 unless
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import time
@@ -232,6 +233,16 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     return image.reshape(height, width, channels)
 
 
+@functools.lru_cache(maxsize=8)
+def eye_rows(eye: tuple, n: int) -> np.ndarray:
+    """(n, 3) float32 copies of the eye point, read-only: embreex takes the ray count from the
+    origins, so a tile's primary rays need a row each; the tiles of a frame share one array."""
+    rows = np.empty((n, 3), F32)
+    rows[:] = eye
+    rows.flags.writeable = False
+    return rows
+
+
 def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samples: int,
                 options: RenderOptions, stats: RenderStats) -> np.ndarray:
     """Colours (P, 3) float32 of the pixels ``pixels`` (flattened indices), box-filtered
@@ -250,8 +261,7 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     t = stats.timed("rays", t)
 
     eye = frame.origin - prepared.accel.origin                 # in Embree's frame (accel.py)
-    # embreex takes the ray count from the origins: one row each (directions may share one)
-    hits = prepared.accel.intersect(np.broadcast_to(eye, directions.shape), directions)
+    hits = prepared.accel.intersect(eye_rows(tuple(eye.tolist()), len(directions)), directions)
     stats.rays["primary"] += len(directions)
     t = stats.timed("intersect", t)
 
@@ -274,13 +284,12 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
                stats: RenderStats, t: float, layout=None) -> np.ndarray:
     """Colour (N, 3) float32 of each ray: the background for misses, the shading model for
     hits; with an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray."""
-    n = len(directions)
     # with alpha the background is transparent black (premultiplied colour)
     background = np.asarray((0, 0, 0) if prepared.scene.image.alpha else prepared.scene.image.background, F32)
-    color = np.empty((n, 3), F32)
-    color[:] = background
+    color = np.empty((len(directions), 3), F32)
     hit = np.flatnonzero(hits.geom >= 0)       # nothing is computed for misses
     if len(hit) == 0:
+        color[:] = background
         return color if layout is None else attach(layout, prepared, color, hits, hit, None, None)
     surf = surface_interaction(prepared.geometry, hits, directions, options.terminator_fix,
                                options.dtype, rows=hit)
@@ -289,7 +298,7 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     t = stats.timed("surface", t)
 
     parts = None if layout is None else {}
-    shade(prepared, surf, hit, color, stats, t, parts)
+    shade(prepared, surf, hits.geom, hit, background, color, stats, t, parts)
     if prepared.plan.gooch:
         with_gooch(prepared, surf, hit, color)
     if layout is None:
@@ -302,9 +311,11 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
 # Shading: c = c_r (c_a + Σ c_l V max(0, n·l)) + c_p Σ c_l V [n·l > 0] s   (shading.py)
 # --------------------------------------------------------------------------------------------
 
-def shade(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color: np.ndarray,
-          stats: RenderStats, t: float, parts: dict | None = None) -> float:
-    """Write the colour of the hits ``surf`` (of the rays ``rows``) into ``color`` (N, 3).
+def shade(prepared: Prepared, surf: SurfaceInteraction, geom: np.ndarray, rows: np.ndarray,
+          background: np.ndarray, color: np.ndarray, stats: RenderStats, t: float,
+          parts: dict | None = None) -> float:
+    """Write every ray's colour into ``color`` (N, 3): ``background`` where it missed
+    (``geom`` < 0), the shading model at the hits ``surf`` (of the rays ``rows``).
 
     Per light: the cosines and shadow rays of the hits facing it (kernels.facing), Embree's
     occlusion test, then Lambert and the highlights where it arrives (kernels.accumulate);
@@ -350,8 +361,9 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color:
             stats.work["highlights"] += kernels.accumulate(
                 visible, cos, flip, l, c_l, surf.ns, surf.e, surf.material, table.has_specular,
                 table.exponent, table.phong, irradiance, highlight)
-    kernels.combine(rows, surf.material, table.diffuse, table.specular,
-                    np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular, color)
+    kernels.combine(geom, rows, surf.material, table.diffuse, table.specular,
+                    np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
+                    background, color)
     if parts is not None:
         parts["albedo"] = table.diffuse[surf.material]
         parts["irradiance"] = irradiance

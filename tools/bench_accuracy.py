@@ -231,14 +231,14 @@ def sweep_sphere(rows, width, height, max_subdivisions):
                          **dict(fixed, subdivisions=s, normals="smooth", weighting=w))
 
     scene = base.with_image(samples=16)
+    opt64 = RenderOptions(threads=THREADS, dtype=np.float64)
+    render(base.with_image(width=8, height=8), options=opt64, prepared=prep6)  # JIT-compile float64
     img32 = render(scene, options=RenderOptions(threads=THREADS), prepared=prep6)
     img64, _ = measure_ours(rows, errors, "sphere", "dtype", "float64 shading, 16 spp", scene, prep6,
-                            options=RenderOptions(threads=THREADS, dtype=np.float64),
-                            **dict(fixed, dtype="float64"))
-    same = np.array_equal(img32, img64)
-    rows[-1]["note"] = "identical to float32: the pipeline shades in float32 only" if same else ""
-    if same:
-        print("  (RenderOptions(dtype=float64) renders the same image: the pipeline is float32-only)")
+                            options=opt64, **dict(fixed, dtype="float64"))
+    diff = float(np.abs(img64.astype(np.float64) - img32).max())
+    rows[-1]["note"] = f"max |float64 - float32| = {diff:.2e}"
+    print(f"  (float64 against float32 shading at 16 spp: largest pixel difference {diff:.2e})")
     pareto([r for r in rows if r["scene"] == "sphere"])
     return base.with_image(samples=16), prep6
 

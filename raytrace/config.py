@@ -86,6 +86,14 @@ DEGENERATE_AREA_RELATIVE = 1e-12
 # thread; 16k rays keeps tiles' working memory at a few MB and gives enough tiles at 640x480
 # for 2 threads to balance (shared/embreex-notes.md: 16 chunks beat 2 for shadow rays).
 TILE_RAYS = 16384
+# Small images are cut into at least TILES_PER_THREAD tiles per thread (of no fewer than
+# MIN_TILE_RAYS rays), so that one slow tile (the half of the image with the floor and its shadow
+# rays) does not leave a thread idle: a 200x150, 1 spp render as 2 tiles ran no faster on 2
+# threads than on 1 (tile 2 finished 2 ms after tile 1, of 7 ms). A tile costs ~0.16 ms of Python
+# (the GIL held) besides its rays (a 10-pixel tile: 0.16 ms, 1,875 pixels: 0.83 ms), which bounds
+# how small tiles may get.
+TILES_PER_THREAD = 4
+MIN_TILE_RAYS = 4096
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

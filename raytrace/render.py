@@ -197,7 +197,8 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     width, height, samples = scene.image.width, scene.image.height, scene.image.samples
     frame = CameraFrame.from_camera(scene.camera, width, height)
     n_pixels = width * height
-    per_tile = max(1, options.tile_rays // samples)
+    workers = options.threads or os.cpu_count() or 1
+    per_tile = pixels_per_tile(n_pixels, samples, options.tile_rays, workers)
     tiles = [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)]
     channels = channel_count(scene)
     image = np.empty((n_pixels, channels), dtype=np.float32)
@@ -218,7 +219,6 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
         image[start:end] = out
         return tile_stats
 
-    workers = options.threads or os.cpu_count() or 1
     if workers == 1 or len(tiles) == 1:
         for r in map(run, tiles):
             total.add(r)
@@ -231,6 +231,16 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
             # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them
             pool.shutdown(wait=True, cancel_futures=True)
     return image.reshape(height, width, channels)
+
+
+def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:
+    """Pixels per tile: ``tile_rays`` rays' worth, fewer on small images so that each of the
+    ``workers`` threads gets config.TILES_PER_THREAD tiles, never under config.MIN_TILE_RAYS."""
+    per_tile = max(1, tile_rays // samples)
+    if workers > 1:
+        balanced = -(-n_pixels // (workers * config.TILES_PER_THREAD))
+        per_tile = min(per_tile, max(balanced, -(-config.MIN_TILE_RAYS // samples)))
+    return max(1, per_tile)
 
 
 @functools.lru_cache(maxsize=8)

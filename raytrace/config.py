@@ -34,17 +34,24 @@ DEFAULT_SILHOUETTE_COLOR = (0.0, 0.0, 0.0)
 # and with any thread count (the jitter of a sample depends only on its pixel, index and seed).
 SAMPLE_SEED = 0x5EED_1234
 
-# Adaptive supersampling (sampling.py) refines a pixel whose centre sample is off the line
-# through two opposite neighbours by more than ADAPTIVE_CONTRAST, per channel, in display-encoded
-# units (clamped, ^(1/2.2)), and then every pixel within ADAPTIVE_GROW pixels of one. Measured
-# at 16 samples (README, "Time against error"): on the sphere scenes at 200x150 thresholds of
-# 4/255 to 16/255 all give uniform 16's RMSE to 4 digits with 0.10-0.11 of its rays (32/255:
-# +0.6% to +2.6% RMSE). On the bunny showcase at 240x180 the centre pass misses sub-pixel detail
-# that no threshold finds (1.07x uniform 16's RMSE at 1/255 to 8/255, 13% of the squared error
-# in unrefined pixels); growing the refined set by one pixel brings it to 1.00x at 8/255 with
-# 0.37 of the rays, for 0.15 instead of 0.11 of the rays on the spheres.
-ADAPTIVE_CONTRAST = 8.0 / 255.0
-ADAPTIVE_GROW = 1
+# Adaptive supersampling (sampling.py): a pixel whose centre sample is off the line through two
+# opposite neighbours by more than ADAPTIVE_CONTRAST (per channel, display-encoded: clamped,
+# ^(1/2.2)) gets k x k samples, k = sqrt(samples) (d / ADAPTIVE_FULL_CONTRAST)^ADAPTIVE_EXPONENT
+# rounded, at most 2 sqrt(samples). The exponent 2/5 minimises rays for a given squared error if
+# a stratified edge pixel's squared error is ~ d^2 / k^3. Chosen from every pixel's error at
+# 1-64 samples against the references (tools/bench_accuracy.py's scenes: the closed-form sphere
+# at 200x150, the bunny showcase at 240x180 and 640x480, README "Time against error"): 94-96% of
+# the centre pass's squared error is in the 2-6% of pixels with d > 64/255; a threshold of
+# 24/255 instead of 8-16/255 leaves out pixels whose refinement buys little (same rays to reach
+# uniform 16's RMSE at 16/255 on the sphere, 10-15% more on the bunny; 32/255: 20-35% more);
+# with ADAPTIVE_FULL_CONTRAST = 96/255 adaptive N has about uniform N's RMSE (same rays at
+# equal error for 64-128/255, only N scales). Growing the refined set by a pixel (the old
+# default, needed when every refined pixel got the same count) costs 15-40% more rays at equal
+# error than spending them on the strongest edges, so it is off.
+ADAPTIVE_CONTRAST = 16.0 / 255.0
+ADAPTIVE_FULL_CONTRAST = 96.0 / 255.0
+ADAPTIVE_EXPONENT = 0.4
+ADAPTIVE_GROW = 0
 
 # The truth images of the accuracy tests and benchmark (analytic.truth_render): 256 stratified
 # samples (16x16) in every pixel, 1024 (32x32) in pixels with an edge in them. On smooth shading

@@ -1,26 +1,33 @@
-"""Adaptive supersampling: many samples only in the pixels that need them.
+"""Adaptive supersampling: samples only in the pixels that need them, graded by contrast.
 
 Direct lighting from point, spot and directional lights has no noise: a pixel's colour varies
 across the pixel only where the image is discontinuous (silhouettes, shadow edges) or steep
-(highlight rims). So the image is first rendered with one sample at each pixel centre; a pixel
-whose centre colour is off the line through two opposite neighbours' by more than
-``config.ADAPTIVE_CONTRAST`` (``second_difference``, in display-encoded units), and every pixel
-within ``config.ADAPTIVE_GROW`` pixels of one, is rendered again with the scene's full
-``samples`` stratified samples (camera.sample_offsets), which replace its centre sample.
-Smooth gradients keep their one sample (there the centre is the pixel's average to second
-order); every pixel a straight edge crosses is refined unless the edge's two sides look alike
-(and then it costs little error); growing the set catches most sub-pixel detail next to what
-was found (features thinner than a pixel that fall between centres far from anything else are
-missed).
+(highlight rims). So the image is first rendered with one sample at each pixel centre, and each
+pixel's contrast ``d`` is measured on it: how far its centre colour is off the line through two
+opposite neighbours' (``second_difference``, display-encoded units, 0..1). A pixel with
+``d <= config.ADAPTIVE_CONTRAST`` keeps its centre sample (there the centre is the pixel's
+average to second order); the others are rendered again with k x k stratified samples
+(camera.sample_offsets), which replace the centre sample (``sample_counts``)::
 
-Deterministic: the refined set is a function of the first-pass image, and each pixel's
-samples depend only on the pixel and the seed, so the result is the same for every run,
-thread count and tile size.
+    k = round(sqrt(samples) * (d / ADAPTIVE_FULL_CONTRAST) ** ADAPTIVE_EXPONENT),  1 <= k <= 2 sqrt(samples)
+
+so a pixel with an edge of contrast ``ADAPTIVE_FULL_CONTRAST`` gets about the scene's
+``samples``, a stronger edge more (up to 4x), a weaker one fewer: the squared error of a
+stratified estimate at an edge falls like d^2 / k^3, and spending rays where they remove the
+most of it gives k ~ d^(2/5). Square counts (4, 9, 16, 25, 36, ...) keep the strata square, so
+edges of every direction are sampled alike. Pixels within ``config.ADAPTIVE_GROW`` pixels of a
+refined one get at least 2 x 2 samples (0 by default: measured, the rays are better spent on the
+strong edges; see config.py).
+
+Deterministic: the sample counts are a function of the first-pass image, and each pixel's
+samples depend only on the pixel, its count and the seed, so the result is the same for every
+run, thread count and tile size.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 
@@ -70,55 +77,82 @@ def grown(mask: np.ndarray, pixels: int) -> np.ndarray:
     return out
 
 
-def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
-                    contrast: float = config.ADAPTIVE_CONTRAST, grow: int = config.ADAPTIVE_GROW):
-    """(image (H, W, 3) float32, samples per pixel (H, W) int32) of an adaptive render.
+def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.ADAPTIVE_CONTRAST,
+                  full: float = config.ADAPTIVE_FULL_CONTRAST, grow: int = config.ADAPTIVE_GROW,
+                  exponent: float = config.ADAPTIVE_EXPONENT) -> np.ndarray:
+    """(H, W) int32 samples per pixel for the pixels' ``contrast`` (second_difference): 1 (the
+    centre) at or below ``threshold``, else k * k with k = round(sqrt(samples) (d / full)^exponent)
+    between 1 and 2 sqrt(samples); pixels within ``grow`` pixels of a refined one at least 4."""
+    d = np.asarray(contrast, np.float64)
+    if samples <= 1:
+        return np.ones(d.shape, np.int32)
+    k_max = max(1, int(math.floor(2.0 * math.sqrt(samples) + 1e-9)))
+    k = np.rint(math.sqrt(samples) * np.power(np.maximum(d, 0.0) / full, exponent))
+    k = np.clip(k, 1, k_max).astype(np.int32)
+    refined = d > threshold
+    k[~refined] = 1
+    if grow > 0 and k_max >= 2:
+        ring = grown(refined, grow) & (k < 2)
+        k[ring] = 2
+    return k * k
 
-    ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a
-    refined pixel gets (1 renders the centre pass only).
+
+def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
+                    contrast: float = config.ADAPTIVE_CONTRAST, grow: int = config.ADAPTIVE_GROW,
+                    full: float = config.ADAPTIVE_FULL_CONTRAST):
+    """(image (H, W, C) float32, samples per pixel (H, W) int32) of an adaptive render.
+
+    ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a pixel
+    with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only).
     """
     from .render import render_tile
 
     width, height = frame.width, frame.height
-    everything = np.arange(width * height)
-    first = _render_pixels(render_tile, prepared, frame, everything, 1, options, stats)
+    first = _render_groups(render_tile, prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
     image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
-    counts = np.ones((height, width), dtype=np.int32)
-    if samples <= 1:
-        return image, counts
-    refine = np.flatnonzero(grown(second_difference(image[..., :3]) > contrast, grow))
-    if len(refine):
+    counts = sample_counts(second_difference(image[..., :3]), samples, contrast, full, grow)
+    flat_counts = counts.reshape(-1)
+    groups = [(np.flatnonzero(flat_counts == n), int(n)) for n in np.unique(flat_counts) if n > 1]
+    if groups:
         flat = image.reshape(width * height, -1)
-        flat[refine] = _render_pixels(render_tile, prepared, frame, refine, samples, options, stats)
-        counts.reshape(-1)[refine] = samples
+        for (pixels, _), colour in zip(groups, _render_groups(render_tile, prepared, frame, groups,
+                                                              options, stats)):
+            flat[pixels] = colour
     return image, counts
 
 
-def _render_pixels(render_tile, prepared, frame, pixels, samples, options, stats):
-    """Colours (P, 3) float32 of ``pixels`` with ``samples`` each, in tiles on a thread pool."""
-    per_tile = max(1, options.tile_rays // samples)
-    tiles = [pixels[s:s + per_tile] for s in range(0, len(pixels), per_tile)]
+def _render_groups(render_tile, prepared, frame, groups, options, stats):
+    """Colours (P, C) float32 of each (pixels, samples) group, all their tiles on one thread
+    pool (a pool per group would leave a core idle at the end of each)."""
     from .aov import channel_count
 
-    out = np.empty((len(pixels), channel_count(prepared.scene)), dtype=np.float32)
+    channels = channel_count(prepared.scene)
+    outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
+    tiles = []                                       # (group, start, end, samples)
+    for g, (pixels, samples) in enumerate(groups):
+        per_tile = max(1, options.tile_rays // samples)
+        tiles += [(g, s, min(s + per_tile, len(pixels)), samples) for s in range(0, len(pixels), per_tile)]
+    # the largest tiles first, so the last ones to finish are short
+    tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
 
-    def run(i):
+    def run(tile):
+        g, start, end, samples = tile
         tile_stats = type(stats)()
-        color = render_tile(prepared, frame, tiles[i], samples, options, tile_stats)
+        color = render_tile(prepared, frame, groups[g][0][start:end], samples, options, tile_stats)
         bad = ~np.isfinite(color)
         if bad.any():  # a last guard: no NaN or Inf ever reaches an image
             log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
                         int(bad.sum()))
             color = np.where(bad, np.float32(0), color)
-        out[i * per_tile:i * per_tile + len(tiles[i])] = color
+        outs[g][start:end] = color
         return tile_stats
 
     workers = options.threads or os.cpu_count() or 1
     if workers == 1 or len(tiles) == 1:
-        results = [run(i) for i in range(len(tiles))]
+        results = [run(t) for t in tiles]
     else:
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(run, range(len(tiles))))
+            results = list(pool.map(run, tiles))
     for r in results:
         stats.add(r)
-    return out
+    return outs

@@ -1,5 +1,5 @@
-"""Adaptive supersampling (raytrace/sampling.py): deterministic, its samples at the edges, and
-the error of uniform sampling at a fraction of the rays."""
+"""Adaptive supersampling (raytrace/sampling.py): deterministic, its samples at the edges and
+graded by the edges' contrast, and the error of uniform sampling at a fraction of the rays."""
 
 import subprocess
 import sys
@@ -12,7 +12,7 @@ from raytrace.analytic import discontinuous_pixels, truth_render
 from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
 from raytrace.render import RenderOptions, RenderStats, prepare, render
-from raytrace.sampling import grown, render_adaptive, second_difference
+from raytrace.sampling import grown, render_adaptive, sample_counts, second_difference
 from raytrace.scene import scene_from_dict
 
 from test_truth import showcase_like
@@ -37,29 +37,46 @@ def test_deterministic_for_any_thread_count_and_tile_size(case):
     adaptive = scene.with_image(adaptive=True)
     one = render(adaptive, options=RenderOptions(threads=1), prepared=prepared)
     two = render(adaptive, options=RenderOptions(threads=2, tile_rays=1000), prepared=prepared)
+    three = render(adaptive, options=RenderOptions(threads=3, tile_rays=777), prepared=prepared)
     again = render(adaptive, options=RenderOptions(threads=2), prepared=prepared)
-    assert np.array_equal(one, image)
-    assert np.array_equal(two, image)
-    assert np.array_equal(again, image)
+    for other in (one, two, three, again):
+        assert np.array_equal(other, image)
 
 
-def test_samples_go_to_the_edges(case):
+def edge_steps(truth):
+    """(H, W) the largest display-encoded difference in each pixel's 3x3 neighbourhood of the
+    truth: the height of the step an edge pixel sits on."""
+    v = np.clip(truth, 0.0, 1.0) ** (1 / 2.2)
+    h, w = v.shape[:2]
+    pad = np.pad(v, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    nb = np.stack([pad[dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)])
+    return (nb.max(axis=0) - nb.min(axis=0)).max(axis=-1)
+
+
+def test_samples_go_to_the_edges_graded_by_contrast(case):
     scene, _, _, _, counts, stats, truth = case
-    assert set(np.unique(counts)) == {1, N}
-    assert stats.rays["primary"] == W * H + (counts == N).sum() * N
+    squares = {k * k for k in range(1, 9)}                  # k x k strata, k <= 2 sqrt(16)
+    assert set(np.unique(counts).tolist()) <= squares
+    assert stats.rays["primary"] == W * H + counts[counts > 1].sum()
     edges = discontinuous_pixels(scene)
-    # The pixels the truth finds a silhouette or shadow edge in are nearly all refined ...
-    assert (counts[edges] == N).mean() >= 0.95               # measured 1.0
-    # ... and the smooth pixels (two or more pixels from any edge, where the truth is near
-    # linear) nearly all keep their one sample.
-    near = np.zeros_like(edges)
-    for dy in range(-2, 3):
-        for dx in range(-2, 3):
-            near |= np.roll(np.roll(edges, dy, axis=0), dx, axis=1)
-    smooth = ~near & (second_difference(truth) < config.ADAPTIVE_CONTRAST / 2)
+    # Every pixel the truth finds a silhouette or shadow edge in is refined ...
+    assert (counts[edges] > 1).mean() >= 0.95                # measured 1.0
+    # ... and nearly all refinement rays are spent at the edges (the rest on highlight rims) ...
+    refined = counts > 1
+    assert counts[refined & grown(edges, 1)].sum() >= 0.9 * counts[refined].sum()   # measured 0.98
+    # ... the smooth pixels (two or more pixels from any edge, where the truth is near linear)
+    # keep their one sample ...
+    smooth = ~grown(edges, 2) & (second_difference(truth) < config.ADAPTIVE_CONTRAST / 2)
     assert smooth.mean() >= 0.5
-    assert (counts[smooth] == 1).mean() >= 0.97
-    assert (counts == N).mean() <= 0.25                     # measured 0.20 at 96x72
+    assert (counts[smooth] == 1).mean() >= 0.97              # measured 1.0
+    assert refined.mean() <= 0.15                             # measured 0.09 at 96x72
+    # ... and strong edges get more samples than weak ones (mean counts measured: 24.8 on
+    # steps over 128/255, 9.3 on steps of 32-64/255; uniform refinement would give 16 to both).
+    step = edge_steps(truth)
+    strong, weak = edges & (step > 128 / 255), edges & (step > 32 / 255) & (step < 64 / 255)
+    assert strong.sum() >= 50 and weak.sum() >= 20
+    assert counts[strong].mean() >= 1.25 * N
+    assert counts[weak].mean() <= 0.75 * N
 
 
 def test_uniform_error_at_a_fraction_of_the_rays(case):
@@ -67,10 +84,34 @@ def test_uniform_error_at_a_fraction_of_the_rays(case):
     uniform_stats = RenderStats()
     uniform = render(scene, options=RenderOptions(threads=2), prepared=prepared, stats=uniform_stats)
     rmse = lambda im: np.sqrt(((im - truth) ** 2).mean())
-    assert rmse(image) <= 1.05 * rmse(uniform)          # measured: equal to 4 digits
-    assert rmse(image) <= 0.5 * rmse(render(scene.with_image(samples=1), prepared=prepared))
-    # measured 0.26 at this small size, where edges are a large share of the pixels (0.15 at 200x150)
-    assert stats.rays["primary"] <= 0.3 * uniform_stats.rays["primary"]
+    assert rmse(image) <= rmse(uniform)                  # measured 0.84x
+    assert rmse(image) <= 0.25 * rmse(render(scene.with_image(samples=1), prepared=prepared))  # 0.16x
+    # measured 0.16 at this small size, where edges are a large share of the pixels
+    assert stats.rays["primary"] <= 0.2 * uniform_stats.rays["primary"]
+
+
+def test_sample_counts_follow_the_contrast_rule():
+    t, full = config.ADAPTIVE_CONTRAST, config.ADAPTIVE_FULL_CONTRAST
+    d = np.array([[0.0, t, t * 1.01, full, 1.0, 4.0]])
+    k = lambda n, x: max(1, min(int(2 * np.sqrt(n) + 1e-9),
+                                int(np.rint(np.sqrt(n) * (x / full) ** config.ADAPTIVE_EXPONENT))))
+    for n in (2, 4, 9, 16, 64):
+        got = sample_counts(d, n)
+        assert got.dtype == np.int32
+        expect = [1, 1] + [k(n, x) ** 2 for x in d[0, 2:]]
+        assert got[0].tolist() == expect
+        assert got[0, 3] == round(np.sqrt(n)) ** 2           # contrast ``full``: about n samples
+        assert got.max() <= 4 * n                             # never more than 4x
+    assert sample_counts(d, 16)[0].tolist() == [1, 1, 4, 16, 36, 64]
+    assert sample_counts(d, 2)[0].tolist() == [1, 1, 1, 1, 4, 4]   # 2 spp: 2x2 on strong edges only
+    assert sample_counts(d, 1).tolist() == [[1] * 6]
+    # monotone in the contrast, and a grown ring gets 2x2 where it would get fewer
+    ramp = np.linspace(0.0, 1.0, 200)[None, :]
+    assert (np.diff(sample_counts(ramp, 16)[0]) >= 0).all()
+    spot = np.zeros((5, 5))
+    spot[2, 2] = 1.0
+    ring = sample_counts(spot, 16, grow=1)
+    assert ring[2, 2] == 36 and (ring[1:4, 1:4] >= 4).all() and ring.sum() == 36 + 8 * 4 + 16
 
 
 def test_second_difference_ignores_gradients_and_finds_steps():

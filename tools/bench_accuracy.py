@@ -13,8 +13,12 @@ Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spher
   ambient: the scene Mitsuba 3 renders exactly (``direct`` integrator, ``directional`` emitter of
   irradiance pi c_l on a ``diffuse`` BSDF gives c_r c_l cos theta, with shadows). Ours (uniform and
   adaptive) and Mitsuba's scalar_rgb and llvm_ad_rgb at 1-256 samples, all in this one process.
-- ``showcase`` (the bunny, scenes/showcase.yaml at a smaller size): no closed form, so its
-  reference is our own uniform 256-sample render of the same mesh: adaptive against uniform.
+- ``showcase`` (the bunny, scenes/showcase.yaml at its own 640x480 and at 240x180, where it is
+  mostly edges): no closed form, so its reference is our own uniform 256-sample render of the
+  same mesh: adaptive against uniform.
+
+Adaptive against uniform 16 at equal error: the smallest adaptive sample count whose RMSE is no
+worse than uniform 16's, timed against it in back-to-back pairs (its FLIP ratio is printed too).
 
 Times are medians of 2-9 renders of an already-prepared scene (2 threads for everyone;
 scene set-up is reported apart). Errors: RMSE of the linear image, the 99th percentile of the
@@ -170,11 +174,13 @@ def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, a
     return image, prepared
 
 
-def interleaved_ratio(scene, prepared, pairs=7):
+def interleaved_ratio(scene, prepared, adaptive_samples, pairs=7):
     """Median over ``pairs`` back-to-back (uniform, adaptive) renders of adaptive time / uniform
-    time: on a shared machine the load changes between sweeps, less within a pair."""
+    time, adaptive at ``adaptive_samples``: on a shared machine the load changes between
+    sweeps, less within a pair."""
     options = RenderOptions(threads=THREADS)
-    uniform, adaptive = ours(scene, prepared, options), ours(scene, prepared, options, adaptive=True)
+    uniform = ours(scene, prepared, options)
+    adaptive = ours(scene.with_image(samples=adaptive_samples), prepared, options, adaptive=True)
     uniform(), adaptive()
     ratios = []
     for _ in range(pairs):
@@ -220,7 +226,7 @@ def sweep_sphere(rows, width, height, max_subdivisions):
         scene = base.with_image(samples=n)
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, "sphere", "samples", label, scene, prep6, **fixed)
-    for n in (4, 16, 64):
+    for n in (2, 4, 9, 16, 20, 25, 64):
         scene = base.with_image(samples=n)
         measure_ours(rows, errors, "sphere", "adaptive", f"adaptive {n} spp", scene, prep6, adaptive=True, **fixed)
 
@@ -255,7 +261,7 @@ def sweep_diffuse(rows, width, height, mitsuba):
     for n in (1, 4, 16, 64, 256):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, "diffuse", "uniform", label, scene.with_image(samples=n), prep, **fixed)
-    for n in (4, 16, 64, 256):
+    for n in (2, 4, 9, 16, 64, 256):
         measure_ours(rows, errors, "diffuse", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
                      prep, adaptive=True, **fixed)
     if mitsuba:
@@ -295,7 +301,8 @@ def run_mitsuba(rows, errors, scene, variant):
 
 
 def sweep_showcase(rows, width, height):
-    print(f"\n== showcase bunny ({width}x{height}): reference = our uniform 256 spp ...", flush=True)
+    name = f"showcase {width}x{height}"
+    print(f"\n== {name} (bunny): reference = our uniform 256 spp ...", flush=True)
     scene = load_scene(ROOT / "scenes" / "showcase.yaml").with_image(width=width, height=height)
     prep = prepare(scene)
     t = time.perf_counter()
@@ -305,11 +312,11 @@ def sweep_showcase(rows, width, height):
     fixed = {"subdivisions": "", "normals": "file", "weighting": "", "dtype": "float32"}
     for n in (1, 4, 16, 64):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
-        measure_ours(rows, errors, "showcase", "uniform", label, scene.with_image(samples=n), prep, **fixed)
-    for n in (16, 64):
-        measure_ours(rows, errors, "showcase", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
+        measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep, **fixed)
+    for n in (2, 4, 9, 16, 20, 25, 64):
+        measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
                      prep, adaptive=True, **fixed)
-    return scene.with_image(samples=16), prep
+    return name, scene.with_image(samples=16), prep
 
 
 # --------------------------------------------------------------------------------------------
@@ -384,6 +391,27 @@ def equal_error(rows):
     return out
 
 
+def adaptive_against_uniform(rows, name, scene, prepared):
+    """Adaptive 16 against uniform 16, and the smallest adaptive count with uniform 16's RMSE
+    against uniform 16: time ratios from back-to-back pairs."""
+    u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
+              and r["samples"] == 16), None)
+    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"], key=lambda r: r["samples"])
+    if u is None or not ada:
+        return
+    equal = next((r for r in ada if r["rmse"] <= u["rmse"]), None)
+    for a, what in ((next((r for r in ada if r["samples"] == 16), None), "adaptive 16"),
+                    (equal, "equal RMSE")):
+        if a is None:
+            print(f"\n{what} vs uniform 16 ({name}): no adaptive setting measured reaches it")
+            continue
+        med, lo, hi = interleaved_ratio(scene, prepared, a["samples"])
+        print(f"\n{what} (adaptive {a['samples']}) vs uniform 16 ({name}): time {med:.3f}x (median of 7 "
+              f"back-to-back pairs, {lo:.3f}-{hi:.3f}; {a['seconds'] / u['seconds']:.3f}x from the sweep), "
+              f"rays {a['primary_rays'] / u['primary_rays']:.3f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
+              f"FLIP {a['flip'] / u['flip']:.3f}x", flush=True)
+
+
 def plot(rows, path):
     try:
         import matplotlib
@@ -441,8 +469,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, nargs=2, default=(200, 150), metavar=("W", "H"),
                     help="image size of the closed-form scenes (default 200 150)")
-    ap.add_argument("--showcase-size", type=int, nargs=2, default=(240, 180), metavar=("W", "H"),
-                    help="image size of the bunny showcase (default 240 180)")
+    ap.add_argument("--showcase-size", type=int, nargs=2, action="append", metavar=("W", "H"),
+                    help="image size of the bunny showcase, repeatable (default: 640 480 and 240 180)")
     ap.add_argument("--max-subdivisions", type=int, default=7)
     ap.add_argument("--no-mitsuba", action="store_true")
     ap.add_argument("--no-showcase", action="store_true")
@@ -455,26 +483,22 @@ def main(argv=None):
     w, h = args.size
     pairs = {"sphere": sweep_sphere(rows, w, h, args.max_subdivisions)}
     sweep_diffuse(rows, w, h, not args.no_mitsuba)
+    showcases = []
     if not args.no_showcase:
-        pairs["showcase"] = sweep_showcase(rows, *args.showcase_size)
-        pareto([r for r in rows if r["scene"] == "showcase"])
+        for size in args.showcase_size or [(640, 480), (240, 180)]:
+            name, scene, prep = sweep_showcase(rows, *size)
+            pairs[name] = (scene, prep)
+            showcases.append(name)
+            pareto([r for r in rows if r["scene"] == name])
     pareto([r for r in rows if r["scene"] == "diffuse"])
 
     print_table([r for r in rows if r["scene"] == "sphere"], "sphere scene (showcase-like), * = on the Pareto front")
     print_table([r for r in rows if r["scene"] == "diffuse"], "diffuse scene, ours and Mitsuba 3")
-    if not args.no_showcase:
-        print_table([r for r in rows if r["scene"] == "showcase"], "showcase bunny (reference: ours at 256 spp)")
+    for name in showcases:
+        print_table([r for r in rows if r["scene"] == name], f"{name} bunny (reference: ours at 256 spp)")
     equal_error(rows)
-    for name in ("sphere", "showcase"):
-        u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
-                  and r["samples"] == 16), None)
-        a = next((r for r in rows if r["scene"] == name and r["pattern"] == "adaptive" and r["samples"] == 16), None)
-        if u and a:
-            med, lo, hi = interleaved_ratio(*pairs[name])
-            print(f"\nadaptive 16 vs uniform 16 ({name}): time {med:.2f}x (median of 7 back-to-back pairs, "
-                  f"{lo:.2f}-{hi:.2f}; {a['seconds'] / u['seconds']:.2f}x from the sweep), "
-                  f"rays {a['primary_rays'] / u['primary_rays']:.2f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
-                  f"FLIP {a['flip'] / u['flip']:.3f}x")
+    for name in ["sphere"] + showcases:
+        adaptive_against_uniform(rows, name, *pairs[name])
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
     write_csv(rows, args.csv)
     print(f"csv: {args.csv}")

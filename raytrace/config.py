@@ -35,22 +35,35 @@ DEFAULT_SILHOUETTE_COLOR = (0.0, 0.0, 0.0)
 SAMPLE_SEED = 0x5EED_1234
 
 # Adaptive supersampling (sampling.py): a pixel whose centre sample is off the line through two
-# opposite neighbours by more than ADAPTIVE_CONTRAST (per channel, display-encoded: clamped,
-# ^(1/2.2)) gets k x k samples, k = sqrt(samples) (d / ADAPTIVE_FULL_CONTRAST)^ADAPTIVE_EXPONENT
-# rounded, at most 2 sqrt(samples). The exponent 2/5 minimises rays for a given squared error if
-# a stratified edge pixel's squared error is ~ d^2 / k^3. Chosen from every pixel's error at
-# 1-64 samples against the references (tools/bench_accuracy.py's scenes: the closed-form sphere
-# at 200x150, the bunny showcase at 240x180 and 640x480, README "Time against error"): 94-96% of
-# the centre pass's squared error is in the 2-6% of pixels with d > 64/255; a threshold of
-# 24/255 instead of 8-16/255 leaves out pixels whose refinement buys little (same rays to reach
-# uniform 16's RMSE at 16/255 on the sphere, 10-15% more on the bunny; 32/255: 20-35% more);
-# with ADAPTIVE_FULL_CONTRAST = 96/255 adaptive N has about uniform N's RMSE (same rays at
-# equal error for 64-128/255, only N scales). Growing the refined set by a pixel (the old
-# default, needed when every refined pixel got the same count) costs 15-40% more rays at equal
-# error than spending them on the strongest edges, so it is off.
-ADAPTIVE_CONTRAST = 16.0 / 255.0
+# opposite neighbours by d > ADAPTIVE_CONTRAST (per channel, display-encoded: clamped, ^(1/2.2))
+# gets k x k stratified samples, k = sqrt(N) (d / ADAPTIVE_FULL_CONTRAST)^ADAPTIVE_EXPONENT
+# rounded, between min(ADAPTIVE_MIN_SIDE, sqrt(N)) and 2 sqrt(N) (N = the scene's samples).
+# The exponent 2/5 minimises rays for a given squared error if an edge pixel's squared error
+# falls like d^2 / k^3 (stratified samples: about k of the k^2 strata straddle the edge).
+# Measured by tools/tune_adaptive.py (each pixel's error at 1-64 samples against the truth or a
+# 256-sample reference, on the closed-form sphere at 200x150 and the bunny showcase at 640x480
+# and 240x180; "refine rays" = rays of the refinement at the N that gives uniform 16's RMSE,
+# as a fraction of uniform 16's):
+# - 95-98% of the centre pass's squared error is in the 2-6% of pixels with d > 64/255, so
+#   those get more than N samples and weak edges fewer.
+# - ADAPTIVE_MIN_SIDE 3: on weak contrast 2x2 jittered samples are worse than the centre sample
+#   alone (bunny 640x480, d = 4-8/255: 2.2e-5 against 4.7e-6 squared error per pixel); with
+#   1 or 2 the bunny needs N = 17 instead of 14 at 640x480, 21 instead of 17 at 240x180.
+# - ADAPTIVE_CONTRAST 8/255: 16/255 and 24/255 reach uniform 16's RMSE with fewer rays (bunny
+#   640x480: 0.033 and 0.029 against 0.046; 240x180: 0.137, 0.118 against 0.158; sphere alike)
+#   but a higher mean FLIP (bunny at N = 16: 1.36x and 1.44x uniform 16's against 1.25x; 4/255:
+#   1.17x for 0.071 of the rays): 8/255 is the compromise. 32/255 needs more rays on the bunny.
+# - ADAPTIVE_FULL_CONTRAST 96/255 only scales N (64/255 and 128/255 need about the same rays
+#   at equal error): at 96/255 adaptive N has about uniform N's RMSE on the bunny (640x480:
+#   0.92x at N = 16, 240x180: 1.01x) and less on the sphere (0.77x).
+# - ADAPTIVE_GROW 0: refining the pixels next to refined ones (the old rule, when every refined
+#   pixel got N) costs 0.083 instead of 0.046 of the rays on the bunny at 640x480, 0.067
+#   instead of 0.040 on the sphere; it pays only at 240x180 (0.206 of the rays at N = 14, but
+#   still more than without).
+ADAPTIVE_CONTRAST = 8.0 / 255.0
 ADAPTIVE_FULL_CONTRAST = 96.0 / 255.0
 ADAPTIVE_EXPONENT = 0.4
+ADAPTIVE_MIN_SIDE = 3
 ADAPTIVE_GROW = 0
 
 # The truth images of the accuracy tests and benchmark (analytic.truth_render): 256 stratified

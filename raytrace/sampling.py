@@ -9,15 +9,18 @@ opposite neighbours' (``second_difference``, display-encoded units, 0..1). A pix
 average to second order); the others are rendered again with k x k stratified samples
 (camera.sample_offsets), which replace the centre sample (``sample_counts``)::
 
-    k = round(sqrt(samples) * (d / ADAPTIVE_FULL_CONTRAST) ** ADAPTIVE_EXPONENT),  1 <= k <= 2 sqrt(samples)
+    k = round(sqrt(samples) * (d / ADAPTIVE_FULL_CONTRAST) ** ADAPTIVE_EXPONENT),
+    min(ADAPTIVE_MIN_SIDE, sqrt(samples)) <= k <= 2 sqrt(samples)
 
 so a pixel with an edge of contrast ``ADAPTIVE_FULL_CONTRAST`` gets about the scene's
 ``samples``, a stronger edge more (up to 4x), a weaker one fewer: the squared error of a
 stratified estimate at an edge falls like d^2 / k^3, and spending rays where they remove the
-most of it gives k ~ d^(2/5). Square counts (4, 9, 16, 25, 36, ...) keep the strata square, so
-edges of every direction are sampled alike. Pixels within ``config.ADAPTIVE_GROW`` pixels of a
-refined one get at least 2 x 2 samples (0 by default: measured, the rays are better spent on the
-strong edges; see config.py).
+most of it gives k ~ d^(2/5). At least 3 x 3 (from 9 samples on): on weak contrast 2 x 2
+jittered samples are worse than the centre alone. Square counts (9, 16, 25, 36, ...) keep the
+strata square, so edges of every direction are sampled alike. Pixels within
+``config.ADAPTIVE_GROW`` pixels of a refined one get at least the smallest refined count (0 by
+default: measured, the rays are better spent on the strong edges; config.py has the figures,
+tools/tune_adaptive.py measures them).
 
 Deterministic: the sample counts are a function of the first-pass image, and each pixel's
 samples depend only on the pixel, its count and the seed, so the result is the same for every
@@ -49,19 +52,26 @@ def second_difference(image: np.ndarray) -> np.ndarray:
     the full step on both sides of an edge: a straight edge crossing a pixel separates its
     centre from a neighbour's, and never from both neighbours on one line.
     """
-    # channel-major float32 planes: elementwise maxima over 2-D planes are much faster than
-    # reductions over a length-3 last axis
-    planes = np.clip(np.nan_to_num(np.moveaxis(np.asarray(image, np.float32), 2, 0), nan=0.0), 0.0, 1.0)
-    v = np.power(planes, np.float32(1.0 / 2.2))
-    pad = np.pad(v, ((0, 0), (1, 1), (1, 1)), mode="edge")
+    # channel-major float32 planes, edge-padded in place: elementwise maxima over 2-D planes are
+    # much faster than reductions over a length-3 last axis, and no temporary is made per line
     h, w = image.shape[:2]
+    pad = np.empty((3, h + 2, w + 2), np.float32)
+    v = pad[:, 1:-1, 1:-1]
+    np.copyto(v, np.moveaxis(np.asarray(image[..., :3], np.float32), 2, 0))
+    np.fmax(v, np.float32(0), out=v)                # NaN -> 0, -Inf -> 0
+    np.fmin(v, np.float32(1), out=v)                # +Inf -> 1
+    np.power(v, np.float32(1.0 / 2.2), out=v)
+    pad[:, 0, 1:-1], pad[:, -1, 1:-1] = pad[:, 1, 1:-1], pad[:, -2, 1:-1]
+    pad[:, :, 0], pad[:, :, -1] = pad[:, :, 1], pad[:, :, -2]
+    twice = v + v
     out = np.zeros((h, w), dtype=np.float32)
+    d = np.empty((h, w), dtype=np.float32)
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        d = pad[:, 1 - dy:1 - dy + h, 1 - dx:1 - dx + w] + pad[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-        d -= 2.0 * v
-        np.abs(d, out=d)
-        for c in d:
-            np.maximum(out, c, out=out)
+        for c in range(3):
+            np.add(pad[c, 1 - dy:1 - dy + h, 1 - dx:1 - dx + w], pad[c, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w], out=d)
+            d -= twice[c]
+            np.abs(d, out=d)
+            np.maximum(out, d, out=out)
     return out
 
 
@@ -79,21 +89,25 @@ def grown(mask: np.ndarray, pixels: int) -> np.ndarray:
 
 def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.ADAPTIVE_CONTRAST,
                   full: float = config.ADAPTIVE_FULL_CONTRAST, grow: int = config.ADAPTIVE_GROW,
-                  exponent: float = config.ADAPTIVE_EXPONENT) -> np.ndarray:
+                  exponent: float = config.ADAPTIVE_EXPONENT,
+                  min_side: int = config.ADAPTIVE_MIN_SIDE) -> np.ndarray:
     """(H, W) int32 samples per pixel for the pixels' ``contrast`` (second_difference): 1 (the
     centre) at or below ``threshold``, else k * k with k = round(sqrt(samples) (d / full)^exponent)
-    between 1 and 2 sqrt(samples); pixels within ``grow`` pixels of a refined one at least 4."""
+    between min(min_side, floor(sqrt(samples))) and 2 sqrt(samples); pixels within ``grow``
+    pixels of a refined one at least that minimum."""
     d = np.asarray(contrast, np.float64)
     if samples <= 1:
         return np.ones(d.shape, np.int32)
-    k_max = max(1, int(math.floor(2.0 * math.sqrt(samples) + 1e-9)))
-    k = np.rint(math.sqrt(samples) * np.power(np.maximum(d, 0.0) / full, exponent))
-    k = np.clip(k, 1, k_max).astype(np.int32)
+    root = math.sqrt(samples)
+    k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
+    k_min = max(1, min(min_side, int(math.floor(root + 1e-9))))
+    k = np.rint(root * np.power(np.maximum(d, 0.0) / full, exponent))
+    k = np.clip(k, k_min, k_max).astype(np.int32)
     refined = d > threshold
     k[~refined] = 1
-    if grow > 0 and k_max >= 2:
-        ring = grown(refined, grow) & (k < 2)
-        k[ring] = 2
+    if grow > 0 and k_min >= 2:
+        ring = grown(refined, grow) & (k < k_min)
+        k[ring] = k_min
     return k * k
 
 

@@ -61,15 +61,19 @@ def test_samples_go_to_the_edges_graded_by_contrast(case):
     edges = discontinuous_pixels(scene)
     # Every pixel the truth finds a silhouette or shadow edge in is refined ...
     assert (counts[edges] > 1).mean() >= 0.95                # measured 1.0
-    # ... and nearly all refinement rays are spent at the edges (the rest on highlight rims) ...
+    # ... most refinement rays are spent at the edges, and the refined pixels away from them are
+    # where the truth bends (the highlight rim) ...
     refined = counts > 1
-    assert counts[refined & grown(edges, 1)].sum() >= 0.9 * counts[refined].sum()   # measured 0.98
+    near_edge = grown(edges, 1)
+    assert counts[refined & near_edge].sum() >= 0.8 * counts[refined].sum()    # measured 0.89
+    bends = second_difference(truth) > config.ADAPTIVE_CONTRAST / 2
+    assert (refined & ~near_edge & ~bends).sum() <= 0.05 * (refined & ~near_edge).sum()  # measured 0
     # ... the smooth pixels (two or more pixels from any edge, where the truth is near linear)
     # keep their one sample ...
     smooth = ~grown(edges, 2) & (second_difference(truth) < config.ADAPTIVE_CONTRAST / 2)
     assert smooth.mean() >= 0.5
     assert (counts[smooth] == 1).mean() >= 0.97              # measured 1.0
-    assert refined.mean() <= 0.15                             # measured 0.09 at 96x72
+    assert refined.mean() <= 0.15                             # measured 0.10 at 96x72
     # ... and strong edges get more samples than weak ones (mean counts measured: 24.8 on
     # steps over 128/255, 9.3 on steps of 32-64/255; uniform refinement would give 16 to both).
     step = edge_steps(truth)
@@ -86,32 +90,37 @@ def test_uniform_error_at_a_fraction_of_the_rays(case):
     rmse = lambda im: np.sqrt(((im - truth) ** 2).mean())
     assert rmse(image) <= rmse(uniform)                  # measured 0.84x
     assert rmse(image) <= 0.25 * rmse(render(scene.with_image(samples=1), prepared=prepared))  # 0.16x
-    # measured 0.16 at this small size, where edges are a large share of the pixels
+    # measured 0.17 at this small size, where edges are a large share of the pixels
     assert stats.rays["primary"] <= 0.2 * uniform_stats.rays["primary"]
 
 
 def test_sample_counts_follow_the_contrast_rule():
     t, full = config.ADAPTIVE_CONTRAST, config.ADAPTIVE_FULL_CONTRAST
     d = np.array([[0.0, t, t * 1.01, full, 1.0, 4.0]])
-    k = lambda n, x: max(1, min(int(2 * np.sqrt(n) + 1e-9),
-                                int(np.rint(np.sqrt(n) * (x / full) ** config.ADAPTIVE_EXPONENT))))
+
+    def k(n, x):
+        lo = max(1, min(config.ADAPTIVE_MIN_SIDE, int(np.sqrt(n) + 1e-9)))
+        hi = int(2 * np.sqrt(n) + 1e-9)
+        return int(np.clip(np.rint(np.sqrt(n) * (x / full) ** config.ADAPTIVE_EXPONENT), lo, hi))
+
     for n in (2, 4, 9, 16, 64):
         got = sample_counts(d, n)
         assert got.dtype == np.int32
-        expect = [1, 1] + [k(n, x) ** 2 for x in d[0, 2:]]
-        assert got[0].tolist() == expect
+        assert got[0].tolist() == [1, 1] + [k(n, x) ** 2 for x in d[0, 2:]]
         assert got[0, 3] == round(np.sqrt(n)) ** 2           # contrast ``full``: about n samples
         assert got.max() <= 4 * n                             # never more than 4x
-    assert sample_counts(d, 16)[0].tolist() == [1, 1, 4, 16, 36, 64]
+    # 16 spp: at least 3x3 once refined (2x2 jittered samples are worse than the centre on
+    # weak gradients), 6x6 on a black-to-white step, at most 8x8
+    assert sample_counts(d, 16)[0].tolist() == [1, 1, 9, 16, 36, 64]
     assert sample_counts(d, 2)[0].tolist() == [1, 1, 1, 1, 4, 4]   # 2 spp: 2x2 on strong edges only
     assert sample_counts(d, 1).tolist() == [[1] * 6]
-    # monotone in the contrast, and a grown ring gets 2x2 where it would get fewer
+    # monotone in the contrast, and a grown ring gets the smallest refined count
     ramp = np.linspace(0.0, 1.0, 200)[None, :]
     assert (np.diff(sample_counts(ramp, 16)[0]) >= 0).all()
     spot = np.zeros((5, 5))
     spot[2, 2] = 1.0
     ring = sample_counts(spot, 16, grow=1)
-    assert ring[2, 2] == 36 and (ring[1:4, 1:4] >= 4).all() and ring.sum() == 36 + 8 * 4 + 16
+    assert ring[2, 2] == 36 and ring.sum() == 36 + 8 * 9 + 16
 
 
 def test_second_difference_ignores_gradients_and_finds_steps():

@@ -226,7 +226,7 @@ def sweep_sphere(rows, width, height, max_subdivisions):
         scene = base.with_image(samples=n)
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, "sphere", "samples", label, scene, prep6, **fixed)
-    for n in (2, 4, 9, 16, 20, 25, 64):
+    for n in (2, 4, 9, 12, 14, 16, 20, 25, 64):
         scene = base.with_image(samples=n)
         measure_ours(rows, errors, "sphere", "adaptive", f"adaptive {n} spp", scene, prep6, adaptive=True, **fixed)
 
@@ -313,7 +313,7 @@ def sweep_showcase(rows, width, height):
     for n in (1, 4, 16, 64):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep, **fixed)
-    for n in (2, 4, 9, 16, 20, 25, 64):
+    for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 64):
         measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
                      prep, adaptive=True, **fixed)
     return name, scene.with_image(samples=16), prep

@@ -280,3 +280,15 @@ def directions(pixels, offsets, samples, width, height, forward, u, v, out):
             out[j, 0] = x * r
             out[j, 1] = y * r
             out[j, 2] = z * r
+
+
+@njit(**_JIT)
+def box_filter(color, samples, out):
+    """``out[p] = mean(color[p * samples : (p + 1) * samples])``: each pixel the average of its
+    samples (the box filter), summed in float64."""
+    for p in range(out.shape[0]):
+        for a in range(color.shape[1]):
+            s = 0.0
+            for k in range(p * samples, (p + 1) * samples):
+                s += color[k, a]
+            out[p, a] = s / samples

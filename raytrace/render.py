@@ -285,7 +285,10 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     if layout is not None:
         out = film(color, len(pixels), samples, offsets, layout)
     else:
-        out = color.reshape(len(pixels), samples, 3).mean(axis=1) if samples > 1 else color
+        out = color
+        if samples > 1:
+            out = np.empty((len(pixels), 3), F32)
+            kernels.box_filter(color, samples, out)
     stats.timed("film", t)
     return out
 
@@ -416,13 +419,20 @@ def in_frame(prepared: Prepared, light: Light) -> Light:
     return replace(light, position=tuple(np.subtract(light.position, prepared.geometry.origin)))
 
 
+@functools.lru_cache(maxsize=64)
+def directional_rows(direction, color, intensity, dtype):
+    """(l, c_l) (1, 3) rows of a directional light, shared by every tile (never written: kept
+    writeable only because Numba compiles read-only arrays as another type)."""
+    d = np.asarray(direction, np.float64)
+    l = (-d / np.linalg.norm(d))[None, :].astype(dtype)
+    c = (np.asarray(color, np.float64) * intensity)[None, :].astype(dtype)
+    return l, c
+
+
 def incidence(light: Light, p, dtype):
     """(l, c_l) at points p (M, 3): for a directional light (1, 3) rows for all, otherwise
     (M, 3) (lights.light_incidence); row-major, of ``dtype``."""
     if light.type == "directional":
-        d = np.asarray(light.direction, np.float64)
-        l = -d / np.linalg.norm(d)
-        c = np.asarray(light.color, np.float64) * light.intensity
-        return l[None, :].astype(dtype), c[None, :].astype(dtype)
+        return directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(dtype))
     l, _, c = light_incidence(light, p)
     return np.ascontiguousarray(l, dtype), np.ascontiguousarray(c, dtype)

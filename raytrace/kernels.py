@@ -47,14 +47,16 @@ def hanika_lift(p, corners, normals, bary):
 
 
 @njit(**_JIT)
-def surface(records, corner, smooth, prim, u, v, d, rows, lift, rel, absolute,
-            p, ng, ns, e, lifted, offset):
-    """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays).
+def surface(records, corner, prim_offset, smooth_object, face_material, geom, prim, u, v, d,
+            rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material):
+    """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays);
+    returns how many got an interpolated normal.
 
     records (F, 13) float32 per triangle (surface.PackedGeometry.records); corner (F, 3, 3)
-    unit corner normals (any shape when no object is smooth); smooth (M,) bool, prim (M,) the
-    packed triangle of each hit; u, v (N,) Embree's barycentrics and d (N, 3) the unit ray
-    directions of the tile's rays. Fills p, ng, ns, e, lifted (M, 3) and offset (M,):
+    unit corner normals (any shape when no object is smooth); prim_offset, smooth_object per
+    object and face_material per packed triangle (PackedGeometry); geom, prim, u, v (N,)
+    Embree's hit of each of the tile's rays and d (N, 3) their unit directions. Fills
+    material (M,), p, ng, ns, e, lifted (M, 3) and offset (M,):
     ``p = (1-u-v) v0 + u v1 + v v2``; ``ng`` the face normal flipped toward ``e = -d``; ``ns``
     the corner normals interpolated with the same barycentrics, times the same sign, made unit
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
@@ -62,9 +64,12 @@ def surface(records, corner, smooth, prim, u, v, d, rows, lift, rel, absolute,
     """
     q = np.empty(3)
     b = np.empty(3)
+    interpolated = 0
     for i in range(rows.shape[0]):
         j = rows[i]
-        t = prim[i]
+        g = geom[j]
+        t = prim_offset[g] + prim[j]
+        material[i] = face_material[t]
         b[1] = u[j]
         b[2] = v[j]
         b[0] = 1.0 - b[1] - b[2]
@@ -78,11 +83,12 @@ def surface(records, corner, smooth, prim, u, v, d, rows, lift, rel, absolute,
         for a in range(3):
             ng[i, a] = sign * records[t, _NG + a]
         offset[i] = rel * records[t, _SCALE] + absolute
-        if not smooth[i]:
+        if not smooth_object[g]:
             for a in range(3):
                 ns[i, a] = ng[i, a]
                 lifted[i, a] = q[a]
             continue
+        interpolated += 1
         n0 = 0.0
         n1 = 0.0
         n2 = 0.0
@@ -112,6 +118,7 @@ def surface(records, corner, smooth, prim, u, v, d, rows, lift, rel, absolute,
                     w = b[k] * below * sign
                     for a in range(3):
                         lifted[i, a] -= w * corner[t, k, a]
+    return interpolated
 
 
 @njit(**_JIT)

@@ -121,19 +121,17 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
 
     if rows is None:
         rows = np.arange(len(hits.geom))
-    geom = hits.geom[rows]
-    prim = hits.prim[rows] if len(geo.prim_offset) == 1 else geo.prim_offset[geom] + hits.prim[rows]
-    smooth = geo.smooth[geom]
     m = len(rows)
     p, ng, ns, e, lifted = (np.empty((m, 3), dtype) for _ in range(5))
-    offset = np.empty(m, dtype)
+    offset, material = np.empty(m, dtype), np.empty(m, np.int32)
+    smooth = geo.smooth if geo.corner_normals is not None else np.zeros_like(geo.smooth)
     corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
-    kernels.surface(geo.records, corner, smooth, prim, hits.u, hits.v,
-                    np.ascontiguousarray(directions), rows, bool(terminator_fix),
-                    config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
-                    p, ng, ns, e, lifted, offset)
-    interpolated = int(np.count_nonzero(smooth)) if geo.corner_normals is not None else 0
-    return SurfaceInteraction(p, ng, ns, e, geo.face_material[prim], offset, lifted, interpolated)
+    interpolated = kernels.surface(
+        geo.records, corner, geo.prim_offset, smooth, geo.face_material, hits.geom, hits.prim,
+        hits.u, hits.v, np.ascontiguousarray(directions), rows, bool(terminator_fix),
+        config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
+        p, ng, ns, e, lifted, offset, material)
+    return SurfaceInteraction(p, ng, ns, e, material, offset, lifted, interpolated)
 
 
 def hanika_lift(p, corners, corner_normals, bary):

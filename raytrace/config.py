@@ -44,7 +44,7 @@ SAMPLE_SEED = 0x5EED_1234
 # 256-sample reference, on the closed-form sphere at 200x150 and the bunny showcase at 640x480
 # and 240x180; "refine rays" = rays of the refinement at the N that gives uniform 16's RMSE,
 # as a fraction of uniform 16's):
-# - 95-98% of the centre pass's squared error is in the 2-6% of pixels with d > 64/255, so
+# - 94-98% of the centre pass's squared error is in the 2-6% of pixels with d > 64/255, so
 #   those get more than N samples and weak edges fewer.
 # - ADAPTIVE_MIN_SIDE 3: on weak contrast 2x2 jittered samples are worse than the centre sample
 #   alone (bunny 640x480, d = 4-8/255: 2.2e-5 against 4.7e-6 squared error per pixel); with

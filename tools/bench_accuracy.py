@@ -174,23 +174,26 @@ def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, a
     return image, prepared
 
 
-def interleaved_ratio(scene, prepared, adaptive_samples, pairs=7):
-    """Median over ``pairs`` back-to-back (uniform, adaptive) renders of adaptive time / uniform
-    time, adaptive at ``adaptive_samples``: on a shared machine the load changes between
-    sweeps, less within a pair."""
+def interleaved_ratios(scene, prepared, adaptive_samples, rounds=7):
+    """{samples: (median, min, max)} over ``rounds`` back-to-back renders (uniform, then adaptive
+    at each of ``adaptive_samples``) of adaptive time / uniform time in the same round: on a
+    shared machine the load changes between sweeps, less within a round."""
     options = RenderOptions(threads=THREADS)
     uniform = ours(scene, prepared, options)
-    adaptive = ours(scene.with_image(samples=adaptive_samples), prepared, options, adaptive=True)
-    uniform(), adaptive()
-    ratios = []
-    for _ in range(pairs):
-        t0 = time.perf_counter()
+    adaptive = {n: ours(scene.with_image(samples=n), prepared, options, adaptive=True) for n in adaptive_samples}
+    uniform()
+    for run in adaptive.values():
+        run()
+    ratios = {n: [] for n in adaptive}
+    for _ in range(rounds):
+        t = time.perf_counter()
         uniform()
-        t1 = time.perf_counter()
-        adaptive()
-        t2 = time.perf_counter()
-        ratios.append((t2 - t1) / (t1 - t0))
-    return statistics.median(ratios), min(ratios), max(ratios)
+        base = time.perf_counter() - t
+        for n, run in adaptive.items():
+            t = time.perf_counter()
+            run()
+            ratios[n].append((time.perf_counter() - t) / base)
+    return {n: (statistics.median(r), min(r), max(r)) for n, r in ratios.items()}
 
 
 def pareto(rows):
@@ -392,24 +395,39 @@ def equal_error(rows):
 
 
 def adaptive_against_uniform(rows, name, scene, prepared):
-    """Adaptive 16 against uniform 16, and the smallest adaptive count with uniform 16's RMSE
-    against uniform 16: time ratios from back-to-back pairs."""
+    """Adaptive 16 against uniform 16, and adaptive at uniform 16's RMSE against uniform 16: the
+    smallest adaptive count measured that is no worse, and the time interpolated log-log (in
+    time ratio against RMSE) between it and the largest count above uniform 16's RMSE. Time
+    ratios from back-to-back rounds (interleaved_ratios)."""
     u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
               and r["samples"] == 16), None)
     ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"], key=lambda r: r["samples"])
     if u is None or not ada:
         return
-    equal = next((r for r in ada if r["rmse"] <= u["rmse"]), None)
-    for a, what in ((next((r for r in ada if r["samples"] == 16), None), "adaptive 16"),
-                    (equal, "equal RMSE")):
-        if a is None:
-            print(f"\n{what} vs uniform 16 ({name}): no adaptive setting measured reaches it")
-            continue
-        med, lo, hi = interleaved_ratio(scene, prepared, a["samples"])
+    at16 = next((r for r in ada if r["samples"] == 16), None)
+    below = next((r for r in ada if r["rmse"] <= u["rmse"]), None)
+    above = next((r for r in reversed(ada) if r["rmse"] > u["rmse"] and (below is None or r["samples"] < below["samples"])), None)
+    ratios = interleaved_ratios(scene, prepared, sorted({r["samples"] for r in (at16, below, above) if r}))
+
+    def line(a, what):
+        med, lo, hi = ratios[a["samples"]]
         print(f"\n{what} (adaptive {a['samples']}) vs uniform 16 ({name}): time {med:.3f}x (median of 7 "
-              f"back-to-back pairs, {lo:.3f}-{hi:.3f}; {a['seconds'] / u['seconds']:.3f}x from the sweep), "
+              f"back-to-back rounds, {lo:.3f}-{hi:.3f}; {a['seconds'] / u['seconds']:.3f}x from the sweep), "
               f"rays {a['primary_rays'] / u['primary_rays']:.3f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
               f"FLIP {a['flip'] / u['flip']:.3f}x", flush=True)
+
+    if at16:
+        line(at16, "adaptive 16")
+    if below is None:
+        print(f"\nequal RMSE vs uniform 16 ({name}): no adaptive setting measured reaches it")
+        return
+    line(below, "no worse RMSE")
+    if above is not None:
+        f = math.log(above["rmse"] / u["rmse"]) / math.log(above["rmse"] / below["rmse"])
+        ra, rb = ratios[above["samples"]][0], ratios[below["samples"]][0]
+        ratio = math.exp(math.log(ra) + f * math.log(rb / ra))
+        print(f"equal RMSE ({name}), interpolated between adaptive {above['samples']} and {below['samples']}: "
+              f"time {ratio:.3f}x uniform 16's", flush=True)
 
 
 def plot(rows, path):

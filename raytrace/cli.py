@@ -50,8 +50,9 @@ def add_image_flags(p: argparse.ArgumentParser):
     p.add_argument("--height", type=int, help="image height in pixels (overrides image.height)")
     p.add_argument("--samples", type=int, help="samples per pixel (overrides image.samples)")
     p.add_argument("--adaptive", action="store_true",
-                   help="adaptive supersampling: the full samples only where neighbours differ "
-                        "(sets image.adaptive)")
+                   help="adaptive supersampling: samples only where neighbours differ, graded by the "
+                        "contrast (about --samples at a medium edge, up to 4x on strong ones; sets "
+                        "image.adaptive)")
     p.add_argument("--aov", metavar="NAMES",
                    help="auxiliary passes as named EXR channels, comma-separated: depth, normal, albedo, "
                         "object_id, primitive_id, shadow, diffuse, specular, or all (sets image.aovs)")

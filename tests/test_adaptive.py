@@ -168,3 +168,31 @@ def test_scene_key_and_cli_flag(tmp_path):
     assert np.array_equal(flag, render(scene.with_image(adaptive=True)))
     assert flag.max() > 0.3
     assert not np.array_equal(flag, render(scene))     # it really took the adaptive path
+
+
+def test_each_pixel_is_a_uniform_render_at_its_count(case):
+    scene, prepared, _, image, counts, _, _ = case
+    for n in np.unique(counts).tolist():
+        at = counts == n
+        uniform = render(scene.with_image(samples=n), prepared=prepared)
+        assert np.array_equal(image[at], uniform[at]), n
+
+
+def test_aov_channels_ride_along_without_changing_the_colour(case):
+    scene, prepared, _, image, counts, _, _ = case
+    with_aovs = scene.with_image(adaptive=True, aovs=("depth", "object_id"))
+    from raytrace.render import Prepared
+    prep = Prepared(with_aovs, prepared.geometry, prepared.accel, prepared.materials, prepared.plan,
+                    prepared.setup_seconds, prepared.table)
+    out = render(with_aovs, options=RenderOptions(threads=2, tile_rays=1500), prepared=prep)
+    assert out.shape == (H, W, 5)
+    # same counts, same samples: equal to float32 rounding (the AOV film sums in another order,
+    # measured 2.4e-7, as in uniform renders)
+    assert np.abs(out[..., :3] - image).max() <= 1e-6
+    # every pixel's channels are those of a uniform render at its own count
+    for n in (1, 16):
+        uniform = render(with_aovs.with_image(adaptive=False, samples=n), prepared=prep)
+        at = counts == n
+        assert at.sum() > 100
+        assert np.array_equal(out[at], uniform[at])
+    assert set(np.unique(out[..., 4]).tolist()) <= {-1.0, 0.0, 1.0}

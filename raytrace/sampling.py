@@ -35,6 +35,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from numba import njit
 
 from . import config
 from .camera import CameraFrame
@@ -52,6 +53,44 @@ def second_difference(image: np.ndarray) -> np.ndarray:
     the full step on both sides of an edge: a straight edge crossing a pixel separates its
     centre from a neighbour's, and never from both neighbours on one line.
     """
+    image = np.ascontiguousarray(image[..., :3], dtype=np.float32)
+    out = np.empty(image.shape[:2], dtype=np.float32)
+    _second_difference_kernel(image, out)
+    return out
+
+
+@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def _second_difference_kernel(image, out):
+    """second_difference in one pass over the pixels (second_difference_reference's arithmetic,
+    float32, edge pixels repeated at the border)."""
+    h, w = out.shape
+    v = np.empty((h, w, 3), np.float32)
+    gamma = np.float32(1.0 / 2.2)
+    for y in range(h):
+        for x in range(w):
+            for c in range(3):
+                a = image[y, x, c]
+                if not a > 0:               # NaN, -Inf and negatives
+                    a = np.float32(0)
+                elif a > 1:
+                    a = np.float32(1)
+                v[y, x, c] = a ** gamma
+    two = np.float32(2)
+    for y in range(h):
+        ym, yp = max(y - 1, 0), min(y + 1, h - 1)
+        for x in range(w):
+            xm, xp = max(x - 1, 0), min(x + 1, w - 1)
+            best = np.float32(0)
+            for c in range(3):
+                twice = two * v[y, x, c]
+                for d in (v[y, xm, c] + v[y, xp, c], v[ym, x, c] + v[yp, x, c],
+                          v[ym, xm, c] + v[yp, xp, c], v[ym, xp, c] + v[yp, xm, c]):
+                    best = max(best, abs(d - twice))
+            out[y, x] = best
+
+
+def second_difference_reference(image: np.ndarray) -> np.ndarray:
+    """second_difference in NumPy: the reference the kernel is tested against."""
     # channel-major float32 planes, edge-padded in place: elementwise maxima over 2-D planes are
     # much faster than reductions over a length-3 last axis, and no temporary is made per line
     h, w = image.shape[:2]
@@ -101,10 +140,9 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
     root = math.sqrt(samples)
     k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
     k_min = max(1, min(min_side, int(math.floor(root + 1e-9))))
-    k = np.rint(root * np.power(np.maximum(d, 0.0) / full, exponent))
-    k = np.clip(k, k_min, k_max).astype(np.int32)
     refined = d > threshold
-    k[~refined] = 1
+    k = np.ones(d.shape, np.int32)
+    k[refined] = np.clip(np.rint(root * np.power(d[refined] / full, exponent)), k_min, k_max)
     if grow > 0 and k_min >= 2:
         ring = grown(refined, grow) & (k < k_min)
         k[ring] = k_min
@@ -125,8 +163,10 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     first = _render_groups(render_tile, prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
     image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
     counts = sample_counts(second_difference(image[..., :3]), samples, contrast, full, grow)
-    flat_counts = counts.reshape(-1)
-    groups = [(np.flatnonzero(flat_counts == n), int(n)) for n in np.unique(flat_counts) if n > 1]
+    refined = np.flatnonzero(counts.reshape(-1) > 1)
+    order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]   # by count, then index
+    values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
+    groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts, list(starts[1:]) + [len(order)])]
     if groups:
         flat = image.reshape(width * height, -1)
         for (pixels, _), colour in zip(groups, _render_groups(render_tile, prepared, frame, groups,
@@ -142,9 +182,16 @@ def _render_groups(render_tile, prepared, frame, groups, options, stats):
 
     channels = channel_count(prepared.scene)
     outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
+    workers = options.threads or os.cpu_count() or 1
+    # rays per tile as render.pixels_per_tile cuts a whole image: at least TILES_PER_THREAD
+    # tiles per thread over all groups, none under MIN_TILE_RAYS (unless its group is smaller)
+    rays = sum(len(pixels) * samples for pixels, samples in groups)
+    tile_rays = options.tile_rays
+    if workers > 1:
+        tile_rays = min(tile_rays, max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
     tiles = []                                       # (group, start, end, samples)
     for g, (pixels, samples) in enumerate(groups):
-        per_tile = max(1, options.tile_rays // samples)
+        per_tile = max(1, tile_rays // samples)
         tiles += [(g, s, min(s + per_tile, len(pixels)), samples) for s in range(0, len(pixels), per_tile)]
     # the largest tiles first, so the last ones to finish are short
     tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
@@ -161,7 +208,6 @@ def _render_groups(render_tile, prepared, frame, groups, options, stats):
         outs[g][start:end] = color
         return tile_stats
 
-    workers = options.threads or os.cpu_count() or 1
     if workers == 1 or len(tiles) == 1:
         results = [run(t) for t in tiles]
     else:

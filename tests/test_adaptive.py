@@ -12,7 +12,8 @@ from raytrace.analytic import discontinuous_pixels, truth_render
 from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
 from raytrace.render import RenderOptions, RenderStats, prepare, render
-from raytrace.sampling import grown, render_adaptive, sample_counts, second_difference
+from raytrace.sampling import (grown, render_adaptive, sample_counts, second_difference,
+                               second_difference_reference)
 from raytrace.scene import scene_from_dict
 
 from test_truth import showcase_like
@@ -133,6 +134,16 @@ def test_second_difference_ignores_gradients_and_finds_steps():
     height = 0.25 ** (1 / 2.2)
     assert d[:, 3:5] == pytest.approx(height)                # both sides of the edge
     assert d[:, :3].max() == 0.0 and d[:, 5:].max() == 0.0
+
+
+def test_second_difference_kernel_matches_the_numpy_reference():
+    rng = np.random.default_rng(7)
+    image = rng.normal(0.5, 0.6, (37, 23, 3)).astype(np.float32)
+    image[3, 4, 1], image[5, 6, 0], image[7, 8, 2], image[0, 0, 0] = np.nan, np.inf, -np.inf, 1e30
+    for im in (image, image[:1], image[:, :1], image[:1, :1], image.astype(np.float64)):
+        got = second_difference(im)
+        assert got.dtype == np.float32 and np.isfinite(got).all()
+        assert np.array_equal(got, second_difference_reference(im))     # the same float32 steps
 
 
 def test_grown_adds_the_neighbourhood_clipped_at_the_border():

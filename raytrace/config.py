@@ -108,11 +108,12 @@ DEGENERATE_AREA_RELATIVE = 1e-12
 TILE_RAYS = 16384
 # Small images are cut into at least TILES_PER_THREAD tiles per thread (of no fewer than
 # MIN_TILE_RAYS rays), so that one slow tile (the half of the image with the floor and its shadow
-# rays) does not leave a thread idle: a 200x150, 1 spp render as 2 tiles ran no faster on 2
-# threads than on 1 (tile 2 finished 2 ms after tile 1, of 7 ms). A tile costs ~0.16 ms of Python
-# (the GIL held) besides its rays (a 10-pixel tile: 0.16 ms, 1,875 pixels: 0.83 ms), which bounds
-# how small tiles may get.
-TILES_PER_THREAD = 4
+# rays) cannot leave a thread idle for long. A tile costs ~0.16 ms of Python (the GIL held) besides
+# its rays (a 10-pixel tile 0.16 ms, 1,875 pixels 0.83 ms), so more tiles are not free. Measured on
+# the 200x150, 1 spp diffuse scene of tools/bench_accuracy.py, 2 threads, medians of 15
+# interleaved renders: quiet machine (load 0.5) 1/2/4/8 tiles per thread 7.75/7.83/8.46/8.29 ms;
+# with another process on one core, 1 tile per thread 9.0 ms and 8 (of 1,024+ rays) 7.1 ms.
+TILES_PER_THREAD = 2
 MIN_TILE_RAYS = 4096
 
 # --- Output ----------------------------------------------------------------------------------

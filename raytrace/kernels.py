@@ -170,6 +170,33 @@ def _power(x, p):
 
 
 @njit(**_JIT)
+def _add(i, cos, sgn, li, ci, l, c_l, ns, e, mat, has_specular, exponent, phong,
+         irradiance, highlight):
+    """Add light (direction ``sgn`` l[li], colour c_l[ci]) to hit i, which it reaches with
+    cosine ``cos`` > 0 (``accumulate``); returns 1 if a highlight was evaluated."""
+    for a in range(3):
+        irradiance[i, a] += c_l[ci, a] * cos
+    m = mat[i]
+    if not has_specular[m]:
+        return 0
+    lx, ly, lz = sgn * l[li, 0], sgn * l[li, 1], sgn * l[li, 2]
+    nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
+    ex, ey, ez = e[i, 0], e[i, 1], e[i, 2]
+    if phong[m]:
+        two_nl = 2.0 * cos
+        x = ex * (two_nl * nx - lx) + ey * (two_nl * ny - ly) + ez * (two_nl * nz - lz)
+    else:
+        hx, hy, hz = ex + lx, ey + ly, ez + lz
+        length = math.sqrt(hx * hx + hy * hy + hz * hz)
+        x = (nx * hx + ny * hy + nz * hz) / length if length > 0.0 else 0.0
+    if x > 0.0:
+        s = _power(x, exponent[m])
+        for a in range(3):
+            highlight[i, a] += c_l[ci, a] * s
+    return 1
+
+
+@njit(**_JIT)
 def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
                irradiance, highlight):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
@@ -184,31 +211,31 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
     per_c = c_l.shape[0] > 1
     count = 0
     for i in range(ns.shape[0]):
-        if not visible[i]:
-            continue
-        ci = i if per_c else 0
-        for a in range(3):
-            irradiance[i, a] += c_l[ci, a] * cos[i]
-        m = mat[i]
-        if not has_specular[m]:
-            continue
-        count += 1
+        if visible[i]:
+            count += _add(i, cos[i], -1.0 if flip[i] else 1.0, i if per_l else 0, i if per_c else 0,
+                          l, c_l, ns, e, mat, has_specular, exponent, phong, irradiance, highlight)
+    return count
+
+
+@njit(**_JIT)
+def unshadowed(l, c_l, ns, e, mat, two_sided, has_specular, exponent, phong,
+               irradiance, highlight, visible):
+    """``facing`` and ``accumulate`` in one pass for a light without shadow rays: every hit
+    facing it (two-sided: or its mirror image) is lit; ``visible`` is set where it is."""
+    per_l = l.shape[0] > 1
+    per_c = c_l.shape[0] > 1
+    count = 0
+    for i in range(ns.shape[0]):
         li = i if per_l else 0
-        sgn = -1.0 if flip[i] else 1.0
-        lx, ly, lz = sgn * l[li, 0], sgn * l[li, 1], sgn * l[li, 2]
-        nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
-        ex, ey, ez = e[i, 0], e[i, 1], e[i, 2]
-        if phong[m]:
-            two_nl = 2.0 * cos[i]
-            x = ex * (two_nl * nx - lx) + ey * (two_nl * ny - ly) + ez * (two_nl * nz - lz)
-        else:
-            hx, hy, hz = ex + lx, ey + ly, ez + lz
-            length = math.sqrt(hx * hx + hy * hy + hz * hz)
-            x = (nx * hx + ny * hy + nz * hz) / length if length > 0.0 else 0.0
-        if x > 0.0:
-            s = _power(x, exponent[m])
-            for a in range(3):
-                highlight[i, a] += c_l[ci, a] * s
+        c = ns[i, 0] * l[li, 0] + ns[i, 1] * l[li, 1] + ns[i, 2] * l[li, 2]
+        sgn = 1.0
+        if c < 0.0 and two_sided[mat[i]]:
+            c = -c
+            sgn = -1.0
+        visible[i] = c > 0.0
+        if c > 0.0:
+            count += _add(i, c, sgn, li, i if per_c else 0, l, c_l, ns, e, mat, has_specular,
+                          exponent, phong, irradiance, highlight)
     return count
 
 

@@ -62,62 +62,54 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
     when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
     """
-    q = np.empty(3)
-    b = np.empty(3)
     interpolated = 0
     for i in range(rows.shape[0]):
         j = rows[i]
         g = geom[j]
         t = prim_offset[g] + prim[j]
         material[i] = face_material[t]
-        b[1] = u[j]
-        b[2] = v[j]
-        b[0] = 1.0 - b[1] - b[2]
-        facing = 0.0
-        for a in range(3):
-            q[a] = b[0] * records[t, a] + b[1] * records[t, 3 + a] + b[2] * records[t, 6 + a]
-            p[i, a] = q[a]
-            e[i, a] = -d[j, a]
-            facing += records[t, _NG + a] * e[i, a]
-        sign = -1.0 if facing < 0.0 else 1.0
-        for a in range(3):
-            ng[i, a] = sign * records[t, _NG + a]
+        b1 = np.float64(u[j])
+        b2 = np.float64(v[j])
+        b0 = 1.0 - b1 - b2
+        qx = b0 * records[t, 0] + b1 * records[t, 3] + b2 * records[t, 6]
+        qy = b0 * records[t, 1] + b1 * records[t, 4] + b2 * records[t, 7]
+        qz = b0 * records[t, 2] + b1 * records[t, 5] + b2 * records[t, 8]
+        p[i, 0], p[i, 1], p[i, 2] = qx, qy, qz
+        ex, ey, ez = -d[j, 0], -d[j, 1], -d[j, 2]
+        e[i, 0], e[i, 1], e[i, 2] = ex, ey, ez
+        gx, gy, gz = records[t, _NG], records[t, _NG + 1], records[t, _NG + 2]
+        sign = -1.0 if gx * ex + gy * ey + gz * ez < 0.0 else 1.0
+        gx, gy, gz = sign * gx, sign * gy, sign * gz
+        ng[i, 0], ng[i, 1], ng[i, 2] = gx, gy, gz
         offset[i] = rel * records[t, _SCALE] + absolute
         if not smooth_object[g]:
-            for a in range(3):
-                ns[i, a] = ng[i, a]
-                lifted[i, a] = q[a]
+            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+            lifted[i, 0], lifted[i, 1], lifted[i, 2] = qx, qy, qz
             continue
         interpolated += 1
-        n0 = 0.0
-        n1 = 0.0
-        n2 = 0.0
-        for k in range(3):
-            n0 += b[k] * corner[t, k, 0]
-            n1 += b[k] * corner[t, k, 1]
-            n2 += b[k] * corner[t, k, 2]
-        length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        nx = b0 * corner[t, 0, 0] + b1 * corner[t, 1, 0] + b2 * corner[t, 2, 0]
+        ny = b0 * corner[t, 0, 1] + b1 * corner[t, 1, 1] + b2 * corner[t, 2, 1]
+        nz = b0 * corner[t, 0, 2] + b1 * corner[t, 1, 2] + b2 * corner[t, 2, 2]
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
         if length > 1e-12:
             s = sign / length
-            ns[i, 0] = n0 * s
-            ns[i, 1] = n1 * s
-            ns[i, 2] = n2 * s
+            ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
         else:
-            for a in range(3):
-                ns[i, a] = ng[i, a]
-        # Hanika's lift (surface.hanika_lift): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k
-        for a in range(3):
-            lifted[i, a] = q[a]
+            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+        # Hanika's lift (surface.hanika_lift): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
+        # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
+        # product of the two factors that carry it)
+        lx, ly, lz = qx, qy, qz
         if lift:
             for k in range(3):
-                below = 0.0
-                for a in range(3):
-                    below += (q[a] - records[t, 3 * k + a]) * corner[t, k, a]
-                below *= sign
+                below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
+                         + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
                 if below < 0.0:
-                    w = b[k] * below * sign
-                    for a in range(3):
-                        lifted[i, a] -= w * corner[t, k, a]
+                    w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
+                    lx -= w * corner[t, k, 0]
+                    ly -= w * corner[t, k, 1]
+                    lz -= w * corner[t, k, 2]
+        lifted[i, 0], lifted[i, 1], lifted[i, 2] = lx, ly, lz
     return interpolated
 
 
@@ -170,30 +162,17 @@ def _power(x, p):
 
 
 @njit(**_JIT)
-def _add(i, cos, sgn, li, ci, l, c_l, ns, e, mat, has_specular, exponent, phong,
-         irradiance, highlight):
-    """Add light (direction ``sgn`` l[li], colour c_l[ci]) to hit i, which it reaches with
-    cosine ``cos`` > 0 (``accumulate``); returns 1 if a highlight was evaluated."""
-    for a in range(3):
-        irradiance[i, a] += c_l[ci, a] * cos
-    m = mat[i]
-    if not has_specular[m]:
-        return 0
-    lx, ly, lz = sgn * l[li, 0], sgn * l[li, 1], sgn * l[li, 2]
-    nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
-    ex, ey, ez = e[i, 0], e[i, 1], e[i, 2]
-    if phong[m]:
+def _highlight(nx, ny, nz, ex, ey, ez, lx, ly, lz, cos, phong, exponent):
+    """The highlight s of a hit lit from l with cosine ``cos`` = n·l > 0 (``accumulate``); scalars
+    only, so the call costs no array reference counting."""
+    if phong:
         two_nl = 2.0 * cos
         x = ex * (two_nl * nx - lx) + ey * (two_nl * ny - ly) + ez * (two_nl * nz - lz)
     else:
         hx, hy, hz = ex + lx, ey + ly, ez + lz
         length = math.sqrt(hx * hx + hy * hy + hz * hz)
         x = (nx * hx + ny * hy + nz * hz) / length if length > 0.0 else 0.0
-    if x > 0.0:
-        s = _power(x, exponent[m])
-        for a in range(3):
-            highlight[i, a] += c_l[ci, a] * s
-    return 1
+    return _power(x, exponent) if x > 0.0 else 0.0
 
 
 @njit(**_JIT)
@@ -211,9 +190,20 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
     per_c = c_l.shape[0] > 1
     count = 0
     for i in range(ns.shape[0]):
-        if visible[i]:
-            count += _add(i, cos[i], -1.0 if flip[i] else 1.0, i if per_l else 0, i if per_c else 0,
-                          l, c_l, ns, e, mat, has_specular, exponent, phong, irradiance, highlight)
+        if not visible[i]:
+            continue
+        ci = i if per_c else 0
+        for a in range(3):
+            irradiance[i, a] += c_l[ci, a] * cos[i]
+        m = mat[i]
+        if has_specular[m]:
+            li = i if per_l else 0
+            sgn = -1.0 if flip[i] else 1.0
+            s = _highlight(ns[i, 0], ns[i, 1], ns[i, 2], e[i, 0], e[i, 1], e[i, 2], sgn * l[li, 0],
+                           sgn * l[li, 1], sgn * l[li, 2], cos[i], phong[m], exponent[m])
+            for a in range(3):
+                highlight[i, a] += c_l[ci, a] * s
+            count += 1
     return count
 
 
@@ -233,9 +223,18 @@ def unshadowed(l, c_l, ns, e, mat, two_sided, has_specular, exponent, phong,
             c = -c
             sgn = -1.0
         visible[i] = c > 0.0
-        if c > 0.0:
-            count += _add(i, c, sgn, li, i if per_c else 0, l, c_l, ns, e, mat, has_specular,
-                          exponent, phong, irradiance, highlight)
+        if not c > 0.0:
+            continue
+        ci = i if per_c else 0
+        for a in range(3):
+            irradiance[i, a] += c_l[ci, a] * c
+        m = mat[i]
+        if has_specular[m]:
+            s = _highlight(ns[i, 0], ns[i, 1], ns[i, 2], e[i, 0], e[i, 1], e[i, 2], sgn * l[li, 0],
+                           sgn * l[li, 1], sgn * l[li, 2], c, phong[m], exponent[m])
+            for a in range(3):
+                highlight[i, a] += c_l[ci, a] * s
+            count += 1
     return count
 
 

@@ -27,26 +27,6 @@ _NG, _SCALE = 9, 12
 
 
 @njit(**_JIT)
-def hanika_lift(p, corners, normals, bary):
-    """Lifted points (K, 3) float64 of points ``p`` (K, 3) on triangles with corners
-    ``corners`` (K, 3, 3), unit corner normals ``normals`` (K, 3, 3) and barycentrics ``bary``
-    (K, 3): ``p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k`` (surface.hanika_lift; the same
-    arithmetic as in ``surface``)."""
-    out = np.empty((p.shape[0], 3))
-    for i in range(p.shape[0]):
-        for a in range(3):
-            out[i, a] = p[i, a]
-        for k in range(3):
-            below = 0.0
-            for a in range(3):
-                below += (p[i, a] - corners[i, k, a]) * normals[i, k, a]
-            if below < 0.0:
-                for a in range(3):
-                    out[i, a] -= bary[i, k] * below * normals[i, k, a]
-    return out
-
-
-@njit(**_JIT)
 def surface(records, corner, prim_offset, smooth_object, face_material, geom, prim, u, v, d,
             rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material):
     """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays);
@@ -96,7 +76,7 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
             ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
         else:
             ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
-        # Hanika's lift (surface.hanika_lift): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
+        # Hanika's lift (surface.py): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
         # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
         # product of the two factors that carry it)
         lx, ly, lz = qx, qy, qz

@@ -11,6 +11,13 @@ the very triangle Embree hit; in the centred frame float32 keeps the precision a
 the origin wherever it sits in the world. Both normals are unit and face the viewer: they are
 flipped when the ray hits the back of a face.
 
+Shadow rays leave from Hanika's lifted point (Hanika, "Hacking the Shadow Terminator", Ray
+Tracing Gems II, ch. 4) on smooth objects: p projected onto each vertex's tangent plane where p
+lies below it, the projections interpolated with the barycentrics,
+``p' = p - Σ_i b_i min(0, (p - p_i)·n_i) n_i``. Flat regions are unchanged; on convex regions p'
+lies above the facet, so the shadow ray clears the neighbouring facets that cause jagged
+terminators on coarse meshes.
+
 The per-hit work is one compiled pass (kernels.surface); this module owns the packed geometry
 it reads and the conventions.
 """
@@ -132,25 +139,6 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
         config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
         p, ng, ns, e, lifted, offset, material)
     return SurfaceInteraction(p, ng, ns, e, material, offset, lifted, interpolated)
-
-
-def hanika_lift(p, corners, corner_normals, bary):
-    """Shadow-ray base point on the smooth surface implied by the vertex normals.
-
-    Hanika, "Hacking the Shadow Terminator" (Ray Tracing Gems II, ch. 4): project p onto each
-    vertex's tangent plane where p lies below it, and interpolate the projections with the
-    barycentrics: ``p' = p - Σ_i b_i min(0, (p - p_i)·n_i) n_i``. Flat regions are unchanged;
-    on convex regions p' lies above the facet, so the shadow ray clears the neighbouring facets
-    that cause jagged terminators on coarse meshes. ``corners``, ``corner_normals`` and ``bary``
-    are the three corners' (K, 3) positions, (K, 3) unit normals and (K, 1) barycentrics; the
-    result (K, 3) float64 comes from the kernel the renderer runs (kernels._lift_one).
-    """
-    from . import kernels
-
-    stack = lambda xs: np.ascontiguousarray(np.stack([np.asarray(x, np.float64) for x in xs], axis=1))
-    b = np.ascontiguousarray(np.concatenate([np.asarray(x, np.float64).reshape(-1, 1) for x in bary], axis=1))
-    return kernels.hanika_lift(np.ascontiguousarray(p, dtype=np.float64), stack(corners),
-                               stack(corner_normals), b)
 
 
 # Shadow-ray origins (kernels.facing): the base point (Hanika's lift, or p) is pushed along the

@@ -124,20 +124,29 @@ def test_terminator_fix_holds_far_from_the_frame_centre():
 
 
 def test_hanika_lift_closed_form():
-    """One triangle of a unit sphere's tangent planes: the lift of its centroid lies above the
-    facet, below the sphere, and leaves a flat triangle's points where they are."""
-    from raytrace.surface import hanika_lift
+    """One triangle of a unit sphere's tangent planes, through the renderer's surface stage: the
+    lift of its centroid lies above the facet, below the sphere, and a flat triangle's points
+    stay where they are."""
+    from raytrace.accel import Hits
+    from raytrace.surface import PackedGeometry, surface_interaction, triangle_records
 
-    corners = tuple(np.eye(3)[i][None, :] for i in range(3))       # three (1, 3) corners
-    b = tuple(np.full((1, 1), 1.0 / 3) for _ in range(3))
-    p = sum(bi * c for bi, c in zip(b, corners))
-    lifted = hanika_lift(p, corners, corners, b)                     # sphere normals = positions
-    r = np.linalg.norm(lifted)
-    assert np.linalg.norm(p) < r < 1.0
+    vertices, faces = np.eye(3), np.array([[0, 1, 2]])
+    face_normal = np.full((1, 3), 1.0 / np.sqrt(3.0))
+
+    def lifted(corner_normals):
+        geo = PackedGeometry(vertices, faces, face_normal, corner_normals.astype(np.float32),
+                             np.zeros(1, np.int64), np.array([True]), np.zeros(1, np.int32),
+                             triangle_records(vertices, faces, face_normal))
+        third = np.full(1, 1.0 / 3, np.float32)
+        hits = Hits(np.zeros(1, np.int32), np.zeros(1, np.int32), third, third, np.ones(1, np.float32))
+        return surface_interaction(geo, hits, -face_normal, dtype=np.float64).lifted[0]
+
+    p = np.full(3, 1.0 / 3)
+    up = lifted(vertices[None])                                     # sphere normals = positions
+    assert np.linalg.norm(p) < np.linalg.norm(up) < 1.0
     # closed form: each corner projects p onto its tangent plane x_i = 1, so p' = p + (2/3)·(1/3)
-    assert np.allclose(lifted, p + 2.0 / 9.0)
-    flat = tuple(np.full((1, 3), 1.0 / np.sqrt(3.0)) for _ in range(3))   # all = the face normal
-    assert np.allclose(hanika_lift(p, corners, flat, b), p, rtol=0, atol=1e-15)
+    assert np.allclose(up, p + 2.0 / 9.0, rtol=0, atol=1e-7)         # corner normals are float32
+    assert np.allclose(lifted(np.repeat(face_normal[None], 3, axis=1)), p, rtol=0, atol=1e-7)
 
 
 # --- grazing and degenerate geometry ----------------------------------------------------------

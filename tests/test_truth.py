@@ -2,7 +2,6 @@
 agrees with the mesh renderer on a fine icosphere (the benchmark measures against it)."""
 
 import numpy as np
-import pytest
 
 from raytrace import config
 from raytrace.analytic import analytic_render, edge_mask, truth_render

@@ -13,7 +13,6 @@ figures at small sizes, so the table and the tests cannot drift apart.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import math
 import os
@@ -32,7 +31,7 @@ if str(ROOT) not in sys.path:
 from raytrace.accel import Accelerator, Hits  # noqa: E402
 from raytrace.camera import CameraFrame  # noqa: E402
 from raytrace.geometry import build_meshes  # noqa: E402
-from raytrace.render import RenderOptions, prepare, render  # noqa: E402
+from raytrace.render import RenderOptions, render  # noqa: E402
 from raytrace.scene import scene_from_dict  # noqa: E402
 from raytrace.surface import PackedGeometry, surface_interaction  # noqa: E402
 

@@ -162,6 +162,8 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     width, height = frame.width, frame.height
     first = _render_groups(render_tile, prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
     image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
+    if samples <= 1:                  # the centre pass is all there is: no contrast to measure
+        return image, np.ones((height, width), np.int32)
     counts = sample_counts(second_difference(image[..., :3]), samples, contrast, full, grow)
     refined = np.flatnonzero(counts.reshape(-1) > 1)
     order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]   # by count, then index

@@ -37,21 +37,26 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
     """
     path = Path(path)
     ext = path.suffix.lower()
-    pixels = np.array(rgb, dtype=np.float32)
+    # no copy of the image unless something changes it: at 4096x4096 each copy is 201 MB
+    pixels = np.ascontiguousarray(rgb, dtype=np.float32)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
     h, w, c = pixels.shape
     if exposure:
+        pixels = pixels.copy()
         pixels[..., :3] *= np.float32(2.0 ** exposure)
     if ext == ".exr":
         fmt = oiio.FLOAT if float32 else oiio.HALF
         if not float32:
             halves = np.ones(c, bool)
             halves[list(float_channels)] = False
-            over = (np.abs(pixels) > config.HALF_MAX) & halves
-            if over.any():
+            # per channel, by its extremes first: no image-sized temporaries when nothing is over
+            over = sum(int(np.count_nonzero(np.abs(plane) > config.HALF_MAX))
+                       for plane in (pixels[..., k] for k in np.flatnonzero(halves))
+                       if plane.max() > config.HALF_MAX or plane.min() < -config.HALF_MAX)
+            if over:
                 log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float to keep them",
-                            path, int(over.sum()), config.HALF_MAX)
+                            path, over, config.HALF_MAX)
                 pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX), pixels)
             if float_channels:
                 fmt = [oiio.HALF if half else oiio.FLOAT for half in halves]

@@ -40,17 +40,19 @@ class CameraFrame:
         half_w = half_h * width / height
         return cls(eye, right * half_w, up * half_h, forward, width, height)
 
-    def directions(self, pixel: np.ndarray, offset: np.ndarray, dtype=np.float64) -> np.ndarray:
+    def directions(self, pixel: np.ndarray, offset: np.ndarray, dtype=np.float64,
+                   samples: int = 1) -> np.ndarray:
         """Unit world-space directions (N, 3), row-major, of rays through raster points.
 
-        ``pixel``: (N,) flattened pixel indices; ``offset``: (N, 2) position inside the pixel,
-        each in [0, 1) (0.5, 0.5 is the centre). Computed in float64 (kernels.directions).
+        ``pixel``: flattened pixel indices, one per ray or (with ``samples``) one per
+        ``samples`` consecutive rays; ``offset``: (N, 2) position inside the pixel, each in
+        [0, 1) (0.5, 0.5 is the centre). Computed in float64 (kernels.directions).
         """
         from . import kernels
 
-        out = np.empty((len(pixel), 3), dtype)
-        kernels.directions(np.asarray(pixel, np.int64), np.ascontiguousarray(offset, np.float64), 1,
-                           self.width, self.height, self.forward, self.u, self.v, out)
+        out = np.empty((len(offset), 3), dtype)
+        kernels.directions(np.asarray(pixel, np.int64), np.ascontiguousarray(offset, np.float64),
+                           samples, self.width, self.height, self.forward, self.u, self.v, out)
         return out
 
     def project(self, points: np.ndarray) -> np.ndarray:

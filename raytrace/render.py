@@ -32,7 +32,7 @@ import numpy as np
 from . import config
 from .accel import Accelerator, Hits
 from .aov import attach, channel_count, film, layout_of
-from .camera import CameraFrame, stratification
+from .camera import CameraFrame, sample_offsets
 from .geometry import build_meshes
 from .lights import light_incidence
 from .scene import Light, Material, Scene
@@ -261,13 +261,9 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
 
     t = time.thread_time()
     pixels = np.asarray(pixels, np.int64)
-    cols, rows = stratification(samples)
-    offsets = np.empty((len(pixels) * samples, 2))
-    kernels.sample_offsets(pixels, samples, cols, rows, config.SAMPLE_SEED, offsets)
-    # unit directions, row-major, as Embree and the kernels read them (camera.py's conventions)
-    directions = np.empty((len(offsets), 3), F32)
-    kernels.directions(pixels, offsets, samples, frame.width, frame.height, frame.forward,
-                       frame.u, frame.v, directions)
+    offsets = sample_offsets(pixels, samples).reshape(-1, 2)
+    # unit directions, row-major, as Embree and the kernels read them
+    directions = frame.directions(pixels, offsets, F32, samples)
     t = stats.timed("rays", t)
 
     eye = frame.origin - prepared.accel.origin                 # in Embree's frame (accel.py)
@@ -277,9 +273,7 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
 
     layout = layout_of(prepared.scene) if (prepared.scene.image.aovs or prepared.scene.image.alpha) else None
     if options.dtype != F32:
-        directions = np.empty((len(offsets), 3), options.dtype)
-        kernels.directions(pixels, offsets, samples, frame.width, frame.height, frame.forward,
-                           frame.u, frame.v, directions)
+        directions = frame.directions(pixels, offsets, options.dtype, samples)
     color = shade_rays(prepared, hits, directions, options, stats, t, layout)
     t = time.thread_time()
     if layout is not None:

@@ -103,9 +103,11 @@ DEGENERATE_AREA_RELATIVE = 1e-12
 
 # --- Performance -----------------------------------------------------------------------------
 # Rays per tile. A tile runs the whole pipeline (rays, hits, surface, shadows, shading) on one
-# thread; 16k rays keeps tiles' working memory at a few MB and gives enough tiles at 640x480
-# for 2 threads to balance (shared/embreex-notes.md: 16 chunks beat 2 for shadow rays).
-TILE_RAYS = 16384
+# thread; 32k rays keep a tile's working memory at a few MB and give 10 tiles at 640x480 for 2
+# threads to balance. Measured on the showcase (640x480, 1 spp), medians of 21 interleaved renders
+# on a quiet machine: 16k-ray tiles 94.5 ms (1 thread) / 59.2 ms (2 threads), 32k 90.4 / 55.3;
+# 64k-ray tiles were slower again on 2 threads (51.2 ms against 48.2 for 32k in another run).
+TILE_RAYS = 32768
 # Small images are cut into at least TILES_PER_THREAD tiles per thread (of no fewer than
 # MIN_TILE_RAYS rays), so that one slow tile (the half of the image with the floor and its shadow
 # rays) cannot leave a thread idle for long. A tile costs ~0.16 ms of Python (the GIL held) besides

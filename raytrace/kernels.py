@@ -188,37 +188,6 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
 
 
 @njit(**_JIT)
-def unshadowed(l, c_l, ns, e, mat, two_sided, has_specular, exponent, phong,
-               irradiance, highlight, visible):
-    """``facing`` and ``accumulate`` in one pass for a light without shadow rays: every hit
-    facing it (two-sided: or its mirror image) is lit; ``visible`` is set where it is."""
-    per_l = l.shape[0] > 1
-    per_c = c_l.shape[0] > 1
-    count = 0
-    for i in range(ns.shape[0]):
-        li = i if per_l else 0
-        c = ns[i, 0] * l[li, 0] + ns[i, 1] * l[li, 1] + ns[i, 2] * l[li, 2]
-        sgn = 1.0
-        if c < 0.0 and two_sided[mat[i]]:
-            c = -c
-            sgn = -1.0
-        visible[i] = c > 0.0
-        if not c > 0.0:
-            continue
-        ci = i if per_c else 0
-        for a in range(3):
-            irradiance[i, a] += c_l[ci, a] * c
-        m = mat[i]
-        if has_specular[m]:
-            s = _highlight(ns[i, 0], ns[i, 1], ns[i, 2], e[i, 0], e[i, 1], e[i, 2], sgn * l[li, 0],
-                           sgn * l[li, 1], sgn * l[li, 2], c, phong[m], exponent[m])
-            for a in range(3):
-                highlight[i, a] += c_l[ci, a] * s
-            count += 1
-    return count
-
-
-@njit(**_JIT)
 def combine(geom, rows, mat, diffuse, specular, ambient, irradiance, highlight, with_highlight,
             background, color):
     """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),

@@ -345,17 +345,9 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, geom: np.ndarray, rows: 
         for k, light in enumerate(scene.lights):
             light = in_frame(prepared, light)
             l, c_l = incidence(light, surf.p, dtype)
-            if k not in plan.shadow_lights:
-                visible = np.empty(m, bool)
-                stats.work["highlights"] += kernels.unshadowed(
-                    l, c_l, surf.ns, surf.e, surf.material, table.two_sided, table.has_specular,
-                    table.exponent, table.phong, irradiance, highlight, visible)
-                stats.work["light_evaluations"] += m
-                if parts is not None:
-                    parts["shadow"][:, k] = visible
-                continue
             n_rays = kernels.facing(surf.ns, surf.ng, surf.lifted, surf.offset, l, surf.material,
-                                    table.two_sided, True, cos, flip, origins, dirs, ray_rows)
+                                    table.two_sided, k in plan.shadow_lights, cos, flip, origins,
+                                    dirs, ray_rows)
             visible = cos > 0
             stats.work["light_evaluations"] += m
             t = stats.timed("shade", t)

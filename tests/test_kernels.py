@@ -52,15 +52,6 @@ def test_accumulate_matches_the_reference_shading(exponent, model):
     np.testing.assert_allclose(irr, c_l * np.where(visible, cos, 0)[:, None], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(hl, c_l * np.where(visible, s, 0)[:, None], rtol=1e-9, atol=1e-15)
 
-    # the one-pass kernel of lights without shadow rays does both
-    irr1, hl1, seen = np.zeros((m, 3)), np.zeros((m, 3)), np.empty(m, bool)
-    count1 = kernels.unshadowed(l, c_l, n, e, mat, two_sided, np.array([True, True]),
-                                np.array([exponent, exponent]), np.array([model == "phong"] * 2),
-                                irr1, hl1, seen)
-    assert count1 == count
-    np.testing.assert_array_equal(seen, visible)
-    np.testing.assert_array_equal(irr1, irr)
-    np.testing.assert_array_equal(hl1, hl)
 
 
 def test_whole_number_power_is_exact_to_rounding():

@@ -430,6 +430,16 @@ def adaptive_against_uniform(rows, name, scene, prepared):
               f"time {ratio:.3f}x uniform 16's", flush=True)
 
 
+def time_error_axes(ax, matplotlib, title):
+    """Log-log time against RMSE, with legend and grid, for both panels of the plot."""
+    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
+           title=title)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
 def plot(rows, path):
     try:
         import matplotlib
@@ -452,12 +462,7 @@ def plot(rows, path):
             label="Pareto front")
     for r in front:
         ax.annotate(r["label"], (r["seconds"], r["rmse"]), fontsize=7, xytext=(4, 3), textcoords="offset points")
-    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
-           title="showcase-like sphere scene: every setting")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    time_error_axes(ax, matplotlib, "showcase-like sphere scene: every setting")
 
     ax = axes[1]
     diffuse = [r for r in rows if r["scene"] == "diffuse"]
@@ -472,12 +477,7 @@ def plot(rows, path):
             for r in rs:
                 ax.annotate(str(r["samples"]), (r["seconds"], r["rmse"]), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
-    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
-           title="diffuse scene: raytrace vs Mitsuba 3 (labels: samples per pixel)")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-    ax.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    time_error_axes(ax, matplotlib, "diffuse scene: raytrace vs Mitsuba 3 (labels: samples per pixel)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     print(f"\nplot: {path}")

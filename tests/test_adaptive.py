@@ -143,7 +143,11 @@ def test_second_difference_kernel_matches_the_numpy_reference():
     for im in (image, image[:1], image[:, :1], image[:1, :1], image.astype(np.float64)):
         got = second_difference(im)
         assert got.dtype == np.float32 and np.isfinite(got).all()
-        assert np.array_equal(got, second_difference_reference(im))     # the same float32 steps
+        # The same float32 steps, but x**(1/2.2) may round differently (NumPy's SIMD power
+        # against the kernel's scalar powf: 1-2 ulp seen on AVX-512 Intel): each of the four
+        # terms of |a + b - 2c| (all in [0, 1]) may then be 2 ulp of 1 off, 8 eps in all.
+        np.testing.assert_allclose(got, second_difference_reference(im), rtol=0,
+                                   atol=8 * np.finfo(np.float32).eps)
 
 
 def test_grown_adds_the_neighbourhood_clipped_at_the_border():

@@ -4,7 +4,7 @@ Nothing else in the package hard-codes a default, a tolerance or an offset; the 
 the renderer, the image writers and the tests all read them from here.
 """
 
-# --- Scene defaults (the scene-format contract in README.md, "Scene format") ------------------
+# --- Scene defaults (the scene-format contract: docs/scene-format.md) ------------------
 DEFAULT_WIDTH = 640
 DEFAULT_HEIGHT = 480
 DEFAULT_SAMPLES = 1
@@ -151,7 +151,7 @@ TURNTABLE_SHEET_GAP_COLOR = (0.2, 0.2, 0.2)
 # pixels (idiff -fail 0.016 -failpercent 1); OSPRay fails when a 3x3 neighbourhood's mean error
 # exceeds 4e-4.
 # Ours, measured with tools/measure_thresholds.py on the reference renders (160x120) of the nine
-# scenes in scenes/ (2026-12-13; the table is in the README, "Regression testing"):
+# scenes in scenes/ (docs/benchmarks/2026-12-13-thresholds.md):
 #  - what must pass: run to run and 1 vs 2 threads are bitwise equal in every scene (the renderer
 #    is deterministic); storing the reference as half float moves a channel by at most 1.6e-4
 #    (so no 3x3 mean can exceed 1.6e-4 either; the largest measured is 1.1e-4).

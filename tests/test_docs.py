@@ -1,0 +1,97 @@
+"""The documentation's links resolve and the README's Quick start is what CI runs.
+
+Every relative link and image in README.md and docs/**/*.md must name a file or folder of the
+repository, and a ``#fragment`` a heading of the target page (GitHub's anchor rule: lower case,
+punctuation but ``-`` and ``_`` dropped, spaces to ``-``). The Quick start block must be exactly
+the two commands .ci/run runs after making its venv, so the README's promise is tested by CI.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+# [text](target) and ![alt](target), not inside code; the target ends at whitespace or ")"
+LINK = re.compile(r"!?\[(?:[^\]\[]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+FENCE = re.compile(r"^```.*?^```", re.S | re.M)
+INLINE_CODE = re.compile(r"`[^`\n]*`")
+
+
+def prose(text: str) -> str:
+    return INLINE_CODE.sub("", FENCE.sub("", text))
+
+
+def anchors(page: Path) -> set[str]:
+    """GitHub's anchors of the page's headings (duplicates get -1, -2, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for line in FENCE.sub("", page.read_text(encoding="utf-8")).splitlines():
+        m = re.match(r"#{1,6}\s+(.*?)\s*#*\s*$", line)
+        if not m:
+            continue
+        slug = re.sub(r"[^\w\- ]", "", m.group(1).strip().lower()).replace(" ", "-")
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f"{slug}-{n}")
+    return out
+
+
+def links(page: Path) -> list[str]:
+    return [m.group(1) for m in LINK.finditer(prose(page.read_text(encoding="utf-8")))]
+
+
+def test_the_pages_exist():
+    names = {p.relative_to(ROOT).as_posix() for p in PAGES}
+    for page in ("scene-format", "command-line", "python-api", "shading-model", "turntables",
+                 "regression-testing", "batches", "guarantees", "architecture", "performance", "index"):
+        assert f"docs/{page}.md" in names
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.relative_to(ROOT).as_posix() for p in PAGES])
+def test_relative_links_and_images_resolve(page):
+    broken = []
+    found = links(page)
+    for target in found:
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I):      # http:, https:, mailto:
+            continue
+        path, _, fragment = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            broken.append(f"{target} (no such file)")
+        elif not dest.is_relative_to(ROOT):
+            broken.append(f"{target} (outside the repository)")
+        elif fragment and dest.suffix == ".md" and fragment not in anchors(dest):
+            broken.append(f"{target} (no heading #{fragment} in {dest.name})")
+    assert not broken, f"{page.relative_to(ROOT)}: broken links: " + "; ".join(broken)
+
+
+def test_the_link_checker_sees_links_and_catches_broken_ones(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text("# A title, here\n[ok](p.md#a-title-here) ![img](x.png) `[code](no.md)`\n"
+                    "```\n[fenced](no.md)\n```\n[web](https://example.org)\n", encoding="utf-8")
+    assert links(page) == ["p.md#a-title-here", "x.png", "https://example.org"]
+    assert anchors(page) == {"a-title-here"}
+
+
+def test_readme_quick_start_is_what_ci_runs():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    m = re.search(r"^## Quick start\n.*?^```sh\n(.*?)^```", readme, re.S | re.M)
+    assert m, "README.md has no Quick start section with a ```sh block"
+    quick = [line for line in m.group(1).splitlines() if line.strip()]
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    after_venv = [line for line in ci if line.strip() and not line.startswith("#")]
+    # .ci/run: set -e, cd, make and activate the venv, upgrade pip, then the README's two commands
+    start = next(i for i, line in enumerate(after_venv) if line.startswith("python -m pip install --upgrade pip"))
+    assert after_venv[start + 1:] == quick, (
+        f"README Quick start {quick} differs from the commands .ci/run runs {after_venv[start + 1:]}")
+    assert len(quick) == 2
+
+
+def test_readme_is_short():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 150, f"README.md has {len(lines)} lines (at most 150: move the rest into docs/)"

@@ -6,7 +6,8 @@ its own set-up (mesh loading, normals, Embree build), measured in one run.
 Prints, as medians over --repeats (the two ways interleaved so load drifts hit both): the
 shared set-up, the turntable's total, the N single renders' total, and how the difference
 compares with the (N - 1) set-ups the turntable saves. Timings on a shared machine are
-noisy: read the ratios, and the load average printed with them.
+noisy: read the ratios, and the load average printed with them. Writes the dated report
+docs/benchmarks/<date>-turntable.md (tools/bench_report.py; --no-report: don't).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import bench_report
 import raytrace
 from raytrace.render import RenderOptions, prepare, render
 
@@ -58,7 +60,14 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=int, default=1)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--repeats", type=int, default=3)
+    bench_report.add_report_option(p, "turntable")
     args = p.parse_args(argv)
+    with bench_report.recording("turntable", "Turntable set-up sharing", args.report,
+                                enabled=not args.no_report):
+        return measure(args)
+
+
+def measure(args) -> int:
 
     scene = raytrace.load_scene(args.scene).with_image(width=args.width, height=args.height,
                                                        samples=args.samples)

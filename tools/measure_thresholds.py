@@ -3,15 +3,19 @@ reference size, the differences between renders that must match (run to run, 1 v
 float32 vs the half-float reference file) and renders that must not (the perturbations of
 raytrace.testing: key light turned 2 degrees, exponents x0.75, normal mode switched).
 
-    python tools/measure_thresholds.py [scene.yaml ...]
+    python tools/measure_thresholds.py [scene.yaml ...] [--no-report]
 
 Prints, per pair: the percentage of pixels whose largest channel difference exceeds each
 candidate pixel threshold (display values: clamped, sRGB-encoded), the max and mean error,
-OSPRay's worst 3x3 mean error, and FLIP. The choice in raytrace/config.py cites these figures.
+OSPRay's worst 3x3 mean error, and FLIP; then, over all scenes, the range of each kind of pair
+(the table docs/regression-testing.md links to). Writes the dated report
+docs/benchmarks/<date>-thresholds.md (tools/bench_report.py). The choice in raytrace/config.py
+cites these figures.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 from pathlib import Path
@@ -21,6 +25,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import bench_report  # noqa: E402
+from raytrace import config  # noqa: E402
 from raytrace.compare import Tolerance, compare_images  # noqa: E402
 from raytrace.image_io import read_image, write_image  # noqa: E402
 from raytrace.scene import load_scene  # noqa: E402
@@ -44,8 +50,49 @@ def _disp(img, space):
     return _in_space(np.asarray(img, np.float32)[:, :, :3], space).get_pixels(oiio.FLOAT)
 
 
-def main(argv):
-    scenes = [Path(a) for a in argv] or sorted((ROOT / "scenes").glob("*.yaml"))
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenes", nargs="*", help="scene files (default: every scene in scenes/)")
+    bench_report.add_report_option(ap, "thresholds")
+    args = ap.parse_args(argv)
+    with bench_report.recording("thresholds", "Comparison thresholds", args.report,
+                                enabled=not args.no_report) as report:
+        kinds = measure([Path(a) for a in args.scenes] or sorted((ROOT / "scenes").glob("*.yaml")))
+        report.add_section("Summary", summary(kinds))
+    return 0
+
+
+MUST_PASS = ("run to run", "1 vs 2 threads", "half reference")
+
+
+def summary(kinds: dict) -> str:
+    """Markdown table: for each kind of pair, over the scenes, the range of the percentage of
+    pixels over the fail threshold and of the worst 3x3 mean error, against config's limits."""
+    fail, pct, hood = config.COMPARE_FAIL, config.COMPARE_FAIL_PERCENT, config.COMPARE_NEIGHBOURHOOD
+    lines = [f"Over {len({s for rows in kinds.values() for s, _ in rows})} scenes at the reference size. "
+             f"Limits (raytrace/config.py): a pixel fails over {fail:g}, an image over {pct:g}% of its "
+             f"pixels or a worst 3x3 mean error over {hood:g}. A pair that must pass should be far "
+             f"below both limits, one that must fail above at least one.", "",
+             f"| pair | must | pixels over {fail:g} (%) | worst 3x3 mean | max error | fails (of scenes) |",
+             "|---|---|---|---|---|---|"]
+    for kind, rows in kinds.items():
+        c = [r for _, r in rows]
+        p = [r.fail_fraction_percent for r in c]
+        n = [r.neighbourhood_max for r in c]
+        m = [r.max_error for r in c]
+        lines.append(f"| {kind} | {'pass' if kind in MUST_PASS else 'fail'} | {min(p):.3g} – {max(p):.3g} | "
+                     f"{min(n):.2g} – {max(n):.2g} | {min(m):.2g} – {max(m):.2g} | "
+                     f"{sum(not r.passed for r in c)} of {len(c)} |")
+    return "\n".join(lines)
+
+
+def measure(scenes) -> dict:
+    """Print every scene's pairs; return {kind: [(scene name, Comparison)]}."""
+    kinds: dict = {}
+
+    def keep(kind, name, comparison):
+        kinds.setdefault(kind, []).append((name, comparison))
+
     header = "  ".join(f">{t:<6g}" for t in CANDIDATES)
     print(f"% of pixels over each threshold (display values)\n  {'pair':<22} {header}")
     for path in scenes:
@@ -59,16 +106,17 @@ def main(argv):
             half = read_image(Path(tmp) / "ref.exr")
         print(f"  run-to-run bitwise equal: {np.array_equal(a, b)}; 1 vs 2 threads bitwise equal: "
               f"{np.array_equal(a, c)}")
-        row("run to run", a, b)
-        row("1 vs 2 threads", a, c)
-        row("half reference", half, a)
+        keep("run to run", path.stem, row("run to run", a, b))
+        keep("1 vs 2 threads", path.stem, row("1 vs 2 threads", a, c))
+        keep("half reference", path.stem, row("half reference", half, a))
         with tempfile.TemporaryDirectory() as tmp:
             for name, changed in perturbations(scene, tmp).items():
                 if isinstance(changed, str):
                     print(f"  {name:<22} (not applicable: {changed})")
                     continue
-                row(name, half, render_reference(changed, threads=2))
+                keep(name, path.stem, row(name, half, render_reference(changed, threads=2)))
+    return kinds
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main())

@@ -4,6 +4,9 @@
     python tools/stress.py --quick     # the sizes tests/test_stability.py uses
     python tools/stress.py --only acne --only terminator
 
+A full run writes the dated report docs/benchmarks/<date>-stress.md (--quick: <date>-stress-quick.md;
+tools/bench_report.py; --no-report: don't), which docs/guarantees.md links to.
+
 Each case builds its scene in code (``raytrace.scene.scene_from_dict``), renders it, and measures
 one figure against what "right" means for it: a count that must be 0, an error bound, an
 identity. tests/test_stability.py imports the measuring functions from here and asserts the same
@@ -782,7 +785,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the small sizes the tests use")
     ap.add_argument("--only", action="append", default=[], help="run only cases whose group contains this")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_report
+
+    bench_report.add_report_option(ap, "stress")
     args = ap.parse_args(argv)
+    name = "stress-quick" if args.quick else "stress"
+    with bench_report.recording(name, "Stress suite" + (" (quick sizes)" if args.quick else ""), args.report,
+                                enabled=not (args.no_report or args.only)) as report:   # a partial run is no report
+        code, rows = sweep(args)
+        report.add_section("Cases", "| case | measured | result |\n|---|---|---|\n" + "".join(
+            f"| {_cell(r.case)} | {_cell(r.figure)} | {r.result} |\n" for r in rows))
+    return code
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def sweep(args):
     logging.getLogger("raytrace").setLevel(logging.ERROR)
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     print(f"# raytrace stress sweep, {'quick' if args.quick else 'full'}; load: {os.getloadavg()[0]:.2f}")
@@ -791,7 +812,7 @@ def main(argv=None) -> int:
     rows = run_cases(args.quick, args.only)
     failed = [r for r in rows if r.passed is False]
     print(f"# {len(rows)} cases, {len(failed)} failed, {time.perf_counter() - t0:.1f} s")
-    return 1 if failed else 0
+    return (1 if failed else 0), rows
 
 
 if __name__ == "__main__":

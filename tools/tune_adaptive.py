@@ -15,11 +15,13 @@ analytic.truth_render) and the bunny showcase at 640x480 and 240x180 (reference:
   sample count N whose image has uniform 16's RMSE, the refinement's rays there as a fraction of
   uniform 16's (the centre pass adds 1/16 = 0.0625), and at N = 16 the RMSE and FLIP ratios.
 Ray counts, not times: refined pixels are dearer per ray than the average (tools/bench_accuracy.py
-times the chosen rule).
+times the chosen rule). Writes the dated report docs/benchmarks/<date>-tune-adaptive.md
+(tools/bench_report.py; --no-report: don't).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -30,6 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+import bench_report  # noqa: E402
 from bench_accuracy import THREADS, sphere_scene  # noqa: E402
 from raytrace import config  # noqa: E402
 from raytrace.analytic import truth_render  # noqa: E402
@@ -58,7 +61,16 @@ def assemble(images, counts):
     return out
 
 
-def main():
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    bench_report.add_report_option(ap, "tune-adaptive")
+    args = ap.parse_args(argv)
+    with bench_report.recording("tune-adaptive", "Adaptive sampling's rule", args.report,
+                                enabled=not args.no_report):
+        return measure()
+
+
+def measure() -> int:
     t0 = time.perf_counter()
     rules = [("default", {})] + [
         (f"threshold {t}/255", {"threshold": t / 255}) for t in (4, 16, 24, 32)] + [

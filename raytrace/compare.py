@@ -288,6 +288,9 @@ def add_command(subparsers) -> None:
     p.add_argument("--linear", action="store_true",
                    help="compare linear values (default: clamped, sRGB-encoded display values)")
     p.add_argument("--diff", metavar="IMAGE", help="write a heat map of the differences (.png or .exr)")
+    p.add_argument("--report", metavar="HTML",
+                   help="write a page with reference, test and heat map side by side, the figures and a "
+                        "wipe between the images (one self-contained .html file)")
     p.set_defaults(func=cmd_compare)
 
 
@@ -299,6 +302,8 @@ def cmd_compare(args) -> int:
         raise SceneError(str(exc), "", "compare") from None
     if args.diff and not args.diff.lower().endswith((".png", ".exr", ".tif", ".tiff")):
         raise SceneError("the heat map must end in .png or .exr (or .tif)", args.diff)
+    if args.report and not args.report.lower().endswith((".html", ".htm")):
+        raise SceneError("the report must end in .html", args.report)
     ref = read_image(args.reference)
     tst = read_image(args.test)
     result = compare_images(ref, tst, tolerance, names=(args.reference, args.test))
@@ -307,4 +312,9 @@ def cmd_compare(args) -> int:
     if args.diff:
         write_heat_map(args.diff, ref, tst, tolerance)
         print(f"heat map:  {args.diff}")
+    if args.report:
+        from .report import pair_report
+
+        pair_report(args.report, args.reference, args.test, result, ref, tst)
+        print(f"report:    {args.report}")
     return 0 if result.passed else 1

@@ -4,12 +4,20 @@ Installed with raytrace, the plugin is loaded by pytest automatically (the ``pyt
 point ``raytrace`` in pyproject.toml; turn it off with ``-p no:raytrace``). It adds
 
 - the fixture ``assert_image_matches(render, reference, tolerance=None, name=None)``: compares a
-  render (an (H, W, 3) linear array, or an image file) with a reference image file, and on
-  failure writes the render and a heat map of the differences to the failures folder and raises
-  AssertionError naming the scene, the figures and those paths;
+  render (an (H, W, C) linear array, or an image file) with a reference image file, and on
+  failure writes the render, a heat map and display previews to the failures folder and raises
+  AssertionError naming the test, the figures, those paths and the command that updates the
+  reference. A relative ``reference`` is relative to the test file's folder (as
+  pytest-regressions' ``datadir``); failure files are named by the test id;
 - ``--update-references``: (re)write the reference files from the renders instead of comparing;
 - the ini option ``raytrace_failures`` (default ``tests/failures``, relative to the rootdir):
-  where failed renders and heat maps go (keep it git-ignored).
+  where failed renders, heat maps and ``index.html`` (every failure of the run side by side,
+  raytrace.report) go (keep it git-ignored).
+
+The render is compared as the reference file stores it (:func:`stored_as`: written in the
+reference's own format and bit depth, as ``--update-references`` writes it, and read back), so
+a reference just made from a render always matches it: an 8-bit PNG's rounding (up to half a
+level, 0.00196) is not taken for a difference.
 
 Without pytest, call :func:`assert_image_matches` directly. The helpers the project's own
 regression suite uses (the reference render settings and the perturbations that must fail) are
@@ -19,9 +27,12 @@ here too, so ``tools/update_references.py`` and the tests render the same way.
 from __future__ import annotations
 
 import math
+import re
+import shlex
+import tempfile
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -29,9 +40,14 @@ from . import config
 
 if TYPE_CHECKING:
     from .compare import Comparison
+    from .report import Failure
 
 FAILURES_INI = "raytrace_failures"
 DEFAULT_FAILURES = "tests/failures"
+REPORT_NAME = "index.html"
+# formats a reference may have: those write_image writes losslessly for its own reading (JPEG
+# would store linear values lossily; the rest OpenImageIO writes as float, linear)
+REFERENCE_FORMATS = (".exr", ".png", ".tif", ".tiff", ".hdr")
 
 
 class ReferenceMissing(AssertionError):
@@ -40,48 +56,123 @@ class ReferenceMissing(AssertionError):
 
 def assert_image_matches(render, reference: str | Path, tolerance=None, *, name: str | None = None,
                          failures_dir: str | Path | None = None, update: bool = False,
-                         create_hint: str = "run pytest with --update-references") -> "Comparison":
+                         create_hint: str = "run pytest with --update-references",
+                         failure_name: str | None = None,
+                         on_failure: Callable[["Failure"], None] | None = None) -> "Comparison":
     """Assert that ``render`` matches the reference image file ``reference``.
 
-    ``render``: (H, W, 3) linear float array or an image path. ``tolerance``: a
-    ``raytrace.compare.Tolerance`` (default: the thresholds in ``raytrace.config``). ``name``
-    labels the messages (default: the reference's file stem). With ``update``, the render is
-    written as the reference (EXR: half float; left alone when the render is within one
-    half-float step of it) and nothing is compared. On failure, when
-    ``failures_dir`` is given, ``<name>.exr`` (the render) and ``<name>.diff.png`` (the heat map)
-    are written there. Returns the Comparison (None when updating).
+    ``render``: (H, W, C) linear float array or an image path. ``reference``: a path (relative
+    ones to the current folder; the pytest fixture makes them relative to the test file), one of
+    ``REFERENCE_FORMATS``. ``tolerance``: a ``raytrace.compare.Tolerance`` (default: the
+    thresholds in ``raytrace.config``). ``name`` labels the messages (default: the reference's
+    file stem). The render is compared as the reference stores it (:func:`stored_as`).
+
+    With ``update``, the render is written as the reference (EXR: half float, or float when the
+    existing reference is; PNG: the existing reference's bit depth, else 8) unless the file
+    already holds it (EXR: to within one half-float step), and nothing is compared: returns
+    None. On failure, when ``failures_dir`` is given, ``<failure_name>.exr`` (the render, float),
+    ``<failure_name>.diff.png`` (the heat map) and ``.reference.png`` / ``.render.png`` (display
+    previews) are written there (``failure_name`` defaults to ``name``), and ``on_failure`` gets
+    a raytrace.report.Failure describing it. Returns the Comparison.
     """
-    from .compare import Tolerance, compare_images, write_heat_map
+    __tracebackhide__ = True
+    from .compare import Tolerance, compare_images, heat_map
     from .errors import SceneError
     from .image_io import read_image, write_image
 
     reference = Path(reference)
     name = name or reference.stem
     tolerance = tolerance or Tolerance()
+    if reference.suffix.lower() not in REFERENCE_FORMATS:
+        raise ValueError(f"{name}: reference {reference} must be one of {', '.join(REFERENCE_FORMATS)}")
     image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
     if update:
-        if not (reference.is_file() and within_half_float(read_image(reference), image)):
-            write_image(reference, image)
+        stored = stored_as(reference, image)
+        if not (reference.is_file() and _holds(reference, read_image(reference), image, stored)):
+            write_image(reference, image, **_write_options(reference))
         return None
     if not reference.is_file():
         raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
     expected = read_image(reference)
+    tested = stored_as(reference, image)
     try:
-        result = compare_images(expected, image, tolerance, names=(str(reference), name))
+        result = compare_images(expected, tested, tolerance, names=(str(reference), name))
     except SceneError as exc:
         raise AssertionError(f"{name}: {exc}; if the change is intended, {create_hint}") from None
     if result.passed:
         return result
     where = ""
+    out = None
     if failures_dir is not None:
         failures_dir = Path(failures_dir)
-        out, diff = failures_dir / f"{name}.exr", failures_dir / f"{name}.diff.png"
-        write_image(out, image)
-        write_heat_map(diff, expected, image, tolerance)
+        stem = failure_name or name
+        out, diff = failures_dir / f"{stem}.exr", failures_dir / f"{stem}.diff.png"
+        previews = failures_dir / f"{stem}.reference.png", failures_dir / f"{stem}.render.png"
+        write_image(out, image, float32=True)
+        write_image(diff, heat_map(expected, tested, tolerance))
+        write_image(previews[0], expected[..., :3])
+        write_image(previews[1], image[..., :3])
         where = f"\n  render:    {out}\n  heat map:  {diff}"
+        if on_failure is not None:
+            from .report import Failure
+
+            on_failure(Failure(test_id=name, comparison=result, reference=str(reference), render=str(out),
+                               images={"reference": previews[0], "render": previews[1], "diff": diff},
+                               update_command=_command_of(create_hint)))
     raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"
-                         f"  compare: raytrace compare {reference} {out if where else '<render>'}\n"
+                         f"  compare: raytrace compare {reference} {out if out else '<render>'}\n"
                          f"  if the change is intended, {create_hint}")
+
+
+def stored_as(reference: str | Path, image: np.ndarray) -> np.ndarray:
+    """``image`` as the file ``reference`` would store it: written the way ``--update-references``
+    writes it (its format; an existing file's bit depth or float width) and read back.
+
+    A half-float EXR rounds to 11 significant bits, an 8-bit PNG to 1/255 of display value
+    (after clamping to [0, 1] and sRGB encoding), an RGBE .hdr to its shared exponent. Comparing
+    this with the reference compares like with like: a reference made from a render matches it
+    exactly, and a changed render differs by what the file can show."""
+    from .image_io import read_image, write_image
+
+    reference = Path(reference)
+    with tempfile.TemporaryDirectory(prefix="raytrace-stored-") as tmp:
+        path = Path(tmp) / f"stored{reference.suffix.lower()}"
+        write_image(path, image, **_write_options(reference))
+        return read_image(path)
+
+
+def _write_options(reference: Path) -> dict:
+    """write_image options that keep an existing reference's storage (bit depth, float width)."""
+    ext = reference.suffix.lower()
+    if not reference.is_file() or ext not in (".exr", ".png"):
+        return {}
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(reference))
+    if inp is None:
+        return {}
+    try:
+        fmt = inp.spec().format
+    finally:
+        inp.close()
+    if ext == ".png":
+        return {"bit_depth": 16 if fmt == oiio.TypeDesc(oiio.UINT16) else 8}
+    return {"float32": fmt == oiio.TypeDesc(oiio.FLOAT)}
+
+
+def _holds(reference: Path, existing: np.ndarray, image: np.ndarray, stored: np.ndarray) -> bool:
+    """True when the reference file already holds ``image`` (rewriting it would only churn it in
+    git): exactly as it would store it, or for a half-float EXR within one half-float step."""
+    if existing.shape != stored.shape:
+        return False
+    if np.array_equal(existing, stored):
+        return True
+    return reference.suffix.lower() == ".exr" and within_half_float(existing, image)
+
+
+def _command_of(hint: str) -> str:
+    """The command in a hint such as ``run python tools/x.py`` (the hint itself otherwise)."""
+    return hint[4:] if hint.startswith("run ") else hint
 
 
 def within_half_float(stored: np.ndarray, image: np.ndarray) -> bool:
@@ -103,8 +194,55 @@ def pytest_addoption(parser):
     group = parser.getgroup("raytrace", "image regression (raytrace.testing)")
     group.addoption("--update-references", action="store_true", default=False,
                     help="write reference images from the current renders instead of comparing")
-    parser.addini(FAILURES_INI, f"folder for failed renders and heat maps (default {DEFAULT_FAILURES})",
-                  default=DEFAULT_FAILURES)
+    parser.addini(FAILURES_INI, f"folder for failed renders, heat maps and {REPORT_NAME} "
+                  f"(default {DEFAULT_FAILURES}, relative to the rootdir)", default=DEFAULT_FAILURES)
+
+
+def failures_folder(config_) -> Path:
+    return Path(config_.rootpath) / config_.getini(FAILURES_INI)
+
+
+def _failures_list(config_) -> list:
+    """This run's image-test failures (raytrace.report.Failure), kept on the pytest config."""
+    failures = getattr(config_, "_raytrace_failures", None)
+    if failures is None:
+        failures = config_._raytrace_failures = []
+    return failures
+
+
+def pytest_sessionstart(session):
+    # a report left by an earlier run would describe failures this run may not have
+    stale = failures_folder(session.config) / REPORT_NAME
+    if stale.is_file():
+        stale.unlink()
+
+
+def pytest_sessionfinish(session):
+    failures = _failures_list(session.config)
+    if failures:
+        from .report import write_report
+
+        write_report(failures_folder(session.config) / REPORT_NAME, failures,
+                     title=f"{len(failures)} failed image comparison{'s' if len(failures) > 1 else ''}")
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    failures = _failures_list(config)
+    if failures:
+        terminalreporter.write_line(f"raytrace: {len(failures)} image comparison(s) failed; reference, render "
+                                    f"and heat map side by side: {failures_folder(config) / REPORT_NAME}")
+
+
+def safe_file_name(test_id: str) -> str:
+    """A file stem from a pytest node id: ``tests/test_a.py::test_b[x-1]`` -> ``test_a.test_b-x-1``
+    (the path's folders dropped; characters other than letters, digits, ``.-_`` become ``-``)."""
+    path, _, rest = test_id.partition("::")
+    stem = Path(path).stem + ("." + rest if rest else "")
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", stem.replace("::", ".")).strip("-") or "image"
+
+
+def update_command(test_id: str) -> str:
+    return f"python -m pytest {shlex.quote(test_id)} --update-references"
 
 
 def _fixture():
@@ -113,15 +251,36 @@ def _fixture():
     @pytest.fixture(name="assert_image_matches")
     def assert_image_matches_fixture(request):
         """``assert_image_matches(render, reference, tolerance=None, name=None)``: see
-        raytrace.testing.assert_image_matches."""
+        raytrace.testing.assert_image_matches. A relative ``reference`` is relative to the test
+        file's folder; failure files are named by the test id."""
         cfg = request.config
-        failures = Path(cfg.rootpath) / cfg.getini(FAILURES_INI)
+        failures = failures_folder(cfg)
         update = cfg.getoption("update_references")
+        base = Path(request.node.path).parent
+        test_id = request.node.nodeid
+        used = getattr(cfg, "_raytrace_failure_names", None)
+        if used is None:
+            used = cfg._raytrace_failure_names = {}
+        calls = [0]
 
-        def check(render, reference, tolerance=None, *, name=None,
-                  create_hint="run pytest with --update-references"):
+        def check(render, reference, tolerance=None, *, name=None, create_hint=None):
+            __tracebackhide__ = True
+            reference = Path(reference)
+            if not reference.is_absolute():
+                reference = base / reference
+            calls[0] += 1
+            call_id = test_id if calls[0] == 1 else f"{test_id} (comparison {calls[0]})"
+            stem = safe_file_name(test_id) + ("" if calls[0] == 1 else f".{calls[0]}")
+            if used.setdefault(stem, call_id) != call_id:     # two ids, one safe name
+                stem = f"{stem}.{len(used)}"
+                used[stem] = call_id
+            hint = create_hint or f"run {update_command(test_id)}"
+
+            def record(failure):
+                _failures_list(cfg).append(replace(failure, test_id=call_id))
             return assert_image_matches(render, reference, tolerance, name=name, failures_dir=failures,
-                                        update=update, create_hint=create_hint)
+                                        update=update, create_hint=hint, failure_name=stem,
+                                        on_failure=record)
         return check
 
     return assert_image_matches_fixture

@@ -30,7 +30,7 @@ from raytrace import config  # noqa: E402
 from raytrace.compare import Tolerance, compare_images  # noqa: E402
 from raytrace.image_io import read_image, write_image  # noqa: E402
 from raytrace.scene import load_scene  # noqa: E402
-from raytrace.testing import perturbations, reference_scene, render_reference  # noqa: E402
+from raytrace.testing import perturbations, reference_scene, render_reference, stored_as  # noqa: E402
 
 CANDIDATES = (0.002, 0.004, 0.008, 0.016, 0.032)
 
@@ -62,7 +62,8 @@ def main(argv=None) -> int:
     return 0
 
 
-MUST_PASS = ("run to run", "1 vs 2 threads", "half reference")
+MUST_PASS = ("run to run", "1 vs 2 threads", "half reference", "PNG reference")
+OLD_RULE = ("PNG, raw render",)   # shown for the record: the rule stored_as replaced
 
 
 def summary(kinds: dict) -> str:
@@ -80,7 +81,7 @@ def summary(kinds: dict) -> str:
         p = [r.fail_fraction_percent for r in c]
         n = [r.neighbourhood_max for r in c]
         m = [r.max_error for r in c]
-        lines.append(f"| {kind} | {'pass' if kind in MUST_PASS else 'fail'} | {min(p):.3g} – {max(p):.3g} | "
+        lines.append(f"| {kind} | {'pass' if kind in MUST_PASS else '(old rule)' if kind in OLD_RULE else 'fail'} | {min(p):.3g} – {max(p):.3g} | "
                      f"{min(n):.2g} – {max(n):.2g} | {min(m):.2g} – {max(m):.2g} | "
                      f"{sum(not r.passed for r in c)} of {len(c)} |")
     return "\n".join(lines)
@@ -110,11 +111,20 @@ def measure(scenes) -> dict:
         keep("1 vs 2 threads", path.stem, row("1 vs 2 threads", a, c))
         keep("half reference", path.stem, row("half reference", half, a))
         with tempfile.TemporaryDirectory() as tmp:
-            for name, changed in perturbations(scene, tmp).items():
+            # an 8-bit PNG reference: the plugin compares the render as the PNG stores it
+            # (raytrace.testing.stored_as); the raw render against it is the rule it replaced
+            png = Path(tmp) / "ref.png"
+            write_image(png, a)
+            png_ref = read_image(png)
+            keep("PNG reference", path.stem, row("PNG reference", png_ref, stored_as(png, a)))
+            keep("PNG, raw render", path.stem, row("PNG, raw render", png_ref, a))
+            for name, changed in perturbations(scene, Path(tmp) / "perturbed").items():
                 if isinstance(changed, str):
                     print(f"  {name:<22} (not applicable: {changed})")
                     continue
-                keep(name, path.stem, row(name, half, render_reference(changed, threads=2)))
+                image = render_reference(changed, threads=2)
+                keep(name, path.stem, row(name, half, image))
+                keep(f"{name}, PNG reference", path.stem, row(f"{name}, PNG ref", png_ref, stored_as(png, image)))
     return kinds
 
 

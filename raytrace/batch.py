@@ -389,10 +389,16 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
         res = JobResult(job.index, job.scene, str(folder))
         results.append(res)
         overrides = {**job.image, **(image or {})}
+        if image and ("width" in image or "height" in image):
+            # the command line's size replaces the job's (one flag alone: the scene's aspect)
+            overrides = {k: v for k, v in overrides.items() if k not in IMAGE_KEYS[:2] or k in image}
         try:
             scene = load_scene(job.scene)
             if overrides:
-                scene = scene.with_image(**overrides)
+                # --width or --height alone keeps the scene's aspect ratio
+                rest = dict(overrides)
+                scene = scene.with_size(rest.pop("width", None), rest.pop("height", None))
+                scene = scene.with_image(**rest) if rest else scene
             ext = job.format or fmt
             if job.turntable is None:
                 settings, paths = None, [folder / f"image.{ext}"]

@@ -96,6 +96,8 @@ def scene_with_overrides(args):
             if value <= 0:
                 raise SceneError(f"--{flag} must be positive", args.scene, f"image.{flag}")
             changes[flag] = value
+    # --width or --height alone keeps the scene's aspect ratio
+    scene = scene.with_size(changes.pop("width", None), changes.pop("height", None))
     if getattr(args, "adaptive", False):
         changes["adaptive"] = True
     if getattr(args, "aov", None):
@@ -138,9 +140,20 @@ def cmd_render(args) -> int:
     t2 = time.perf_counter()
     write_image(out, image, **output_settings(args), **channels)
     t3 = time.perf_counter()
+    if stats.rays["primary"] and not stats.work["hits"]:
+        log.warning("%s: nothing in view: no ray of the camera hit an object (%s)", args.scene,
+                    describe_camera(scene.camera))
     if args.stats:
         print(format_stats(prepared, stats, {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))
     return 0
+
+
+def describe_camera(camera) -> str:
+    """``camera at (x, y, z) looking at (x, y, z), fov 45``: for messages."""
+    def vec(v):
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+    return f"camera at {vec(camera.position)} looking at {vec(camera.look_at)}, fov {camera.fov:g}"
 
 
 def _channel_settings(scene, out: str) -> dict:

@@ -29,6 +29,23 @@ DEFAULT_GOOCH_ALPHA = 0.2
 DEFAULT_GOOCH_BETA = 0.6
 DEFAULT_SILHOUETTE_COLOR = (0.0, 0.0, 0.0)
 
+# --- A camera without a position, and a mesh file as the scene (scene.py) ---------------------
+FRAMING_MARGIN = 1.15               # the bounding sphere fills 1/1.15 of the shorter half-view: a small border
+FRAMING_AZIMUTH_DEGREES = 35.0      # three-quarter view: the front and the right side both seen
+FRAMING_ELEVATION_DEGREES = 25.0    # from above, so the top and the ground's shadow show
+MESH_SCENE_FOV_DEGREES = 30.0       # VTK's (f3d's, ParaView's) default view angle: little perspective distortion
+MESH_SCENE_BACKGROUND = (0.18, 0.18, 0.18)   # mid grey, so a black or white object stays visible
+MESH_SCENE_AMBIENT = (0.08, 0.08, 0.08)      # keeps the sides facing away from both lights readable
+# Lights of a mesh scene, as (right, up, back) in the camera's frame (unit: normalised): the key
+# above and to the left, casting shadows, the fill from the right at a third of its strength.
+MESH_SCENE_KEY_LIGHT = ((-0.5, 1.0, 0.5), 0.85)
+MESH_SCENE_FILL_LIGHT = ((0.8, 0.2, 0.4), 0.3)
+MESH_SCENE_GROUND_DIFFUSE = (0.5, 0.5, 0.5)
+# The ground plane's side in bounding-sphere radii: its far edge is beyond the top of the view.
+MESH_SCENE_GROUND_SIZE = 200.0
+# The ground sits this many radii below the object's lowest point: clear of a flat base's faces.
+MESH_SCENE_GROUND_GAP = 1e-4
+
 # --- Sampling --------------------------------------------------------------------------------
 # Seed of the per-pixel jitter hash. Fixed so the same scene gives the same image on every run
 # and with any thread count (the jitter of a sample depends only on its pixel, index and seed).

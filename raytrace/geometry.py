@@ -55,8 +55,35 @@ class TriangleMesh:
 # --------------------------------------------------------------------------------------------
 
 def build_meshes(scene: Scene) -> list[TriangleMesh]:
-    """World-space meshes for every object of the scene, in order (index = Embree geomID)."""
-    return [build_object(obj, scene.path) for obj in scene.objects]
+    """World-space meshes for every object of the scene, in order (index = Embree geomID).
+    Meshes built to frame the camera (build_for_framing) are taken over, not built again."""
+    return [_HANDED_ON.pop(_handoff_key(obj, scene.path), None) or build_object(obj, scene.path)
+            for obj in scene.objects]
+
+
+# Meshes the scene loader built to frame a camera, waiting for the render's set-up (one scene's
+# worth: a new framing replaces them). Keyed by the object, the scene file and the mesh file's
+# size and mtime, so a file edited in between is read again.
+_HANDED_ON: dict = {}
+
+
+def build_for_framing(objects, scene_file: str = "") -> list[TriangleMesh]:
+    """Build ``objects`` (for their bounds) and keep them for the next build_meshes."""
+    meshes = [build_object(obj, scene_file) for obj in objects]
+    _HANDED_ON.clear()
+    _HANDED_ON.update({_handoff_key(o, scene_file): m for o, m in zip(objects, meshes)})
+    return meshes
+
+
+def _handoff_key(obj: Object, scene_file: str):
+    stat = None
+    if obj.shape == "mesh":
+        try:
+            st = Path(obj.mesh).stat()
+            stat = (st.st_size, st.st_mtime_ns)
+        except OSError:
+            return None
+    return (obj, scene_file, stat)
 
 
 def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
@@ -137,7 +164,7 @@ def _load_parts(path: str, scene_file: str, key: str) -> list:
         raise SceneError(f"mesh file not found: {path}", scene_file, key)
     try:
         # process=False keeps the file's vertex normals (force='mesh' would drop them).
-        loaded = trimesh.load(str(p), process=False)
+        loaded = trimesh.load(str(p), process=False, file_type=_file_type(p))
     except Exception as exc:  # trimesh raises many types for bad files
         raise SceneError(f"cannot read mesh {path}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
                          scene_file, key) from None
@@ -151,6 +178,16 @@ def _load_parts(path: str, scene_file: str, key: str) -> list:
     if not parts:
         raise SceneError(f"mesh {path} has no triangles", scene_file, key)
     return parts
+
+
+def _file_type(path: Path) -> str | None:
+    """trimesh's file type for ``path``: from its extension, else from its first bytes."""
+    from trimesh.exchange.load import mesh_formats
+
+    from .scene import sniff_mesh_type
+
+    suffix = path.suffix.lower().lstrip(".")
+    return suffix if suffix in mesh_formats() else sniff_mesh_type(path)
 
 
 def _part_materials(parts, file_name: str):

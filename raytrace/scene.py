@@ -22,13 +22,27 @@ Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
+class Framing:
+    """How a camera given no ``position`` is placed: looking along ``view`` at ``centre``, from
+    the distance at which the sphere (``centre``, ``radius``) fills the shorter of the image's
+    two fields of view up to ``margin`` (frame_distance)."""
+
+    view: Vec3
+    centre: Vec3
+    radius: float
+    margin: float = config.FRAMING_MARGIN
+
+
+@dataclass(frozen=True)
 class Camera:
-    """Pinhole camera; ``fov`` is the vertical field of view in degrees."""
+    """Pinhole camera; ``fov`` is the vertical field of view in degrees. ``framing`` is set when
+    the position was computed (a framed camera): a new image size re-frames it."""
 
     position: Vec3
     look_at: Vec3
     up: Vec3 = config.DEFAULT_UP
     fov: float = config.DEFAULT_FOV_DEGREES
+    framing: Framing | None = None
 
 
 @dataclass(frozen=True)
@@ -135,11 +149,74 @@ class Scene:
     extra: Mapping[str, Any] = field(default_factory=dict)  # sections owned by other modules
 
     def with_image(self, **changes) -> "Scene":
-        """A copy with some ``image:`` settings replaced (how CLI flags override the file)."""
-        return replace(self, image=replace(self.image, **changes))
+        """A copy with some ``image:`` settings replaced (how CLI flags override the file). A
+        framed camera is placed again for a new aspect ratio."""
+        out = replace(self, image=replace(self.image, **changes))
+        cam = self.camera
+        if cam.framing is not None and ("width" in changes or "height" in changes):
+            out = replace(out, camera=framed_camera(cam.framing, cam.up, cam.fov, out.image.width,
+                                                    out.image.height))
+        return out
+
+    def with_size(self, width: int | None = None, height: int | None = None) -> "Scene":
+        """A copy at another image size; given only one of ``width`` and ``height``, the other
+        keeps the scene's aspect ratio (rounded, at least 1 pixel)."""
+        w, h = self.image.width, self.image.height
+        if width is not None and height is None:
+            height = max(1, round(width * h / w))
+        elif height is not None and width is None:
+            width = max(1, round(height * w / h))
+        if width is None:
+            return self
+        return self.with_image(width=int(width), height=int(height))
 
     def with_camera(self, **changes) -> "Scene":
+        """A copy with camera fields replaced; a camera moved by hand is no longer framed."""
+        if ("position" in changes or "look_at" in changes) and "framing" not in changes:
+            changes["framing"] = None
         return replace(self, camera=replace(self.camera, **changes))
+
+
+# --------------------------------------------------------------------------------------------
+# Framing: a camera placed so that the scene's bounding sphere fills the view
+# --------------------------------------------------------------------------------------------
+
+def frame_distance(radius: float, fov: float, width: int, height: int,
+                   margin: float = config.FRAMING_MARGIN) -> float:
+    """Distance from a sphere's centre at which a pinhole camera aimed at it sees the sphere's
+    outline (a circle in the image, of angular radius ``asin(radius / d)``) fill ``1/margin``
+    of the shorter half-extent of the image: ``tan(asin(r/d)) = tan(phi/2) / margin``, phi the
+    shorter field of view (``fov`` is vertical, degrees; the horizontal one has
+    ``tan(phi_h/2) = tan(fov/2) width/height``), so ``d = r / sin(atan(tan(phi/2) / margin))``."""
+    half = math.tan(math.radians(fov) / 2.0) * min(1.0, width / height)
+    return radius / math.sin(math.atan(half / margin))
+
+
+def framed_camera(framing: Framing, up: Vec3, fov: float, width: int, height: int) -> Camera:
+    """The camera of ``framing`` for an image of ``width`` x ``height`` (frame_distance)."""
+    d = frame_distance(framing.radius, fov, width, height, framing.margin)
+    n = _norm(framing.view)
+    position = tuple(c - d * v / n for c, v in zip(framing.centre, framing.view))
+    return Camera(position, tuple(framing.centre), tuple(up), fov, framing)
+
+
+def default_view(up: Vec3 = config.DEFAULT_UP) -> Vec3:
+    """The three-quarter view direction (the way the camera looks) for ``up``: from
+    config.FRAMING_AZIMUTH_DEGREES to the right of the front and config.FRAMING_ELEVATION_DEGREES
+    above, looking back at the centre. The front is +z for a y-up scene (glTF's and OBJ's
+    convention), -y for z-up; in general the first of +z, -y, +x not along ``up``."""
+    u = [x / _norm(up) for x in up]
+    for axis in ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)):
+        along = sum(a * b for a, b in zip(axis, u))
+        front = [a - along * b for a, b in zip(axis, u)]
+        if _norm(front) > 0.5:
+            break
+    front = [x / _norm(front) for x in front]
+    right = _cross(u, front)               # the viewer's right, looking at the front face
+    az, el = math.radians(config.FRAMING_AZIMUTH_DEGREES), math.radians(config.FRAMING_ELEVATION_DEGREES)
+    toward_camera = [math.cos(el) * (math.cos(az) * f + math.sin(az) * r) + math.sin(el) * w
+                     for f, r, w in zip(front, right, u)]
+    return tuple(-x for x in toward_camera)
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,9 +328,82 @@ def read_yaml(path: str | Path):
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a YAML scene file. Raises SceneError naming the file and key."""
+    """Read and validate a YAML scene file, or make the default scene of a mesh file
+    (is_mesh_file, mesh_scene). Raises SceneError naming the file and key."""
     path = Path(path)
+    if is_mesh_file(path):
+        return mesh_scene(path)
     return scene_from_dict(read_yaml(path), file=str(path), base_dir=path.parent)
+
+
+# Formats trimesh can load that are not meshes of ours (its own JSON/dict serialisations).
+_NOT_MESH_FORMATS = {"json", "dict", "dict64", "yaml", "yml"}
+# First bytes of binary mesh files, for files whose name has no mesh extension.
+_MESH_MAGIC = {b"ply": "ply", b"glTF": "glb"}
+
+
+def is_mesh_file(path: str | Path) -> bool:
+    """Whether ``path`` names a mesh rather than a YAML scene: by its extension (``.yaml`` and
+    ``.yml`` are scenes; any other format trimesh loads is a mesh), else by its first bytes
+    (PLY's ``ply``, GLB's ``glTF``)."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix in ("yaml", "yml"):
+        return False
+    if suffix:
+        from trimesh.exchange.load import mesh_formats
+
+        if suffix in mesh_formats() - _NOT_MESH_FORMATS:
+            return True
+    return sniff_mesh_type(path) is not None
+
+
+def sniff_mesh_type(path: str | Path) -> str | None:
+    """The mesh format of a file from its first bytes (``ply``, ``glb``), or None."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError:
+        return None
+    return next((kind for magic, kind in _MESH_MAGIC.items() if head.startswith(magic)), None)
+
+
+def mesh_scene(path: str | Path, view: Vec3 | None = None) -> Scene:
+    """The default scene of a mesh file: the mesh with its own colours and materials, framed
+    from a three-quarter view (default_view, frame_objects), a key light casting shadows and a
+    fill light (placed relative to the view), a grey ground plane just under the mesh's lowest
+    point (y, or the axis of config.DEFAULT_UP). Paths and errors name the mesh file."""
+    file = str(path)
+    up = config.DEFAULT_UP
+    view = default_view(up) if view is None else view
+    mesh = Object(shape="mesh", mesh=str(Path(path).resolve()), key="objects[0]")
+    from .geometry import build_for_framing
+
+    built = build_for_framing((mesh,), file)[0]
+    framing = framing_of([built.vertices], view)
+    lowest = float((built.vertices @ _unit(up)).min())
+    centre, r = framing.centre, framing.radius
+    level = lowest - config.MESH_SCENE_GROUND_GAP * r
+    along = sum(c * u for c, u in zip(centre, _unit(up)))
+    ground = Object(shape="plane", material="ground", key="objects[1]",
+                    center=tuple(c + (level - along) * u for c, u in zip(centre, _unit(up))),
+                    normal=tuple(_unit(up)), size=(config.MESH_SCENE_GROUND_SIZE * r,) * 3)
+    # the lights in the camera's frame: right, up, back (toward the camera)
+    back = _unit(tuple(-v for v in view))
+    right = _unit(_cross(view, up))
+    cam_up = _cross(back, right)
+
+    def light(spec, shadows):
+        (a, b, c), intensity = spec
+        toward = _unit(tuple(a * x + b * y + c * z for x, y, z in zip(right, cam_up, back)))
+        return Light(type="directional", direction=tuple(-t for t in toward), intensity=intensity,
+                     shadows=shadows)
+
+    image = ImageSettings(background=config.MESH_SCENE_BACKGROUND)
+    camera = framed_camera(framing, up, config.MESH_SCENE_FOV_DEGREES, image.width, image.height)
+    materials = {"ground": Material(name="ground", diffuse=config.MESH_SCENE_GROUND_DIFFUSE)}
+    return Scene(camera, image, config.MESH_SCENE_AMBIENT,
+                 (light(config.MESH_SCENE_KEY_LIGHT, True), light(config.MESH_SCENE_FILL_LIGHT, False)),
+                 materials, (mesh, ground), file)
 
 
 def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> Scene:
@@ -265,24 +415,32 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
     top = r.mapping(data, "", ("camera", "image", "ambient", "lights", "materials", "objects")
                     + EXTRA_SECTIONS)
 
-    if "camera" not in top:
-        r.fail("camera", "missing")
-    cam = r.mapping(top["camera"], "camera", ("position", "look_at", "up", "fov"))
-    for k in ("position", "look_at"):
-        if k not in cam:
-            r.fail(f"camera.{k}", "missing")
-    position = r.vec3(cam["position"], "camera.position")
-    look_at = r.vec3(cam["look_at"], "camera.look_at")
-    if position == look_at:
-        r.fail("camera.look_at", "must differ from camera.position")
+    cam = r.mapping(top.get("camera"), "camera", ("position", "look_at", "up", "fov", "view"))
     up = r.vec3(cam.get("up", config.DEFAULT_UP), "camera.up", nonzero=True)
     fov = r.number(cam.get("fov", config.DEFAULT_FOV_DEGREES), "camera.fov", positive=True)
     if fov >= 180.0:
         r.fail("camera.fov", "must be below 180 degrees")
-    view = [a - b for a, b in zip(look_at, position)]
+    framed = "position" not in cam
+    if framed:
+        # framed once the objects are read: the view must only not be along up
+        look_at = r.vec3(cam["look_at"], "camera.look_at") if "look_at" in cam else None
+        view = (r.vec3(cam["view"], "camera.view", nonzero=True) if "view" in cam
+                else default_view(up))
+        view_key = "camera.view"
+    else:
+        if "view" in cam:
+            r.fail("camera.view", "only for a camera placed automatically (without a position)")
+        if "look_at" not in cam:
+            r.fail("camera.look_at", "missing (or leave out camera.position too, to frame the objects)")
+        position = r.vec3(cam["position"], "camera.position")
+        look_at = r.vec3(cam["look_at"], "camera.look_at")
+        if position == look_at:
+            r.fail("camera.look_at", "must differ from camera.position")
+        view = [a - b for a, b in zip(look_at, position)]
+        view_key = "camera.up"
     if _norm(_cross(view, up)) <= 1e-12 * _norm(view) * _norm(up):
-        r.fail("camera.up", "must not be parallel to the view direction")
-    camera = Camera(position, look_at, up, fov)
+        r.fail(view_key, "must not be parallel to the view direction" if view_key == "camera.up"
+               else "must not be parallel to camera.up")
 
     img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background", "adaptive",
                                                 "aovs", "alpha"))
@@ -319,8 +477,36 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
         r.fail("objects", "expected a non-empty list")
     objects = tuple(_object(r, o, f"objects[{i}]", materials, base_dir) for i, o in enumerate(raw_objs))
 
+    if framed:
+        camera = framed_camera(frame_objects(objects, file, view, look_at), up, fov,
+                               image.width, image.height)
+    else:
+        camera = Camera(position, look_at, up, fov)
     extra = {k: top[k] for k in EXTRA_SECTIONS if k in top}
     return Scene(camera, image, ambient, lights, materials, objects, file, extra)
+
+
+def frame_objects(objects, scene_file: str, view: Vec3, centre: Vec3 | None = None) -> Framing:
+    """The Framing of ``objects`` seen along ``view``: their bounding sphere, centred on the
+    centre of their world-space bounding box (or on ``centre``), of radius the largest distance
+    from it to a vertex. Planes are left out (they are floors and backdrops) unless there is
+    nothing else. The meshes are built here (geometry.build_for_framing) and handed on to the
+    render's set-up, so each is read once."""
+    from .geometry import build_for_framing
+
+    chosen = [o for o in objects if o.shape != "plane"] or list(objects)
+    return framing_of([m.vertices for m in build_for_framing(chosen, scene_file)], view, centre)
+
+
+def framing_of(points, view: Vec3, centre: Vec3 | None = None) -> Framing:
+    """The Framing of point sets ``points`` ((n, 3) arrays) seen along ``view`` (frame_objects)."""
+    lo = [min(float(p[:, k].min()) for p in points) for k in range(3)]
+    hi = [max(float(p[:, k].max()) for p in points) for k in range(3)]
+    c = tuple(0.5 * (a + b) for a, b in zip(lo, hi)) if centre is None else tuple(centre)
+    radius = max(float(max(((p - c) ** 2).sum(axis=1).max() for p in points)) ** 0.5, 0.0)
+    if not radius > 0.0:
+        radius = 1.0          # a single point: any distance shows it
+    return Framing(tuple(float(v) for v in view), tuple(float(x) for x in c), radius)
 
 
 def _aovs(r: _Reader, value, key) -> tuple[str, ...]:
@@ -499,3 +685,8 @@ def _cross(a, b):
 
 def _norm(a) -> float:
     return math.sqrt(sum(x * x for x in a))
+
+
+def _unit(a) -> Vec3:
+    n = _norm(a)
+    return tuple(float(x) / n for x in a)

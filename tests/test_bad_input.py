@@ -37,8 +37,15 @@ def run_cli(tmp_path, scene_text, files=None, out="out.png"):
 
 CASES = [
     ("malformed-yaml", BASE.replace("lights:", "lights: [oops"), {}, "malformed YAML"),
-    ("missing-camera", BASE.split("\n", 1)[1], {}, "camera: missing"),
-    ("missing-position", BASE.replace("position: [0, 0, 3], ", ""), {}, "camera.position: missing"),
+    ("missing-look-at", BASE.replace("look_at: [0, 0, 0], ", ""), {}, "camera.look_at: missing"),
+    ("view-with-position", BASE.replace("fov: 40", "fov: 40, view: [0, 0, -1]"), {},
+     "camera.view: only for a camera placed automatically"),
+    ("view-along-up", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0]", "view: [0, -2, 0]"), {},
+     "camera.view: must not be parallel to camera.up"),
+    ("zero-view", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0]", "view: [0, 0, 0]"), {},
+     "camera.view: must not be zero"),
+    ("framed-missing-mesh", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0], ", "")
+     .replace("tri.obj", "nothere.obj"), {}, "objects[0].mesh: mesh file not found"),
     ("wrong-type", BASE.replace("width: 16", "width: sixteen"), {}, "image.width: expected a number"),
     ("unknown-key", BASE.replace("fov: 40", "fvo: 40"), {}, "camera.fvo: unknown key (did you mean 'fov'?)"),
     ("unknown-material", BASE.replace("material: red}", "material: blue}"), {},

@@ -62,6 +62,9 @@ class Accelerator:
     """The Embree scene of a list of world-space meshes. ``origin``: the frame's translation
     (default ``frame_origin(meshes)``); query origins are in the frame (world - origin)."""
 
+    path = "embreex"
+    description = "embreex (Python API, one ray at a time)"
+
     def __init__(self, meshes, origin=None):
         self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
         self._scene = rtcore_scene.EmbreeScene()
@@ -106,3 +109,23 @@ class Accelerator:
             dists[~np.isfinite(dists)] = np.finfo(np.float32).max
             r = self._scene.run(o, d, dists=dists, query="OCCLUDED")
         return np.asarray(r) == 0
+
+
+def build(meshes, origin=None):
+    """The scene's ray engine: embree4.Embree4Accelerator (Embree 4's C API, packet queries),
+    or this module's Accelerator (embreex) when the C API is unavailable or
+    ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``, ``path``."""
+    import os
+
+    from . import embree4
+
+    if os.environ.get("RAYTRACE_RAYS", "").strip().lower() == "embreex":
+        reason = "RAYTRACE_RAYS=embreex"
+    else:
+        lib = embree4.load()
+        if not isinstance(lib, str):
+            return embree4.Embree4Accelerator(meshes, origin, lib)
+        reason = f"Embree 4 C API unavailable: {lib}"
+    out = Accelerator(meshes, origin)
+    out.description = f"embreex (Python API, one ray at a time; {reason})"
+    return out

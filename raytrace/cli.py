@@ -163,6 +163,7 @@ def format_stats(prepared, stats, wall) -> str:
         f"scene: {len(prepared.scene.objects)} objects, {len(g.faces):,} triangles, "
         f"{len(prepared.scene.lights)} lights",
         f"plan: {prepared.plan.describe()}",
+        f"ray path: {getattr(stats, 'path', '') or prepared.accel.description}",
         "rays: " + ", ".join(f"{k} {v:,}" for k, v in stats.rays.items()),
         "work: " + ", ".join(f"{k.replace('_', ' ')} {v:,}" for k, v in getattr(stats, "work", {}).items()),
         "set-up (s): " + ", ".join(f"{k} {v:.3f}" for k, v in prepared.setup_seconds.items()),

@@ -117,6 +117,10 @@ TILE_RAYS = 32768
 # with another process on one core, 1 tile per thread 9.0 ms and 8 (of 1,024+ rays) 7.1 ms.
 TILES_PER_THREAD = 2
 MIN_TILE_RAYS = 4096
+# Embree 4 C API (embree4.py), measured in docs/performance.md:
+EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/16 here
+EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak (tests/test_embree4.py)
+EMBREE_BUILD_QUALITY = "medium"     # low/high measured no faster per ray; medium builds quickly
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

@@ -50,6 +50,7 @@ def scene_info(prepared) -> dict:
         "ambient": list(scene.ambient),
         "plan": {
             "summary": plan.describe(),
+            "ray_path": prepared.accel.description,
             "primary_rays": primary,
             # one shadow ray per sample, per light that casts shadows, at most (back-facing
             # points and misses cast none)
@@ -123,6 +124,7 @@ def format_info(info: dict) -> str:
     lines.append(f"image: {img['width']}x{img['height']}, {img['samples']} samples per pixel, "
                  f"channels {' '.join(img['channels'])}")
     lines.append(f"plan: {plan['summary']}")
+    lines.append(f"ray path: {plan['ray_path']}")
     lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} shadow")
     return "\n".join(lines)
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import config
-from .accel import Accelerator, Hits
+from .accel import Accelerator, Hits, build as build_accelerator
 from .aov import attach, channel_count, film, layout_of
 from .camera import CameraFrame, sample_offsets
 from .geometry import build_meshes
@@ -115,7 +115,7 @@ def prepare(scene: Scene) -> Prepared:
     materials, index = material_table(scene, meshes)
     geometry = PackedGeometry.from_meshes(meshes, index)
     t2 = time.perf_counter()
-    accel = Accelerator(meshes, geometry.origin)
+    accel = build_accelerator(meshes, geometry.origin)
     t3 = time.perf_counter()
     used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch

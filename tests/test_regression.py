@@ -54,6 +54,18 @@ def test_render_matches_reference(scene_file, reference_renders, assert_image_ma
                          create_hint=f"run {update_command(scene_file)}")
 
 
+@pytest.mark.parametrize("scene_file", SCENES, ids=IDS)
+def test_embreex_fallback_matches_reference(scene_file, monkeypatch, assert_image_matches):
+    """The embreex ray path (RAYTRACE_RAYS=embreex, the fallback of accel.build) renders every
+    scene within the same thresholds as the default Embree 4 path."""
+    monkeypatch.setenv("RAYTRACE_RAYS", "embreex")
+    scene = reference_scene(load_scene(scene_file))
+    prepared = prepare(scene)
+    assert prepared.accel.path == "embreex"
+    assert_image_matches(render_reference(scene, prepared=prepared), reference_path(scene_file),
+                         name=scene_file.stem, create_hint=f"run {update_command(scene_file)}")
+
+
 def test_there_are_scenes_and_references_for_all_of_them():
     # after the renders above, so that --update-references has written the missing ones
     assert SCENES, "no scenes in scenes/"

@@ -445,8 +445,12 @@ def test_aovs_against_the_beauty_and_closed_forms():
     # shadow visibility: light 1 casts no shadow ray, so it reaches exactly where n.l > 0;
     # light 0 is blocked on the floor exactly where the sphere stands between
     to_point = np.array([2.0, 2.5, 2.0]) - p
-    facing = np.einsum("ijk,ijk->ij", normal, to_point) > 0
-    np.testing.assert_array_equal(ch["shadow.light1"][hit], facing[hit].astype(np.float32))
+    cos = np.einsum("ijk,ijk->ij", normal, to_point) / np.linalg.norm(to_point, axis=-1)
+    # this n·l is from the AOV's rounded normal and depth, the kernel's from its own frame (and
+    # NumPy's einsum sums by the CPU's SIMD width): signs within 1e-4 of 0 may differ
+    clear = hit & (np.abs(cos) > 1e-4)
+    assert clear.sum() > 0.99 * hit.sum()
+    np.testing.assert_array_equal(ch["shadow.light1"][clear], (cos[clear] > 0).astype(np.float32))
     l0 = np.array([0.5, 1.0, 0.3]) / np.linalg.norm([0.5, 1.0, 0.3])
     rel = p[floor] - [0, 1, 0]
     b = rel @ l0

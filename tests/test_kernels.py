@@ -39,7 +39,10 @@ def test_accumulate_matches_the_reference_shading(exponent, model):
     kernels.facing(n, n, n, np.zeros(m), l, mat, two_sided, False, cos, flip, none3, none3, np.empty(0, np.intp))
     ndl = (n * l).sum(axis=1)
     expect_flip = (ndl < 0) & (mat == 1)
-    np.testing.assert_array_equal(flip, expect_flip)
+    # the flip is the sign of a dot product: compared exactly only where it is clear of rounding
+    clear = np.abs(ndl) > 1e-12
+    assert clear.sum() >= m - 2
+    np.testing.assert_array_equal(flip[clear], expect_flip[clear])
     np.testing.assert_allclose(cos, np.where(expect_flip, -ndl, ndl), rtol=0, atol=1e-12)
 
     visible = cos > 0

@@ -15,10 +15,25 @@ log = logging.getLogger("raytrace")
 # Each of these modules defines ``add_command(subparsers)`` that adds its sub-command and sets
 # ``func`` (a function of the parsed args returning the exit status). Add new commands here.
 COMMAND_MODULES: list[str] = ["raytrace.info", "raytrace.turntable", "raytrace.compare", "raytrace.batch"]
+# (name, help) of those commands, so that ``raytrace --help`` lists them and a command imports
+# only its own module (``compare`` never loads trimesh, Numba, Embree or Dask). A module not
+# listed here is imported for every command; tests/test_startup.py checks that these match.
+COMMAND_HELP: dict[str, tuple[str, str]] = {
+    "raytrace.info": ("info", "describe a scene (objects, triangles, bounds, lights, materials, "
+                              "render plan) without rendering"),
+    "raytrace.turntable": ("turntable", "render a ring of views around the scene (frames, a contact "
+                                        "sheet and a GIF)"),
+    "raytrace.compare": ("compare", "compare an image with a reference (exit 0 pass, 1 fail, 2 bad input)"),
+    "raytrace.batch": ("batch", "render a list of scenes and turntables, in-process or on a Dask cluster"),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
+    from . import __version__
+
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = argparse.ArgumentParser(prog="raytrace", description="Embree-backed ray tracer for classic surface shading.")
+    parser.add_argument("--version", action="version", version=f"raytrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="render a YAML scene to an EXR or PNG")
@@ -29,11 +44,19 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--stats", action="store_true", help="print the render plan, rays cast and time per stage")
     r.set_defaults(func=cmd_render)
 
+    chosen = next((a for a in argv if not a.startswith("-")), None)   # top-level flags take no value
     for module in COMMAND_MODULES:
-        importlib.import_module(module).add_command(sub)
+        name, help_text = COMMAND_HELP.get(module, (None, None))
+        if name is not None and name != chosen:
+            sub.add_parser(name, help=help_text, add_help=False)   # listed, not loaded
+        else:
+            importlib.import_module(module).add_command(sub)
 
     args = parser.parse_args(argv)
     _setup_logging()
+    if getattr(args, "no_cache", False):
+        from . import mesh_cache
+        mesh_cache.set_enabled(False)
     try:
         return args.func(args) or 0
     except SceneError as exc:
@@ -61,6 +84,8 @@ def add_image_flags(p: argparse.ArgumentParser):
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: every core)")
     p.add_argument("--no-terminator-fix", action="store_true",
                    help="turn off Hanika's shadow-terminator offset on smooth meshes")
+    p.add_argument("--no-cache", action="store_true",
+                   help="build every mesh from its file, without the set-up cache (read or written)")
 
 
 def add_output_flags(p: argparse.ArgumentParser):

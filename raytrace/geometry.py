@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from . import config
 from .errors import SceneError
@@ -56,7 +55,14 @@ class TriangleMesh:
 
 def build_meshes(scene: Scene) -> list[TriangleMesh]:
     """World-space meshes for every object of the scene, in order (index = Embree geomID)."""
-    return [build_object(obj, scene.path) for obj in scene.objects]
+    return [build_object_cached(obj, scene.path) for obj in scene.objects]
+
+
+def build_object_cached(obj: Object, scene_file: str = "") -> TriangleMesh:
+    """``build_object`` through the set-up cache (mesh_cache.py): the same mesh, bit for bit."""
+    from . import mesh_cache
+
+    return mesh_cache.build(obj, scene_file, build_object)
 
 
 def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
@@ -132,6 +138,8 @@ def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
 def _load_parts(path: str, scene_file: str, key: str) -> list:
     """The non-empty trimesh.Trimesh parts of a mesh file (one per OBJ material group or glTF
     primitive), in world space of the file's scene graph."""
+    import trimesh   # here, not at the top: 0.4 s of imports a cached mesh does not need
+
     p = Path(path)
     if not p.is_file():
         raise SceneError(f"mesh file not found: {path}", scene_file, key)
@@ -196,9 +204,21 @@ def transform_matrix(t: Transform) -> np.ndarray:
     m = np.diag([*t.scale, 1.0])
     for axis, angle in ((0, rx), (1, ry), (2, rz)):
         if angle:
-            direction = np.eye(3)[axis]
-            m = trimesh.transformations.rotation_matrix(angle, direction) @ m
+            m = _rotation(angle, axis) @ m
     m[:3, 3] += np.asarray(t.translate)
+    return m
+
+
+def _rotation(angle: float, axis: int) -> np.ndarray:
+    """4x4 rotation by ``angle`` radians about coordinate axis ``axis`` (right-handed):
+    ``cos I + (1 - cos) d dᵀ + sin [d]ₓ`` (Rodrigues), in the operation order of
+    trimesh.transformations.rotation_matrix, so that both give the same bits."""
+    d = np.eye(3)[axis]
+    sina, cosa = np.sin(angle), np.cos(angle)
+    m = np.diag([cosa, cosa, cosa, 1.0])
+    m[:3, :3] += np.outer(d, d) * (1.0 - cosa)
+    d = d * sina
+    m[:3, :3] += np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
     return m
 
 
@@ -253,6 +273,8 @@ def _corner_weights(vertices, faces, weighting):
         tri = vertices[faces]
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         return np.repeat(area[:, None], 3, axis=1)
+    import trimesh
+
     return trimesh.triangles.angles(vertices[faces])   # interior angle at each corner
 
 
@@ -317,6 +339,8 @@ def _unit(v):
 
 def _icosphere(subdivisions):
     """Unit icosphere (trimesh's: vertices on the sphere), 20 * 4**subdivisions triangles."""
+    import trimesh
+
     m = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
     v = np.asarray(m.vertices, dtype=np.float64)
     return v / np.linalg.norm(v, axis=1, keepdims=True), np.asarray(m.faces, dtype=np.int64)
@@ -344,5 +368,7 @@ def _plane(center, normal, size):
 
 
 def _box(center, size):
+    import trimesh
+
     m = trimesh.creation.box(extents=size)
     return np.asarray(m.vertices, dtype=np.float64) + center, np.asarray(m.faces, dtype=np.int64)

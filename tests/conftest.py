@@ -1,4 +1,4 @@
-"""Shared test set-up: the image-regression plugin, and the list of scenes.
+"""Shared test set-up: the image-regression plugin, the list of scenes, a temporary mesh cache.
 
 The plugin ``raytrace.testing`` (``assert_image_matches`` fixture, ``--update-references``)
 is normally loaded through its ``pytest11`` entry point; an install made before the entry point
@@ -8,8 +8,20 @@ existed, or a run with PYTEST_DISABLE_PLUGIN_AUTOLOAD set, gets it from here ins
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from importlib.metadata import entry_points
 from pathlib import Path
+
+# The whole suite (and every process it starts) uses a mesh cache of its own, never the user's.
+_CACHE = tempfile.mkdtemp(prefix="raytrace-test-cache-")
+os.environ["RAYTRACE_CACHE_DIR"] = _CACHE
+os.environ.pop("RAYTRACE_NO_CACHE", None)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_CACHE, ignore_errors=True)
+
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"

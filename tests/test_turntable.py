@@ -3,6 +3,7 @@ in world space), the folder outputs, --resume, Ctrl-C and the turntable: section
 
 from __future__ import annotations
 
+import importlib
 import io
 from pathlib import Path
 import math
@@ -24,7 +25,7 @@ from raytrace.errors import SceneError
 from raytrace.image_io import read_image
 from raytrace.scene import scene_from_dict
 
-tt = sys.modules["raytrace.turntable"]   # raytrace.turntable is the generator function
+tt = importlib.import_module("raytrace.turntable")   # raytrace.turntable is the generator function
 
 # The light of the highlight test: from above, in front and to the right, so that for every
 # camera azimuth the half-vector point stays well inside the sphere's silhouette.

@@ -1,0 +1,380 @@
+"""The set-up cache: built meshes on disk, so a second render of a mesh skips parsing and normals.
+
+What is cached is geometry.build_object's result for one scene object: the world-space
+``TriangleMesh`` (parsed, transformed, degenerate triangles dropped, face and shading normals,
+file materials), every field of it, whatever fields it has (arrays are stored raw, the rest as
+tagged JSON). It is cached after the transform because welding, the degenerate-triangle test
+and the normals all work in world space (averaged normals change under a non-uniform scale).
+
+The key (``entry_key``) is a hash of everything the result depends on: the mesh file's bytes,
+those of the files it references (an OBJ's MTL files and their texture maps, a glTF's buffers
+and images; a missing one counts too), the object's settings (shape, transform, normals mode,
+weighting, crease angle, whether the scene names a material, the file's name), the cache format,
+the raytrace version and the source of the modules that build meshes (so an edited checkout
+never reads an entry an older build wrote). The object's key path and material name are not
+part of it: they are set on the loaded mesh.
+
+Where: ``RAYTRACE_CACHE_DIR``, else ``$XDG_CACHE_HOME/raytrace``, else ``~/.cache/raytrace``
+(``meshes/`` inside). Off with ``RAYTRACE_NO_CACHE=1``, ``raytrace ... --no-cache`` or
+``set_enabled(False)``. An entry is a header (magic, format, lengths, a SHA-256 of the rest)
+then JSON then the arrays: one that is truncated, corrupt, of another format or of another
+key is rebuilt and rewritten, never used. Entries are written to a temporary file and renamed
+(atomic.py), so processes writing the same entry at once leave one complete entry. Any error
+of the cache itself (a read-only folder, a full disk) only costs the rebuild.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import logging
+import os
+import re
+import struct
+import threading
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = 1
+_MAGIC = b"RTMESHC\0"
+_HEADER = struct.Struct("<8sIQQ32s")          # magic, format, JSON bytes, array bytes, sha256
+_ALIGN = 64
+# modules whose code decides what a built mesh holds: any change to them is a new key
+_BUILDERS = ("geometry.py", "file_materials.py", "scene.py", "config.py", "mesh_cache.py")
+# shapes cheaper to build than to look up
+_UNCACHED_SHAPES = ("plane",)
+
+log = logging.getLogger("raytrace")
+
+stats = {"hits": 0, "misses": 0, "rebuilt": 0, "unwritable": 0}   # counts, for tests and --stats
+_enabled = True
+
+
+def set_enabled(enabled: bool) -> None:
+    """Turn the cache on or off for this process and the processes it starts."""
+    global _enabled
+    _enabled = bool(enabled)
+    if enabled:
+        os.environ.pop("RAYTRACE_NO_CACHE", None)
+    else:
+        os.environ["RAYTRACE_NO_CACHE"] = "1"
+
+
+def enabled() -> bool:
+    return _enabled and os.environ.get("RAYTRACE_NO_CACHE", "") in ("", "0")
+
+
+def cache_dir() -> Path:
+    """The cache folder: RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else ~/.cache/raytrace."""
+    if os.environ.get("RAYTRACE_CACHE_DIR"):
+        return Path(os.environ["RAYTRACE_CACHE_DIR"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "raytrace"
+
+
+def build(obj, scene_file: str, builder):
+    """``builder(obj, scene_file)`` (geometry.build_object), through the cache."""
+    if not enabled() or obj.shape in _UNCACHED_SHAPES:
+        return builder(obj, scene_file)
+    if obj.shape == "mesh" and not Path(obj.mesh).is_file():
+        return builder(obj, scene_file)              # the builder reports it
+    try:
+        key = entry_key(obj)
+    except OSError:
+        return builder(obj, scene_file)
+    path = cache_dir() / "meshes" / f"{key}.mesh"
+    found = _read(path, key)
+    if found is not None:
+        mesh, messages = found
+        stats["hits"] += 1
+        for template in messages:                    # the build's warnings, for this object
+            log.warning("%s", _fill(template, scene_file, obj.key))
+        return dataclasses.replace(mesh, material=obj.material, key=obj.key)
+    stats["rebuilt" if path.exists() else "misses"] += 1
+    with _Capture() as captured:
+        mesh = builder(obj, scene_file)
+    _write(path, key, mesh, [_template(m, scene_file, obj.key) for m in captured.messages])
+    return mesh
+
+
+# --------------------------------------------------------------------------------------------
+# The key
+# --------------------------------------------------------------------------------------------
+
+def entry_key(obj) -> str:
+    """Hex SHA-256 of everything ``build_object(obj)`` depends on (see the module docstring)."""
+    h = hashlib.sha256()
+    settings = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in ("key", "mesh")}
+    settings["material"] = bool(obj.material)        # a named material: no file materials
+    settings["mesh"] = Path(obj.mesh).name           # file materials are named after the file
+    h.update(json.dumps([FORMAT, _version(), _code_digest(), _encode_plain(settings)],
+                        sort_keys=True).encode())
+    if obj.shape == "mesh":
+        data = Path(obj.mesh).read_bytes()
+        h.update(hashlib.sha256(data).digest())
+        for name, digest in sorted(referenced_files(Path(obj.mesh), data).items()):
+            h.update(f"\0{name}\0{digest}".encode())
+    return h.hexdigest()
+
+
+def referenced_files(path: Path, data: bytes) -> dict[str, str]:
+    """{name: SHA-256 or "missing"} of the files a mesh file refers to that change what it
+    loads: an OBJ's ``mtllib`` files and every map those name; a glTF's buffer and image URIs."""
+    found: dict[str, str] = {}
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        for m in re.finditer(rb"^[ \t]*mtllib[ \t]+([^\r\n#]+)", data, re.M):
+            for name in _names(m.group(1).decode("utf-8", "replace")):
+                mtl = path.parent / name
+                digest = _digest(mtl, found, name)
+                if digest != "missing":
+                    _mtl_maps(mtl, found, name)
+    elif suffix == ".gltf":
+        try:
+            doc = json.loads(data)
+        except ValueError:
+            return found
+        for item in [*doc.get("buffers", []), *doc.get("images", [])]:
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if isinstance(uri, str) and not uri.startswith("data:"):
+                from urllib.parse import unquote
+                _digest(path.parent / unquote(uri), found, uri)
+    return found
+
+
+def _mtl_maps(mtl: Path, found: dict, label: str) -> None:
+    text = mtl.read_text("utf-8", "replace")
+    for line in text.splitlines():
+        words = line.split("#", 1)[0].split()
+        if len(words) >= 2 and (words[0].lower().startswith("map_")
+                                or words[0].lower() in ("bump", "disp", "decal", "refl", "norm")):
+            # options (-bm 1 ...) come first; the file name is last (or the rest, with spaces)
+            for name in {words[-1], " ".join(words[1:])}:
+                _digest(mtl.parent / name, found, f"{label}/{name}")
+
+
+def _names(rest: str) -> set[str]:
+    """The file names an ``mtllib`` line may mean: each word, and the whole (names with spaces)."""
+    rest = rest.strip()
+    return {rest, *rest.split()} if rest else set()
+
+
+def _digest(path: Path, found: dict, label: str) -> str:
+    try:
+        digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+    except OSError:
+        digest = "missing"
+    found[label] = digest
+    return digest
+
+
+_code = None
+
+
+def _code_digest() -> str:
+    global _code
+    if _code is None:
+        h = hashlib.sha256()
+        here = Path(__file__).resolve().parent
+        for name in _BUILDERS:
+            try:
+                h.update((here / name).read_bytes())
+            except OSError:                          # e.g. a zipped install: the version decides
+                h.update(name.encode())
+        _code = h.hexdigest()
+    return _code
+
+
+def _version() -> str:
+    from . import __version__
+    return __version__
+
+
+# --------------------------------------------------------------------------------------------
+# Entries: header, JSON, arrays
+# --------------------------------------------------------------------------------------------
+
+class _Uncacheable(Exception):
+    """A value the entry format does not hold: the mesh is used, not cached."""
+
+
+def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
+    arrays: list[np.ndarray] = []
+    try:
+        tree = _encode(mesh, arrays)
+    except _Uncacheable as exc:
+        log.debug("mesh cache: not cached (%s)", exc)
+        return
+    table, offset = [], 0
+    for a in arrays:
+        offset = -(-offset // _ALIGN) * _ALIGN
+        table.append({"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset})
+        offset += a.nbytes
+    header = json.dumps({"key": key, "arrays": table, "value": tree, "messages": messages}).encode()
+    header += b" " * (-(_HEADER.size + len(header)) % _ALIGN)   # arrays aligned in the file and in memory
+    body = bytearray(offset)
+    for a, t in zip(arrays, table):
+        body[t["offset"]:t["offset"] + a.nbytes] = np.ascontiguousarray(a).tobytes()
+    digest = hashlib.sha256(header + body).digest()
+    try:
+        from .atomic import atomic_output
+
+        with atomic_output(path) as tmp:
+            with open(tmp, "wb") as f:
+                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), len(body), digest))
+                f.write(header)
+                f.write(body)
+    except Exception as exc:                         # noqa: BLE001 - the cache must never fail a render
+        stats["unwritable"] += 1
+        log.debug("mesh cache: cannot write %s: %s", path, exc)
+
+
+def _read(path: Path, key: str):
+    """(mesh, message templates) of a valid entry for ``key``, else None."""
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            buf = bytearray(size)
+            if f.readinto(buf) != size:
+                return None
+    except OSError:
+        return None
+    try:
+        if size < _HEADER.size:
+            raise ValueError("truncated header")
+        magic, fmt, n_json, n_body, digest = _HEADER.unpack_from(buf)
+        if magic != _MAGIC or fmt != FORMAT:
+            raise ValueError("another format")
+        if size != _HEADER.size + n_json + n_body:
+            raise ValueError("wrong length")
+        view = memoryview(buf)
+        if hashlib.sha256(view[_HEADER.size:]).digest() != digest:
+            raise ValueError("checksum mismatch")
+        header = json.loads(bytes(view[_HEADER.size:_HEADER.size + n_json]))
+        if header.get("key") != key:
+            raise ValueError("another key")
+        start = _HEADER.size + n_json
+        arrays = []
+        for t in header["arrays"]:
+            dtype, shape = np.dtype(t["dtype"]), tuple(t["shape"])
+            count = int(np.prod(shape, dtype=np.int64))
+            if dtype.hasobject or t["offset"] + count * dtype.itemsize > n_body:
+                raise ValueError("array out of bounds")
+            arrays.append(np.frombuffer(buf, dtype, count, start + t["offset"]).reshape(shape))
+        return _decode(header["value"], arrays), list(header["messages"])
+    except Exception as exc:                         # noqa: BLE001 - anything wrong: rebuild
+        log.debug("mesh cache: %s: %s, rebuilding", path, exc)
+        return None
+
+
+def _encode(value, arrays: list):
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.ndarray):
+        if value.dtype.hasobject:
+            raise _Uncacheable("an object array")
+        arrays.append(value)
+        return {"$a": len(arrays) - 1}
+    if isinstance(value, np.generic):
+        arrays.append(np.asarray(value))
+        return {"$s": len(arrays) - 1}
+    if isinstance(value, tuple):
+        return {"$t": [_encode(v, arrays) for v in value]}
+    if isinstance(value, list):
+        return [_encode(v, arrays) for v in value]
+    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+        return {"$d": {k: _encode(v, arrays) for k, v in value.items()}}
+    if isinstance(value, Path):
+        return {"$p": str(value)}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        cls = type(value)
+        if not cls.__module__.startswith("raytrace."):
+            raise _Uncacheable(f"a {cls.__qualname__}")
+        return {"$c": f"{cls.__module__}:{cls.__qualname__}",
+                "f": {f.name: _encode(getattr(value, f.name), arrays) for f in dataclasses.fields(value)}}
+    raise _Uncacheable(f"a {type(value).__name__}")
+
+
+def _decode(tree, arrays: list):
+    if isinstance(tree, list):
+        return [_decode(v, arrays) for v in tree]
+    if not isinstance(tree, dict):
+        return tree
+    if "$a" in tree:
+        return arrays[tree["$a"]]
+    if "$s" in tree:
+        return arrays[tree["$s"]][()]
+    if "$t" in tree:
+        return tuple(_decode(v, arrays) for v in tree["$t"])
+    if "$d" in tree:
+        return {k: _decode(v, arrays) for k, v in tree["$d"].items()}
+    if "$p" in tree:
+        return Path(tree["$p"])
+    if "$c" in tree:
+        module, _, name = tree["$c"].partition(":")
+        if not module.startswith("raytrace."):
+            raise ValueError(f"class {tree['$c']}")
+        cls = importlib.import_module(module)
+        for part in name.split("."):
+            cls = getattr(cls, part)
+        fields = {k: _decode(v, arrays) for k, v in tree["f"].items()}
+        init = {f.name for f in dataclasses.fields(cls) if f.init}
+        obj = cls(**{k: v for k, v in fields.items() if k in init})
+        for k, v in fields.items():
+            if k not in init:
+                object.__setattr__(obj, k, v)
+        return obj
+    raise ValueError("unknown tag")
+
+
+def _encode_plain(value):
+    """JSON-able form of an object's settings (tuples, dataclasses), for the key."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _encode_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [_encode_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _encode_plain(v) for k, v in value.items()}
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+# --------------------------------------------------------------------------------------------
+# The build's warnings, replayed on a hit
+# --------------------------------------------------------------------------------------------
+
+def _template(message: str, scene_file: str, key: str) -> str:
+    if scene_file:
+        message = message.replace(scene_file, "\0scene\0")
+    return message.replace(key, "\0key\0") if key else message
+
+
+def _fill(template: str, scene_file: str, key: str) -> str:
+    return template.replace("\0scene\0", scene_file).replace("\0key\0", key)
+
+
+class _Capture(logging.Handler):
+    """The warnings this thread logs to the "raytrace" logger while the block runs."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.thread = threading.get_ident()
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        if record.thread == self.thread:
+            self.messages.append(record.getMessage())
+
+    def __enter__(self):
+        log.addHandler(self)
+        return self
+
+    def __exit__(self, *exc):
+        log.removeHandler(self)
+        return False

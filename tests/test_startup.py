@@ -1,0 +1,119 @@
+"""Start-up: each command imports only what it uses, the public names stay where they were,
+``raytrace --version``, and the first render's one-line compile notice (raytrace/warmup.py)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import raytrace
+from raytrace import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+HEAVY = ("trimesh", "scipy", "numba", "llvmlite", "embreex", "dask", "distributed")
+
+# Run a command in a fresh interpreter, then print the heavy modules it imported.
+PROBE = r"""
+import json, sys
+argv = json.loads(sys.argv[1])
+if argv is None:
+    import raytrace
+else:
+    from raytrace.cli import main
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    assert code in (0, None, 1), code
+print(json.dumps(sorted(m for m in %r if m in sys.modules)))
+""" % (HEAVY,)
+
+
+def imported_by(argv, tmp_path, **env) -> set[str]:
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv)], capture_output=True, text=True,
+                         cwd=tmp_path, env={**os.environ, **env}, check=True)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+@pytest.fixture(scope="module")
+def pngs(tmp_path_factory):
+    from raytrace.image_io import write_image
+
+    folder = tmp_path_factory.mktemp("pngs")
+    ramp = np.linspace(0, 1, 64 * 48 * 3, dtype=np.float32).reshape(48, 64, 3)
+    write_image(folder / "a.png", ramp)
+    write_image(folder / "b.png", ramp * 0.99)
+    return folder / "a.png", folder / "b.png"
+
+
+def test_import_help_version_and_compare_load_nothing_heavy(tmp_path, pngs):
+    assert imported_by(None, tmp_path) == set()
+    assert imported_by(["--help"], tmp_path) == set()
+    assert imported_by(["--version"], tmp_path) == set()
+    assert imported_by(["compare", str(pngs[0]), str(pngs[1])], tmp_path) == set()
+    assert imported_by(["compare", "--help"], tmp_path) == set()
+
+
+def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
+    scene = str(ROOT / "scenes" / "showcase.yaml")
+    args = ["render", scene, "-o", str(tmp_path / "o.png"), "--width", "32", "--height", "24"]
+    env = {"RAYTRACE_CACHE_DIR": str(tmp_path / "cache")}
+    first = imported_by(args, tmp_path, **env)
+    assert "trimesh" in first and not first & {"dask", "distributed"}     # a miss parses the file
+    second = imported_by(args, tmp_path, **env)
+    assert not second & {"trimesh", "dask", "distributed"} and {"numba", "embreex"} <= second
+    assert imported_by(["info", scene], tmp_path, **env) <= second
+    assert "trimesh" in imported_by([*args, "--no-cache"], tmp_path, **env)
+
+
+def test_the_public_names_stay_where_they_were():
+    code = ("import raytrace, raytrace.render, raytrace.turntable, inspect, sys\n"
+            "from raytrace import RenderOptions, SceneError, load_scene, prepare, render, turntable\n"
+            "assert raytrace.render is render and inspect.isfunction(render), raytrace.render\n"
+            "assert raytrace.turntable is turntable and turntable.__module__ == 'raytrace.turntable'\n"
+            "assert sys.modules['raytrace.render'].render is render and raytrace.prepare is prepare\n"
+            "assert raytrace.RenderOptions().tile_rays > 0 and raytrace.load_scene is load_scene\n"
+            "assert set(raytrace.__all__) <= set(dir(raytrace))\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert raytrace.render is importlib.import_module("raytrace.render").render
+    with pytest.raises(AttributeError):
+        raytrace.no_such_name
+
+
+def test_version_is_the_package_metadata():
+    out = subprocess.run([sys.executable, "-m", "raytrace", "--version"], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == f"raytrace {raytrace.__version__}"
+    assert raytrace.__version__ == importlib.metadata.version("raytrace")
+
+
+def test_the_command_list_matches_the_commands():
+    """cli.COMMAND_HELP (what ``raytrace --help`` shows without importing) is each module's own."""
+
+    class Recorder:
+        def __init__(self):
+            self.seen = {}
+
+        def add_parser(self, name, **kwargs):
+            self.seen[name] = kwargs.get("help")
+            return argparse.ArgumentParser(prog=name)
+
+    assert set(cli.COMMAND_HELP) <= set(cli.COMMAND_MODULES)
+    for module, (name, help_text) in cli.COMMAND_HELP.items():
+        rec = Recorder()
+        importlib.import_module(module).add_command(rec)
+        assert rec.seen == {name: help_text}, module
+    # and every command still parses its own flags
+    for module, (name, _) in cli.COMMAND_HELP.items():
+        with pytest.raises(SystemExit) as exc:
+            cli.main([name, "--help"])
+        assert exc.value.code == 0

@@ -38,6 +38,7 @@ from .lights import light_incidence
 from .scene import Light, Material, Scene
 from .shading import dot, gooch, silhouette
 from .surface import PackedGeometry, SurfaceInteraction, surface_interaction
+from .warmup import announce_compilation
 
 log = logging.getLogger("raytrace")
 
@@ -182,6 +183,7 @@ def material_table(scene: Scene, meshes):
     return tuple(materials), index
 
 
+@announce_compilation   # one line on stderr when the kernels compile (first run on a machine)
 def render(scene: Scene, threads: int | None = None, options: RenderOptions | None = None,
            prepared: Prepared | None = None, stats: RenderStats | None = None) -> np.ndarray:
     """Render ``scene`` to an (H, W, 3) float32 linear-RGB image (unclamped); with AOVs or

@@ -117,3 +117,21 @@ def test_the_command_list_matches_the_commands():
         with pytest.raises(SystemExit) as exc:
             cli.main([name, "--help"])
         assert exc.value.code == 0
+
+
+def test_the_first_render_on_a_machine_says_it_compiles_and_later_ones_say_nothing(tmp_path):
+    import re
+
+    scene = tmp_path / "s.yaml"
+    scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: {width: 16, height: 12}\n"
+                     "lights: [{direction: [-1, -1, -1]}]\nobjects: [{shape: sphere, subdivisions: 1}]\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}    # a machine never seen
+
+    def stderr():
+        return subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "o.png")],
+                              capture_output=True, text=True, env=env, check=True).stderr
+
+    first = stderr()
+    assert re.fullmatch(r"raytrace: compiling the render kernels for this machine \(once\) \.\.\. "
+                        r"done in \d+\.\d s\n", first), first
+    assert stderr() == ""

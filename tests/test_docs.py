@@ -95,3 +95,21 @@ def test_readme_quick_start_is_what_ci_runs():
 def test_readme_is_short():
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     assert len(lines) <= 150, f"README.md has {len(lines)} lines (at most 150: move the rest into docs/)"
+
+
+def test_shading_terms_figure_adds_up_and_stays_small():
+    """The figure of docs/shading-model.md (tools/shading_terms.py): the renderer's sum panel is
+    its ambient, Lambert and Blinn-Phong panels added (the model is linear in its terms), the
+    two-sided panel lights what Lambert leaves dark, and the committed PNG is small."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import shading_terms
+
+    rendered = shading_terms.panels(48, 36, 1)
+    assert shading_terms.sum_error(rendered) <= 1e-6
+    by = {label: image for label, _, image in rendered}
+    dark = (by["ambient"].max(axis=2) > 0) & (by["Lambert"].max(axis=2) == 0)     # teapot, unlit
+    assert dark.sum() > 50 and (by["two-sided"].max(axis=2)[dark] > 0).mean() > 0.5   # lit from -l
+    assert (by["Phong highlight"] > 0).sum() < (by["Blinn-Phong highlight"] > 0).sum()  # same p: narrower
+    assert (ROOT / "docs" / "shading-terms.png").stat().st_size < 400_000

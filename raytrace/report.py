@@ -5,7 +5,8 @@ The pytest plugin (raytrace.testing) writes ``<failures folder>/index.html`` whe
 the same page for one pair. Per comparison the page shows, under its test id:
 
 - the reference, the render and the heat map (raytrace.compare.heat_map) side by side, as PNG
-  previews, display-encoded like a PNG of the render (clamped, sRGB; EXRs are shown that way);
+  previews, display-encoded like a PNG of the render (clamped, sRGB; EXRs are shown that way),
+  the worst 3x3 neighbourhood outlined on the heat map;
 - a wipe of the render over the reference with a slider, and a button that flicks between them
   (``?show=render`` or ``?show=reference`` in the page's address sets where it starts);
 - the figures: pixels over the fail threshold, the worst 3x3 mean error and where, FLIP, the
@@ -110,11 +111,17 @@ def _section(index: int, f: Failure, page: Path) -> str:
     captions = {
         "reference": f"reference<br><code>{e(f.reference)}</code>",
         "render": "render" + (f"<br><code>{e(f.render)}</code>" if f.render else ""),
-        "diff": f"heat map: black equal, pale yellow ≥ {c.tolerance.fail:g} ({e(c.tolerance.space)} values)",
+        "diff": f"heat map: black equal, pale yellow ≥ {c.tolerance.fail:g} ({e(c.tolerance.space)} values); "
+                "cyan box: the worst 3×3 mean error",
     }
+    # the worst 3x3 neighbourhood, outlined on the heat map
+    sx, sy = w / c.width, h / c.height
+    nx, ny = c.neighbourhood_at
+    marker = (f'<div class="marker" title="worst 3×3 mean error" style="left:{(nx - 1) * sx - 2:.1f}px;'
+              f'top:{(ny - 1) * sy - 2:.1f}px;width:{3 * sx:.1f}px;height:{3 * sy:.1f}px"></div>')
     figures = "".join(
-        f'<figure class="{k}"><img data-role="{k}" src="{src[k]}" {size} alt="{k}">'
-        f"<figcaption>{captions[k]}</figcaption></figure>" for k in IMAGES)
+        f'<figure class="{k}"><div class="frame"><img data-role="{k}" src="{src[k]}" {size} alt="{k}">'
+        f'{marker if k == "diff" else ""}</div><figcaption>{captions[k]}</figcaption></figure>' for k in IMAGES)
     wipe = (f'<figure class="flick"><div class="wipe" style="width:{w}px;height:{h}px">'
             f'<img class="under" src="{src["reference"]}" {size} alt="reference (wipe)">'
             f'<img class="over" src="{src["render"]}" {size} alt="render (wipe)" '
@@ -141,6 +148,8 @@ section { border-top: 1px solid #bbb; padding: 4px 0 16px; }
 figure { margin: 0; } figcaption { font-size: 12px; color: #444; max-width: 320px; overflow-wrap: anywhere; }
 img { display: block; image-rendering: pixelated; background: #000; }
 .wipe { position: relative; } .wipe img { position: absolute; left: 0; top: 0; }
+.frame { position: relative; overflow: hidden; }
+.marker { position: absolute; border: 2px solid #00ffff; pointer-events: none; }
 table.figures { border-collapse: collapse; margin-top: 8px; }
 table.figures th { text-align: left; font-weight: normal; color: #444; padding: 1px 12px 1px 0; }
 tr.over td { color: #b00000; font-weight: bold; }

@@ -52,7 +52,7 @@ FORMATS = ("png", "exr")
 RESULT = "batch.json"          # the batch result, in the output folder
 RUN_MARKER = ".raytrace-batch"  # written by the client at the start of a run (see _RunMarker)
 IMAGE_KEYS = ("width", "height", "samples")
-TURNTABLE_KEYS = ("frames", "degrees", "start_angle", "light_follows")
+TURNTABLE_KEYS = ("frames", "degrees", "start_angle", "light_follows", "fps", "video")
 
 
 # --------------------------------------------------------------------------------------------
@@ -126,6 +126,12 @@ def _job(r: _Reader, item, index: int, base_dir: Path) -> Job:
             r.fail(f"{key}.turntable.degrees", "must not be zero")
         if "light_follows" in t:
             turntable["light_follows"] = r.boolean(t["light_follows"], f"{key}.turntable.light_follows")
+        if "fps" in t:
+            turntable["fps"] = r.number(t["fps"], f"{key}.turntable.fps", positive=True)
+        if "video" in t:
+            from .turntable import VIDEO_FILES
+
+            turntable["video"] = r.choice(t["video"], f"{key}.turntable.video", tuple(VIDEO_FILES))
     elif tt is not False:
         r.fail(f"{key}.turntable", f"expected true, false or a mapping, got {_kind(tt)}")
     img = r.mapping(d.get("image"), f"{key}.image", IMAGE_KEYS)
@@ -227,8 +233,11 @@ def scene_key(scene: Scene) -> str:
     for obj in scene.objects:
         if obj.shape == "mesh":
             mesh = Path(obj.mesh)
+            from .geometry import mesh_inputs
+
             try:
-                files = sorted({mesh, *mesh.parent.glob(f"{_glob_escape(mesh.stem)}.*")})
+                # the files it names (MTL, textures) and those beside it with its name
+                files = sorted({*mesh_inputs(mesh), *mesh.parent.glob(f"{_glob_escape(mesh.stem)}.*")})
             except OSError:
                 files = [mesh]
             for f in files:
@@ -343,6 +352,8 @@ class JobResult:
     angles: list[float] | None = None                  # turntable jobs
     error: str | None = None
     expected: int = 0
+    fps: float | None = None                           # turntable jobs: of the GIF and video
+    video: str | None = None                           # turntable jobs: "mp4", "webm" or None
 
     @property
     def ok(self) -> bool:
@@ -376,10 +387,12 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
          image: Mapping[str, int] | None = None, options: RenderOptions | None = None,
          float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
          gather: bool = False, exposure: float = 0.0,
-         display: str = config.DEFAULT_DISPLAY) -> tuple[list[JobResult], list[FrameTask]]:
+         display: str = config.DEFAULT_DISPLAY,
+         video: str | None = None) -> tuple[list[JobResult], list[FrameTask]]:
     """Each job's result (failed already if its scene does not load) and its frame tasks.
 
-    ``image`` overrides apply to every job, after the job's own (the command line's flags).
+    ``image`` overrides apply to every job, after the job's own (the command line's flags);
+    ``video`` is the video of turntable jobs that name none.
     """
     options = options or RenderOptions()
     out = Path(out_dir)
@@ -405,8 +418,10 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
             else:
                 from .turntable import frame_name, settings_from_scene
 
-                settings = settings_from_scene(scene, **job.turntable)
-                res.angles = settings.angles()
+                tt = dict(job.turntable)
+                res.video = tt.pop("video", None) or video
+                settings = settings_from_scene(scene, **tt)
+                res.angles, res.fps = settings.angles(), settings.fps
                 paths = [folder / frame_name(i, settings.frames, ext) for i in range(settings.frames)]
         except SceneError as exc:
             res.error = str(exc)
@@ -443,20 +458,22 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
               image: Mapping[str, int] | None = None, options: RenderOptions | None = None,
               float32: bool = False, bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
               gather: bool = False, progress: bool = False, exposure: float = 0.0,
-              display: str = config.DEFAULT_DISPLAY) -> BatchResult:
+              display: str = config.DEFAULT_DISPLAY, video: str | None = None) -> BatchResult:
     """Render every frame of every job into ``out_dir``; return what was written.
 
     ``client``: a ``distributed.Client`` to run on its cluster, or None to run here. A job
     whose scene is bad fails with its one-line error (``JobResult.error``) and its remaining
     frames are cancelled; the other jobs complete. ``out_dir/batch.json`` records the result.
     On a cluster, ``options.threads`` None means BATCH_WORKER_RENDER_THREADS per frame.
+    A turntable job whose frames are all written gets its contact sheet and GIF (and video:
+    the job's ``turntable.video``, else ``video``) like ``raytrace turntable``, made here.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise SceneError("output must be a folder", str(out))
     results, tasks = plan(jobs, out, fmt=fmt, image=image, options=_cluster_options(options, client),
                           float32=float32, bit_depth=bit_depth, gather=gather and client is not None,
-                          exposure=exposure, display=display)
+                          exposure=exposure, display=display, video=video)
     t0 = time.perf_counter()
     batch = BatchResult(results)
     by_job = {r.index: r for r in results}
@@ -481,6 +498,13 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
         r.frames = [done[r.index][i] for i in sorted(done[r.index])]
         if r.error is None and len(r.frames) != r.expected:
             r.error = f"{r.expected - len(r.frames)} of {r.expected} frames missing"
+        if r.ok and r.angles is not None:
+            from .turntable import write_previews
+
+            try:
+                write_previews(Path(r.folder), [Path(f).name for f in r.frames], r.fps, video=r.video)
+            except SceneError as exc:
+                r.error = str(exc)
     batch.seconds = time.perf_counter() - t0
     if client is None:
         batch.builds = sum(_CACHE.builds.values()) - builds_before
@@ -723,6 +747,9 @@ def add_command(subparsers) -> None:
     p.add_argument("--format", choices=FORMATS, default="png",
                    help="image files of jobs without their own format: png (sRGB) or exr (linear)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    p.add_argument("--video", choices=("mp4", "webm"),
+                   help="turntable jobs also write turntable.mp4 (H.264) or .webm (VP9) (a job's "
+                        "turntable.video overrides it)")
     add_cluster_flags(p)
     add_image_flags(p)
     add_output_flags(p)
@@ -746,13 +773,18 @@ def cmd_batch(args) -> int:
     if getattr(args, "aov", None):
         raise SceneError("--aov is not supported by batches yet (render the scene on its own)", args.jobs)
     written = output_settings(args)
+    if args.video:
+        from .turntable import check_video
+
+        check_video(args.video)
     if args.threads is not None and args.threads <= 0:
         raise SceneError("--threads must be positive", args.jobs)
     options = render_options(args)   # threads None: every core here, one per frame on a cluster
     progress = not args.quiet and sys.stderr.isatty()
     with connect(args.scheduler, args.workers) as client:
         result = run_batch(jobs, args.output, client=client, fmt=args.format, image=image,
-                           options=options, gather=args.gather, progress=progress, **written)
+                           options=options, gather=args.gather, progress=progress, video=args.video,
+                           **written)
     for job in result.failed:
         print(f"raytrace: error: {jobs[job.index].key} failed: {job.error}", file=sys.stderr)
     if not args.quiet:

@@ -151,6 +151,10 @@ DEFAULT_TURNTABLE_DEGREES = 360.0
 # Frame rate of the GIF preview. GIF stores delays in whole centiseconds, so 12 fps is written
 # as 8 cs (12.5 fps); OpenImageIO rounds the same way.
 DEFAULT_TURNTABLE_FPS = 12.0
+# Turntable videos at constant quality: x264's CRF 18 and libvpx-vp9's CRF 24 (its 0-63 scale)
+# are the encoders' "visually lossless" settings; tests/test_video.py bounds the error they leave.
+VIDEO_H264_CRF = 18
+VIDEO_VP9_CRF = 24
 # Longest side, in pixels, of a frame in the contact sheet and the GIF: previews, not the frames
 # (a 36-frame sheet of 256 px cells is 1.5k px wide; a GIF palette wastes more pixels anyway).
 TURNTABLE_PREVIEW_SIZE = 256

@@ -180,6 +180,49 @@ def _load_parts(path: str, scene_file: str, key: str) -> list:
     return parts
 
 
+def scene_inputs(scene: Scene) -> list[Path]:
+    """Every file a render of ``scene`` reads: the scene file and each object's mesh_inputs."""
+    found = [Path(scene.path)] if scene.path else []
+    for obj in scene.objects:
+        if obj.shape == "mesh":
+            found += mesh_inputs(obj.mesh)
+    return list(dict.fromkeys(p.resolve() for p in found))
+
+
+def mesh_inputs(path: str | Path) -> list[Path]:
+    """The files a mesh file is read from: itself, and for an OBJ its MTL files (``mtllib``)
+    and their texture maps (``map_*``), for a glTF its external buffers and images (``uri``).
+    Files named but missing are listed too (their absence is part of the input)."""
+    path = Path(path)
+    found = [path]
+    try:
+        if path.suffix.lower() == ".obj":
+            with open(path, "rb") as f:
+                libs = [w for line in f if line.startswith(b"mtllib")
+                        for w in line.decode("utf-8", "replace").split()[1:]]
+            for lib in libs:
+                mtl = path.parent / lib
+                found.append(mtl)
+                if mtl.is_file():
+                    for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
+                        words = line.split()
+                        if len(words) > 1 and words[0].lower().startswith("map_"):
+                            found.append(mtl.parent / words[-1])   # the file comes after any options
+        elif path.suffix.lower() == ".gltf":
+            import json
+
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            for item in doc.get("buffers", []) + doc.get("images", []):
+                uri = item.get("uri", "") if isinstance(item, dict) else ""
+                if uri and not uri.startswith("data:"):
+                    from urllib.parse import unquote
+
+                    found.append(path.parent / unquote(uri))
+    except (OSError, ValueError, AttributeError, TypeError):
+        pass                                   # the mesh loader reports unreadable files
+    return list(dict.fromkeys(found))
+
+
 def _file_type(path: Path) -> str | None:
     """trimesh's file type for ``path``: from its extension, else from its first bytes."""
     from trimesh.exchange.load import mesh_formats

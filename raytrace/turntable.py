@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -223,12 +224,12 @@ def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: Rende
              exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY) -> dict:
     """What the frames in a folder were rendered from (JSON-ready); ``--resume`` refuses a
     folder whose manifest differs in any of it."""
-    digest = ""
-    if scene.path and Path(scene.path).is_file():
-        digest = hashlib.sha256(Path(scene.path).read_bytes()).hexdigest()
+    from .geometry import scene_inputs
+
     info = {
         "scene": str(Path(scene.path).resolve()) if scene.path else "",
-        "scene_sha256": digest,
+        # the scene file, meshes, MTL files and textures: a change to any voids the frames
+        "inputs_sha256": {str(p): _sha256(p) for p in scene_inputs(scene)},
         "frames": settings.frames, "degrees": settings.degrees,
         "start_angle": settings.start_angle, "light_follows": settings.light_follows,
         **asdict(scene.image),            # width, height, samples, background, ...
@@ -238,6 +239,18 @@ def manifest(scene: Scene, settings: TurntableSettings, fmt: str, options: Rende
         "angles": settings.angles(),
     }
     return json.loads(json.dumps(info))   # tuples as lists, as read back from the file
+
+
+def _sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes, read in blocks; "missing" for a file that is not there."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            while block := f.read(1 << 20):
+                h.update(block)
+    except OSError:
+        return "missing"
+    return h.hexdigest()
 
 
 @dataclass
@@ -256,19 +269,23 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
                     progress: bool = False, float32: bool = False,
                     bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH,
                     exposure: float = 0.0, display: str = config.DEFAULT_DISPLAY,
-                    prepared: Prepared | None = None, client=None, gather: bool = False) -> TurntableRun:
+                    prepared: Prepared | None = None, client=None, gather: bool = False,
+                    video: str | None = None) -> TurntableRun:
     """Render the turntable into ``out_dir``: ``frame_000.<fmt>`` ..., ``sheet.png``,
-    ``turntable.gif`` and ``turntable.json`` (the settings and each frame's angle).
+    ``turntable.gif``, with ``video`` (``mp4`` or ``webm``) ``turntable.<video>`` (write_video),
+    and ``turntable.json`` (the settings, each frame's angle, the inputs' SHA-256).
 
     Every file is written atomically, so a present frame is a complete one: ``resume`` skips
     frames already there (after checking the manifest matches); without it, the folder's
-    frames are removed first and all rendered again. On KeyboardInterrupt the frame being
+    frames (of any earlier run, however many) and videos are removed first and all rendered again. On KeyboardInterrupt the frame being
     rendered is dropped and TurntableInterrupted propagates; the frames before it stay.
     With a ``distributed.Client`` the frames render on its cluster (raytrace/batch.py: written
     by the workers, or with ``gather`` sent back and written here).
     """
     if fmt not in FORMATS:
         raise SceneError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "", "format")
+    if video is not None:
+        check_video(video)
     options = options or RenderOptions()
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -284,9 +301,9 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     present = {i for i, n in enumerate(names) if (out / n).is_file()}
     if not resume:
         # Frames of an earlier run stay only if they belong to this one: a fresh run that is
-        # interrupted must not leave old frames for a later --resume to take as its own.
-        for i in sorted(present):
-            (out / names[i]).unlink()
+        # interrupted must not leave old frames for a later --resume to take as its own, nor
+        # frames past this run's last, or a video of the old frames.
+        remove_outputs(out)
         present = set()
     skipped = sorted(present)
     todo = [i for i in range(settings.frames) if i not in present]
@@ -321,13 +338,120 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
         bar.close()
     t2 = time.perf_counter()
 
-    for i in skipped + (rendered if client is not None else []):
-        previews[i] = preview(read_image(out / names[i]))
-    ordered = [previews[i] for i in range(settings.frames)]
-    write_image(out / SHEET, contact_sheet(ordered))
-    write_gif(out / GIF, ordered, settings.fps)
+    write_previews(out, names, settings.fps, previews, video)
     t3 = time.perf_counter()
     return TurntableRun(rendered, skipped, t1 - t0, t2 - t1, t3 - t2)
+
+
+FRAME_FILE = re.compile(r"frame_\d{3,}\.(png|exr)")
+
+
+def remove_outputs(out: Path) -> None:
+    """Remove the frames (``frame_<digits>.png|exr``, any count) and videos of ``out``."""
+    for p in out.iterdir():
+        if FRAME_FILE.fullmatch(p.name) or p.name in VIDEO_FILES.values():
+            p.unlink()
+
+
+def write_previews(out: Path, names: list[str], fps: float, previews: dict | None = None,
+                   video: str | None = None) -> None:
+    """The contact sheet and the GIF of the frames ``names`` in ``out`` (``previews`` holds
+    those already made, by frame index; the others are read back), and with ``video`` the
+    video of the frames (write_video)."""
+    previews = dict(previews or {})
+    for i, name in enumerate(names):
+        if i not in previews:
+            previews[i] = preview(read_image(out / name))
+    ordered = [previews[i] for i in range(len(names))]
+    write_image(out / SHEET, contact_sheet(ordered))
+    write_gif(out / GIF, ordered, fps)
+    if video is not None:
+        write_video(out / VIDEO_FILES[video], [out / n for n in names], fps, video)
+
+
+# --------------------------------------------------------------------------------------------
+# Video: H.264 or VP9 through PyAV (FFmpeg's libraries, shipped in its wheel)
+# --------------------------------------------------------------------------------------------
+
+VIDEO_FILES = {"mp4": "turntable.mp4", "webm": "turntable.webm"}
+# FFmpeg encoder, its options (constant quality: config.VIDEO_CRF), pixel format
+_ENCODERS = {"mp4": ("libx264", {"crf": str(config.VIDEO_H264_CRF), "preset": "medium"}),
+             "webm": ("libvpx-vp9", {"crf": str(config.VIDEO_VP9_CRF), "b:v": "0",
+                                     "row-mt": "1", "deadline": "good", "cpu-used": "4"})}
+
+
+def check_video(video: str) -> None:
+    """SceneError unless ``video`` is a known kind and PyAV can write it."""
+    if video not in VIDEO_FILES:
+        raise SceneError(f"unknown video format '{video}' (expected {' or '.join(VIDEO_FILES)})", "", "video")
+    _av()
+
+
+def _av():
+    try:
+        import av
+    except ImportError:
+        raise SceneError("--video needs PyAV: pip install av (or the project's [video] extra)",
+                         "", "video") from None
+    return av
+
+
+def display_pixels(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 sRGB pixels of a frame file as it shows: a PNG's own values (16-bit ones
+    rounded to 8; alpha composited over black), an EXR's linear values clipped to [0, 1] and
+    sRGB-encoded like a PNG frame."""
+    buf = oiio.ImageBuf(str(path))
+    if path.suffix.lower() == ".png":
+        px = np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)
+        if px.shape[2] == 4:          # a PNG stores colour un-premultiplied
+            px = px[:, :, :3] * px[:, :, 3:]
+    else:
+        lin = np.clip(np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)[:, :, :3], 0.0, 1.0)
+        px = np.asarray(to_display(_to_buf(lin)).get_pixels(oiio.FLOAT), dtype=np.float32)
+    if buf.has_error:
+        raise SceneError(f"cannot read frame: {buf.geterror()}", str(path))
+    return np.clip(np.rint(px[:, :, :3] * 255.0), 0, 255).astype(np.uint8)
+
+
+def write_video(path: str | Path, frames: list[Path], fps: float, video: str) -> None:
+    """A video of the frame files ``frames`` at ``fps`` (a rational close to it): ``mp4`` is
+    H.264 (libx264), ``webm`` VP9 (libvpx-vp9), both yuv420p (4:2:0 chroma, so a frame of odd
+    width or height is padded by repeating its last column or row), BT.709 matrix, limited
+    range, tagged sRGB transfer; constant quality (config.VIDEO_H264_CRF, VIDEO_VP9_CRF).
+    The pixels are the frames' as they show (display_pixels). Written to a temporary name,
+    then renamed."""
+    from fractions import Fraction
+
+    av = _av()
+    from av.video.reformatter import ColorRange, Colorspace
+
+    path = Path(path)
+    codec, options = _ENCODERS[video]
+    first = display_pixels(Path(frames[0]))
+    h, w = first.shape[:2]
+    ew, eh = w + w % 2, h + h % 2
+    with atomic_output(path) as tmp:
+        with av.open(tmp, "w") as container:
+            stream = container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
+            stream.width, stream.height, stream.pix_fmt = ew, eh, "yuv420p"
+            stream.options = options
+            cc = stream.codec_context
+            cc.colorspace, cc.color_primaries, cc.color_trc, cc.color_range = 1, 1, 13, 1  # BT.709, sRGB, tv
+            for k, name in enumerate(frames):
+                rgb = first if k == 0 else display_pixels(Path(name))
+                if rgb.shape[:2] != (h, w):
+                    raise SceneError(f"frame is {rgb.shape[1]}x{rgb.shape[0]}, not {w}x{h} like the first",
+                                     str(name))
+                if (ew, eh) != (w, h):
+                    rgb = np.pad(rgb, ((0, eh - h), (0, ew - w), (0, 0)), mode="edge")
+                frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+                frame = frame.reformat(format="yuv420p", dst_colorspace=Colorspace.ITU709,
+                                       dst_color_range=ColorRange.MPEG)
+                frame.pts = k
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+            for packet in stream.encode():
+                container.mux(packet)
 
 
 class TurntableInterrupted(KeyboardInterrupt):
@@ -347,8 +471,11 @@ def _check_manifest(path: Path, expected: dict) -> None:
         if key == "angles":
             continue  # follows from frames, degrees and start_angle, compared on their own
         if found.get(key) != value:
-            if key == "scene_sha256":
-                raise SceneError("--resume: the scene file changed since these frames were rendered; "
+            if key == "inputs_sha256":
+                before = found.get(key) if isinstance(found.get(key), dict) else {}
+                changed = [f for f in sorted(set(value) | set(before)) if before.get(f) != value.get(f)]
+                what = "the scene file" if changed[0] == expected["scene"] else changed[0]
+                raise SceneError(f"--resume: {what} changed since these frames were rendered; "
                                  "use another output folder, or drop --resume", str(path), key)
             raise SceneError(f"--resume: these frames were rendered with {key} = {found.get(key)!r}, "
                              f"not {value!r}; use another output folder, or drop --resume",
@@ -477,8 +604,10 @@ def add_command(subparsers) -> None:
     p.add_argument("--light-follows", action=argparse.BooleanOptionalAction, default=None,
                    help="turn the lights with the camera (a headlight) instead of keeping them "
                         "fixed in the world (turntable.light_follows)")
-    p.add_argument("--fps", type=float, help=f"GIF frame rate (turntable.fps; default {config.DEFAULT_TURNTABLE_FPS:g})")
+    p.add_argument("--fps", type=float, help=f"GIF and video frame rate (turntable.fps; default {config.DEFAULT_TURNTABLE_FPS:g})")
     p.add_argument("--format", choices=FORMATS, default="png", help="frame files: png (sRGB) or exr (linear)")
+    p.add_argument("--video", choices=tuple(VIDEO_FILES),
+                   help="also write turntable.mp4 (H.264) or turntable.webm (VP9) of the frames, at --fps")
     p.add_argument("--resume", action="store_true", help="skip frames already written in the output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     add_cluster_flags(p)
@@ -508,7 +637,8 @@ def cmd_turntable(args) -> int:
             run = write_turntable(scene, args.output, settings, fmt=args.format, resume=args.resume,
                                   options=render_options(args), progress=progress, float32=out["float32"],
                                   bit_depth=out["bit_depth"], exposure=out["exposure"],
-                                  display=out["display"], client=client, gather=args.gather)
+                                  display=out["display"], client=client, gather=args.gather,
+                                  video=args.video)
     except TurntableInterrupted as stop:
         done = len(stop.rendered) + len(stop.skipped)
         print(f"raytrace: interrupted: {done} of {stop.frames} frames are complete in "
@@ -518,5 +648,6 @@ def cmd_turntable(args) -> int:
         per = run.render_seconds / len(run.rendered) if run.rendered else 0.0
         print(f"turntable: {len(run.rendered)} frames rendered, {len(run.skipped)} already there "
               f"(of {settings.frames}) in {args.output}; set-up {run.setup_seconds:.2f} s, "
-              f"{per:.3f} s per frame, sheet and GIF {run.preview_seconds:.2f} s")
+              f"{per:.3f} s per frame, sheet and GIF{' and video' if args.video else ''} "
+              f"{run.preview_seconds:.2f} s")
     return 0

@@ -297,7 +297,9 @@ def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
     assert result.kept >= 1, result.to_dict()
     for f, image in zip(listed, turntable_frames(scenes / "sphere.yaml", frames=8)):
         np.testing.assert_array_equal(read(f), image)
-    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [batch.RESULT] + [Path(f).name for f in frame]
+    previews = ["sheet.png", "turntable.gif"]         # a turntable job's, made by the client
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == sorted([batch.RESULT] + previews
+                                                                          + [Path(f).name for f in frame])
 
 
 def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, capsys):

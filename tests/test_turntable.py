@@ -384,7 +384,7 @@ def test_resume_refuses_frames_of_other_settings(tmp_path, capsys):
         assert f"turntable.json: {key}: --resume: " in capsys.readouterr().err
     scene.write_text(scene.read_text() + "\n# an edit\n")
     assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet", "--resume"]) == 2
-    assert "scene_sha256: --resume: " in capsys.readouterr().err
+    assert "inputs_sha256: --resume: the scene file changed" in capsys.readouterr().err
 
 
 class FakeTerminal(io.StringIO):

@@ -121,6 +121,10 @@ MIN_TILE_RAYS = 4096
 EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/16 here
 EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak (tests/test_embree4.py)
 EMBREE_BUILD_QUALITY = "medium"     # low/high measured no faster per ray; medium builds quickly
+# Tiles of the compiled pipeline (tile.py): rays per tile, and at least this many tiles per
+# thread on small images so that uneven tiles balance (docs/performance.md).
+FUSED_TILE_RAYS = 16384
+FUSED_TILES_PER_THREAD = 8
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

@@ -162,7 +162,7 @@ def packet_buffer(width):
     return valid, packet, args
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def set_ray(packet, fpacket, width, lane, ox, oy, oz, dx, dy, dz, tfar):
     """Write lane ``lane``'s ray into a packet (``fpacket`` its float32 view): tnear 0, all
     mask bits, and for RTCRayHitW the hit's IDs invalid."""
@@ -180,7 +180,7 @@ def set_ray(packet, fpacket, width, lane, ox, oy, oz, dx, dy, dz, tfar):
     packet[FLAGS * width + lane] = 0
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def intersect_packet(fn, scene, valid, packet, args, width, n):
     """Closest hits of the first ``n`` lanes of ``packet`` (set_ray): rtcIntersectW at ``fn``."""
     for lane in range(width):
@@ -190,7 +190,7 @@ def intersect_packet(fn, scene, valid, packet, args, width, n):
     _call4(fn, valid.ctypes.data, scene, packet.ctypes.data, args.ctypes.data)
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def occluded_packet(fn, scene, valid, packet, args, width, n):
     """Occlusion of the first ``n`` lanes of ``packet``: rtcOccludedW at ``fn``; an occluded
     lane comes back with tfar = -inf."""

@@ -26,7 +26,7 @@ _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 _NG, _SCALE = 9, 12
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def surface(records, corner, prim_offset, smooth_object, face_material, geom, prim, u, v, d,
             rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material):
     """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays);
@@ -36,64 +36,75 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     unit corner normals (any shape when no object is smooth); prim_offset, smooth_object per
     object and face_material per packed triangle (PackedGeometry); geom, prim, u, v (N,)
     Embree's hit of each of the tile's rays and d (N, 3) their unit directions. Fills
-    material (M,), p, ng, ns, e, lifted (M, 3) and offset (M,):
+    material (M,), p, ng, ns, e, lifted (M, 3) and offset (M,) (surface_at).
+    """
+    interpolated = 0
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        interpolated += surface_at(records, corner, prim_offset, smooth_object, face_material,
+                                   geom[j], prim[j], u[j], v[j], d[j, 0], d[j, 1], d[j, 2],
+                                   lift, rel, absolute, i, p, ng, ns, e, lifted, offset, material)
+    return interpolated
+
+
+@njit(inline='always', **_JIT)
+def surface_at(records, corner, prim_offset, smooth_object, face_material, g, prim, u, v,
+               dx, dy, dz, lift, rel, absolute, i, p, ng, ns, e, lifted, offset, material):
+    """Row ``i`` of surface's outputs for the hit (g, prim, u, v) of a ray of unit direction
+    (dx, dy, dz) (float32, as Embree reads them); returns 1 if the normal was interpolated.
+
     ``p = (1-u-v) v0 + u v1 + v v2``; ``ng`` the face normal flipped toward ``e = -d``; ``ns``
     the corner normals interpolated with the same barycentrics, times the same sign, made unit
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
     when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
     """
-    interpolated = 0
-    for i in range(rows.shape[0]):
-        j = rows[i]
-        g = geom[j]
-        t = prim_offset[g] + prim[j]
-        material[i] = face_material[t]
-        b1 = np.float64(u[j])
-        b2 = np.float64(v[j])
-        b0 = 1.0 - b1 - b2
-        qx = b0 * records[t, 0] + b1 * records[t, 3] + b2 * records[t, 6]
-        qy = b0 * records[t, 1] + b1 * records[t, 4] + b2 * records[t, 7]
-        qz = b0 * records[t, 2] + b1 * records[t, 5] + b2 * records[t, 8]
-        p[i, 0], p[i, 1], p[i, 2] = qx, qy, qz
-        ex, ey, ez = -d[j, 0], -d[j, 1], -d[j, 2]
-        e[i, 0], e[i, 1], e[i, 2] = ex, ey, ez
-        gx, gy, gz = records[t, _NG], records[t, _NG + 1], records[t, _NG + 2]
-        sign = -1.0 if gx * ex + gy * ey + gz * ez < 0.0 else 1.0
-        gx, gy, gz = sign * gx, sign * gy, sign * gz
-        ng[i, 0], ng[i, 1], ng[i, 2] = gx, gy, gz
-        offset[i] = rel * records[t, _SCALE] + absolute
-        if not smooth_object[g]:
-            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
-            lifted[i, 0], lifted[i, 1], lifted[i, 2] = qx, qy, qz
-            continue
-        interpolated += 1
-        nx = b0 * corner[t, 0, 0] + b1 * corner[t, 1, 0] + b2 * corner[t, 2, 0]
-        ny = b0 * corner[t, 0, 1] + b1 * corner[t, 1, 1] + b2 * corner[t, 2, 1]
-        nz = b0 * corner[t, 0, 2] + b1 * corner[t, 1, 2] + b2 * corner[t, 2, 2]
-        length = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if length > 1e-12:
-            s = sign / length
-            ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
-        else:
-            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
-        # Hanika's lift (surface.py): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
-        # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
-        # product of the two factors that carry it)
-        lx, ly, lz = qx, qy, qz
-        if lift:
-            for k in range(3):
-                below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
-                         + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
-                if below < 0.0:
-                    w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
-                    lx -= w * corner[t, k, 0]
-                    ly -= w * corner[t, k, 1]
-                    lz -= w * corner[t, k, 2]
-        lifted[i, 0], lifted[i, 1], lifted[i, 2] = lx, ly, lz
-    return interpolated
+    t = prim_offset[g] + prim
+    material[i] = face_material[t]
+    b1 = np.float64(u)
+    b2 = np.float64(v)
+    b0 = 1.0 - b1 - b2
+    qx = b0 * records[t, 0] + b1 * records[t, 3] + b2 * records[t, 6]
+    qy = b0 * records[t, 1] + b1 * records[t, 4] + b2 * records[t, 7]
+    qz = b0 * records[t, 2] + b1 * records[t, 5] + b2 * records[t, 8]
+    p[i, 0], p[i, 1], p[i, 2] = qx, qy, qz
+    ex, ey, ez = -dx, -dy, -dz
+    e[i, 0], e[i, 1], e[i, 2] = ex, ey, ez
+    gx, gy, gz = records[t, _NG], records[t, _NG + 1], records[t, _NG + 2]
+    sign = -1.0 if gx * ex + gy * ey + gz * ez < 0.0 else 1.0
+    gx, gy, gz = sign * gx, sign * gy, sign * gz
+    ng[i, 0], ng[i, 1], ng[i, 2] = gx, gy, gz
+    offset[i] = rel * records[t, _SCALE] + absolute
+    if not smooth_object[g]:
+        ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+        lifted[i, 0], lifted[i, 1], lifted[i, 2] = qx, qy, qz
+        return 0
+    nx = b0 * corner[t, 0, 0] + b1 * corner[t, 1, 0] + b2 * corner[t, 2, 0]
+    ny = b0 * corner[t, 0, 1] + b1 * corner[t, 1, 1] + b2 * corner[t, 2, 1]
+    nz = b0 * corner[t, 0, 2] + b1 * corner[t, 1, 2] + b2 * corner[t, 2, 2]
+    length = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if length > 1e-12:
+        s = sign / length
+        ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
+    else:
+        ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+    # Hanika's lift (surface.py): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
+    # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
+    # product of the two factors that carry it)
+    lx, ly, lz = qx, qy, qz
+    if lift:
+        for k in range(3):
+            below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
+                     + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
+            if below < 0.0:
+                w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
+                lx -= w * corner[t, k, 0]
+                ly -= w * corner[t, k, 1]
+                lz -= w * corner[t, k, 2]
+    lifted[i, 0], lifted[i, 1], lifted[i, 2] = lx, ly, lz
+    return 1
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows):
     """One light's cosines and shadow rays; returns how many shadow rays it wrote.
 
@@ -155,7 +166,7 @@ def _highlight(nx, ny, nz, ex, ey, ez, lx, ly, lz, cos, phong, exponent):
     return _power(x, exponent) if x > 0.0 else 0.0
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
                irradiance, highlight):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
@@ -187,12 +198,21 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
     return count
 
 
-@njit(**_JIT)
-def combine(geom, rows, mat, diffuse, specular, ambient, irradiance, highlight, with_highlight,
-            background, color):
+@njit(inline='always', **_JIT)
+def diffuse_color(diffuse, m, g, prim, u, v, a):
+    """Channel ``a`` of c_r at a hit on triangle ``prim`` of object ``g`` at barycentrics
+    (u, v), of material ``m``: every per-hit diffuse colour the compiled pipeline uses is looked
+    up here (per-vertex colours and textures go here). Today: the material's colour."""
+    return diffuse[m, a]
+
+
+@njit(inline='always', **_JIT)
+def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance, highlight,
+            with_highlight, background, color):
     """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),
-    and ``c_r (c_a + irradiance) + c_p highlight`` at hit i (ray ``rows[i]``), c_r and c_p those
-    of its material (shading.combine); ``highlight`` is read only ``with_highlight``."""
+    and ``c_r (c_a + irradiance) + c_p highlight`` at hit i (ray ``rows[i]``), c_r
+    (diffuse_color) and c_p those of its material (shading.combine); ``highlight`` is read only
+    ``with_highlight``. geom, prim, u, v (N,): each ray's hit."""
     for j in range(geom.shape[0]):
         if geom[j] < 0:
             for a in range(3):
@@ -201,10 +221,19 @@ def combine(geom, rows, mat, diffuse, specular, ambient, irradiance, highlight, 
         j = rows[i]
         m = mat[i]
         for a in range(3):
-            c = diffuse[m, a] * (ambient[a] + irradiance[i, a])
+            c = diffuse_color(diffuse, m, geom[j], prim[j], u[j], v[j], a) * (ambient[a] + irradiance[i, a])
             if with_highlight:
                 c += specular[m, a] * highlight[i, a]
             color[j, a] = c
+
+
+@njit(**_JIT)
+def albedo(geom, prim, u, v, rows, mat, diffuse, out):
+    """``out[i]`` (M, 3) = c_r at hit i (ray ``rows[i]``; diffuse_color), for the albedo AOV."""
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        for a in range(3):
+            out[i, a] = diffuse_color(diffuse, mat[i], geom[j], prim[j], u[j], v[j], a)
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,42 +255,51 @@ def _uniform(key, seed, stream):
     return np.float64(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
+@njit(inline='always', **_JIT)
+def sample_offset(pixel, s, samples, cols, rows, seed):
+    """(x, y) in [0, 1)^2 of sample ``s`` of ``pixel``: the centre for one sample, else cell
+    ``s`` of a cols x rows grid jittered by the hash of (seed, pixel, sample)."""
+    if samples == 1:
+        return 0.5, 0.5
+    key = np.uint64(pixel) * np.uint64(samples) + np.uint64(s)
+    return (s % cols + _uniform(key, seed, 0)) / cols, (s // cols + _uniform(key, seed, 1)) / rows
+
+
 @njit(**_JIT)
 def sample_offsets(pixels, samples, cols, rows, seed, out):
-    """Fill ``out`` (P * samples, 2) with each pixel's sample positions in [0, 1)^2: the centre
-    for one sample, else one per cell of a cols x rows grid, jittered by the hash of
-    (seed, pixel, sample) (camera.sample_offsets)."""
+    """Fill ``out`` (P * samples, 2) with each pixel's sample positions (sample_offset;
+    camera.sample_offsets)."""
     for i in range(pixels.shape[0]):
         for s in range(samples):
             j = i * samples + s
-            if samples == 1:
-                out[j, 0] = 0.5
-                out[j, 1] = 0.5
-                continue
-            key = np.uint64(pixels[i]) * np.uint64(samples) + np.uint64(s)
-            out[j, 0] = (s % cols + _uniform(key, seed, 0)) / cols
-            out[j, 1] = (s // cols + _uniform(key, seed, 1)) / rows
+            out[j, 0], out[j, 1] = sample_offset(pixels[i], s, samples, cols, rows, seed)
+
+
+@njit(inline='always', **_JIT)
+def direction(pixel, ox, oy, width, height, forward, u, v):
+    """The unit direction (float64) through ``pixel`` at (ox, oy) inside it:
+    ``normalize(forward + sx u + sy v)``, sx from -1 (left edge) to 1, sy from 1 (top edge)
+    to -1 (camera.CameraFrame.directions)."""
+    row = pixel // width
+    col = pixel - row * width
+    sx = (col + ox) * (2.0 / width) - 1.0
+    sy = 1.0 - (row + oy) * (2.0 / height)
+    x = forward[0] + sx * u[0] + sy * v[0]
+    y = forward[1] + sx * u[1] + sy * v[1]
+    z = forward[2] + sx * u[2] + sy * v[2]
+    r = 1.0 / math.sqrt(x * x + y * y + z * z)
+    return x * r, y * r, z * r
 
 
 @njit(**_JIT)
 def directions(pixels, offsets, samples, width, height, forward, u, v, out):
     """Fill ``out`` (P * samples, 3) with the unit directions through pixel ``pixels[i]`` at
-    ``offsets[i * samples + s]``: ``normalize(forward + sx u + sy v)``, sx from -1 (left edge)
-    to 1, sy from 1 (top edge) to -1 (camera.CameraFrame.directions)."""
+    ``offsets[i * samples + s]`` (direction)."""
     for i in range(pixels.shape[0]):
-        row = pixels[i] // width
-        col = pixels[i] - row * width
         for s in range(samples):
             j = i * samples + s
-            sx = (col + offsets[j, 0]) * (2.0 / width) - 1.0
-            sy = 1.0 - (row + offsets[j, 1]) * (2.0 / height)
-            x = forward[0] + sx * u[0] + sy * v[0]
-            y = forward[1] + sx * u[1] + sy * v[1]
-            z = forward[2] + sx * u[2] + sy * v[2]
-            r = 1.0 / math.sqrt(x * x + y * y + z * z)
-            out[j, 0] = x * r
-            out[j, 1] = y * r
-            out[j, 2] = z * r
+            out[j, 0], out[j, 1], out[j, 2] = direction(pixels[i], offsets[j, 0], offsets[j, 1],
+                                                        width, height, forward, u, v)
 
 
 @njit(**_JIT)

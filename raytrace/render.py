@@ -24,7 +24,7 @@ import functools
 import logging
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -146,6 +146,7 @@ class RenderStats:
     work: dict = field(default_factory=lambda: {"hits": 0, "interpolated_normals": 0,
                                                 "light_evaluations": 0, "highlights": 0})
     seconds: dict = field(default_factory=dict)
+    path: str = ""           # the ray path and pipeline that ran (render.pipeline_description)
 
     def add(self, other: "RenderStats"):
         for mine, theirs in ((self.rays, other.rays), (self.work, other.work),
@@ -203,34 +204,163 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     channels = channel_count(scene)
     image = np.empty((n_pixels, channels), dtype=np.float32)
     total = stats if stats is not None else RenderStats()
+    total.path = pipeline_description(prepared, options)
     if scene.image.adaptive:  # extra samples only where the image needs them (sampling.py)
         from .sampling import render_adaptive
         return render_adaptive(prepared, frame, samples, options, total)[0]
+
+    if fused_reason(prepared, options) is None:
+        # one compiled call per tile (tile.py), pixels in 4x4 blocks so a packet's rays are
+        # neighbours; each tile writes its pixels straight into the image
+        order = block_order(width, height)
+        per_tile = fused_pixels_per_tile(n_pixels, samples, workers)
+        call = FusedCall(prepared, frame, samples, options)
+
+        def run_fused(tile):
+            pixels = order[tile[0]:tile[1]]
+            return call(pixels, pixels, image)
+
+        for r in run_tiles(run_fused, [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)],
+                           workers):
+            total.add(r)
+        return image.reshape(height, width, channels)
 
     def run(tile):
         start, end = tile
         tile_stats = RenderStats()
         out = render_tile(prepared, frame, np.arange(start, end), samples, options, tile_stats)
-        bad = ~np.isfinite(out)
-        if bad.any():  # a last guard: no NaN or Inf ever reaches an image
-            log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
-                        int(bad.sum()))
-            out = np.where(bad, np.float32(0), out)
         image[start:end] = out
         return tile_stats
 
-    if workers == 1 or len(tiles) == 1:
-        for r in map(run, tiles):
-            total.add(r)
-    else:
-        pool = ThreadPoolExecutor(max_workers=workers)
-        try:
-            for r in pool.map(run, tiles):
-                total.add(r)
-        finally:
-            # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them
-            pool.shutdown(wait=True, cancel_futures=True)
+    for r in run_tiles(run, tiles, workers):
+        total.add(r)
     return image.reshape(height, width, channels)
+
+
+_POOLS: dict = {}
+
+
+def run_tiles(fn, tiles, workers: int):
+    """``fn(tile)`` for every tile, in order of the results, on a persistent pool of
+    ``workers`` threads (made once per process and thread count: no start-up per render)."""
+    if workers == 1 or len(tiles) <= 1:
+        return [fn(t) for t in tiles]
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="raytrace")
+    futures = [pool.submit(fn, t) for t in tiles]
+    try:
+        return [f.result() for f in futures]
+    finally:
+        # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them, and
+        # wait for the running ones: they read the scene, which must outlive them
+        for f in futures:
+            f.cancel()
+        wait(futures)
+
+
+def fused_reason(prepared: Prepared, options: RenderOptions) -> str | None:
+    """Why a render stays on the per-stage pipeline (render_tile), or None when it runs one
+    compiled call per tile (tile.py)."""
+    scene = prepared.scene
+    if prepared.accel.path != "embree4":
+        return "embreex ray path"
+    if scene.image.aovs or scene.image.alpha:
+        return "AOVs/alpha"
+    if np.dtype(options.dtype) != np.float32:
+        return "float64"
+    if prepared.plan.gooch:
+        return "Gooch materials"
+    return None
+
+
+def pipeline_description(prepared: Prepared, options: RenderOptions) -> str:
+    """The ray path and the pipeline a render runs, one line (``--stats``, ``raytrace info``)."""
+    reason = fused_reason(prepared, options)
+    how = "one compiled call per tile" if reason is None else f"per-stage pipeline ({reason})"
+    return f"{prepared.accel.description}; {how}"
+
+
+@functools.lru_cache(maxsize=8)
+def block_order(width: int, height: int, block: int = 4) -> np.ndarray:
+    """(W*H,) int64 pixel indices in ``block`` x ``block`` blocks (blocks row by row, pixels
+    row by row inside a block; partial blocks at the right and bottom edges): a packet of 16
+    rays at 1 spp is then a 4x4 block of neighbouring pixels. Shared: never written."""
+    y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
+    # writeable (never written): a read-only array would compile tile.render_tile a second time
+    return np.lexsort((x % block, y % block, x // block, y // block))
+
+
+def fused_pixels_per_tile(n_pixels: int, samples: int, workers: int) -> int:
+    """Pixels per tile on the compiled path: config.FUSED_TILE_RAYS rays' worth, in whole
+    4x4 blocks; fewer on small images so each thread gets config.FUSED_TILES_PER_THREAD."""
+    per_tile = max(1, config.FUSED_TILE_RAYS // samples)
+    if workers > 1:
+        per_tile = min(per_tile, -(-n_pixels // (workers * config.FUSED_TILES_PER_THREAD)))
+    return max(16, -(-per_tile // 16) * 16)
+
+
+class FusedCall:
+    """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
+
+    def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int, options: RenderOptions):
+        from .camera import stratification
+
+        scene, accel, geo, table, plan = prepared.scene, prepared.accel, prepared.geometry, prepared.table, prepared.plan
+        kinds = {"directional": 0, "point": 1, "spot": 2}
+        n = len(scene.lights)
+        kind = np.zeros(n, np.int64)
+        vec, axis, color = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        cosines, shadow = np.zeros((n, 2)), np.zeros(n, np.bool_)
+        pos32 = np.zeros((n, 3), F32)
+        for k, light in enumerate(scene.lights):
+            kind[k] = kinds[light.type]
+            if light.type == "directional":
+                # rounded as the per-stage path rounds them (directional_rows)
+                l, c = directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(F32))
+                vec[k], color[k] = l[0], c[0]
+            else:
+                vec[k] = np.subtract(light.position, geo.origin)
+                pos32[k] = vec[k].astype(F32)
+                color[k] = np.asarray(light.color, np.float64) * light.intensity
+                if light.type == "spot":
+                    axis[k] = np.asarray(light.direction, np.float64) / np.linalg.norm(light.direction)
+                    cosines[k] = (np.cos(np.radians(light.outer_angle)), np.cos(np.radians(light.inner_angle)))
+            shadow[k] = k in plan.shadow_lights
+        smooth = geo.smooth if geo.corner_normals is not None else np.zeros_like(geo.smooth)
+        corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
+        cols, rows = stratification(samples)
+        background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
+        self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
+        self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
+                        frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
+        self.rest = (geo.records, corner, geo.prim_offset, smooth, geo.face_material,
+                     bool(options.terminator_fix), config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
+                     table.diffuse, table.specular, table.exponent, table.phong, table.two_sided,
+                     table.has_specular, np.asarray(scene.ambient, np.float64), background,
+                     bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow, pos32,
+                     F32(config.SHADOW_DISTANCE_SHRINK))
+
+    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
+        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
+        from . import tile
+
+        counters = np.zeros(tile.N_COUNTERS, np.int64)
+        cycles = np.zeros(len(tile.STAGES), np.int64)
+        t = time.thread_time()
+        tile.render_tile(*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+        cpu = time.thread_time() - t
+        stats = RenderStats()
+        stats.rays["primary"], stats.rays["shadow"] = int(counters[tile.PRIMARY]), int(counters[tile.SHADOW])
+        stats.work.update(hits=int(counters[tile.HITS]), interpolated_normals=int(counters[tile.INTERPOLATED]),
+                          light_evaluations=int(counters[tile.LIGHT_EVALUATIONS]),
+                          highlights=int(counters[tile.HIGHLIGHTS]))
+        total = int(cycles.sum())
+        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0 for name, c in zip(tile.STAGES, cycles)}
+        if counters[tile.NON_FINITE]:  # a last guard: no NaN or Inf ever reaches an image
+            log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
+                        int(counters[tile.NON_FINITE]))
+        return stats
 
 
 def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:
@@ -259,6 +389,11 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     ((P, C) with the AOV channels of aov.layout_of)."""
     from . import kernels
 
+    if fused_reason(prepared, options) is None:
+        pixels = np.ascontiguousarray(pixels, np.int64)
+        out = np.empty((len(pixels), 3), F32)
+        stats.add(FusedCall(prepared, frame, samples, options)(pixels, np.arange(len(pixels)), out))
+        return out
     t = time.thread_time()
     pixels = np.asarray(pixels, np.int64)
     offsets = sample_offsets(pixels, samples).reshape(-1, 2)
@@ -283,6 +418,10 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
         if samples > 1:
             out = np.empty((len(pixels), 3), F32)
             kernels.box_filter(color, samples, out)
+    bad = ~np.isfinite(out)
+    if bad.any():  # a last guard: no NaN or Inf ever reaches an image
+        log.warning("replaced %d non-finite pixel values with 0 (please report this scene)", int(bad.sum()))
+        out = np.where(bad, np.float32(0), out)
     stats.timed("film", t)
     return out
 
@@ -305,7 +444,7 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     t = stats.timed("surface", t)
 
     parts = None if layout is None else {}
-    shade(prepared, surf, hits.geom, hit, background, color, stats, t, parts)
+    shade(prepared, surf, hits, hit, background, color, stats, t, parts)
     if prepared.plan.gooch:
         with_gooch(prepared, surf, hit, color)
     if layout is None:
@@ -318,11 +457,11 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
 # Shading: c = c_r (c_a + Σ c_l V max(0, n·l)) + c_p Σ c_l V [n·l > 0] s   (shading.py)
 # --------------------------------------------------------------------------------------------
 
-def shade(prepared: Prepared, surf: SurfaceInteraction, geom: np.ndarray, rows: np.ndarray,
+def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.ndarray,
           background: np.ndarray, color: np.ndarray, stats: RenderStats, t: float,
           parts: dict | None = None) -> float:
     """Write every ray's colour into ``color`` (N, 3): ``background`` where it missed
-    (``geom`` < 0), the shading model at the hits ``surf`` (of the rays ``rows``).
+    (``hits.geom`` < 0), the shading model at the hits ``surf`` (of the rays ``rows``).
 
     Per light: the cosines and shadow rays of the hits facing it (kernels.facing), Embree's
     occlusion test, then Lambert and the highlights where it arrives (kernels.accumulate);
@@ -332,6 +471,7 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, geom: np.ndarray, rows: 
     from . import kernels
 
     scene, plan, table = prepared.scene, prepared.plan, prepared.table
+    geom, prim, u, v = hits.geom, hits.prim, hits.u, hits.v
     m, dtype = len(rows), surf.p.dtype
     irradiance = np.zeros((m, 3), dtype)
     highlight = np.zeros((m, 3) if plan.specular else (1, 3), dtype)
@@ -368,11 +508,12 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, geom: np.ndarray, rows: 
             stats.work["highlights"] += kernels.accumulate(
                 visible, cos, flip, l, c_l, surf.ns, surf.e, surf.material, table.has_specular,
                 table.exponent, table.phong, irradiance, highlight)
-    kernels.combine(geom, rows, surf.material, table.diffuse, table.specular,
+    kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
                     np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
                     background, color)
     if parts is not None:
-        parts["albedo"] = table.diffuse[surf.material]
+        parts["albedo"] = np.empty((m, 3), F32)
+        kernels.albedo(geom, prim, u, v, rows, surf.material, table.diffuse, parts["albedo"])
         parts["irradiance"] = irradiance
         parts["specular"] = (table.specular[surf.material] * highlight if plan.specular
                              else np.zeros((m, 3), F32))

@@ -32,7 +32,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
@@ -201,20 +200,12 @@ def _render_groups(render_tile, prepared, frame, groups, options, stats):
     def run(tile):
         g, start, end, samples = tile
         tile_stats = type(stats)()
-        color = render_tile(prepared, frame, groups[g][0][start:end], samples, options, tile_stats)
-        bad = ~np.isfinite(color)
-        if bad.any():  # a last guard: no NaN or Inf ever reaches an image
-            log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
-                        int(bad.sum()))
-            color = np.where(bad, np.float32(0), color)
-        outs[g][start:end] = color
+        # render_tile replaces any non-finite value by 0 (no NaN or Inf reaches an image)
+        outs[g][start:end] = render_tile(prepared, frame, groups[g][0][start:end], samples, options, tile_stats)
         return tile_stats
 
-    if workers == 1 or len(tiles) == 1:
-        results = [run(t) for t in tiles]
-    else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(run, tiles))
-    for r in results:
+    from .render import run_tiles
+
+    for r in run_tiles(run, tiles, workers):
         stats.add(r)
     return outs

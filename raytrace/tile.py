@@ -1,0 +1,233 @@
+"""One compiled call per tile: camera rays -> Embree 4 packets -> surface -> per-light shadow
+packets -> shading -> box filter, with no Python between the stages.
+
+The tile's rays go through the pipeline a packet (config.EMBREE_PACKET rays) at a time: rays
+``r = i * samples + s`` in order, so a packet holds one pixel's samples (16 spp and up) or
+neighbouring pixels (render.py hands the pixels over in 4 x 4 blocks). Per packet, the stages
+are the per-stage pipeline's kernels (kernels.py) run on packet-sized arrays, so the arithmetic
+is the same: camera rays (kernels.sample_offset, kernels.direction), rtcIntersectW (coherent),
+kernels.surface, then per light the incidence (``light_at``, lights.light_incidence's
+equations), kernels.facing, one rtcOccludedW packet of the shadow rays it asked for,
+kernels.accumulate, and last kernels.combine (where c_r is looked up: kernels.diffuse_color).
+The film sums each pixel's samples in float64 (kernels.box_filter's order).
+
+Used for float32 renders of the textbook model (no AOVs or alpha, no Gooch materials) on the
+Embree 4 path (render.fused_reason); those stay on render.py's per-stage path.
+Stage times: the cycle counter is read between stages and the tile's CPU time is split by it
+(``STAGES``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from . import embree4 as e4
+from .kernels import accumulate, combine, direction, facing, sample_offset, surface
+
+_JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+
+STAGES = ("rays", "intersect", "surface", "shade", "shadow", "film")
+# counters[...] of render_tile
+PRIMARY, SHADOW, HITS, INTERPOLATED, LIGHT_EVALUATIONS, HIGHLIGHTS, NON_FINITE = range(7)
+N_COUNTERS = 7
+DIRECTIONAL, POINT, SPOT = 0, 1, 2
+
+
+@intrinsic
+def cycles(typingctx):
+    """The CPU's cycle counter (llvm.readcyclecounter): for splitting a tile's time by stage."""
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
+
+
+@njit(inline='always', **_JIT)
+def light_at(kind, vx, vy, vz, ax, ay, az, cr, cg, cb, cos_outer, cos_inner, px, py, pz):
+    """(l, c_l) of one light at point (px, py, pz) (lights.light_incidence, in Embree's frame):
+    directional: ``v`` is l; point/spot: ``v`` the position, l = normalize(v - p),
+    c_l = c / distance², a spot's times smoothstep(cos outer, cos inner, -l·a), a its unit
+    axis. Scalars only: array views of shared arrays in a per-hit loop cost reference counts
+    that the threads contend for."""
+    if kind == DIRECTIONAL:
+        return vx, vy, vz, cr, cg, cb
+    tx, ty, tz = vx - px, vy - py, vz - pz
+    dist = math.sqrt(tx * tx + ty * ty + tz * tz)
+    safe = dist if dist > 0 else 1.0
+    lx, ly, lz = tx / safe, ty / safe, tz / safe
+    falloff = 1.0 / (safe * safe) if dist > 0 else 0.0
+    if kind == SPOT:
+        c = -(lx * ax + ly * ay + lz * az)
+        if cos_inner <= cos_outer:
+            falloff *= 1.0 if c >= cos_outer else 0.0
+        else:
+            x = min(max((c - cos_outer) / (cos_inner - cos_outer), 0.0), 1.0)
+            falloff *= x * x * (3.0 - 2.0 * x)
+    return lx, ly, lz, cr * falloff, cg * falloff, cb * falloff
+
+
+@njit(**_JIT)
+def render_tile(intersect_fn, occluded_fn, scene, width,
+                pixels, dest, samples, cols, rows, seed,
+                img_width, img_height, forward, cam_u, cam_v, eye,
+                records, corner, prim_offset, smooth_object, face_material, lift, rel, absolute,
+                diffuse, specular, exponent, phong, two_sided, has_specular,
+                ambient, background, with_specular, lit,
+                light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
+                light_pos32, shrink, out, counters, stage_cycles):
+    """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
+    ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
+
+    Embree: the query functions' addresses, the scene handle and the packet width (embree4).
+    Camera: sample grid cols x rows and seed (camera.sample_offsets), image size, the
+    CameraFrame's forward/u/v (3,) float64 and the eye in Embree's frame (3,) float32.
+    Geometry and materials: as kernels.surface and kernels.combine read them. Lights (L of them):
+    kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
+    axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
+    the position as float32 (shadow-ray length, times ``shrink``). ``counters`` (N_COUNTERS,)
+    int64 and ``stage_cycles`` (len(STAGES),) int64 are added to.
+    """
+    w = width
+    valid, packet, args = e4.packet_buffer(w)
+    fpacket = packet.view(np.float32)
+    args[0] = e4.RAY_QUERY_FLAG_COHERENT
+    args[1] = e4.FEATURE_FLAG_ALL
+    svalid, spacket, sargs = e4.packet_buffer(w)
+    fspacket = spacket.view(np.float32)
+    sargs[0] = e4.RAY_QUERY_FLAG_COHERENT
+    sargs[1] = e4.FEATURE_FLAG_ALL
+
+    d = np.empty((w, 3), np.float32)
+    geom, prim = np.empty(w, np.int32), np.empty(w, np.int32)
+    u, v = np.empty(w, np.float32), np.empty(w, np.float32)
+    hit_rows = np.empty(w, np.int64)
+    p, ng, ns = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    e, lifted = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    offset, material = np.empty(w, np.float32), np.empty(w, np.int32)
+    cos, flip, visible = np.empty(w, np.float32), np.empty(w, np.bool_), np.empty(w, np.bool_)
+    origins, dirs = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    ray_rows = np.empty(w, np.intp)
+    l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    color = np.empty((w, 3), np.float32)
+
+    n_pixels = pixels.shape[0]
+    acc = np.zeros((n_pixels, 3), np.float64)
+    n_rays = n_pixels * samples
+    n_lights = light_kind.shape[0]
+    t0 = cycles()
+    for start in range(0, n_rays, w):
+        m = min(w, n_rays - start)
+        for lane in range(m):
+            r = start + lane
+            i = r // samples
+            ox, oy = sample_offset(pixels[i], r - i * samples, samples, cols, rows, seed)
+            dx, dy, dz = direction(pixels[i], ox, oy, img_width, img_height, forward, cam_u, cam_v)
+            d[lane, 0], d[lane, 1], d[lane, 2] = dx, dy, dz
+            e4.set_ray(packet, fpacket, w, lane, eye[0], eye[1], eye[2], d[lane, 0], d[lane, 1],
+                       d[lane, 2], np.inf)
+        t1 = cycles()
+        stage_cycles[0] += t1 - t0
+        e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
+        nh = 0
+        for lane in range(m):
+            g = packet[e4.GEOM_ID * w + lane]
+            geom[lane] = g
+            if g != e4.INVALID_ID:
+                prim[lane] = packet[e4.PRIM_ID * w + lane]
+                u[lane] = fpacket[e4.U * w + lane]
+                v[lane] = fpacket[e4.V * w + lane]
+                hit_rows[nh] = lane
+                nh += 1
+            else:
+                prim[lane] = -1
+                u[lane] = 0.0
+                v[lane] = 0.0
+        counters[PRIMARY] += m
+        counters[HITS] += nh
+        t2 = cycles()
+        stage_cycles[1] += t2 - t1
+        t0 = t2
+        if nh > 0:
+            hits = hit_rows[:nh]
+            counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
+                                              geom, prim, u, v, d, hits, lift, rel, absolute,
+                                              p, ng, ns, e, lifted, offset, material)
+            t1 = cycles()
+            stage_cycles[2] += t1 - t0
+            t0 = t1
+            irr, hl = irradiance[:nh], highlight[:nh]
+            irr[:] = 0.0
+            hl[:] = 0.0
+            if lit:
+                hp, hng, hns, he, hlift = p[:nh], ng[:nh], ns[:nh], e[:nh], lifted[:nh]
+                hoff, hmat, hcos, hflip, hvis = offset[:nh], material[:nh], cos[:nh], flip[:nh], visible[:nh]
+                hl_, hc = l[:nh], c_l[:nh]
+                for k in range(n_lights):
+                    kind = light_kind[k]
+                    vx, vy, vz = light_vec[k, 0], light_vec[k, 1], light_vec[k, 2]
+                    ax, ay, az = light_axis[k, 0], light_axis[k, 1], light_axis[k, 2]
+                    kr, kg, kb = light_color[k, 0], light_color[k, 1], light_color[k, 2]
+                    co, ci = light_cos[k, 0], light_cos[k, 1]
+                    for i in range(nh):
+                        lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
+                                                          np.float64(hp[i, 0]), np.float64(hp[i, 1]),
+                                                          np.float64(hp[i, 2]))
+                        hl_[i, 0], hl_[i, 1], hl_[i, 2] = lx, ly, lz
+                        hc[i, 0], hc[i, 1], hc[i, 2] = cr, cg, cb
+                    n_shadow = facing(hns, hng, hlift, hoff, hl_, hmat, two_sided, light_shadow[k],
+                                      hcos, hflip, origins, dirs, ray_rows)
+                    for i in range(nh):
+                        hvis[i] = hcos[i] > 0
+                    counters[LIGHT_EVALUATIONS] += nh
+                    if n_shadow > 0:
+                        t1 = cycles()
+                        stage_cycles[3] += t1 - t0
+                        t0 = t1
+                        for q in range(n_shadow):
+                            tfar = np.float32(np.inf)
+                            if kind != DIRECTIONAL:
+                                qx = light_pos32[k, 0] - origins[q, 0]
+                                qy = light_pos32[k, 1] - origins[q, 1]
+                                qz = light_pos32[k, 2] - origins[q, 2]
+                                tfar = np.float32(math.sqrt(qx * qx + qy * qy + qz * qz)) * shrink
+                            e4.set_ray(spacket, fspacket, w, q, origins[q, 0], origins[q, 1], origins[q, 2],
+                                       dirs[q, 0], dirs[q, 1], dirs[q, 2], tfar)
+                        e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
+                        for q in range(n_shadow):
+                            if fspacket[e4.TFAR * w + q] == -np.inf:
+                                hvis[ray_rows[q]] = False
+                        counters[SHADOW] += n_shadow
+                        t1 = cycles()
+                        stage_cycles[4] += t1 - t0
+                        t0 = t1
+                    counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
+                                                       exponent, phong, irr, hl)
+        combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
+                irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
+        t1 = cycles()
+        stage_cycles[3] += t1 - t0
+        for lane in range(m):
+            i = (start + lane) // samples
+            for a in range(3):
+                acc[i, a] += color[lane, a]
+        t0 = cycles()
+        stage_cycles[5] += t0 - t1
+    bad = 0
+    for i in range(n_pixels):
+        for a in range(3):
+            x = acc[i, a] / samples if samples > 1 else acc[i, a]
+            if not math.isfinite(x):
+                x = 0.0
+                bad += 1
+            out[dest[i], a] = x
+    counters[NON_FINITE] += bad
+    stage_cycles[5] += cycles() - t0

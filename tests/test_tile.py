@@ -1,0 +1,138 @@
+"""The compiled tile pipeline (raytrace/tile.py) against the per-stage pipeline it replaces
+(render.render_tile's NumPy-level stages, whose kernels tests/test_kernels.py holds to
+shading.py) and lights.light_incidence; and its bookkeeping (counters, stage times, which
+path ran, any thread count and tile size giving the same image)."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+from raytrace import config, embree4
+from raytrace.lights import light_incidence
+from raytrace.render import RenderOptions, RenderStats, block_order, fused_reason, prepare, render
+from raytrace.scene import Light, scene_from_dict
+
+render_module = importlib.import_module("raytrace.render")
+pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
+
+# float32 ulps between the two pipelines' pixels (the same kernels on the same float32 inputs:
+# bit-identical where the compiler makes the same code; point lights' l and c_l are computed
+# in compiled code instead of NumPy)
+ULPS = 4
+
+
+def scene(**over):
+    base = {
+        "camera": {"position": [0.3, 1.2, 4], "look_at": [0, 0.2, 0], "fov": 40},
+        "image": {"width": 48, "height": 36, "samples": 4, "background": [0.1, 0.2, 0.3]},
+        "ambient": [0.05, 0.05, 0.05],
+        "lights": [{"type": "directional", "direction": [-0.4, -1, -0.3], "intensity": 0.8},
+                   {"type": "point", "position": [1.5, 2, 1.5], "intensity": 6, "color": [1, 0.9, 0.8]},
+                   {"type": "spot", "position": [-1.5, 2.5, 1], "direction": [1.5, -2.3, -1],
+                    "intensity": 9, "inner_angle": 15, "outer_angle": 30, "shadows": False}],
+        "materials": {"shiny": {"diffuse": [0.7, 0.3, 0.2], "specular": 0.5, "exponent": 40},
+                      "phong": {"diffuse": [0.2, 0.6, 0.3], "specular": [0.4, 0.4, 0.2], "exponent": 12,
+                                "highlight": "phong"},
+                      "both": {"diffuse": 0.6, "two_sided": True}},
+        "objects": [{"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.6, "subdivisions": 3,
+                     "material": "shiny"},
+                    {"shape": "sphere", "center": [1.1, 0.3, -0.4], "radius": 0.35, "subdivisions": 1,
+                     "material": "phong", "normals": "flat"},
+                    {"shape": "plane", "center": [0, -0.1, 0], "size": 6, "material": "both"}],
+    }
+    base.update(over)
+    return scene_from_dict(base)
+
+
+def per_stage(monkeypatch):
+    monkeypatch.setattr(render_module, "fused_reason", lambda prepared, options: "forced")
+
+
+def assert_within_ulps(a, b, ulps=ULPS):
+    tol = ulps * np.finfo(np.float32).eps * np.maximum(1.0, np.abs(b))
+    assert np.all(np.abs(a.astype(np.float64) - b) <= tol), float(np.abs(a - b).max())
+
+
+SCENES = {
+    "three lights, 4 spp": scene(),
+    "1 spp": scene(image={"width": 50, "height": 37, "samples": 1}),
+    "9 spp": scene(image={"width": 20, "height": 14, "samples": 9}),
+    "no shadows": scene(lights=[{"type": "point", "position": [1, 2, 2], "intensity": 5, "shadows": False}]),
+    "ambient only": scene(lights=[]),
+    "adaptive": scene(image={"width": 40, "height": 30, "samples": 16, "adaptive": True}),
+}
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_compiled_tiles_match_the_per_stage_pipeline(name, monkeypatch):
+    s = SCENES[name]
+    prepared = prepare(s)
+    assert fused_reason(prepared, RenderOptions()) is None
+    fast_stats, slow_stats = RenderStats(), RenderStats()
+    fast = render(s, prepared=prepared, stats=fast_stats)
+    per_stage(monkeypatch)
+    slow = render(s, prepared=prepared, stats=slow_stats)
+    assert np.isfinite(fast).all()
+    assert_within_ulps(fast, slow)
+    assert fast_stats.rays == slow_stats.rays
+    assert fast_stats.work == slow_stats.work
+    assert "one compiled call per tile" in fast_stats.path
+    assert "per-stage pipeline" in slow_stats.path
+    assert set(fast_stats.seconds) == {"rays", "intersect", "surface", "shade", "shadow", "film"}
+
+
+def test_same_image_for_any_thread_count_and_tile_size(monkeypatch):
+    s = scene()
+    prepared = prepare(s)
+    a = render(s, prepared=prepared, threads=1)
+    b = render(s, prepared=prepared, threads=2)
+    monkeypatch.setattr(config, "FUSED_TILE_RAYS", 64)
+    c = render(s, prepared=prepared, threads=2)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("options, aovs, reason", [
+    (RenderOptions(dtype=np.float64), (), "float64"),
+    (RenderOptions(), ("depth",), "AOVs/alpha"),
+])
+def test_rare_features_stay_on_the_per_stage_path_and_say_so(options, aovs, reason):
+    s = scene(image={"width": 16, "height": 12, "samples": 1, "aovs": list(aovs)})
+    prepared = prepare(s)
+    stats = RenderStats()
+    render(s, options=options, prepared=prepared, stats=stats)
+    assert fused_reason(prepared, options) == reason
+    assert stats.path.endswith(f"per-stage pipeline ({reason})")
+
+
+def test_light_at_is_light_incidence():
+    from raytrace.tile import DIRECTIONAL, POINT, SPOT, light_at
+
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(300, 3))
+    lights = [Light(type="point", position=(0.5, 2.0, -1.0), intensity=3.0, color=(1.0, 0.5, 0.25)),
+              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05), intensity=2.0,
+                    inner_angle=40.0, outer_angle=70.0),
+              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05), intensity=2.0,
+                    inner_angle=50.0, outer_angle=50.0)]
+    for light in lights:
+        l_ref, _, c_ref = light_incidence(light, p)
+        kind = POINT if light.type == "point" else SPOT
+        axis = np.asarray(light.direction) / np.linalg.norm(light.direction)
+        color = np.asarray(light.color) * light.intensity
+        cosines = (np.cos(np.radians(light.outer_angle)), np.cos(np.radians(light.inner_angle)))
+        got = np.array([light_at(kind, *light.position, *axis, *color, *cosines, *q) for q in p])
+        np.testing.assert_allclose(got[:, :3], l_ref, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got[:, 3:], np.broadcast_to(c_ref, p.shape), rtol=1e-13, atol=1e-15)
+        if light.type == "spot":
+            assert 0 < (got[:, 3] == 0).sum() < len(p)     # some points outside the cone
+    assert light_at(DIRECTIONAL, 0.0, 1.0, 0.0, 0, 0, 0, 0.5, 0.5, 0.5, 0, 0, 9.0, 9.0, 9.0) == (0, 1, 0, 0.5, 0.5, 0.5)
+
+
+def test_block_order_is_a_permutation_of_4x4_blocks():
+    order = block_order(10, 7)
+    assert sorted(order.tolist()) == list(range(70))
+    y, x = np.divmod(order[:16], 10)
+    assert set(x.tolist()) == {0, 1, 2, 3} and set(y.tolist()) == {0, 1, 2, 3}

@@ -205,10 +205,21 @@ def format_stats(prepared, stats, wall) -> str:
         "rays: " + ", ".join(f"{k} {v:,}" for k, v in stats.rays.items()),
         "work: " + ", ".join(f"{k.replace('_', ' ')} {v:,}" for k, v in getattr(stats, "work", {}).items()),
         "set-up (s): " + ", ".join(f"{k} {v:.3f}" for k, v in prepared.setup_seconds.items()),
+        _cache_line(),
         "stages (CPU seconds, summed over threads): " + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
         "wall (s): " + ", ".join(f"{k} {v:.3f}" for k, v in wall.items()),
     ]
     return "\n".join(lines)
+
+
+def _cache_line() -> str:
+    from . import mesh_cache
+
+    if not mesh_cache.enabled():
+        return "mesh cache: off"
+    n = mesh_cache.stats
+    return (f"mesh cache: {n['hits']} hits, {n['misses']} misses, {n['rebuilt']} rebuilt "
+            f"({mesh_cache.cache_dir()})")
 
 
 class _OneLine(logging.Formatter):

@@ -9,7 +9,7 @@ and the normals all work in world space (averaged normals change under a non-uni
 The key (``entry_key``) is a hash of everything the result depends on: the mesh file's bytes,
 those of the files it references (an OBJ's MTL files and their texture maps, a glTF's buffers
 and images; a missing one counts too), the object's settings (shape, transform, normals mode,
-weighting, crease angle, whether the scene names a material, the file's name), the cache format,
+weighting, crease angle, whether the scene names a material, the file's path), the cache format,
 the raytrace version and the source of the modules that build meshes (so an edited checkout
 never reads an entry an older build wrote). The object's key path and material name are not
 part of it: they are set on the loaded mesh.
@@ -109,7 +109,9 @@ def entry_key(obj) -> str:
     h = hashlib.sha256()
     settings = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in ("key", "mesh")}
     settings["material"] = bool(obj.material)        # a named material: no file materials
-    settings["mesh"] = Path(obj.mesh).name           # file materials are named after the file
+    # the file's place too: file materials and textures are named after it (the same bytes
+    # elsewhere are another entry)
+    settings["mesh"] = str(Path(obj.mesh).resolve()) if obj.mesh else ""
     h.update(json.dumps([FORMAT, _version(), _code_digest(), _encode_plain(settings)],
                         sort_keys=True).encode())
     if obj.shape == "mesh":

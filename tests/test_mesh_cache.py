@@ -149,7 +149,13 @@ def test_a_changed_file_or_setting_is_a_miss(cache, tmp_path):
     geometry.build_object_cached(dataclasses.replace(obj, normals="flat"))
     geometry.build_object_cached(dataclasses.replace(obj, transform=Transform(translate=(0.0, 1e-9, 0.0))))
     assert mesh_cache.stats["misses"] == 5 and mesh_cache.stats["hits"] == 0
-    assert len(entries(cache)) == 5
+    # the same bytes in another place (file materials and textures are named after the path)
+    (tmp_path / "copy").mkdir()
+    for name in ("house.obj", "house.mtl"):
+        shutil.copy(tmp_path / name, tmp_path / "copy" / name)
+    geometry.build_object_cached(dataclasses.replace(obj, mesh=str(tmp_path / "copy" / "house.obj")))
+    assert mesh_cache.stats["misses"] == 6 and mesh_cache.stats["hits"] == 0
+    assert len(entries(cache)) == 6
 
 
 def test_the_key_follows_the_textures_an_mtl_names(tmp_path):
@@ -245,6 +251,9 @@ def test_the_cache_folder_and_its_controls(tmp_path, monkeypatch):
     assert len(entries(tmp_path / "mine")) == 1
     np.testing.assert_array_equal(on, off)
     np.testing.assert_array_equal(run(), off)                 # from the entry
+    stats = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "s.png"),
+                            "--stats"], check=True, env=env, capture_output=True, text=True).stdout
+    assert f"mesh cache: 1 hits, 0 misses, 0 rebuilt ({tmp_path / 'mine'})" in stats
     env["RAYTRACE_NO_CACHE"] = "1"
     shutil.rmtree(tmp_path / "mine")
     np.testing.assert_array_equal(run(), off)

@@ -1,5 +1,6 @@
 """Image comparison: error figures between a reference and a test image, and a heat map of
-where they differ. The ``raytrace compare`` sub-command.
+where they differ. The ``raytrace compare`` sub-command (``--report``: the HTML page of
+raytrace.report for the pair).
 
 Built on OpenImageIO: ``ImageBufAlgo.compare`` for the error statistics and the per-pixel
 fail/warn counts, ``ImageBufAlgo.FLIP_diff`` for NVIDIA's perceptual FLIP score (its mean agrees

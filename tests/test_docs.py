@@ -113,3 +113,30 @@ def test_shading_terms_figure_adds_up_and_stays_small():
     assert dark.sum() > 50 and (by["two-sided"].max(axis=2)[dark] > 0).mean() > 0.5   # lit from -l
     assert (by["Phong highlight"] > 0).sum() < (by["Blinn-Phong highlight"] > 0).sum()  # same p: narrower
     assert (ROOT / "docs" / "shading-terms.png").stat().st_size < 400_000
+
+
+def _block(text: str, heading: str, lang: str) -> str:
+    m = re.search(rf"^## {re.escape(heading)}\n.*?^```{lang}\n(.*?)^```", text, re.S | re.M)
+    assert m, f"README.md has no ```{lang} block under ## {heading}"
+    return m.group(1)
+
+
+def test_readme_examples_run(tmp_path, monkeypatch):
+    """The README's scene loads and renders (its mesh path is relative to scenes/), and its
+    Python example runs and writes the PNG it says."""
+    import yaml
+
+    import raytrace
+    from raytrace.scene import scene_from_dict
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    scene = scene_from_dict(yaml.safe_load(_block(readme, "A scene", "yaml")), file="README.md",
+                            base_dir=ROOT / "scenes")
+    image = raytrace.render(scene.with_image(width=32, height=24, samples=1), threads=1)
+    assert image.shape == (24, 32, 3) and image.max() > 0.1      # the bunny is lit and in view
+    code = _block(readme, "From Python", "python").replace('"scenes/', f'"{ROOT.as_posix()}/scenes/')
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    from raytrace.image_io import read_image
+
+    assert read_image(tmp_path / "small.png").shape == (240, 320, 3)

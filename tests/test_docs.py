@@ -140,3 +140,17 @@ def test_readme_examples_run(tmp_path, monkeypatch):
     from raytrace.image_io import read_image
 
     assert read_image(tmp_path / "small.png").shape == (240, 320, 3)
+
+
+def test_python_api_examples_run(tmp_path, monkeypatch):
+    """Every ```python block of docs/python-api.md, in order, in one namespace (later blocks use
+    earlier names), with the repository's scene paths made absolute and files written to tmp."""
+    page = (ROOT / "docs" / "python-api.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"^```python\n(.*?)^```", page, re.S | re.M)
+    assert len(blocks) >= 5
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    for i, code in enumerate(blocks):
+        code = code.replace('"scenes/', f'"{ROOT.as_posix()}/scenes/')
+        exec(compile(code, f"docs/python-api.md block {i + 1}", "exec"), namespace)
+    assert (tmp_path / "out.png").is_file() and (tmp_path / "out.exr").is_file()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ import numpy as np
 from . import config
 from .errors import SceneError
 from .file_materials import material_from_visual
+from .textures import srgb_to_linear
 from .scene import Object, Scene, Transform
 
 log = logging.getLogger("raytrace")
@@ -43,6 +44,17 @@ class TriangleMesh:
     # has ``material``.
     face_material: np.ndarray | None = None   # (F,) int32
     file_materials: tuple = ()                # tuple[Material, ...]
+    # Colours from the mesh file (objects that name no material): linear c_r per corner,
+    # corner_colors[f, k] for vertex k of face f (face colours repeat over the three corners);
+    # a face whose first value is -1 has none (its material's c_r). None: no face has one.
+    corner_colors: np.ndarray | None = None   # (F, 3, 3) float32
+    color_source: str = ""                    # "vertex colours", "face colours", both, or ""
+    # Texture coordinates per corner (u right, v up, image origin bottom left as in OBJ and
+    # trimesh's glTF reader); 0 where the file has none.
+    corner_uvs: np.ndarray | None = None      # (F, 3, 2) float32
+    # Images embedded in the file (glTF/GLB) that file_materials name as diffuse_texture
+    # "<mesh path>#<n>": (H, W, 3) uint8 sRGB-encoded texels, top row first.
+    textures: dict = field(default_factory=dict)
 
     @property
     def smooth(self) -> bool:
@@ -95,11 +107,15 @@ def _handoff_key(obj: Object, scene_file: str):
 def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
     file_normals = None
     face_material, file_materials = None, ()
+    corner_colors, color_source, corner_uvs, textures = None, "", None, {}
     if obj.shape == "mesh":
         parts = _load_parts(obj.mesh, scene_file, f"{obj.key}.mesh")
         vertices, faces, file_normals = _concatenate(parts, obj.mesh, scene_file, f"{obj.key}.mesh")
         if not obj.material:
-            face_material, file_materials = _part_materials(parts, Path(obj.mesh).name)
+            face_material, file_materials, textures = _part_materials(parts, obj.mesh, scene_file,
+                                                                      f"{obj.key}.mesh")
+            corner_colors, color_source = _part_colors(parts, obj.mesh)
+        corner_uvs = _part_uvs(parts)
     elif obj.shape == "sphere":
         vertices, faces = _icosphere(obj.subdivisions)
         file_normals = vertices.copy()          # the unit sphere's exact normals
@@ -117,6 +133,8 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
         faces = faces[:, ::-1].copy()           # a mirror keeps outward faces outward
         if file_normals is not None and file_normals.ndim == 3:
             file_normals = file_normals[:, ::-1]
+        corner_colors = None if corner_colors is None else corner_colors[:, ::-1].copy()
+        corner_uvs = None if corner_uvs is None else corner_uvs[:, ::-1].copy()
     if file_normals is not None:
         normal_matrix = np.linalg.inv(matrix[:3, :3]).T
         file_normals = _unit(file_normals @ normal_matrix.T)
@@ -126,6 +144,10 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
         file_normals = file_normals[keep]
     if face_material is not None:
         face_material = face_material[keep]
+    if corner_colors is not None:
+        corner_colors = corner_colors[keep]
+    if corner_uvs is not None:
+        corner_uvs = corner_uvs[keep]
     face_normals = _face_normals(vertices, faces)
 
     mode = obj.normals
@@ -150,7 +172,7 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
                                          obj.crease_angle)
     return TriangleMesh(vertices, faces.astype(np.int32), face_normals,
                         None if corner is None else corner.astype(np.float32), obj.material, obj.key,
-                        face_material, file_materials)
+                        face_material, file_materials, corner_colors, color_source, corner_uvs, textures)
 
 
 def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
@@ -241,16 +263,63 @@ def _file_type(path: Path) -> str | None:
     return suffix if suffix in mesh_formats() else sniff_mesh_type(path)
 
 
-def _part_materials(parts, file_name: str):
-    """(face_material (F,) int32 into materials, materials) of concatenated parts, or
-    (None, ()) when the file has no materials. Identical materials share one entry."""
-    found = [material_from_visual(m.visual, file_name) for m in parts]
+def _part_materials(parts, path: str, scene_file: str = "", key: str = ""):
+    """(face_material (F,) int32 into materials, materials, embedded textures) of concatenated
+    parts, or (None, (), {}) when the file has no materials. Identical materials share one
+    entry. A texture the file names but that is missing is a SceneError naming the material."""
+    from .file_materials import file_textures
+
+    maps, embedded = file_textures(Path(path), parts, scene_file, key)
+    found = [material_from_visual(m.visual, Path(path).name, maps.get(i, "")) for i, m in enumerate(parts)]
     if all(f is None for f in found):
-        return None, ()
+        return None, (), {}
     materials = list(dict.fromkeys(f for f in found if f is not None))
     index = [-1 if f is None else materials.index(f) for f in found]
     face_material = np.concatenate([np.full(len(m.faces), i, np.int32) for m, i in zip(parts, index)])
-    return face_material, tuple(materials)
+    used = {m.diffuse_texture for m in materials}
+    return face_material, tuple(materials), {k: v for k, v in embedded.items() if k in used}
+
+
+def _part_colors(parts, path: str):
+    """(corner_colors (F, 3, 3) float32 or None, source) of concatenated parts: vertex colours
+    gathered at each face's corners, face colours repeated; -1 on faces of parts without.
+    trimesh holds colours in 8 bits: those of PLY, OBJ and the rest are sRGB-encoded and
+    decoded here; glTF's COLOR_0 is linear by the glTF 2.0 specification (float or normalised
+    integers alike), so only scaled."""
+    kinds = [getattr(m.visual, "kind", None) if getattr(m.visual, "defined", False) else None
+             for m in parts]
+    if not any(k in ("vertex", "face") for k in kinds):
+        return None, ""
+    linear = Path(path).suffix.lower() in (".gltf", ".glb")
+    out = []
+    for m, kind in zip(parts, kinds):
+        if kind == "vertex":
+            rgb = np.asarray(m.visual.vertex_colors)[:, :3][np.asarray(m.faces)]      # (f, 3, 3)
+        elif kind == "face":
+            rgb = np.repeat(np.asarray(m.visual.face_colors)[:, None, :3], 3, axis=1)
+        else:
+            out.append(np.full((len(m.faces), 3, 3), -1.0, np.float32))
+            continue
+        c = rgb.astype(np.float64) / 255.0
+        out.append((c if linear else srgb_to_linear(c)).astype(np.float32))
+    source = ", ".join(f"{k} colours" for k in ("vertex", "face") if k in kinds)
+    return np.concatenate(out), source
+
+
+def _part_uvs(parts):
+    """(F, 3, 2) float32 texture coordinates of concatenated parts (0 for parts without), or
+    None when no part has any."""
+    uvs = [getattr(m.visual, "uv", None) for m in parts]
+    if all(uv is None or len(uv) != len(m.vertices) for uv, m in zip(uvs, parts)):
+        return None
+    out = []
+    for uv, m in zip(uvs, parts):
+        if uv is None or len(uv) != len(m.vertices):
+            out.append(np.zeros((len(m.faces), 3, 2), np.float32))
+        else:
+            out.append(np.asarray(uv, np.float64)[np.asarray(m.faces)].astype(np.float32))
+    out = np.concatenate(out)
+    return np.where(np.isfinite(out), out, np.float32(0.0))
 
 
 def _concatenate(parts, path, scene_file, key):

@@ -29,6 +29,7 @@ def scene_info(prepared) -> dict:
             "triangles": n,
             "normals": "smooth" if geo.smooth[i] else "flat",
             "materials": [prepared.materials[m].name for m in mats],
+            "color": color_source(obj, geo, i, [prepared.materials[m] for m in mats]),
             **({"faces_per_material": np.bincount(geo.face_material[first:first + n])[mats].tolist()}
                if len(mats) > 1 else {}),
             "bounds": [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()],
@@ -57,6 +58,23 @@ def scene_info(prepared) -> dict:
             "shadow_rays_at_most": primary * len(plan.shadow_lights),
         },
     }
+
+
+def color_source(obj, geo, i: int, materials) -> str:
+    """Where object ``i``'s c_r comes from: ``vertex colours``, ``face colours`` (from the mesh
+    file), ``texture`` (a material with a diffuse_texture, on a mesh with texture coordinates),
+    ``file materials``, ``scene material`` or ``default`` (the default grey)."""
+    sources = geo.color_sources[i] if i < len(geo.color_sources) else ""
+    if sources:
+        return sources
+    textured = [m for m in materials if m.diffuse_texture]
+    if textured:
+        return "texture (" + ("scene material" if obj.material else "file materials") + ")"
+    if obj.material:
+        return "scene material"
+    if any(m.name != "default" for m in materials):
+        return "file materials"
+    return "default"
 
 
 def _channels(scene):
@@ -103,7 +121,7 @@ def format_info(info: dict) -> str:
     for o in info["objects"]:
         what = o.get("mesh", o["shape"])
         lines.append(f"  {o['key']}: {what}, {o['triangles']:,} triangles, {o['normals']} normals, "
-                     f"material {', '.join(o['materials'])}, bounds {vec(o['bounds'][0])} to {vec(o['bounds'][1])}")
+                     f"material {', '.join(o['materials'])}, colour from {o['color']}, bounds {vec(o['bounds'][0])} to {vec(o['bounds'][1])}")
     lines.append(f"lights: {len(info['lights'])}")
     for i, light in enumerate(info["lights"]):
         parts = [light["type"]]

@@ -82,6 +82,8 @@ class Material:
 
     ``diffuse`` is c_r, ``specular`` c_p (RGB; zero means no highlight), ``exponent`` p,
     ``highlight`` ``blinn-phong`` or ``phong``; ``two_sided`` lights the surface from -l too.
+    ``diffuse_texture``: an image (absolute path, or ``<mesh file>#<n>`` for the n-th image
+    embedded in a glTF/GLB) whose sRGB-decoded texels multiply ``diffuse`` at the hit's UV.
     ``model`` ``gooch``: cool-to-warm shading (shading.gooch) from ``cool``, ``warm``,
     ``alpha``, ``beta``; hits with n_s·e below ``silhouette`` take ``silhouette_color``.
     """
@@ -99,6 +101,7 @@ class Material:
     beta: float = config.DEFAULT_GOOCH_BETA
     silhouette: float = 0.0             # n_s·e threshold of silhouette lines; 0 = none
     silhouette_color: Vec3 = config.DEFAULT_SILHOUETTE_COLOR
+    diffuse_texture: str = ""           # "" = none
 
     @property
     def has_specular(self) -> bool:
@@ -468,7 +471,8 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".") -> 
         raw_mats = {}
     if not isinstance(raw_mats, dict):
         r.fail("materials", f"expected a mapping of names to materials, got {_kind(raw_mats)}")
-    materials = {str(name): _material(r, m, f"materials.{name}", str(name)) for name, m in raw_mats.items()}
+    materials = {str(name): _material(r, m, f"materials.{name}", str(name), base_dir)
+                 for name, m in raw_mats.items()}
 
     raw_objs = top.get("objects")
     if raw_objs is None:
@@ -557,14 +561,16 @@ def _light(r: _Reader, item, key) -> Light:
 _GOOCH_KEYS = ("cool", "warm", "alpha", "beta", "silhouette", "silhouette_color")
 
 
-def _material(r: _Reader, item, key, name) -> Material:
-    d = r.mapping(item, key, ("diffuse", "specular", "exponent", "highlight", "two_sided", "model")
-                  + _GOOCH_KEYS)
+def _material(r: _Reader, item, key, name, base_dir: Path = Path(".")) -> Material:
+    d = r.mapping(item, key, ("diffuse", "specular", "exponent", "highlight", "two_sided", "model",
+                              "diffuse_texture") + _GOOCH_KEYS)
     model = r.choice(d.get("model", "standard"), f"{key}.model", ("standard", "gooch"))
     if model == "gooch":
         for k in ("specular", "exponent", "highlight", "two_sided"):
             if k in d:
                 r.fail(f"{key}.{k}", "a gooch material has no highlight and is lit from one side")
+        if "diffuse_texture" in d:
+            r.fail(f"{key}.diffuse_texture", "only standard materials take a texture")
         return Material(
             name=name, model=model,
             diffuse=r.color(d.get("diffuse", config.DEFAULT_DIFFUSE), f"{key}.diffuse"),
@@ -586,7 +592,19 @@ def _material(r: _Reader, item, key, name) -> Material:
         exponent=r.number(d.get("exponent", config.DEFAULT_EXPONENT), f"{key}.exponent", nonneg=True),
         highlight=r.choice(d.get("highlight", "blinn-phong"), f"{key}.highlight", ("blinn-phong", "phong")),
         two_sided=r.boolean(d.get("two_sided", False), f"{key}.two_sided"),
+        diffuse_texture=_texture_path(r, d, key, base_dir),
     )
+
+
+def _texture_path(r: _Reader, d: dict, key: str, base_dir: Path) -> str:
+    """The absolute path of ``diffuse_texture`` (relative to the scene file), checked to exist."""
+    if "diffuse_texture" not in d:
+        return ""
+    rel = r.text(d["diffuse_texture"], f"{key}.diffuse_texture")
+    path = Path(rel) if Path(rel).is_absolute() else (base_dir / rel).resolve()
+    if not path.is_file():
+        r.fail(f"{key}.diffuse_texture", f"texture file not found: {path}")
+    return str(path)
 
 
 def _silhouette(r: _Reader, value, key) -> float:

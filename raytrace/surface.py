@@ -53,6 +53,11 @@ class PackedGeometry:
     records: np.ndarray | None = None
     # (3,) float64: the translation of Embree's frame (accel.frame_origin); frame = world - origin
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # Colours and texture coordinates from the mesh files (geometry.TriangleMesh): per corner,
+    # None when no object has any; -1 in corner_colors[f, 0, 0]: face f takes its material's c_r.
+    corner_colors: np.ndarray | None = None    # (F, 3, 3) float32 linear
+    corner_uvs: np.ndarray | None = None       # (F, 3, 2) float32
+    color_sources: tuple = ()                  # per object: geometry.TriangleMesh.color_source
 
     @classmethod
     def from_meshes(cls, meshes, material_index, origin=None) -> "PackedGeometry":
@@ -72,9 +77,17 @@ class PackedGeometry:
                 for m in meshes])
         vertices = np.concatenate([m.vertices for m in meshes])
         origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
+        colors = uvs = None
+        if any(m.corner_colors is not None for m in meshes):
+            colors = np.concatenate([np.full((len(m.faces), 3, 3), -1.0, np.float32)
+                                     if m.corner_colors is None else m.corner_colors for m in meshes])
+        if any(m.corner_uvs is not None for m in meshes):
+            uvs = np.concatenate([np.zeros((len(m.faces), 3, 2), np.float32)
+                                  if m.corner_uvs is None else m.corner_uvs for m in meshes])
         return cls(vertices, faces, face_normals, corner, prim_offset, smooth,
                    np.concatenate([_face_materials(m, material_index) for m in meshes]),
-                   triangle_records(vertices, faces, face_normals, origin), origin)
+                   triangle_records(vertices, faces, face_normals, origin), origin,
+                   colors, uvs, tuple(m.color_source for m in meshes))
 
 
 def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> np.ndarray:

@@ -1,0 +1,180 @@
+"""Diffuse textures: images read through OpenImageIO, sRGB-decoded, with a mip pyramid.
+
+A texture is looked up at (u, v) with u to the right and v up from the image's bottom-left
+corner (OBJ's convention; trimesh's glTF reader flips glTF's v to it), both wrapping with
+period 1 (repeat). Texel (i, j) (column i, row j from the top) has its centre at
+``u = (i + 0.5) / W``, ``v = 1 - (j + 0.5) / H``.
+
+The mip pyramid (Williams, "Pyramidal Parametrics", SIGGRAPH 1983) is built once per texture:
+level 0 is the image; level k+1 averages 2x2 texels of level k (a box filter; an odd side takes
+its first column or row again, as repeat wrapping would), down to 1x1. A lookup at level of
+detail ``lod`` (level 0 at lod <= 0) blends bilinear lookups in the two levels around it
+(trilinear filtering), so a surface whose texels are smaller than its pixels averages them
+instead of aliasing.
+
+Integer images (8- and 16-bit PNG, JPEG, TIFF) are sRGB-encoded and decoded here with the sRGB
+transfer function; float images (EXR, HDR) are linear already. Only RGB is used (alpha, and the
+channels after it, are ignored; a grey image is RGB with three equal channels).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SceneError
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A mip pyramid packed in one array: level k is ``texels[offset[k]:offset[k] + w[k]*h[k]]``
+    reshaped to (h[k], w[k], 3), rows top first; linear RGB float32."""
+
+    texels: np.ndarray     # (N, 3) float32
+    offset: np.ndarray     # (L,) int64
+    width: np.ndarray      # (L,) int64
+    height: np.ndarray     # (L,) int64
+
+    def level(self, k: int) -> np.ndarray:
+        o, w, h = int(self.offset[k]), int(self.width[k]), int(self.height[k])
+        return self.texels[o:o + w * h].reshape(h, w, 3)
+
+    @property
+    def levels(self) -> int:
+        return len(self.offset)
+
+
+def srgb_to_linear(c):
+    """The sRGB electro-optical transfer function (IEC 61966-2-1) of values in [0, 1]."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def mip_pyramid(image: np.ndarray) -> Texture:
+    """The Texture of an (H, W, 3) linear float image (box-filtered levels, module docstring)."""
+    levels = [np.ascontiguousarray(image, dtype=np.float32)]
+    while levels[-1].shape[0] > 1 or levels[-1].shape[1] > 1:
+        a = levels[-1].astype(np.float64)
+        h, w = a.shape[:2]
+        if h > 1 and h % 2:
+            a = np.concatenate([a, a[:1]], axis=0)
+        if w > 1 and w % 2:
+            a = np.concatenate([a, a[:, :1]], axis=1)
+        h, w = a.shape[:2]
+        if h > 1:
+            a = 0.5 * (a[0::2] + a[1::2])
+        if w > 1:
+            a = 0.5 * (a[:, 0::2] + a[:, 1::2])
+        levels.append(a.astype(np.float32))
+    sizes = np.array([lv.shape[0] * lv.shape[1] for lv in levels], np.int64)
+    offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    texels = np.concatenate([lv.reshape(-1, 3) for lv in levels])
+    return Texture(texels, offset, np.array([lv.shape[1] for lv in levels], np.int64),
+                   np.array([lv.shape[0] for lv in levels], np.int64))
+
+
+def decode_8bit(pixels: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float32 linear RGB of (H, W, C) uint8 sRGB-encoded pixels."""
+    p = np.asarray(pixels)
+    if p.ndim == 2:
+        p = p[:, :, None]
+    rgb = p[:, :, :3] if p.shape[2] >= 3 else np.repeat(p[:, :, :1], 3, axis=2)
+    return srgb_to_linear(rgb.astype(np.float64) / 255.0).astype(np.float32)
+
+
+def read_texture_image(path: str | Path, material: str = "", scene_file: str = "") -> np.ndarray:
+    """(H, W, 3) float32 linear RGB of an image file, through OpenImageIO. A missing or
+    unreadable file is a SceneError naming the material and the file."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    where = f"material {material}: " if material else ""
+    if not path.is_file():
+        raise SceneError(f"{where}texture file not found: {path}", scene_file)
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise SceneError(f"{where}cannot read texture {path}: {oiio.geterror().splitlines()[0] if oiio.geterror() else 'unknown format'}",
+                         scene_file)
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image(0, 0, 0, min(spec.nchannels, 3), "float")
+    finally:
+        inp.close()
+    if pixels is None or spec.width <= 0 or spec.height <= 0:
+        raise SceneError(f"{where}cannot read texture {path}: {oiio.geterror() or 'no pixels'}", scene_file)
+    pixels = np.asarray(pixels, dtype=np.float64).reshape(spec.height, spec.width, -1)
+    if pixels.shape[2] < 3:
+        pixels = np.repeat(pixels[:, :, :1], 3, axis=2)
+    if spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE):
+        linear = pixels
+    else:
+        linear = srgb_to_linear(np.clip(pixels, 0.0, 1.0))
+    linear = np.where(np.isfinite(linear), np.maximum(linear, 0.0), 0.0)
+    return linear.astype(np.float32)
+
+
+_cache: dict = {}
+_lock = threading.Lock()
+
+
+def load(ident: str, embedded: dict | None = None, material: str = "", scene_file: str = "") -> Texture:
+    """The Texture named ``ident``: an image file path (read once per process while its size
+    and mtime stay), or a ``<mesh>#<n>`` key of ``embedded`` (TriangleMesh.textures: uint8
+    pixels decoded by trimesh)."""
+    if embedded and ident in embedded:
+        pixels = embedded[ident]
+        key = (ident, pixels.shape, hash(pixels[:: max(1, len(pixels) // 64)].tobytes()))
+        make = lambda: mip_pyramid(decode_8bit(pixels))        # noqa: E731
+    else:
+        try:
+            st = Path(ident).stat()
+            key = (ident, st.st_size, st.st_mtime_ns)
+        except OSError:
+            key = None
+        make = lambda: mip_pyramid(read_texture_image(ident, material, scene_file))  # noqa: E731
+    with _lock:
+        if key is not None and key in _cache:
+            return _cache[key]
+    tex = make()
+    with _lock:
+        if key is not None:
+            if len(_cache) >= 16:
+                _cache.pop(next(iter(_cache)))
+            _cache[key] = tex
+    return tex
+
+
+# --------------------------------------------------------------------------------------------
+# Lookups: the NumPy reference (the compiled kernels are tested against it)
+# --------------------------------------------------------------------------------------------
+
+def bilinear(tex: Texture, k: int, u, v) -> np.ndarray:
+    """(N, 3) bilinear lookups in level ``k`` at (u, v) (N,), repeat wrapping."""
+    w, h = int(tex.width[k]), int(tex.height[k])
+    img = tex.level(k).astype(np.float64)
+    x = np.asarray(u, np.float64) * w - 0.5
+    y = (1.0 - np.asarray(v, np.float64)) * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    x0, y0 = x0.astype(np.int64) % w, y0.astype(np.int64) % h
+    x1, y1 = (x0 + 1) % w, (y0 + 1) % h
+    return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x1])
+            + fy * ((1 - fx) * img[y1, x0] + fx * img[y1, x1]))
+
+
+def trilinear(tex: Texture, u, v, lod) -> np.ndarray:
+    """(N, 3) lookups at (u, v) and level of detail ``lod`` (N,): level floor(lod) and the
+    next blended by lod's fraction, clamped to the pyramid (module docstring)."""
+    lod = np.clip(np.nan_to_num(np.asarray(lod, np.float64), nan=0.0), 0.0, tex.levels - 1)
+    k0 = np.floor(lod).astype(np.int64)
+    t = (lod - k0)[:, None]
+    out = np.empty((len(lod), 3))
+    for k in np.unique(k0):
+        sel = k0 == k
+        a = bilinear(tex, int(k), np.asarray(u)[sel], np.asarray(v)[sel])
+        b = bilinear(tex, min(int(k) + 1, tex.levels - 1), np.asarray(u)[sel], np.asarray(v)[sel])
+        out[sel] = (1 - t[sel]) * a + t[sel] * b
+    return out

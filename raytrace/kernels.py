@@ -36,72 +36,62 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     unit corner normals (any shape when no object is smooth); prim_offset, smooth_object per
     object and face_material per packed triangle (PackedGeometry); geom, prim, u, v (N,)
     Embree's hit of each of the tile's rays and d (N, 3) their unit directions. Fills
-    material (M,), p, ng, ns, e, lifted (M, 3) and offset (M,) (surface_at).
-    """
-    interpolated = 0
-    for i in range(rows.shape[0]):
-        j = rows[i]
-        interpolated += surface_at(records, corner, prim_offset, smooth_object, face_material,
-                                   geom[j], prim[j], u[j], v[j], d[j, 0], d[j, 1], d[j, 2],
-                                   lift, rel, absolute, i, p, ng, ns, e, lifted, offset, material)
-    return interpolated
-
-
-@njit(inline='always', **_JIT)
-def surface_at(records, corner, prim_offset, smooth_object, face_material, g, prim, u, v,
-               dx, dy, dz, lift, rel, absolute, i, p, ng, ns, e, lifted, offset, material):
-    """Row ``i`` of surface's outputs for the hit (g, prim, u, v) of a ray of unit direction
-    (dx, dy, dz) (float32, as Embree reads them); returns 1 if the normal was interpolated.
-
+    material (M,), p, ng, ns, e, lifted (M, 3) and offset (M,):
     ``p = (1-u-v) v0 + u v1 + v v2``; ``ng`` the face normal flipped toward ``e = -d``; ``ns``
     the corner normals interpolated with the same barycentrics, times the same sign, made unit
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
     when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
+    One loop, no per-hit call taking arrays (each would cost reference counts).
     """
-    t = prim_offset[g] + prim
-    material[i] = face_material[t]
-    b1 = np.float64(u)
-    b2 = np.float64(v)
-    b0 = 1.0 - b1 - b2
-    qx = b0 * records[t, 0] + b1 * records[t, 3] + b2 * records[t, 6]
-    qy = b0 * records[t, 1] + b1 * records[t, 4] + b2 * records[t, 7]
-    qz = b0 * records[t, 2] + b1 * records[t, 5] + b2 * records[t, 8]
-    p[i, 0], p[i, 1], p[i, 2] = qx, qy, qz
-    ex, ey, ez = -dx, -dy, -dz
-    e[i, 0], e[i, 1], e[i, 2] = ex, ey, ez
-    gx, gy, gz = records[t, _NG], records[t, _NG + 1], records[t, _NG + 2]
-    sign = -1.0 if gx * ex + gy * ey + gz * ez < 0.0 else 1.0
-    gx, gy, gz = sign * gx, sign * gy, sign * gz
-    ng[i, 0], ng[i, 1], ng[i, 2] = gx, gy, gz
-    offset[i] = rel * records[t, _SCALE] + absolute
-    if not smooth_object[g]:
-        ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
-        lifted[i, 0], lifted[i, 1], lifted[i, 2] = qx, qy, qz
-        return 0
-    nx = b0 * corner[t, 0, 0] + b1 * corner[t, 1, 0] + b2 * corner[t, 2, 0]
-    ny = b0 * corner[t, 0, 1] + b1 * corner[t, 1, 1] + b2 * corner[t, 2, 1]
-    nz = b0 * corner[t, 0, 2] + b1 * corner[t, 1, 2] + b2 * corner[t, 2, 2]
-    length = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if length > 1e-12:
-        s = sign / length
-        ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
-    else:
-        ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
-    # Hanika's lift (surface.py): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
-    # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
-    # product of the two factors that carry it)
-    lx, ly, lz = qx, qy, qz
-    if lift:
-        for k in range(3):
-            below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
-                     + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
-            if below < 0.0:
-                w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
-                lx -= w * corner[t, k, 0]
-                ly -= w * corner[t, k, 1]
-                lz -= w * corner[t, k, 2]
-    lifted[i, 0], lifted[i, 1], lifted[i, 2] = lx, ly, lz
-    return 1
+    interpolated = 0
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        g = geom[j]
+        t = prim_offset[g] + prim[j]
+        material[i] = face_material[t]
+        b1 = np.float64(u[j])
+        b2 = np.float64(v[j])
+        b0 = 1.0 - b1 - b2
+        qx = b0 * records[t, 0] + b1 * records[t, 3] + b2 * records[t, 6]
+        qy = b0 * records[t, 1] + b1 * records[t, 4] + b2 * records[t, 7]
+        qz = b0 * records[t, 2] + b1 * records[t, 5] + b2 * records[t, 8]
+        p[i, 0], p[i, 1], p[i, 2] = qx, qy, qz
+        ex, ey, ez = -d[j, 0], -d[j, 1], -d[j, 2]
+        e[i, 0], e[i, 1], e[i, 2] = ex, ey, ez
+        gx, gy, gz = records[t, _NG], records[t, _NG + 1], records[t, _NG + 2]
+        sign = -1.0 if gx * ex + gy * ey + gz * ez < 0.0 else 1.0
+        gx, gy, gz = sign * gx, sign * gy, sign * gz
+        ng[i, 0], ng[i, 1], ng[i, 2] = gx, gy, gz
+        offset[i] = rel * records[t, _SCALE] + absolute
+        if not smooth_object[g]:
+            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+            lifted[i, 0], lifted[i, 1], lifted[i, 2] = qx, qy, qz
+            continue
+        interpolated += 1
+        nx = b0 * corner[t, 0, 0] + b1 * corner[t, 1, 0] + b2 * corner[t, 2, 0]
+        ny = b0 * corner[t, 0, 1] + b1 * corner[t, 1, 1] + b2 * corner[t, 2, 1]
+        nz = b0 * corner[t, 0, 2] + b1 * corner[t, 1, 2] + b2 * corner[t, 2, 2]
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if length > 1e-12:
+            s = sign / length
+            ns[i, 0], ns[i, 1], ns[i, 2] = nx * s, ny * s, nz * s
+        else:
+            ns[i, 0], ns[i, 1], ns[i, 2] = gx, gy, gz
+        # Hanika's lift (surface.py): p' = p - Σ_k b_k min(0, (p - p_k)·n_k) n_k, with
+        # the corner normals n_k turned to the viewer's side like ng (the sign cancels in the
+        # product of the two factors that carry it)
+        lx, ly, lz = qx, qy, qz
+        if lift:
+            for k in range(3):
+                below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
+                         + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
+                if below < 0.0:
+                    w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
+                    lx -= w * corner[t, k, 0]
+                    ly -= w * corner[t, k, 1]
+                    lz -= w * corner[t, k, 2]
+        lifted[i, 0], lifted[i, 1], lifted[i, 2] = lx, ly, lz
+    return interpolated
 
 
 @njit(inline='always', **_JIT)
@@ -199,11 +189,11 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
 
 
 @njit(inline='always', **_JIT)
-def diffuse_color(diffuse, m, g, prim, u, v, a):
-    """Channel ``a`` of c_r at a hit on triangle ``prim`` of object ``g`` at barycentrics
-    (u, v), of material ``m``: every per-hit diffuse colour the compiled pipeline uses is looked
-    up here (per-vertex colours and textures go here). Today: the material's colour."""
-    return diffuse[m, a]
+def diffuse_color(diffuse, m, g, prim, u, v):
+    """c_r (r, g, b) at a hit on triangle ``prim`` of object ``g`` at barycentrics (u, v), of
+    material ``m``: every per-hit diffuse colour the compiled pipeline uses is looked up here
+    (per-vertex colours and textures go here). Today: the material's colour."""
+    return diffuse[m, 0], diffuse[m, 1], diffuse[m, 2]
 
 
 @njit(inline='always', **_JIT)
@@ -220,8 +210,9 @@ def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance,
     for i in range(rows.shape[0]):
         j = rows[i]
         m = mat[i]
+        c_r = diffuse_color(diffuse, m, geom[j], prim[j], u[j], v[j])
         for a in range(3):
-            c = diffuse_color(diffuse, m, geom[j], prim[j], u[j], v[j], a) * (ambient[a] + irradiance[i, a])
+            c = c_r[a] * (ambient[a] + irradiance[i, a])
             if with_highlight:
                 c += specular[m, a] * highlight[i, a]
             color[j, a] = c
@@ -232,8 +223,7 @@ def albedo(geom, prim, u, v, rows, mat, diffuse, out):
     """``out[i]`` (M, 3) = c_r at hit i (ray ``rows[i]``; diffuse_color), for the albedo AOV."""
     for i in range(rows.shape[0]):
         j = rows[i]
-        for a in range(3):
-            out[i, a] = diffuse_color(diffuse, mat[i], geom[j], prim[j], u[j], v[j], a)
+        out[i, 0], out[i, 1], out[i, 2] = diffuse_color(diffuse, mat[i], geom[j], prim[j], u[j], v[j])
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,17 +266,17 @@ def sample_offsets(pixels, samples, cols, rows, seed, out):
 
 
 @njit(inline='always', **_JIT)
-def direction(pixel, ox, oy, width, height, forward, u, v):
+def direction(pixel, ox, oy, width, height, fx, fy, fz, ux, uy, uz, vx, vy, vz):
     """The unit direction (float64) through ``pixel`` at (ox, oy) inside it:
-    ``normalize(forward + sx u + sy v)``, sx from -1 (left edge) to 1, sy from 1 (top edge)
-    to -1 (camera.CameraFrame.directions)."""
+    ``normalize(f + sx u + sy v)``, sx from -1 (left edge) to 1, sy from 1 (top edge) to -1
+    (camera.CameraFrame.directions). Scalars only (no reference counts per ray)."""
     row = pixel // width
     col = pixel - row * width
     sx = (col + ox) * (2.0 / width) - 1.0
     sy = 1.0 - (row + oy) * (2.0 / height)
-    x = forward[0] + sx * u[0] + sy * v[0]
-    y = forward[1] + sx * u[1] + sy * v[1]
-    z = forward[2] + sx * u[2] + sy * v[2]
+    x = fx + sx * ux + sy * vx
+    y = fy + sx * uy + sy * vy
+    z = fz + sx * uz + sy * vz
     r = 1.0 / math.sqrt(x * x + y * y + z * z)
     return x * r, y * r, z * r
 
@@ -295,11 +285,14 @@ def direction(pixel, ox, oy, width, height, forward, u, v):
 def directions(pixels, offsets, samples, width, height, forward, u, v, out):
     """Fill ``out`` (P * samples, 3) with the unit directions through pixel ``pixels[i]`` at
     ``offsets[i * samples + s]`` (direction)."""
+    fx, fy, fz = forward[0], forward[1], forward[2]
+    ux, uy, uz = u[0], u[1], u[2]
+    vx, vy, vz = v[0], v[1], v[2]
     for i in range(pixels.shape[0]):
         for s in range(samples):
             j = i * samples + s
             out[j, 0], out[j, 1], out[j, 2] = direction(pixels[i], offsets[j, 0], offsets[j, 1],
-                                                        width, height, forward, u, v)
+                                                        width, height, fx, fy, fz, ux, uy, uz, vx, vy, vz)
 
 
 @njit(**_JIT)

@@ -115,6 +115,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     cos, flip, visible = np.empty(w, np.float32), np.empty(w, np.bool_), np.empty(w, np.bool_)
     origins, dirs = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     ray_rows = np.empty(w, np.intp)
+    shadow_tfar = np.empty(w, np.float32)
     l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
@@ -123,17 +124,25 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     acc = np.zeros((n_pixels, 3), np.float64)
     n_rays = n_pixels * samples
     n_lights = light_kind.shape[0]
+    # the camera's vectors as scalars: a per-ray call taking arrays costs reference counts
+    cfx, cfy, cfz = forward[0], forward[1], forward[2]
+    cux, cuy, cuz = cam_u[0], cam_u[1], cam_u[2]
+    cvx, cvy, cvz = cam_v[0], cam_v[1], cam_v[2]
     t0 = cycles()
+    pix, sample = 0, 0                  # the pixel and sample of the packet's first ray
     for start in range(0, n_rays, w):
         m = min(w, n_rays - start)
+        first_pix, first_sample = pix, sample
         for lane in range(m):
-            r = start + lane
-            i = r // samples
-            ox, oy = sample_offset(pixels[i], r - i * samples, samples, cols, rows, seed)
-            dx, dy, dz = direction(pixels[i], ox, oy, img_width, img_height, forward, cam_u, cam_v)
+            ox, oy = sample_offset(pixels[pix], sample, samples, cols, rows, seed)
+            dx, dy, dz = direction(pixels[pix], ox, oy, img_width, img_height, cfx, cfy, cfz,
+                                   cux, cuy, cuz, cvx, cvy, cvz)
             d[lane, 0], d[lane, 1], d[lane, 2] = dx, dy, dz
-            e4.set_ray(packet, fpacket, w, lane, eye[0], eye[1], eye[2], d[lane, 0], d[lane, 1],
-                       d[lane, 2], np.inf)
+            sample += 1
+            if sample == samples:
+                sample = 0
+                pix += 1
+        e4.fill_packet(packet, fpacket, w, m, eye, d)
         t1 = cycles()
         stage_cycles[0] += t1 - t0
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
@@ -199,8 +208,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                 qy = light_pos32[k, 1] - origins[q, 1]
                                 qz = light_pos32[k, 2] - origins[q, 2]
                                 tfar = np.float32(math.sqrt(qx * qx + qy * qy + qz * qz)) * shrink
-                            e4.set_ray(spacket, fspacket, w, q, origins[q, 0], origins[q, 1], origins[q, 2],
-                                       dirs[q, 0], dirs[q, 1], dirs[q, 2], tfar)
+                            shadow_tfar[q] = tfar
+                        e4.fill_shadow_packet(spacket, fspacket, w, n_shadow, origins, dirs, shadow_tfar)
                         e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
                         for q in range(n_shadow):
                             if fspacket[e4.TFAR * w + q] == -np.inf:
@@ -215,10 +224,14 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
         t1 = cycles()
         stage_cycles[3] += t1 - t0
+        i, k = first_pix, first_sample
         for lane in range(m):
-            i = (start + lane) // samples
             for a in range(3):
                 acc[i, a] += color[lane, a]
+            k += 1
+            if k == samples:
+                k = 0
+                i += 1
         t0 = cycles()
         stage_cycles[5] += t0 - t1
     bad = 0

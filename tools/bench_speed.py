@@ -1,28 +1,32 @@
-"""Speed of the renderer against its floor (bare Embree), its variants, and Mitsuba 3.
+"""Speed of a render against the code before the Embree 4 engine, bare Embree, and Mitsuba 3.
 
-    python tools/bench_speed.py                 # everything but the 4096² memory run
-    python tools/bench_speed.py --memory        # also: peak memory of a 4096x4096, 16 spp render
-    python tools/bench_speed.py --quick         # fewer repeats, no 2M-triangle mesh
+    python tools/bench_speed.py                       # the default mesh, 9 interleaved rounds
+    python tools/bench_speed.py --mesh other.obj      # any mesh (subdivided to >= 100k triangles)
+    python tools/bench_speed.py --report docs/benchmarks/2026-12-15-speed.md
+    python tools/bench_speed.py --memory              # also: peak memory of a 4096x4096, 16 spp render
 
-Every figure is measured in this one run; times are medians of ``--repeats`` runs, and each
-comparison interleaves its two sides so a change in machine load hits both alike. The floor is
-the bare embreex time for exactly the rays our render casts (recorded from it), cast with the
-same thread count and the same batches. Wall time is what a user waits for; CPU time (summed
-over threads) is steadier on a shared machine, and both are printed.
+The scene: a mesh of at least 100k triangles (default: the repo's bunny, subdivided once to 278k)
+on a ground plane, lit by a sun that casts shadows, rendered at 640x480 / 1 spp and 200x150 /
+16 spp. Each round renders, in turn: this code (1 and 2 threads), the code before issue 13
+(``--before``, default commit b768978, checked out in a temporary git worktree), bare Embree
+casting the very rays our render casts, and Mitsuba 3 ``llvm_ad_rgb``; figures are medians over
+the rounds, so a change of machine load hits every side alike. Ours and the code before run in
+two worker processes of the same form (scene prepared once, render timed inside the worker);
+bare Embree and Mitsuba in this process. Every figure is printed against its target.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import datetime
 import os
+import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -30,214 +34,172 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from raytrace.render import RenderOptions, RenderStats, prepare, render  # noqa: E402
+from raytrace.render import RenderOptions, RenderStats, block_order, fused_pixels_per_tile  # noqa: E402
+from raytrace.render import prepare, render, render_tile, run_tiles  # noqa: E402
 from raytrace.scene import load_scene  # noqa: E402
 
-SHOWCASE = ROOT / "scenes" / "showcase.yaml"
+DEFAULT_MESH = ROOT / "scenes" / "meshes" / "bunny.obj"
+BEFORE = "b768978"
+CONFIGS = ((640, 480, 1), (200, 150, 16))
+TARGETS = {"before": 0.6, "mitsuba": {1: 1.0, 16: 1.25}, "scaling": 1.5}
 
-
-# --------------------------------------------------------------------------------------------
-# Measuring
-# --------------------------------------------------------------------------------------------
-
-def timed(fn):
-    """(wall seconds, CPU seconds of the process) of one call."""
+WORKER = r"""
+import sys, time
+repo, yaml, out = sys.argv[1], sys.argv[2], sys.argv[3]
+sys.path.insert(0, repo)
+import numpy as np
+import raytrace
+assert raytrace.__file__.startswith(repo), raytrace.__file__
+from raytrace.render import RenderOptions, prepare, render
+from raytrace.scene import load_scene
+scene = load_scene(yaml)
+prepared = prepare(scene)
+for t in (1, 2):   # compile or load the kernels, warm the caches
+    image = render(scene, options=RenderOptions(threads=t), prepared=prepared)
+np.save(out, image)
+print("ready", flush=True)
+for line in sys.stdin:
+    t = int(line)
     w, c = time.perf_counter(), time.process_time()
-    fn()
-    return time.perf_counter() - w, time.process_time() - c
+    render(scene, options=RenderOptions(threads=t), prepared=prepared)
+    print(time.perf_counter() - w, time.process_time() - c, flush=True)
+"""
 
 
-def interleaved(fns: dict, repeats: int) -> dict:
-    """Median (wall, cpu) of each function, run in turn ``repeats`` times."""
-    samples = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, fn in fns.items():
-            samples[k].append(timed(fn))
-    return {k: (statistics.median(s[0] for s in v), statistics.median(s[1] for s in v))
-            for k, v in samples.items()}
+class Worker:
+    """A process rendering one scene with the raytrace package found in ``repo``."""
 
+    def __init__(self, repo: Path, yaml: Path, image: Path):
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(repo), str(yaml), str(image)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+                                     cwd=repo)
+        line = self.proc.stdout.readline()
+        if line.strip() != "ready":
+            raise RuntimeError(f"worker for {repo} failed to start")
+        self.image = image
 
-class RecordingScene:
-    """Stands in for the embreex scene inside an Accelerator and keeps a copy of every call."""
+    def render(self, threads: int):
+        self.proc.stdin.write(f"{threads}\n")
+        self.proc.stdin.flush()
+        wall, cpu = map(float, self.proc.stdout.readline().split())
+        return wall, cpu
 
-    def __init__(self, scene):
-        self.scene, self.calls = scene, []
-
-    def run(self, origins, directions, dists=None, query="INTERSECT", output=None):
-        self.calls.append((origins.copy(), directions.copy(), None if dists is None else dists.copy(),
-                           query, output))
-        return self.scene.run(origins, directions, dists=dists, query=query, output=output)
-
-
-def record_rays(prepared, scene, threads):
-    """Render once, recording the Embree calls (one primary batch and one shadow batch per
-    light per tile). Returns the calls and the render's stats."""
-    accel = prepared.accel
-    real = accel._scene
-    accel._scene = RecordingScene(real)
-    try:
-        stats = RenderStats()
-        render(scene, options=RenderOptions(threads=threads), prepared=prepared, stats=stats)
-        return accel._scene.calls, stats
-    finally:
-        accel._scene = real
-
-
-def floor_fn(prepared, calls, threads):
-    """Cast the recorded rays through bare embreex, the same batches on the same threads."""
-    embree = prepared.accel._scene
-
-    def cast(call):
-        o, d, dists, query, output = call
-        return embree.run(o, d, dists=None if dists is None else dists.copy(), query=query, output=output)
-
-    if threads == 1:
-        return lambda: [cast(c) for c in calls]
-    pool = ThreadPoolExecutor(max_workers=threads)
-    return lambda: list(pool.map(cast, calls))
-
-
-def ours_fn(prepared, scene, threads):
-    return lambda: render(scene, options=RenderOptions(threads=threads), prepared=prepared)
-
-
-def fmt(wc):
-    return f"{wc[0]:7.3f} s wall, {wc[1]:7.3f} s CPU"
+    def close(self):
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
 
 
 # --------------------------------------------------------------------------------------------
-# Scenes
+# The scene
 # --------------------------------------------------------------------------------------------
 
-def variant(scene, shadows=True, specular=True):
-    lights = tuple(dataclasses.replace(l, shadows=l.shadows and shadows) for l in scene.lights)
-    mats = {k: (m if specular else dataclasses.replace(m, specular=(0.0, 0.0, 0.0)))
-            for k, m in scene.materials.items()}
-    return dataclasses.replace(scene, lights=lights, materials=mats)
-
-
-def terrain_scene(directory: Path, n: int = 1000):
-    """A 2·n² triangle height field (2M for n = 1000) as a binary PLY, and a scene viewing it."""
+def bench_scene(mesh_path: Path, directory: Path, width: int, height: int, samples: int,
+                min_triangles: int = 100_000) -> Path:
+    """A YAML scene: the mesh (subdivided until it has ``min_triangles``, scaled to height 1.3,
+    standing on the plane y = 0) on a 40 x 40 ground plane, a shadowed sun and a dim fill."""
     import trimesh
 
-    ply = directory / f"terrain_{n}.ply"
+    ply = directory / "mesh.ply"
     if not ply.exists():
-        x, z = np.meshgrid(np.linspace(-5, 5, n + 1), np.linspace(-5, 5, n + 1))
-        y = 0.4 * np.sin(1.7 * x) * np.cos(1.3 * z) + 0.15 * np.sin(5.1 * x + 2.3 * z)
-        vertices = np.stack([x, y, z], axis=-1).reshape(-1, 3)
-        i = np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]
-        quads = np.stack([i, i + n + 1, i + n + 2, i + 1], axis=-1).reshape(-1, 4)
-        faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-        trimesh.Trimesh(vertices, faces, process=False).export(ply)
-    yaml = directory / f"terrain_{n}.yaml"
+        mesh = trimesh.load(str(mesh_path), force="mesh", process=False)
+        mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+        while len(mesh.faces) < min_triangles:
+            mesh = mesh.subdivide()
+        lo, hi = mesh.bounds
+        mesh.apply_translation([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
+        mesh.apply_scale(1.3 / (hi[1] - lo[1]))
+        mesh.export(ply)
+    yaml = directory / f"bench_{width}x{height}_{samples}.yaml"
     yaml.write_text(f"""
-camera: {{position: [0, 4.5, 7.5], look_at: [0, 0, 0], fov: 50}}
-image: {{width: 640, height: 480, samples: 1}}
-ambient: 0.05
+camera: {{position: [0.4, 1.2, 3.4], look_at: [0.0, 0.6, 0.0], fov: 35}}
+image: {{width: {width}, height: {height}, samples: {samples}, background: [0.02, 0.02, 0.03]}}
+ambient: [0.05, 0.05, 0.05]
 lights:
-  - {{type: directional, direction: [-0.6, -0.5, -0.4], shadows: true}}
-  - {{type: directional, direction: [0.7, -0.6, 0.2], color: 0.3, shadows: false}}
+  - {{type: directional, direction: [-0.6, -1.0, -0.5], color: [1.0, 0.96, 0.9], shadows: true}}
+  - {{type: directional, direction: [0.8, -0.4, 0.3], color: [0.2, 0.25, 0.35], shadows: false}}
 materials:
-  ground: {{diffuse: [0.5, 0.6, 0.4], specular: 0.2, exponent: 32}}
+  figure: {{diffuse: [0.8, 0.55, 0.45]}}
+  floor: {{diffuse: [0.6, 0.6, 0.6]}}
 objects:
-  - {{mesh: {ply.name}, material: ground, normals: smooth}}
+  - {{mesh: {ply}, material: figure, normals: smooth}}
+  - {{shape: plane, center: [0, 0, 0], normal: [0, 1, 0], size: 40, material: floor}}
 """)
-    return yaml, ply
+    return yaml
 
 
 # --------------------------------------------------------------------------------------------
-# Sections
+# Bare Embree on our rays
 # --------------------------------------------------------------------------------------------
 
-def against_floor(name, scene, repeats, results, threads=(2, 1)):
-    prepared = prepare(scene)
-    render(scene, prepared=prepared)                       # warm caches
-    print(f"\n== {name}: {scene.image.width}x{scene.image.height}, {scene.image.samples} spp, "
-          f"{len(prepared.geometry.faces):,} triangles")
-    out = {}
-    for t in threads:
-        calls, stats = record_rays(prepared, scene, t)
-        m = interleaved({"ours": ours_fn(prepared, scene, t), "floor": floor_fn(prepared, calls, t)}, repeats)
-        ratio = m["ours"][0] / m["floor"][0]
-        out[t] = {"ours": m["ours"], "floor": m["floor"], "ratio_wall": ratio,
-                  "ratio_cpu": m["ours"][1] / m["floor"][1], "rays": dict(stats.rays)}
-        print(f"  {t} thread{'s' if t > 1 else ' '}: ours {fmt(m['ours'])} | Embree floor {fmt(m['floor'])}"
-              f" | ratio {ratio:.2f} wall, {out[t]['ratio_cpu']:.2f} CPU")
-        if t == threads[0]:
-            total = sum(stats.seconds.values())
-            shares = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in stats.seconds.items())
-            print(f"  rays: {', '.join(f'{k} {v:,}' for k, v in stats.rays.items())}")
-            print(f"  work: {', '.join(f'{k} {v:,}' for k, v in stats.work.items())}")
-            print(f"  stage shares (CPU): {shares}")
-            out["shares"] = {k: v / total for k, v in stats.seconds.items()}
-    if 1 in out and 2 in out:
-        out["speedup_2_vs_1"] = out[1]["ours"][0] / out[2]["ours"][0]
-        out["floor_speedup_2_vs_1"] = out[1]["floor"][0] / out[2]["floor"][0]
-        print(f"  2 threads vs 1: ours {out['speedup_2_vs_1']:.2f}x faster, "
-              f"floor {out['floor_speedup_2_vs_1']:.2f}x")
-    results[name] = out
-    return prepared
+class Recorder:
+    """Stands in for the Embree 4 engine in a Prepared and keeps a copy of every query. Its
+    ``path`` sends renders down the per-stage pipeline, which casts the same rays as the
+    compiled tiles (tests/test_tile.py checks the counts)."""
+
+    path = "recorder"
+
+    def __init__(self, engine):
+        self.engine, self.calls = engine, []
+        self.origin, self.description = engine.origin, engine.description
+
+    def intersect(self, origins, directions):
+        self.calls.append(("intersect", origins[:1].copy(), directions.copy(), None))
+        return self.engine.intersect(origins, directions)
+
+    def occluded(self, origins, directions, max_distance=None):
+        tfar = None if max_distance is None else np.asarray(max_distance, np.float32).copy()
+        self.calls.append(("occluded", origins.copy(), directions.copy(), tfar))
+        return self.engine.occluded(origins, directions, max_distance)
 
 
-def variants(scene, repeats, results):
-    print("\n== showcase variants (2 threads; cost relative to the full showcase)")
-    kinds = {"full": variant(scene), "shadows off": variant(scene, shadows=False),
-             "no specular": variant(scene, specular=False),
-             "no shadows, no specular": variant(scene, shadows=False, specular=False)}
-    prepared = {k: prepare(s) for k, s in kinds.items()}
-    m = interleaved({k: ours_fn(prepared[k], s, 2) for k, s in kinds.items()}, repeats)
-    for k in kinds:
-        print(f"  {k:24s} {fmt(m[k])}  = {m[k][0] / m['full'][0]:.2f} of full (wall), "
-              f"{m[k][1] / m['full'][1]:.2f} (CPU)")
-    results["variants"] = {k: {"time": v, "relative_wall": v[0] / m["full"][0],
-                               "relative_cpu": v[1] / m["full"][1]} for k, v in m.items()}
+def record_rays(prepared, scene, threads: int):
+    """The Embree queries of one render, tile by tile as the compiled path cuts the image."""
+    width, height, samples = scene.image.width, scene.image.height, scene.image.samples
+    from raytrace.camera import CameraFrame
+
+    recorder = Recorder(prepared.accel)
+    recording = dataclasses.replace(prepared, accel=recorder)
+    frame = CameraFrame.from_camera(scene.camera, width, height)
+    order = block_order(width, height)
+    n = width * height
+    per_tile = fused_pixels_per_tile(n, samples, threads)
+    tiles = []
+    for s in range(0, n, per_tile):
+        recorder.calls = []
+        render_tile(recording, frame, order[s:s + per_tile], samples, RenderOptions(threads=1), RenderStats())
+        tiles.append(recorder.calls)
+    return tiles
 
 
-def setup_cost(yaml, ply, results):
-    import trimesh
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
+def floor_fn(engine, tiles, threads: int):
+    """Cast the recorded queries through Embree 4's packet kernels, tile by tile on the same
+    pool of threads: every ray our render casts, none of its other work."""
+    from raytrace import embree4
 
-    print(f"\n== scene set-up: {ply.name}")
-    scene = load_scene(yaml)
+    def cast(calls):
+        for kind, o, d, tfar in calls:
+            n = len(d) if kind == "intersect" else len(o)
+            if kind == "intersect":
+                embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, True, o, d,
+                                       np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
+                                       np.empty(n, np.float32), np.empty(n, np.float32))
+            else:
+                t = np.full(1, np.inf, np.float32) if tfar is None else tfar
+                embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, True, o, d, t,
+                                      np.empty(n, np.bool_))
 
-    def ours():
-        p = prepare(scene)
-        return p.setup_seconds
+    return lambda: run_tiles(cast, tiles, threads)
 
-    def bare():
-        t0 = time.perf_counter()
-        mesh = trimesh.load(str(ply), process=False)
-        t1 = time.perf_counter()
-        normals = mesh.vertex_normals
-        t2 = time.perf_counter()
-        es = rtcore_scene.EmbreeScene()
-        keep = TriangleMesh(es, np.ascontiguousarray(mesh.vertices, np.float32),
-                            np.ascontiguousarray(mesh.faces, np.int32))
-        es.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), output=1)
-        t3 = time.perf_counter()
-        del keep, normals
-        return {"trimesh load": t1 - t0, "trimesh vertex normals": t2 - t1, "embree": t3 - t2}
 
-    rows = {"ours": [], "bare": []}
-    for _ in range(3):
-        for k, fn in (("ours", ours), ("bare", bare)):
-            t = time.perf_counter()
-            parts = fn()
-            rows[k].append((time.perf_counter() - t, parts))
-    med = {k: sorted(v, key=lambda r: r[0])[1] for k, v in rows.items()}
-    for k, (total, parts) in med.items():
-        print(f"  {k:5s} {total:6.2f} s: " + ", ".join(f"{n} {s:.2f}" for n, s in parts.items()))
-    ratio = med["ours"][0] / med["bare"][0]
-    print(f"  ours / (trimesh + Embree alone) = {ratio:.2f}")
-    results["setup"] = {"ours": med["ours"], "bare": med["bare"], "ratio": ratio}
-
+# --------------------------------------------------------------------------------------------
+# Mitsuba 3
+# --------------------------------------------------------------------------------------------
 
 def mitsuba_scene(scene, mi, directory: Path):
-    """The showcase for Mitsuba 3: same camera, film, world-space meshes (as PLY files; smooth
-    ones get Mitsuba's own vertex normals) and lights; diffuse for Lambert materials, rough
-    plastic for the Blinn-Phong porcelain; direct illumination with one emitter sample and no
-    BSDF sample per camera sample."""
+    """The scene for Mitsuba 3: same camera, film (box filter), world-space meshes as PLY
+    (smooth ones with Mitsuba's vertex normals) and directional lights; diffuse BSDFs; direct
+    illumination with one emitter sample and no BSDF sample per camera sample."""
     import trimesh
 
     from raytrace.geometry import build_meshes
@@ -252,116 +214,171 @@ def mitsuba_scene(scene, mi, directory: Path):
                              "rfilter": {"type": "box"}},
                     "sampler": {"type": "independent", "sample_count": scene.image.samples}}}
     for i, mesh in enumerate(build_meshes(scene)):
-        path = directory / f"mesh{i}.ply"
+        path = directory / f"mitsuba_mesh{i}.ply"
         if not path.exists():
             trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(path)
         mat = scene.materials.get(mesh.material)
         diffuse = list(mat.diffuse) if mat else [0.8, 0.8, 0.8]
-        if mat is not None and mat.has_specular:
-            bsdf = {"type": "roughplastic", "diffuse_reflectance": {"type": "rgb", "value": diffuse},
-                    "alpha": 0.15}
-        else:
-            bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": diffuse}}
-        d[f"mesh{i}"] = {"type": "ply", "filename": str(path), "face_normals": not mesh.smooth, "bsdf": bsdf}
+        d[f"mesh{i}"] = {"type": "ply", "filename": str(path), "face_normals": not mesh.smooth,
+                         "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": diffuse}}}
     for i, light in enumerate(scene.lights):
         d[f"light{i}"] = {"type": "directional", "direction": list(light.direction),
                           "irradiance": {"type": "rgb", "value": [c * light.intensity for c in light.color]}}
     return d
 
 
-def mitsuba(scene, repeats, results, samples=(1, 4)):
-    print("\n== Mitsuba 3 at equal samples (2 threads; render only, scene loading excluded)")
+def mitsuba_fn(scene, directory: Path):
+    """A function rendering the scene with llvm_ad_rgb on 2 threads (scene loaded and kernel
+    compiled beforehand), or the reason it cannot run here."""
     try:
         import drjit as dr
         import mitsuba as mi
-    except ImportError as exc:
-        print(f"  not installed ({exc}); pip install -e '.[bench]'")
-        results["mitsuba"] = {"error": str(exc)}
-        return
-    dr.set_thread_count(2)
-    directory = Path(tempfile.mkdtemp(prefix="raytrace-mitsuba-"))
-    out = {}
-    for spp in samples:
-        s = dataclasses.replace(scene, image=dataclasses.replace(scene.image, samples=spp))
-        prepared = prepare(s)
-        fns = {"ours": ours_fn(prepared, s, 2)}
-        for v in ("scalar_rgb", "llvm_ad_rgb"):
-            try:
-                mi.set_variant(v)
-                t = time.perf_counter()
-                ms = mi.load_dict(mitsuba_scene(s, mi, directory))
-                load = time.perf_counter() - t
 
-                def go(ms=ms, v=v, mi=mi):
-                    mi.set_variant(v)
-                    img = mi.render(ms, spp=spp)
-                    dr.eval(img)
-                    dr.sync_thread()
+        dr.set_thread_count(2)
+        mi.set_variant("llvm_ad_rgb")
+        ms = mi.load_dict(mitsuba_scene(scene, mi, directory))
+        spp = scene.image.samples
 
-                first = timed(go)      # llvm: includes compiling the kernel
-                fns[v] = go
-                out[(spp, v, "load")] = load
-                out[(spp, v, "first")] = first
-            except Exception as exc:  # report, never hide, why a variant cannot run here
-                print(f"  {v}: cannot run here: {type(exc).__name__}: {str(exc).splitlines()[0]}")
-                out[(spp, v, "error")] = str(exc)
-        m = interleaved(fns, repeats)
-        print(f"  {spp} spp: ours {fmt(m['ours'])}")
-        for v in ("scalar_rgb", "llvm_ad_rgb"):
-            if v in m:
-                print(f"         {v:12s} {fmt(m[v])} (first render {out[(spp, v, 'first')][0]:.2f} s, "
-                      f"load {out[(spp, v, 'load')]:.2f} s) -> ours is {m[v][0] / m['ours'][0]:.2f}x "
-                      f"{'faster' if m[v][0] > m['ours'][0] else 'as fast'}")
-        out[spp] = m
-    results["mitsuba"] = {str(k): v for k, v in out.items()}
+        def go():
+            mi.set_variant("llvm_ad_rgb")
+            img = mi.render(ms, spp=spp)
+            dr.eval(img)
+            dr.sync_thread()
+
+        go()
+        return go
+    except Exception as exc:  # report, never hide, why Mitsuba cannot run here
+        return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
 
-def memory(results):
-    print("\n== peak memory: showcase at 4096x4096, 16 spp (268M primary rays), 2 threads")
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "raytrace", "render", str(SHOWCASE), "--width", "4096", "--height",
-               "4096", "--samples", "16", "--threads", "2", "-o", os.path.join(tmp, "big.exr"), "--stats"]
-        t = time.perf_counter()
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - t
-        stdout = proc.stdout.read()
-    peak_mb = usage.ru_maxrss / 1024
-    print(f"  exit {os.waitstatus_to_exitcode(status)}, {wall:.0f} s, peak RSS {peak_mb:.0f} MB "
-          f"(target < 1536 MB)")
-    for line in stdout.splitlines():
-        if line.startswith(("rays", "stages")):
-            print("  " + line)
-    results["memory"] = {"peak_rss_mb": peak_mb, "seconds": wall}
+# --------------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------------
+
+def timed(fn):
+    w, c = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w, time.process_time() - c
+
+
+def median(samples):
+    return statistics.median(s[0] for s in samples), statistics.median(s[1] for s in samples)
+
+
+def before_tree(commit: str) -> Path:
+    """A git worktree of ``commit`` in the temporary directory (made once, reused)."""
+    path = Path(tempfile.gettempdir()) / f"raytrace-before-{commit}"
+    if not (path / "raytrace").is_dir():
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", str(path), commit],
+                       check=True, capture_output=True)
+    return path
+
+
+def verdict(ok: bool) -> str:
+    return "reached" if ok else "NOT reached"
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--quick", action="store_true", help="3 repeats, skip the 2M-triangle mesh")
-    ap.add_argument("--memory", action="store_true", help="also measure a 4096x4096 16 spp render")
+    ap.add_argument("--mesh", type=Path, default=DEFAULT_MESH, help="the figure's mesh (default: the repo's bunny)")
+    ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (medians)")
+    ap.add_argument("--before", default=BEFORE, help="the commit to compare against")
     ap.add_argument("--no-mitsuba", action="store_true")
-    ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--report", type=Path, help="write the figures as a Markdown report here")
     args = ap.parse_args()
-    repeats = 3 if args.quick else args.repeats
-    print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} at start, {os.cpu_count()} cores")
-    results = {}
-    showcase = load_scene(SHOWCASE)
-    against_floor("showcase", showcase, repeats, results)
-    variants(showcase, repeats, results)
-    if not args.quick:
-        work = Path(tempfile.gettempdir()) / "raytrace-bench"
-        work.mkdir(exist_ok=True)
-        yaml, ply = terrain_scene(work)
-        against_floor("2M-triangle terrain", load_scene(yaml), max(3, repeats // 2), results, threads=(2,))
-        setup_cost(yaml, ply, results)
-    if not args.no_mitsuba:
-        mitsuba(showcase, repeats, results)
-    if args.memory:
-        memory(results)
-    print(f"\nload average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} at end")
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1, default=str))
+    load_start = os.getloadavg()
+    print(f"load average {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} at start, "
+          f"{os.cpu_count()} cores")
+    work = Path(tempfile.mkdtemp(prefix="raytrace-bench-"))
+    before = before_tree(args.before)
+    lines, rows = [], []
+
+    for width, height, samples in CONFIGS:
+        yaml = bench_scene(args.mesh, work, width, height, samples)
+        scene = load_scene(yaml)
+        prepared = prepare(scene)
+        name = f"{width}x{height} / {samples} spp"
+        ours = Worker(ROOT, yaml, work / "ours.npy")
+        old = Worker(before, yaml, work / "before.npy")
+        diff = float(np.abs(np.load(ours.image) - np.load(old.image)).max())
+        tiles = {t: record_rays(prepared, scene, t) for t in (1, 2)}
+        fns = {("ours", 1): lambda: ours.render(1), ("ours", 2): lambda: ours.render(2),
+               ("before", 1): lambda: old.render(1), ("before", 2): lambda: old.render(2),
+               ("embree", 1): floor_fn(prepared.accel, tiles[1], 1),
+               ("embree", 2): floor_fn(prepared.accel, tiles[2], 2)}
+        mitsuba = None if args.no_mitsuba else mitsuba_fn(scene, work)
+        if callable(mitsuba):
+            fns[("mitsuba", 2)] = mitsuba
+        # every side returns (wall, CPU) seconds: the workers time inside themselves, the
+        # in-process sides are timed around the call
+        for k in fns:
+            if k[0] not in ("ours", "before"):
+                fns[k] = (lambda f: lambda: timed(f))(fns[k])
+        for f in fns.values():
+            f()
+        samples_of = {k: [] for k in fns}
+        for _ in range(args.repeats):
+            for k, f in fns.items():
+                samples_of[k].append(f())
+        m = {k: median(v) for k, v in samples_of.items()}
+        ours.close()
+        old.close()
+        stats = RenderStats()
+        render(scene, options=RenderOptions(threads=2), prepared=prepared, stats=stats)
+        rows.append((name, m, diff, mitsuba, stats))
+
+    stamp = datetime.date.today().isoformat()
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True).stdout.strip()
+    load_end = os.getloadavg()
+    for name, m, diff, mitsuba, stats in rows:
+        samples = int(name.split("/")[1].split()[0])
+        lines.append(f"\n== {name}, {stats.work['hits']:,} hits, rays {stats.rays['primary']:,} primary + "
+                     f"{stats.rays['shadow']:,} shadow")
+        lines.append(f"  ray path: {stats.path}")
+        lines.append(f"  largest pixel difference from the code before: {diff:.2e}")
+        for t in (2, 1):
+            o, b, e = m[("ours", t)], m[("before", t)], m[("embree", t)]
+            ratio = o[0] / b[0]
+            lines.append(f"  {t} thread{'s' if t > 1 else ''}: ours {1e3 * o[0]:.1f} ms wall ({1e3 * o[1]:.1f} CPU) | "
+                         f"before {1e3 * b[0]:.1f} ms ({1e3 * b[1]:.1f}) | bare Embree {1e3 * e[0]:.1f} ms "
+                         f"({1e3 * e[1]:.1f})")
+            lines.append(f"    ours / before = {ratio:.2f} (target <= {TARGETS['before']}: "
+                         f"{verdict(ratio <= TARGETS['before'])}); ours / bare Embree = {o[0] / e[0]:.2f}")
+        scaling = m[("ours", 1)][0] / m[("ours", 2)][0]
+        lines.append(f"  2 threads vs 1: ours {scaling:.2f}x (target >= {TARGETS['scaling']}: "
+                     f"{verdict(scaling >= TARGETS['scaling'])}), before "
+                     f"{m[('before', 1)][0] / m[('before', 2)][0]:.2f}x, bare Embree "
+                     f"{m[('embree', 1)][0] / m[('embree', 2)][0]:.2f}x")
+        if ("mitsuba", 2) in m:
+            mt = m[("mitsuba", 2)]
+            q = m[("ours", 2)][0] / mt[0]
+            target = TARGETS["mitsuba"][samples]
+            lines.append(f"  Mitsuba 3 llvm_ad_rgb, 2 threads: {1e3 * mt[0]:.1f} ms wall; ours / Mitsuba = {q:.2f} "
+                         f"(target <= {target}: {verdict(q <= target)})")
+        else:
+            lines.append(f"  Mitsuba 3 llvm_ad_rgb: not run ({mitsuba or 'disabled'})")
+        total = sum(stats.seconds.values())
+        lines.append("  stage shares (CPU, 2 threads): " + ", ".join(
+            f"{k} {100 * v / total:.0f}%" for k, v in stats.seconds.items()))
+    lines.append(f"\nload average {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f} at end")
+    print("\n".join(lines))
+    if args.report:
+        command = "python tools/bench_speed.py " + " ".join(
+            a if not a.startswith("/") else f"<{Path(a).name}>" for a in sys.argv[1:])
+        header = [f"# Speed, {stamp}", "",
+                  f"Commit `{commit}`{' (with uncommitted changes)' if dirty else ''}; command: "
+                  f"`{command}`; mesh `{args.mesh.name}`; machine {platform.processor() or platform.machine()}, "
+                  f"{os.cpu_count()} cores; load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end "
+                  "(other processes shared the cores: only the ratios within this run mean anything).", "",
+                  f"Medians of {args.repeats} interleaved rounds. *before* = commit {args.before} "
+                  "(embreex, per-stage pipeline); *bare Embree* = the same rays cast through Embree 4's "
+                  "packet queries on the same threads, nothing else.", "", "```"]
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text("\n".join(header + lines[1:] + ["```", ""]))
+        print(f"wrote {args.report}")
 
 
 if __name__ == "__main__":

@@ -172,41 +172,13 @@ TURNTABLE_SHEET_GAP = 2
 TURNTABLE_SHEET_GAP_COLOR = (0.2, 0.2, 0.2)
 
 # --- Image comparison (raytrace compare, the regression suite) -------------------------------
-# Differences are of one channel of display values (clamped to [0, 1], sRGB-encoded, as in a PNG;
-# see raytrace/compare.py). An image fails when more than COMPARE_FAIL_PERCENT of its pixels have
-# a channel off by more than COMPARE_FAIL, or when the mean error over some 3x3 pixels (channels
-# averaged) exceeds COMPARE_NEIGHBOURHOOD.
-# Where others stand: Blender's render tests fail a pixel at 0.016 (4/255) and a test at 1% of
-# pixels (idiff -fail 0.016 -failpercent 1); OSPRay fails when a 3x3 neighbourhood's mean error
-# exceeds 4e-4.
-# Ours, measured with tools/measure_thresholds.py on the reference renders (160x120) of the nine
-# scenes in scenes/ (docs/benchmarks/2026-12-13-thresholds.md):
-#  - what must pass: run to run and 1 vs 2 threads are bitwise equal in every scene (the renderer
-#    is deterministic); storing the reference as half float moves a channel by at most 1.6e-4
-#    (so no 3x3 mean can exceed 1.6e-4 either; the largest measured is 1.1e-4).
-#  - what must fail (key light turned 2 degrees, exponents x0.75, normal mode switched), % of
-#    pixels over 0.004: 0.021% (gooch: fandisk's normals area- instead of angle-weighted, which
-#    moves 4 silhouette-line pixels by up to 0.093), 0% (mtl: the exponents of house.mtl x0.75,
-#    no pixel moved by more than 0.0023) and 0.63% (point_spot: its sphere flat) are the
-#    smallest, then 1.7% and more. Worst 3x3 mean error: 2.1e-3 (mtl's exponents), 5.3e-3
-#    (point_spot's flat sphere) and more.
-#    Blender's 0.016/1% passes 12 of the 25 changes (e.g. showcase's bunny with area weighting:
-#    0.66% over 0.016); no pixel fraction above the noise catches gooch's 4 pixels.
-# So: a pixel fails at one 8-bit level (0.004 ~ 1/255, 25x the half-float error; a PNG of the same
-# render is within half a level), an image at 0.2% of pixels (38 of 19,200), 3x below the
-# smallest broad change and 8x below the others; and, for changes confined to a few pixels, a
-# 3x3 mean error of 1e-3: 6x the half-float bound, 2x below the smallest change measured (mtl's
-# exponents) and 5x below all the others. The cost of the 3x3 test: one pixel off by more than
-# ~0.01 (e.g. a silhouette ray another CPU's Embree kernels hit differently) fails the image;
-# renders on this machine never do. And an 8-bit PNG's rounding (up to 0.00196 per channel) averages about 1e-3 over 3x3 pixels: to compare a
-# PNG with a float image, pass `--neighbourhood 2.5e-3` (that rounding's bound plus half float's).
-COMPARE_FAIL = 0.004
-COMPARE_FAIL_PERCENT = 0.2
-COMPARE_NEIGHBOURHOOD = 1e-3
-# Warn (exit status still 0) when more than 0.1% of pixels move by more than 0.001 (6x the
-# half-float error): differences too small to see that are still not noise for this renderer.
-COMPARE_WARN = 0.001
-COMPARE_WARN_PERCENT = 0.1
+# Differences of one channel of display values (clamped to [0, 1], sRGB-encoded; compare.py). How
+# these were chosen, from tools/measure_thresholds.py's figures: docs/regression-testing.md.
+COMPARE_FAIL = 0.004                # a pixel fails at one 8-bit level, 25x the half-float error
+COMPARE_FAIL_PERCENT = 0.2          # an image at 0.2% of pixels: well below the smallest broad real change
+COMPARE_NEIGHBOURHOOD = 1e-3        # worst 3x3 mean error (OSPRay's test): real changes to a few pixels
+COMPARE_WARN = 0.001                # warn (exit 0) when a pixel moves by this, 6x the half-float error,
+COMPARE_WARN_PERCENT = 0.1          # on more than 0.1% of pixels: too small to see, not noise here
 
 # Reference images (tests/references/): small so the whole regression suite renders in seconds.
 REFERENCE_WIDTH = 160               # height follows the scene's aspect ratio (4:3 -> 120)

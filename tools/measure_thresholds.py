@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 import tempfile
 from pathlib import Path
 
@@ -32,16 +33,19 @@ from raytrace.image_io import read_image, write_image  # noqa: E402
 from raytrace.scene import load_scene  # noqa: E402
 from raytrace.testing import perturbations, reference_scene, render_reference, stored_as  # noqa: E402
 
+# Blender's render tests (idiff -fail 0.016 -failpercent 1), for comparison
+BLENDER = Tolerance(fail=0.016, fail_percent=1.0, neighbourhood=float("inf"))
 CANDIDATES = (0.002, 0.004, 0.008, 0.016, 0.032)
 
 
 def row(label, ref, img, space="display"):
     c = compare_images(ref, img, Tolerance(space=space))
+    b = compare_images(ref, img, replace(BLENDER, space=space))
     d = np.abs(np.asarray(_disp(ref, space)) - np.asarray(_disp(img, space))).max(axis=2)
     pct = "  ".join(f"{100.0 * (d > t).mean():7.3f}" for t in CANDIDATES)
     print(f"  {label:<22} {pct}   max {c.max_error:8.5f}  mean {c.mean_error:9.2e}  "
-          f"3x3 {c.neighbourhood_max:9.2e}  FLIP {c.flip:.5f}  {c.verdict}")
-    return c
+          f"3x3 {c.neighbourhood_max:9.2e}  FLIP {c.flip:.5f}  {c.verdict}  (Blender's: {b.verdict})")
+    return c, b
 
 
 def _disp(img, space):
@@ -68,27 +72,31 @@ OLD_RULE = ("PNG, raw render",)   # shown for the record: the rule stored_as rep
 
 def summary(kinds: dict) -> str:
     """Markdown table: for each kind of pair, over the scenes, the range of the percentage of
-    pixels over the fail threshold and of the worst 3x3 mean error, against config's limits."""
+    pixels over the fail threshold and of the worst 3x3 mean error, how many fail with config's
+    limits and how many with Blender's."""
     fail, pct, hood = config.COMPARE_FAIL, config.COMPARE_FAIL_PERCENT, config.COMPARE_NEIGHBOURHOOD
     lines = [f"Over {len({s for rows in kinds.values() for s, _ in rows})} scenes at the reference size. "
              f"Limits (raytrace/config.py): a pixel fails over {fail:g}, an image over {pct:g}% of its "
              f"pixels or a worst 3x3 mean error over {hood:g}. A pair that must pass should be far "
              f"below both limits, one that must fail above at least one.", "",
-             f"| pair | must | pixels over {fail:g} (%) | worst 3x3 mean | max error | fails (of scenes) |",
-             "|---|---|---|---|---|---|"]
+             f"| pair | must | pixels over {fail:g} (%) | worst 3x3 mean | max error | fails (of scenes) "
+             f"| fails with Blender's {BLENDER.fail:g} / {BLENDER.fail_percent:g}% |",
+             "|---|---|---|---|---|---|---|"]
     for kind, rows in kinds.items():
-        c = [r for _, r in rows]
+        c = [r for _, (r, _) in rows]
+        b = [r for _, (_, r) in rows]
         p = [r.fail_fraction_percent for r in c]
         n = [r.neighbourhood_max for r in c]
         m = [r.max_error for r in c]
         lines.append(f"| {kind} | {'pass' if kind in MUST_PASS else '(old rule)' if kind in OLD_RULE else 'fail'} | {min(p):.3g} – {max(p):.3g} | "
                      f"{min(n):.2g} – {max(n):.2g} | {min(m):.2g} – {max(m):.2g} | "
-                     f"{sum(not r.passed for r in c)} of {len(c)} |")
+                     f"{sum(not r.passed for r in c)} of {len(c)} | "
+                     f"{sum(not r.passed for r in b)} of {len(b)} |")
     return "\n".join(lines)
 
 
 def measure(scenes) -> dict:
-    """Print every scene's pairs; return {kind: [(scene name, Comparison)]}."""
+    """Print every scene's pairs; return {kind: [(scene name, (Comparison, Blender's Comparison))]}."""
     kinds: dict = {}
 
     def keep(kind, name, comparison):

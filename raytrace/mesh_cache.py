@@ -10,8 +10,8 @@ The key (``entry_key``) is a hash of everything the result depends on: the mesh 
 those of the files it references (an OBJ's MTL files and their texture maps, a glTF's buffers
 and images; a missing one counts too), the object's settings (shape, transform, normals mode,
 weighting, crease angle, whether the scene names a material, the file's path), the cache format,
-the raytrace version and the source of the modules that build meshes (so an edited checkout
-never reads an entry an older build wrote). The object's key path and material name are not
+the raytrace version and the source of the package's modules (so an edited checkout never
+reads an entry an older build wrote). The object's key path and material name are not
 part of it: they are set on the loaded mesh.
 
 Where: ``RAYTRACE_CACHE_DIR``, else ``$XDG_CACHE_HOME/raytrace``, else ``~/.cache/raytrace``
@@ -42,8 +42,6 @@ FORMAT = 1
 _MAGIC = b"RTMESHC\0"
 _HEADER = struct.Struct("<8sIQQ32s")          # magic, format, JSON bytes, array bytes, sha256
 _ALIGN = 64
-# modules whose code decides what a built mesh holds: any change to them is a new key
-_BUILDERS = ("geometry.py", "file_materials.py", "scene.py", "config.py", "mesh_cache.py")
 # shapes cheaper to build than to look up
 _UNCACHED_SHAPES = ("plane",)
 
@@ -179,13 +177,15 @@ _code = None
 def _code_digest() -> str:
     global _code
     if _code is None:
+        # every module of the package (about 1 ms): which of them shape a mesh changes as the
+        # code grows (geometry, file materials, textures, scene types, config), and an edit
+        # elsewhere costs one rebuild
         h = hashlib.sha256()
-        here = Path(__file__).resolve().parent
-        for name in _BUILDERS:
+        for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
             try:
-                h.update((here / name).read_bytes())
-            except OSError:                          # e.g. a zipped install: the version decides
-                h.update(name.encode())
+                h.update(path.name.encode() + b"\0" + path.read_bytes())
+            except OSError:                          # unreadable: the version decides
+                h.update(path.name.encode())
         _code = h.hexdigest()
     return _code
 

@@ -339,24 +339,23 @@ def load_scene(path: str | Path) -> Scene:
     return scene_from_dict(read_yaml(path), file=str(path), base_dir=path.parent)
 
 
-# Formats trimesh can load that are not meshes of ours (its own JSON/dict serialisations).
-_NOT_MESH_FORMATS = {"json", "dict", "dict64", "yaml", "yml"}
+# Extensions of the mesh formats trimesh reads (its loaders; some need optional packages),
+# listed here so that telling a mesh from a scene does not import trimesh (0.4 s).
+MESH_EXTENSIONS = frozenset({"obj", "ply", "stl", "off", "glb", "gltf", "3mf", "dae", "zae", "xaml",
+                             "3dxml", "xyz", "stp", "step", "igs", "iges", "brep"})
 # First bytes of binary mesh files, for files whose name has no mesh extension.
 _MESH_MAGIC = {b"ply": "ply", b"glTF": "glb"}
 
 
 def is_mesh_file(path: str | Path) -> bool:
     """Whether ``path`` names a mesh rather than a YAML scene: by its extension (``.yaml`` and
-    ``.yml`` are scenes; any other format trimesh loads is a mesh), else by its first bytes
+    ``.yml`` are scenes; MESH_EXTENSIONS, trimesh's mesh formats, are meshes), else by its first bytes
     (PLY's ``ply``, GLB's ``glTF``)."""
     suffix = Path(path).suffix.lower().lstrip(".")
     if suffix in ("yaml", "yml"):
         return False
-    if suffix:
-        from trimesh.exchange.load import mesh_formats
-
-        if suffix in mesh_formats() - _NOT_MESH_FORMATS:
-            return True
+    if suffix in MESH_EXTENSIONS:
+        return True
     return sniff_mesh_type(path) is not None
 
 

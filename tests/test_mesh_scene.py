@@ -104,6 +104,15 @@ def test_look_at_without_position_centres_the_sphere_there(tmp_path):
     assert scene.camera.position[:2] == (0.0, 0.0) and scene.camera.position[2] > radius
 
 
+def test_the_mesh_extensions_are_trimeshs():
+    from trimesh.exchange.load import mesh_formats
+
+    from raytrace.scene import MESH_EXTENSIONS
+
+    assert {"obj", "ply", "stl", "off", "glb", "gltf"} <= MESH_EXTENSIONS & mesh_formats()
+    assert not MESH_EXTENSIONS & {"yaml", "yml", "json", "txt"}
+
+
 def test_mesh_file_is_told_from_a_scene_by_extension_and_content(tmp_path):
     box = trimesh.creation.box()
     (tmp_path / "box.ply").write_bytes(box.export(file_type="ply"))

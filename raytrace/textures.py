@@ -155,8 +155,10 @@ def bilinear(tex: Texture, k: int, u, v) -> np.ndarray:
     """(N, 3) bilinear lookups in level ``k`` at (u, v) (N,), repeat wrapping."""
     w, h = int(tex.width[k]), int(tex.height[k])
     img = tex.level(k).astype(np.float64)
-    x = np.asarray(u, np.float64) * w - 0.5
-    y = (1.0 - np.asarray(v, np.float64)) * h - 0.5
+    u, v = np.asarray(u, np.float64), np.asarray(v, np.float64)
+    u, v = u - np.floor(u), v - np.floor(v)
+    x = u * w - 0.5
+    y = (1.0 - v) * h - 0.5
     x0, y0 = np.floor(x), np.floor(y)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     x0, y0 = x0.astype(np.int64) % w, y0.astype(np.int64) % h
@@ -177,4 +179,134 @@ def trilinear(tex: Texture, u, v, lod) -> np.ndarray:
         a = bilinear(tex, int(k), np.asarray(u)[sel], np.asarray(v)[sel])
         b = bilinear(tex, min(int(k) + 1, tex.levels - 1), np.asarray(u)[sel], np.asarray(v)[sel])
         out[sel] = (1 - t[sel]) * a + t[sel] * b
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# A scene's colour data, as the compiled lookup reads it (texture_kernels.py)
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ColorTable:
+    """Everything the per-hit c_r lookup reads besides the material colours: per-corner colours
+    and UVs of the packed triangles, each triangle's UV-to-world area ratio, and the textures'
+    mip levels packed in one array (level ``first[k] + i`` of texture k is
+    ``texels[level_offset[..]:..]`` of ``level_width`` x ``level_height``).
+
+    ``material_texture[m]`` is material m's texture, -1 for none. ``mip`` False looks every
+    texture up in level 0 (the unfiltered lookup, for comparisons)."""
+
+    corner_colors: np.ndarray      # (F, 3, 3) float32, or (1, 3, 3) when no mesh has colours
+    corner_uvs: np.ndarray         # (F, 3, 2) float32, or (1, 3, 2) when no mesh has UVs
+    uv_density: np.ndarray         # (F,) float32 UV area / world area, or (1,)
+    material_texture: np.ndarray   # (K,) int32
+    first: np.ndarray              # (T,) int64 first level of each texture
+    levels: np.ndarray             # (T,) int64 levels of each texture
+    level_offset: np.ndarray       # (sum levels,) int64 into texels
+    level_width: np.ndarray        # (sum levels,) int64
+    level_height: np.ndarray       # (sum levels,) int64
+    texels: np.ndarray             # (N, 3) float32 linear RGB
+    has_colors: bool = False
+    has_uvs: bool = False
+    mip: bool = True
+
+    @property
+    def active(self) -> bool:
+        """Whether any hit's c_r is other than its material's colour."""
+        return self.has_colors or bool((self.material_texture >= 0).any())
+
+    def kernel_args(self) -> tuple:
+        """The tuple texture_kernels.albedo_at reads (one argument for Numba)."""
+        return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs, self.uv_density,
+                self.material_texture, self.first, self.levels, self.level_offset, self.level_width,
+                self.level_height, self.texels, self.mip)
+
+
+def uv_density(vertices, faces, corner_uvs) -> np.ndarray:
+    """(F,) float32 UV-space area over world-space area of each triangle (0 for degenerate UVs):
+    ``sqrt(density * W * H)`` texels of a W x H texture per world unit on that triangle."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces)]
+    world = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    uv = np.asarray(corner_uvs, np.float64)
+    a, b = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    area_uv = np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    out = np.where(world > 0, area_uv / np.where(world > 0, world, 1.0), 0.0)
+    return np.where(np.isfinite(out), out, 0.0).astype(np.float32)
+
+
+def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = True) -> ColorTable:
+    """The ColorTable of a prepared scene: ``materials`` the material table (render.py's order),
+    ``meshes`` the TriangleMeshes (their embedded textures), ``geometry`` the PackedGeometry
+    (its corner colours and UVs). Textures are read here (load), once per file."""
+    embedded = {}
+    for mesh in meshes:
+        embedded.update(getattr(mesh, "textures", {}) or {})
+    names, material_texture = [], []
+    for m in materials:
+        ident = getattr(m, "diffuse_texture", "")
+        if ident and ident not in names:
+            names.append(ident)
+        material_texture.append(names.index(ident) if ident else -1)
+    loaded = [load(n, embedded, next(m.name for m in materials if getattr(m, "diffuse_texture", "") == n),
+                   scene_file) for n in names]
+    first = np.cumsum([0] + [t.levels for t in loaded])[:-1].astype(np.int64)
+    texel_start = np.cumsum([0] + [len(t.texels) for t in loaded])[:-1].astype(np.int64)
+    if loaded:
+        level_offset = np.concatenate([t.offset + s for t, s in zip(loaded, texel_start)])
+        level_width = np.concatenate([t.width for t in loaded])
+        level_height = np.concatenate([t.height for t in loaded])
+        texels = np.concatenate([t.texels for t in loaded])
+    else:
+        level_offset = level_width = level_height = np.zeros(1, np.int64)
+        texels = np.zeros((1, 3), np.float32)
+    colors = getattr(geometry, "corner_colors", None)
+    uvs = getattr(geometry, "corner_uvs", None)
+    has_uvs = uvs is not None and bool(names)
+    return ColorTable(
+        corner_colors=np.ascontiguousarray(colors if colors is not None else np.zeros((1, 3, 3)), np.float32),
+        corner_uvs=np.ascontiguousarray(uvs if has_uvs else np.zeros((1, 3, 2)), np.float32),
+        uv_density=(uv_density(geometry.vertices, geometry.faces, uvs) if has_uvs else np.zeros(1, np.float32)),
+        material_texture=np.asarray(material_texture, np.int32),
+        first=first if loaded else np.zeros(1, np.int64),
+        levels=np.array([t.levels for t in loaded] or [1], np.int64),
+        level_offset=level_offset.astype(np.int64), level_width=level_width.astype(np.int64),
+        level_height=level_height.astype(np.int64), texels=np.ascontiguousarray(texels, np.float32),
+        has_colors=colors is not None, has_uvs=has_uvs, mip=mip)
+
+
+def pixel_spread(fov_degrees: float, height: int, samples: int) -> float:
+    """The spread angle (radians) of a sample's ray cone: a pixel's angle at the image centre,
+    ``2 tan(fov/2) / height``, over ``sqrt(samples)`` (the samples' spacing; Akenine-Möller et
+    al., "Texture Level of Detail Strategies for Real-Time Ray Tracing", Ray Tracing Gems ch. 20)."""
+    import math
+
+    return 2.0 * math.tan(math.radians(fov_degrees) / 2.0) / height / math.sqrt(max(1, samples))
+
+
+def reference_albedo(table: ColorTable, diffuse, tri, material, bu, bv, distance, cosine, spread):
+    """NumPy reference of texture_kernels.albedo_at for hits (N,): packed triangle ``tri``,
+    ``material``, barycentrics (bu, bv) (Embree's: p = (1-u-v) v0 + u v1 + v v2), distance to
+    the eye, |cos| of the ray with the geometric normal; the kernel's equations (module
+    texture_kernels)."""
+    diffuse = np.asarray(diffuse, np.float64)
+    out = diffuse[material].copy()
+    w = np.stack([1.0 - bu - bv, bu, bv], axis=1)[:, :, None]
+    if table.has_colors:
+        c = table.corner_colors[tri].astype(np.float64)
+        has = c[:, 0, 0] >= 0
+        out[has] = (w * c).sum(axis=1)[has]
+    tex = table.material_texture[material]
+    for k in np.unique(tex[tex >= 0]) if table.has_uvs else ():
+        sel = (tex == k) & ~(table.has_colors & (table.corner_colors[tri][:, 0, 0] >= 0))
+        uv = (w[sel] * table.corner_uvs[tri[sel]].astype(np.float64)).sum(axis=1)
+        f0 = int(table.first[k])
+        one = Texture(table.texels, table.level_offset[f0:f0 + table.levels[k]],
+                      table.level_width[f0:f0 + table.levels[k]], table.level_height[f0:f0 + table.levels[k]])
+        if table.mip:
+            with np.errstate(divide="ignore"):
+                lod = (0.5 * np.log2(table.uv_density[tri[sel]].astype(np.float64) * one.width[0] * one.height[0])
+                       + np.log2(distance[sel] * spread / np.maximum(cosine[sel], 1e-6)))
+        else:
+            lod = np.zeros(int(sel.sum()))
+        out[sel] = diffuse[material[sel]] * trilinear(one, uv[:, 0], uv[:, 1], lod)
     return out

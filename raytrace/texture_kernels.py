@@ -1,0 +1,94 @@
+"""The per-hit diffuse colour c_r, compiled: mesh colours and textures (Numba, like kernels.py).
+
+At a hit of triangle t (packed index) with Embree's barycentrics (u, v), weights
+``w = (1-u-v, u, v)`` over the corners, and material m:
+
+- the triangle has colours (``corner_colors[t, 0, 0] >= 0``): ``c_r = Σ_k w_k corner_colors[t, k]``
+  (vertex colours interpolated like the normals; face colours are three equal corners);
+- else m has a texture: ``c_r = diffuse[m] · T(uv, λ)``, ``uv = Σ_k w_k corner_uvs[t, k]``, T the
+  trilinear lookup of textures.trilinear (repeat wrapping) at the level of detail
+  ``λ = ½ log2(ρ_t W H) + log2(d β / |cos θ|)``: ρ_t the triangle's UV-to-world area ratio
+  (textures.uv_density), W x H the texture's level 0, d the hit's distance from the eye, β the
+  sample's ray-cone spread angle (textures.pixel_spread) and θ the angle between the ray and
+  the geometric normal: the ray cone of Akenine-Möller et al. (Ray Tracing Gems, ch. 20),
+  isotropic, sized by the footprint's longer axis so a receding texture blurs rather than
+  aliases;
+- else ``c_r = diffuse[m]``.
+
+textures.reference_albedo is the NumPy reference (tests/test_textures.py holds these to it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+
+
+@njit(inline="always", **_JIT)
+def _bilinear(texels, offset, w, h, s, t):
+    x = s * w - 0.5
+    y = (1.0 - t) * h - 0.5
+    fx0, fy0 = math.floor(x), math.floor(y)
+    fx, fy = x - fx0, y - fy0
+    x0, y0 = int(fx0) % w, int(fy0) % h
+    x1, y1 = (x0 + 1) % w, (y0 + 1) % h
+    a, b = offset + y0 * w, offset + y1 * w
+    r = ((1 - fy) * ((1 - fx) * texels[a + x0, 0] + fx * texels[a + x1, 0])
+         + fy * ((1 - fx) * texels[b + x0, 0] + fx * texels[b + x1, 0]))
+    g = ((1 - fy) * ((1 - fx) * texels[a + x0, 1] + fx * texels[a + x1, 1])
+         + fy * ((1 - fx) * texels[b + x0, 1] + fx * texels[b + x1, 1]))
+    bl = ((1 - fy) * ((1 - fx) * texels[a + x0, 2] + fx * texels[a + x1, 2])
+          + fy * ((1 - fx) * texels[b + x0, 2] + fx * texels[b + x1, 2]))
+    return r, g, bl
+
+
+@njit(inline="always", **_JIT)
+def albedo_at(diffuse, m, t, bu, bv, distance, cosine, spread, data):
+    """c_r (r, g, b) at a hit (module docstring); ``data`` is textures.ColorTable.kernel_args()."""
+    (has_colors, colors, has_uvs, uvs, density, material_texture, first, levels, level_offset,
+     level_width, level_height, texels, mip) = data
+    w0 = 1.0 - bu - bv
+    if has_colors and colors[t, 0, 0] >= 0:
+        return (w0 * colors[t, 0, 0] + bu * colors[t, 1, 0] + bv * colors[t, 2, 0],
+                w0 * colors[t, 0, 1] + bu * colors[t, 1, 1] + bv * colors[t, 2, 1],
+                w0 * colors[t, 0, 2] + bu * colors[t, 1, 2] + bv * colors[t, 2, 2])
+    dr, dg, db = np.float64(diffuse[m, 0]), np.float64(diffuse[m, 1]), np.float64(diffuse[m, 2])
+    k = material_texture[m]
+    if k < 0 or not has_uvs:
+        return dr, dg, db
+    s = w0 * uvs[t, 0, 0] + bu * uvs[t, 1, 0] + bv * uvs[t, 2, 0]
+    q = w0 * uvs[t, 0, 1] + bu * uvs[t, 1, 1] + bv * uvs[t, 2, 1]
+    if not (math.isfinite(s) and math.isfinite(q)):
+        s, q = 0.0, 0.0
+    s, q = s - math.floor(s), q - math.floor(q)      # repeat: the texel grid of [0, 1)
+    f = first[k]
+    n = levels[k]
+    lod = 0.0
+    if mip:
+        area = density[t] * level_width[f] * level_height[f]
+        foot = distance * spread / max(cosine, 1e-6)
+        if area > 0 and foot > 0:
+            lod = 0.5 * math.log2(area) + math.log2(foot)
+        if not math.isfinite(lod):
+            lod = 0.0
+        lod = min(max(lod, 0.0), n - 1.0)
+    k0 = int(math.floor(lod))
+    frac = lod - k0
+    k1 = min(k0 + 1, n - 1)
+    r0, g0, b0 = _bilinear(texels, level_offset[f + k0], level_width[f + k0], level_height[f + k0], s, q)
+    if frac > 0:
+        r1, g1, b1 = _bilinear(texels, level_offset[f + k1], level_width[f + k1], level_height[f + k1], s, q)
+        r0, g0, b0 = r0 + frac * (r1 - r0), g0 + frac * (g1 - g0), b0 + frac * (b1 - b0)
+    return dr * r0, dg * g0, db * b0
+
+
+@njit(**_JIT)
+def hit_albedo(diffuse, tri, material, bu, bv, distance, cosine, spread, data, out):
+    """``out[i]`` (N, 3) = c_r at hit i (albedo_at) of packed triangle ``tri[i]``."""
+    for i in range(tri.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = albedo_at(diffuse, material[i], tri[i], bu[i], bv[i],
+                                                    distance[i], cosine[i], spread, data)

@@ -102,10 +102,16 @@ class Prepared:
     plan: RenderPlan
     setup_seconds: dict = field(default_factory=dict)
     table: MaterialTable | None = None
+    colors: "ColorTable | None" = None     # textures.ColorTable: mesh colours and textures
 
     def __post_init__(self):
         if self.table is None:
             self.table = MaterialTable.from_materials(self.materials)
+
+    @property
+    def per_hit_color(self) -> bool:
+        """Whether c_r is looked up per hit (mesh colours, textures), not per material."""
+        return self.colors is not None and self.colors.active
 
 
 def prepare(scene: Scene) -> Prepared:
@@ -118,6 +124,9 @@ def prepare(scene: Scene) -> Prepared:
     t2 = time.perf_counter()
     accel = build_accelerator(meshes, geometry.origin)
     t3 = time.perf_counter()
+    from .textures import color_table
+
+    colors = color_table(materials, meshes, geometry, scene.path)   # reads the textures
     used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch
     # materials only runs no light loop at all.
@@ -131,7 +140,8 @@ def prepare(scene: Scene) -> Prepared:
         gooch=any(m.model == "gooch" for m in used),
     )
     return Prepared(scene, geometry, accel, materials, plan,
-                    {"geometry": t1 - t0, "pack": t2 - t1, "embree": t3 - t2})
+                    {"geometry": t1 - t0, "pack": t2 - t1, "embree": t3 - t2,
+                     "textures": time.perf_counter() - t3}, colors=colors)
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,8 +205,7 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
     prepared = prepared if prepared is not None else prepare(scene)
     if prepared.scene is not scene:
         # same geometry, new view/image settings (turntables, CLI overrides)
-        prepared = Prepared(scene, prepared.geometry, prepared.accel, prepared.materials,
-                            prepared.plan, prepared.setup_seconds, prepared.table)
+        prepared = replace(prepared, scene=scene)
     width, height, samples = scene.image.width, scene.image.height, scene.image.samples
     frame = CameraFrame.from_camera(scene.camera, width, height)
     n_pixels = width * height
@@ -307,6 +316,7 @@ class FusedCall:
 
     def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int, options: RenderOptions):
         from .camera import stratification
+        from .textures import no_colors, pixel_spread
 
         scene, accel, geo, table, plan = prepared.scene, prepared.accel, prepared.geometry, prepared.table, prepared.plan
         kinds = {"directional": 0, "point": 1, "spot": 2}
@@ -341,7 +351,9 @@ class FusedCall:
                      table.diffuse, table.specular, table.exponent, table.phong, table.two_sided,
                      table.has_specular, np.asarray(scene.ambient, np.float64), background,
                      bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow, pos32,
-                     F32(config.SHADOW_DISTANCE_SHRINK))
+                     F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
+                     pixel_spread(scene.camera.fov, frame.height, samples),
+                     (prepared.colors or no_colors(len(prepared.materials))).kernel_args())
 
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
         """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
@@ -411,7 +423,7 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
     layout = layout_of(prepared.scene) if (prepared.scene.image.aovs or prepared.scene.image.alpha) else None
     if options.dtype != F32:
         directions = frame.directions(pixels, offsets, options.dtype, samples)
-    color = shade_rays(prepared, hits, directions, options, stats, t, layout)
+    color = shade_rays(prepared, hits, directions, options, stats, t, layout, (frame, samples))
     t = time.thread_time()
     if layout is not None:
         out = film(color, len(pixels), samples, offsets, layout)
@@ -429,9 +441,10 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
 
 
 def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOptions,
-               stats: RenderStats, t: float, layout=None) -> np.ndarray:
+               stats: RenderStats, t: float, layout=None, view=None) -> np.ndarray:
     """Colour (N, 3) float32 of each ray: the background for misses, the shading model for
-    hits; with an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray."""
+    hits; with an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray. ``view``
+    (CameraFrame, samples per pixel): the rays' footprint, for texture lookups."""
     # with alpha the background is transparent black (premultiplied colour)
     background = np.asarray((0, 0, 0) if prepared.scene.image.alpha else prepared.scene.image.background, F32)
     color = np.empty((len(directions), 3), F32)
@@ -446,7 +459,8 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     t = stats.timed("surface", t)
 
     parts = None if layout is None else {}
-    shade(prepared, surf, hits, hit, background, color, stats, t, parts)
+    c_r = hit_albedo(prepared, hits, directions, hit, surf, view) if prepared.per_hit_color else None
+    shade(prepared, surf, hits, hit, background, color, stats, t, parts, c_r)
     if prepared.plan.gooch:
         with_gooch(prepared, surf, hit, color)
     if layout is None:
@@ -459,9 +473,26 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
 # Shading: c = c_r (c_a + Σ c_l V max(0, n·l)) + c_p Σ c_l V [n·l > 0] s   (shading.py)
 # --------------------------------------------------------------------------------------------
 
+def hit_albedo(prepared: Prepared, hits: Hits, directions, rows, surf: SurfaceInteraction, view):
+    """(M, 3) float32 c_r of the hits ``surf`` (rays ``rows``): mesh colours and textures
+    (texture_kernels.albedo_rows), the footprint from ``view`` (CameraFrame, samples)."""
+    from .texture_kernels import albedo_rows
+    from .textures import pixel_spread
+
+    frame, samples = view
+    fov = 2.0 * np.degrees(np.arctan(np.linalg.norm(frame.v)))
+    eye = frame.origin - prepared.accel.origin
+    out = np.empty((len(rows), 3), F32)
+    geo = prepared.geometry
+    albedo_rows(prepared.table.diffuse, geo.prim_offset, hits.geom, hits.prim, hits.u, hits.v,
+                directions, rows, surf.material, surf.p, surf.ng, float(eye[0]), float(eye[1]),
+                float(eye[2]), pixel_spread(fov, frame.height, samples), prepared.colors.kernel_args(), out)
+    return out
+
+
 def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.ndarray,
           background: np.ndarray, color: np.ndarray, stats: RenderStats, t: float,
-          parts: dict | None = None) -> float:
+          parts: dict | None = None, c_r: np.ndarray | None = None) -> float:
     """Write every ray's colour into ``color`` (N, 3): ``background`` where it missed
     (``hits.geom`` < 0), the shading model at the hits ``surf`` (of the rays ``rows``).
 
@@ -469,7 +500,8 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
     occlusion test, then Lambert and the highlights where it arrives (kernels.accumulate);
     last the material colours (kernels.combine). A ``parts`` dict receives the components
     (M, ...) the AOVs need: ``albedo`` c_r, ``irradiance`` Σ c_l V max(0, n·l), ``specular``
-    c_p Σ c_l V s and ``shadow`` (M, lights) visibility. Returns the new stage start."""
+    c_p Σ c_l V s and ``shadow`` (M, lights) visibility. ``c_r`` (M, 3): per-hit diffuse
+    colours (hit_albedo), else the materials'. Returns the new stage start."""
     from . import kernels
 
     scene, plan, table = prepared.scene, prepared.plan, prepared.table
@@ -512,14 +544,20 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
                 table.exponent, table.phong, irradiance, highlight)
     kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
                     np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
-                    background, color)
+                    background, color, _NO_ALBEDO if c_r is None else c_r, c_r is not None)
     if parts is not None:
-        parts["albedo"] = np.empty((m, 3), F32)
-        kernels.albedo(geom, prim, u, v, rows, surf.material, table.diffuse, parts["albedo"])
+        if c_r is None:
+            parts["albedo"] = np.empty((m, 3), F32)
+            kernels.albedo(geom, prim, u, v, rows, surf.material, table.diffuse, parts["albedo"])
+        else:
+            parts["albedo"] = c_r
         parts["irradiance"] = irradiance
         parts["specular"] = (table.specular[surf.material] * highlight if plan.specular
                              else np.zeros((m, 3), F32))
     return stats.timed("shade", t)
+
+
+_NO_ALBEDO = np.zeros((1, 3), F32)     # combine's c_r when the materials' colours are used
 
 
 def with_gooch(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color: np.ndarray):

@@ -92,3 +92,19 @@ def hit_albedo(diffuse, tri, material, bu, bv, distance, cosine, spread, data, o
     for i in range(tri.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = albedo_at(diffuse, material[i], tri[i], bu[i], bv[i],
                                                     distance[i], cosine[i], spread, data)
+
+
+@njit(inline="always", **_JIT)
+def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez,
+                spread, data, out):
+    """``out[i]`` (M, 3) = c_r at hit i, of ray ``rows[i]`` (geom, prim, u, v, unit direction d
+    per ray), at p[i] with geometric normal ng[i] (surface.py's frame), seen from the eye
+    (ex, ey, ez) in the same frame: the per-hit inputs of albedo_at."""
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        t = prim_offset[geom[j]] + prim[j]
+        px, py, pz = p[i, 0] - ex, p[i, 1] - ey, p[i, 2] - ez
+        distance = math.sqrt(px * px + py * py + pz * pz)
+        cosine = abs(d[j, 0] * ng[i, 0] + d[j, 1] * ng[i, 1] + d[j, 2] * ng[i, 2])
+        out[i, 0], out[i, 1], out[i, 2] = albedo_at(diffuse, material[i], t, np.float64(u[j]), np.float64(v[j]),
+                                                    distance, cosine, spread, data)

@@ -96,7 +96,8 @@ def read_texture_image(path: str | Path, material: str = "", scene_file: str = "
         raise SceneError(f"{where}texture file not found: {path}", scene_file)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise SceneError(f"{where}cannot read texture {path}: {oiio.geterror().splitlines()[0] if oiio.geterror() else 'unknown format'}",
+        err = oiio.geterror().strip()
+        raise SceneError(f"{where}cannot read texture {path}: {err.splitlines()[0] if err else 'unknown format'}",
                          scene_file)
     try:
         spec = inp.spec()
@@ -220,6 +221,16 @@ class ColorTable:
         return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs, self.uv_density,
                 self.material_texture, self.first, self.levels, self.level_offset, self.level_width,
                 self.level_height, self.texels, self.mip)
+
+
+def no_colors(n_materials: int) -> ColorTable:
+    """The ColorTable of a scene without mesh colours or textures (kernel arguments of the
+    same types as any other's)."""
+    z = np.zeros(1, np.int64)
+    return ColorTable(np.zeros((1, 3, 3), np.float32), np.zeros((1, 3, 2), np.float32),
+                      np.zeros(1, np.float32), np.full(max(1, n_materials), -1, np.int32),
+                      z, np.ones(1, np.int64), z, np.ones(1, np.int64), np.ones(1, np.int64),
+                      np.zeros((1, 3), np.float32))
 
 
 def uv_density(vertices, faces, corner_uvs) -> np.ndarray:

@@ -29,6 +29,7 @@ from numba.extending import intrinsic
 
 from . import embree4 as e4
 from .kernels import accumulate, combine, direction, facing, sample_offset, surface
+from .texture_kernels import albedo_rows
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
@@ -82,7 +83,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
-                light_pos32, shrink, out, counters, stage_cycles):
+                light_pos32, shrink, per_hit, spread, color_data, out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
     ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
 
@@ -92,7 +93,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     Geometry and materials: as kernels.surface and kernels.combine read them. Lights (L of them):
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
-    the position as float32 (shadow-ray length, times ``shrink``). ``counters`` (N_COUNTERS,)
+    the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
+    from texture_kernels.albedo_rows (mesh colours, textures: ``color_data`` is
+    textures.ColorTable.kernel_args(), ``spread`` the rays' cone angle). ``counters`` (N_COUNTERS,)
     int64 and ``stage_cycles`` (len(STAGES),) int64 are added to.
     """
     w = width
@@ -119,6 +122,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
+    c_r = np.empty((w if per_hit else 1, 3), np.float32)
 
     n_pixels = pixels.shape[0]
     acc = np.zeros((n_pixels, 3), np.float64)
@@ -170,6 +174,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
                                               geom, prim, u, v, d, hits, lift, rel, absolute,
                                               p, ng, ns, e, lifted, offset, material)
+            if per_hit:
+                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hits, material, p, ng,
+                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread, color_data, c_r)
             t1 = cycles()
             stage_cycles[2] += t1 - t0
             t0 = t1
@@ -221,7 +228,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
                                                        exponent, phong, irr, hl)
         combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
-                irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
+                irradiance[:nh], highlight[:nh], with_specular, background, color[:m],
+                c_r[:nh] if per_hit else c_r, per_hit)
         t1 = cycles()
         stage_cycles[3] += t1 - t0
         i, k = first_pix, first_sample

@@ -58,7 +58,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
                          failures_dir: str | Path | None = None, update: bool = False,
                          create_hint: str = "run pytest with --update-references",
                          failure_name: str | None = None,
-                         on_failure: Callable[["Failure"], None] | None = None) -> "Comparison":
+                         on_failure: Callable[["Failure"], None] | None = None,
+                         on_update: Callable[[Path, bool], None] | None = None) -> "Comparison":
     """Assert that ``render`` matches the reference image file ``reference``.
 
     ``render``: (H, W, C) linear float array or an image path. ``reference``: a path (relative
@@ -70,7 +71,7 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     With ``update``, the render is written as the reference (EXR: half float, or float when the
     existing reference is; PNG: the existing reference's bit depth, else 8) unless the file
     already holds it (EXR: to within one half-float step), and nothing is compared: returns
-    None. On failure, when ``failures_dir`` is given, ``<failure_name>.exr`` (the render, float),
+    None, after calling ``on_update(reference, written)``. On failure, when ``failures_dir`` is given, ``<failure_name>.exr`` (the render, float),
     ``<failure_name>.diff.png`` (the heat map) and ``.reference.png`` / ``.render.png`` (display
     previews) are written there (``failure_name`` defaults to ``name``), and ``on_failure`` gets
     a raytrace.report.Failure describing it. Returns the Comparison.
@@ -88,8 +89,11 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
     if update:
         stored = stored_as(reference, image)
-        if not (reference.is_file() and _holds(reference, read_image(reference), image, stored)):
+        written = not (reference.is_file() and _holds(reference, read_image(reference), image, stored))
+        if written:
             write_image(reference, image, **_write_options(reference))
+        if on_update is not None:
+            on_update(reference, written)
         return None
     if not reference.is_file():
         raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
@@ -227,6 +231,14 @@ def pytest_sessionfinish(session):
 
 
 def pytest_terminal_summary(terminalreporter, config):
+    updates = getattr(config, "_raytrace_updates", [])
+    if updates:
+        written = sorted({str(p) for p, w in updates if w})
+        kept = len({str(p) for p, w in updates if not w} - set(written))
+        terminalreporter.write_line(f"raytrace: --update-references wrote {len(written)} reference(s), "
+                                    f"left {kept} as they were (they hold the render already)")
+        for path in written:
+            terminalreporter.write_line(f"  {path}")
     failures = _failures_list(config)
     if failures:
         terminalreporter.write_line(f"raytrace: {len(failures)} image comparison(s) failed; reference, render "
@@ -278,9 +290,14 @@ def _fixture():
 
             def record(failure):
                 _failures_list(cfg).append(replace(failure, test_id=call_id))
+
+            def updated(path, written):
+                if not hasattr(cfg, "_raytrace_updates"):
+                    cfg._raytrace_updates = []
+                cfg._raytrace_updates.append((path, written))
             return assert_image_matches(render, reference, tolerance, name=name, failures_dir=failures,
                                         update=update, create_hint=hint, failure_name=stem,
-                                        on_failure=record)
+                                        on_failure=record, on_update=updated)
         return check
 
     return assert_image_matches_fixture

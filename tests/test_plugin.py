@@ -70,8 +70,13 @@ def test_plugin_missing_update_pass_and_fail(project):
     first.stdout.fnmatch_lines([f"*box: no reference image {ref}; to create it, "
                                 "run python -m pytest test_user.py::test_same --update-references*"])
 
-    run(project, "-k", "test_same", "--update-references").assert_outcomes(passed=1)
+    made = run(project, "-k", "test_same", "--update-references")
+    made.assert_outcomes(passed=1)
     assert ref.is_file()
+    made.stdout.fnmatch_lines(["*raytrace: --update-references wrote 1 reference(s), left 0 as they were*",
+                               f"*  {ref}"])
+    run(project, "-k", "test_same", "--update-references").stdout.fnmatch_lines(
+        ["*raytrace: --update-references wrote 0 reference(s), left 1 as they were*"])
 
     again = run(project)
     again.assert_outcomes(passed=1, failed=2)

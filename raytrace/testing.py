@@ -71,10 +71,11 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     With ``update``, the render is written as the reference (EXR: half float, or float when the
     existing reference is; PNG: the existing reference's bit depth, else 8) unless the file
     already holds it (EXR: to within one half-float step), and nothing is compared: returns
-    None, after calling ``on_update(reference, written)``. On failure, when ``failures_dir`` is given, ``<failure_name>.exr`` (the render, float),
-    ``<failure_name>.diff.png`` (the heat map) and ``.reference.png`` / ``.render.png`` (display
-    previews) are written there (``failure_name`` defaults to ``name``), and ``on_failure`` gets
-    a raytrace.report.Failure describing it. Returns the Comparison.
+    None, after calling ``on_update(reference, written)``. On failure, when ``failures_dir`` is
+    given, ``<failure_name>.exr`` (the render, float), ``<failure_name>.diff.png`` (the heat map)
+    and ``.reference.png`` / ``.render.png`` (display previews, 8-bit sRGB) are written there
+    (``failure_name`` defaults to ``name``), and ``on_failure`` gets a raytrace.report.Failure
+    describing it. Returns the Comparison.
     """
     __tracebackhide__ = True
     from .compare import Tolerance, compare_images, heat_map
@@ -117,10 +118,13 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         write_image(previews[0], expected[..., :3])
         write_image(previews[1], image[..., :3])
         where = f"\n  render:    {out}\n  heat map:  {diff}"
+        if reference.suffix.lower() == ".png" and _write_options(reference).get("bit_depth") == 8:
+            out = previews[1]        # the render as an 8-bit PNG stores it: compare gives these figures
         if on_failure is not None:
             from .report import Failure
 
-            on_failure(Failure(test_id=name, comparison=result, reference=str(reference), render=str(out),
+            on_failure(Failure(test_id=name, comparison=result, reference=str(reference),
+                               render=str(failures_dir / f"{stem}.exr"),
                                images={"reference": previews[0], "render": previews[1], "diff": diff},
                                update_command=_command_of(create_hint)))
     raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"

@@ -126,6 +126,14 @@ def test_turned(assert_image_matches):
     result = run(project, "test_formats.py")
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*test_turned*image differs*"])
+    # the compare command it prints gives the same verdict (for an 8-bit PNG: on the render as stored)
+    line = next(l for l in result.stdout.lines if "compare: raytrace compare" in l)
+    ref_file, test_file = line.split("raytrace compare ", 1)[1].split()
+    assert compare_images(read_image(ref_file), read_image(test_file)).passed is False
+    if (suffix, bits) == (".png", 8):
+        assert test_file.endswith(".render.png")
+        assert compare_images(read_image(ref_file), read_image(test_file)).fail_pixels == \
+            compare_images(read_image(ref_file), stored_as(ref_file, turned)).fail_pixels
     # updating again leaves the file as it is (no churn in git)
     run(project, "-k", "test_render", "--update-references").assert_outcomes(passed=1)
     assert (project.path / name).read_bytes() == made

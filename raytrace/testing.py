@@ -72,7 +72,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     existing reference is; PNG: the existing reference's bit depth, else 8) unless the file
     already holds it (EXR: to within one half-float step), and nothing is compared: returns
     None, after calling ``on_update(reference, written)``. On failure, when ``failures_dir`` is
-    given, ``<failure_name>.exr`` (the render, float), ``<failure_name>.diff.png`` (the heat map)
+    given, ``<failure_name>.exr`` (the render: stored like an EXR reference, else 32-bit float),
+    ``<failure_name>.diff.png`` (the heat map)
     and ``.reference.png`` / ``.render.png`` (display previews, 8-bit sRGB) are written there
     (``failure_name`` defaults to ``name``), and ``on_failure`` gets a raytrace.report.Failure
     describing it. Returns the Comparison.
@@ -113,7 +114,9 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         stem = failure_name or name
         out, diff = failures_dir / f"{stem}.exr", failures_dir / f"{stem}.diff.png"
         previews = failures_dir / f"{stem}.reference.png", failures_dir / f"{stem}.render.png"
-        write_image(out, image, float32=True)
+        # as an EXR reference stores pixels (half or float), so `raytrace compare` gives these figures
+        write_image(out, image, **(_write_options(reference) if reference.suffix.lower() == ".exr"
+                                   else {"float32": True}))
         write_image(diff, heat_map(expected, tested, tolerance))
         write_image(previews[0], expected[..., :3])
         write_image(previews[1], image[..., :3])

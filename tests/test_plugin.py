@@ -90,7 +90,7 @@ def test_plugin_missing_update_pass_and_fail(project):
     # two tests sharing a reference: each has its own files, named by its test id
     for test, level in (("test_changed", 0.6), ("test_changed_too", 0.7)):
         render = read_image(failed / f"test_user.{test}.exr")
-        assert render[15, 20, 0] == pytest.approx(level, abs=1e-6)    # its own render, in float
+        assert render[15, 20, 0] == pytest.approx(level, abs=2e-4)    # its own render, half float
         for suffix in (".diff.png", ".reference.png", ".render.png"):
             assert read_image(failed / f"test_user.{test}{suffix}").shape == (30, 40, 3)
     # the plugin's own frames are hidden from the tracebacks: pytest prints the test's line only
@@ -130,6 +130,9 @@ def test_turned(assert_image_matches):
     line = next(l for l in result.stdout.lines if "compare: raytrace compare" in l)
     ref_file, test_file = line.split("raytrace compare ", 1)[1].split()
     assert compare_images(read_image(ref_file), read_image(test_file)).passed is False
+    if suffix == ".exr" or (suffix, bits) == (".png", 8):        # the same figures as the plugin's
+        c = compare_images(read_image(ref_file), read_image(test_file))
+        assert c == compare_images(read_image(ref_file), stored_as(ref_file, turned))
     if (suffix, bits) == (".png", 8):
         assert test_file.endswith(".render.png")
         assert compare_images(read_image(ref_file), read_image(test_file)).fail_pixels == \

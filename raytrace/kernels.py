@@ -26,7 +26,7 @@ _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 _NG, _SCALE = 9, 12
 
 
-@njit(inline='always', **_JIT)
+@njit(**_JIT)
 def surface(records, corner, prim_offset, smooth_object, face_material, geom, prim, u, v, d,
             rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material):
     """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays);
@@ -94,7 +94,7 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     return interpolated
 
 
-@njit(inline='always', **_JIT)
+@njit(**_JIT)
 def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows):
     """One light's cosines and shadow rays; returns how many shadow rays it wrote.
 
@@ -156,7 +156,7 @@ def _highlight(nx, ny, nz, ex, ey, ez, lx, ly, lz, cos, phong, exponent):
     return _power(x, exponent) if x > 0.0 else 0.0
 
 
-@njit(inline='always', **_JIT)
+@njit(**_JIT)
 def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
                irradiance, highlight):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
@@ -196,7 +196,7 @@ def diffuse_color(diffuse, m, g, prim, u, v):
     return diffuse[m, 0], diffuse[m, 1], diffuse[m, 2]
 
 
-@njit(inline='always', **_JIT)
+@njit(**_JIT)
 def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance, highlight,
             with_highlight, background, color):
     """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),
@@ -270,7 +270,9 @@ def direction(pixel, ox, oy, width, height, fx, fy, fz, ux, uy, uz, vx, vy, vz):
     """The unit direction (float64) through ``pixel`` at (ox, oy) inside it:
     ``normalize(f + sx u + sy v)``, sx from -1 (left edge) to 1, sy from 1 (top edge) to -1
     (camera.CameraFrame.directions). Scalars only (no reference counts per ray)."""
-    row = pixel // width
+    # floor((pixel + 1/2) / width) is pixel // width exactly (for pixel < 2^40), and a float
+    # division is several times cheaper than a 64-bit integer one
+    row = np.int64((pixel + 0.5) / width)
     col = pixel - row * width
     sx = (col + ox) * (2.0 / width) - 1.0
     sy = 1.0 - (row + oy) * (2.0 / height)

@@ -74,6 +74,21 @@ def light_at(kind, vx, vy, vz, ax, ay, az, cr, cg, cb, cos_outer, cos_inner, px,
     return lx, ly, lz, cr * falloff, cg * falloff, cb * falloff
 
 
+@njit(inline="always", **_JIT)
+def _film(out, row, r, g, b, samples):
+    """``out[row] = (r, g, b) / samples`` as float32, non-finite values as 0; returns how many
+    were not finite."""
+    bad = 0
+    for a, x in enumerate((r, g, b)):
+        if samples > 1:
+            x = x / samples
+        if not math.isfinite(x):
+            x = 0.0
+            bad += 1
+        out[row, a] = x
+    return bad
+
+
 @njit(**_JIT)
 def render_tile(intersect_fn, occluded_fn, scene, width,
                 pixels, dest, samples, cols, rows, seed,
@@ -121,7 +136,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     color = np.empty((w, 3), np.float32)
 
     n_pixels = pixels.shape[0]
-    acc = np.zeros((n_pixels, 3), np.float64)
+    sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
+    bad = 0
     n_rays = n_pixels * samples
     n_lights = light_kind.shape[0]
     # the camera's vectors as scalars: a per-ray call taking arrays costs reference counts
@@ -224,23 +240,19 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
         t1 = cycles()
         stage_cycles[3] += t1 - t0
+        # the film: a pixel's samples are consecutive rays, summed in float64 in order
+        # (kernels.box_filter), the pixel written when its last sample is in
         i, k = first_pix, first_sample
         for lane in range(m):
-            for a in range(3):
-                acc[i, a] += color[lane, a]
+            sum_r += color[lane, 0]
+            sum_g += color[lane, 1]
+            sum_b += color[lane, 2]
             k += 1
             if k == samples:
+                bad += _film(out, dest[i], sum_r, sum_g, sum_b, samples)
+                sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
                 k = 0
                 i += 1
         t0 = cycles()
         stage_cycles[5] += t0 - t1
-    bad = 0
-    for i in range(n_pixels):
-        for a in range(3):
-            x = acc[i, a] / samples if samples > 1 else acc[i, a]
-            if not math.isfinite(x):
-                x = 0.0
-                bad += 1
-            out[dest[i], a] = x
     counters[NON_FINITE] += bad
-    stage_cycles[5] += cycles() - t0

@@ -3,7 +3,6 @@
     python tools/bench_speed.py                       # the default mesh, 9 interleaved rounds
     python tools/bench_speed.py --mesh other.obj      # any mesh (subdivided to >= 100k triangles)
     python tools/bench_speed.py --report docs/benchmarks/2026-12-15-speed.md
-    python tools/bench_speed.py --memory              # also: peak memory of a 4096x4096, 16 spp render
 
 The scene: a mesh of at least 100k triangles (default: the repo's bunny, subdivided once to 278k)
 on a ground plane, lit by a sun that casts shadows, rendered at 640x480 / 1 spp and 200x150 /
@@ -192,6 +191,55 @@ def floor_fn(engine, tiles, threads: int):
     return lambda: run_tiles(cast, tiles, threads)
 
 
+def engine_settings(prepared, scene, repeats: int) -> list[str]:
+    """The Embree 4 settings (config.EMBREE_*) measured on the render's own rays, one thread:
+    packet width 4/8/16, the robust flag, build quality, and the coherent flag, interleaved."""
+    from raytrace import embree4
+    from raytrace.geometry import build_meshes
+
+    calls = [c for tile in record_rays(prepared, scene, 1) for c in tile]
+    meshes = build_meshes(scene)
+    variants = {}
+    for robust in (True, False):
+        for quality in ("low", "medium", "high"):
+            for width in embree4.WIDTHS:
+                variants[(robust, quality, width)] = embree4.Embree4Accelerator(
+                    meshes, prepared.accel.origin, width=width, robust=robust, quality=quality)
+
+    def cast(engine, coherent, kind):
+        for k, o, d, tfar in calls:
+            if k != kind:
+                continue
+            n = len(d) if k == "intersect" else len(o)
+            if k == "intersect":
+                embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o, d,
+                                       np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
+                                       np.empty(n, np.float32), np.empty(n, np.float32))
+            else:
+                t = np.full(1, np.inf, np.float32) if tfar is None else tfar
+                embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o, d, t,
+                                      np.empty(n, np.bool_))
+
+    fns = {(key, coherent, kind): (lambda e=e, c=coherent, k=kind: cast(e, c, k))
+           for key, e in variants.items() for coherent in (True, False) for kind in ("intersect", "occluded")}
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            times[k].append(timed(f)[1])
+    med = {k: statistics.median(v) for k, v in times.items()}
+    base = med[((True, "medium", 16), True, "intersect")], med[((True, "medium", 16), True, "occluded")]
+    out = [f"\n== Embree 4 settings on this render's rays (1 thread, CPU ms; relative to robust, medium, "
+           f"16, coherent: {1e3 * base[0]:.1f} ms primary, {1e3 * base[1]:.1f} ms shadow)"]
+    for (robust, quality, width) in variants:
+        row = []
+        for coherent in (True, False):
+            p, q = med[((robust, quality, width), coherent, "intersect")], med[((robust, quality, width), coherent, "occluded")]
+            row.append(f"{'coherent' if coherent else 'incoherent'} {p / base[0]:.2f} / {q / base[1]:.2f}")
+        out.append(f"  {'robust' if robust else 'fast  '} {quality:6s} packets of {width:2d}: primary / shadow "
+                   + ", ".join(row))
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Mitsuba 3
 # --------------------------------------------------------------------------------------------
@@ -284,6 +332,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (medians)")
     ap.add_argument("--before", default=BEFORE, help="the commit to compare against")
     ap.add_argument("--no-mitsuba", action="store_true")
+    ap.add_argument("--engine", action="store_true",
+                    help="also measure the Embree 4 settings (packet width, robust flag, build quality, coherent flag)")
     ap.add_argument("--report", type=Path, help="write the figures as a Markdown report here")
     args = ap.parse_args()
     load_start = os.getloadavg()
@@ -341,12 +391,14 @@ def main():
         lines.append(f"  largest pixel difference from the code before: {diff:.2e}")
         for t in (2, 1):
             o, b, e = m[("ours", t)], m[("before", t)], m[("embree", t)]
-            ratio = o[0] / b[0]
+            ratio, cpu_ratio = o[0] / b[0], o[1] / b[1]
             lines.append(f"  {t} thread{'s' if t > 1 else ''}: ours {1e3 * o[0]:.1f} ms wall ({1e3 * o[1]:.1f} CPU) | "
                          f"before {1e3 * b[0]:.1f} ms ({1e3 * b[1]:.1f}) | bare Embree {1e3 * e[0]:.1f} ms "
                          f"({1e3 * e[1]:.1f})")
-            lines.append(f"    ours / before = {ratio:.2f} (target <= {TARGETS['before']}: "
-                         f"{verdict(ratio <= TARGETS['before'])}); ours / bare Embree = {o[0] / e[0]:.2f}")
+            lines.append(f"    ours / before = {ratio:.2f} wall, {cpu_ratio:.2f} CPU (target <= {TARGETS['before']}: "
+                         f"{verdict(ratio <= TARGETS['before'])} in wall time, "
+                         f"{verdict(cpu_ratio <= TARGETS['before'])} in CPU time); "
+                         f"ours / bare Embree = {o[0] / e[0]:.2f} wall, {o[1] / e[1]:.2f} CPU")
         scaling = m[("ours", 1)][0] / m[("ours", 2)][0]
         lines.append(f"  2 threads vs 1: ours {scaling:.2f}x (target >= {TARGETS['scaling']}: "
                      f"{verdict(scaling >= TARGETS['scaling'])}), before "
@@ -363,6 +415,11 @@ def main():
         total = sum(stats.seconds.values())
         lines.append("  stage shares (CPU, 2 threads): " + ", ".join(
             f"{k} {100 * v / total:.0f}%" for k, v in stats.seconds.items()))
+    if args.engine:
+        yaml = bench_scene(args.mesh, work, *CONFIGS[0])
+        scene = load_scene(yaml)
+        lines += engine_settings(prepare(scene), scene, max(3, args.repeats // 2))
+        load_end = os.getloadavg()
     lines.append(f"\nload average {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f} at end")
     print("\n".join(lines))
     if args.report:
@@ -377,7 +434,7 @@ def main():
                   "(embreex, per-stage pipeline); *bare Embree* = the same rays cast through Embree 4's "
                   "packet queries on the same threads, nothing else.", "", "```"]
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text("\n".join(header + lines[1:] + ["```", ""]))
+        args.report.write_text("\n".join(header + [lines[0].lstrip("\n")] + lines[1:] + ["```", ""]))
         print(f"wrote {args.report}")
 
 

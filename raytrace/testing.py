@@ -58,7 +58,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
                          failures_dir: str | Path | None = None, update: bool = False,
                          create_hint: str = "run pytest with --update-references",
                          failure_name: str | None = None,
-                         on_failure: Callable[["Failure"], None] | None = None) -> "Comparison":
+                         on_failure: Callable[["Failure"], None] | None = None,
+                         on_update: Callable[[Path, bool], None] | None = None) -> "Comparison":
     """Assert that ``render`` matches the reference image file ``reference``.
 
     ``render``: (H, W, C) linear float array or an image path. ``reference``: a path (relative
@@ -70,10 +71,12 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     With ``update``, the render is written as the reference (EXR: half float, or float when the
     existing reference is; PNG: the existing reference's bit depth, else 8) unless the file
     already holds it (EXR: to within one half-float step), and nothing is compared: returns
-    None. On failure, when ``failures_dir`` is given, ``<failure_name>.exr`` (the render, float),
-    ``<failure_name>.diff.png`` (the heat map) and ``.reference.png`` / ``.render.png`` (display
-    previews) are written there (``failure_name`` defaults to ``name``), and ``on_failure`` gets
-    a raytrace.report.Failure describing it. Returns the Comparison.
+    None, after calling ``on_update(reference, written)``. On failure, when ``failures_dir`` is
+    given, ``<failure_name>.exr`` (the render: stored like an EXR reference, else 32-bit float),
+    ``<failure_name>.diff.png`` (the heat map)
+    and ``.reference.png`` / ``.render.png`` (display previews, 8-bit sRGB) are written there
+    (``failure_name`` defaults to ``name``), and ``on_failure`` gets a raytrace.report.Failure
+    describing it. Returns the Comparison.
     """
     __tracebackhide__ = True
     from .compare import Tolerance, compare_images, heat_map
@@ -88,8 +91,11 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
     if update:
         stored = stored_as(reference, image)
-        if not (reference.is_file() and _holds(reference, read_image(reference), image, stored)):
+        written = not (reference.is_file() and _holds(reference, read_image(reference), image, stored))
+        if written:
             write_image(reference, image, **_write_options(reference))
+        if on_update is not None:
+            on_update(reference, written)
         return None
     if not reference.is_file():
         raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
@@ -108,15 +114,20 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         stem = failure_name or name
         out, diff = failures_dir / f"{stem}.exr", failures_dir / f"{stem}.diff.png"
         previews = failures_dir / f"{stem}.reference.png", failures_dir / f"{stem}.render.png"
-        write_image(out, image, float32=True)
+        # as an EXR reference stores pixels (half or float), so `raytrace compare` gives these figures
+        write_image(out, image, **(_write_options(reference) if reference.suffix.lower() == ".exr"
+                                   else {"float32": True}))
         write_image(diff, heat_map(expected, tested, tolerance))
         write_image(previews[0], expected[..., :3])
         write_image(previews[1], image[..., :3])
         where = f"\n  render:    {out}\n  heat map:  {diff}"
+        if reference.suffix.lower() == ".png" and _write_options(reference).get("bit_depth") == 8:
+            out = previews[1]        # the render as an 8-bit PNG stores it: compare gives these figures
         if on_failure is not None:
             from .report import Failure
 
-            on_failure(Failure(test_id=name, comparison=result, reference=str(reference), render=str(out),
+            on_failure(Failure(test_id=name, comparison=result, reference=str(reference),
+                               render=str(failures_dir / f"{stem}.exr"),
                                images={"reference": previews[0], "render": previews[1], "diff": diff},
                                update_command=_command_of(create_hint)))
     raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"
@@ -227,6 +238,14 @@ def pytest_sessionfinish(session):
 
 
 def pytest_terminal_summary(terminalreporter, config):
+    updates = getattr(config, "_raytrace_updates", [])
+    if updates:
+        written = sorted({str(p) for p, w in updates if w})
+        kept = len({str(p) for p, w in updates if not w} - set(written))
+        terminalreporter.write_line(f"raytrace: --update-references wrote {len(written)} reference(s), "
+                                    f"left {kept} as they were (they hold the render already)")
+        for path in written:
+            terminalreporter.write_line(f"  {path}")
     failures = _failures_list(config)
     if failures:
         terminalreporter.write_line(f"raytrace: {len(failures)} image comparison(s) failed; reference, render "
@@ -278,9 +297,14 @@ def _fixture():
 
             def record(failure):
                 _failures_list(cfg).append(replace(failure, test_id=call_id))
+
+            def updated(path, written):
+                if not hasattr(cfg, "_raytrace_updates"):
+                    cfg._raytrace_updates = []
+                cfg._raytrace_updates.append((path, written))
             return assert_image_matches(render, reference, tolerance, name=name, failures_dir=failures,
                                         update=update, create_hint=hint, failure_name=stem,
-                                        on_failure=record)
+                                        on_failure=record, on_update=updated)
         return check
 
     return assert_image_matches_fixture

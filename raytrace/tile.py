@@ -29,6 +29,7 @@ from numba.extending import intrinsic
 
 from . import embree4 as e4
 from .kernels import accumulate, combine, direction, facing, sample_offset, surface
+from .texture_kernels import albedo_rows
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
@@ -74,6 +75,21 @@ def light_at(kind, vx, vy, vz, ax, ay, az, cr, cg, cb, cos_outer, cos_inner, px,
     return lx, ly, lz, cr * falloff, cg * falloff, cb * falloff
 
 
+@njit(inline="always", **_JIT)
+def _film(out, row, r, g, b, samples):
+    """``out[row] = (r, g, b) / samples`` as float32, non-finite values as 0; returns how many
+    were not finite."""
+    bad = 0
+    for a, x in enumerate((r, g, b)):
+        if samples > 1:
+            x = x / samples
+        if not math.isfinite(x):
+            x = 0.0
+            bad += 1
+        out[row, a] = x
+    return bad
+
+
 @njit(**_JIT)
 def render_tile(intersect_fn, occluded_fn, scene, width,
                 pixels, dest, samples, cols, rows, seed,
@@ -82,7 +98,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
-                light_pos32, shrink, out, counters, stage_cycles):
+                light_pos32, shrink, per_hit, spread, color_data, out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
     ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
 
@@ -92,7 +108,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     Geometry and materials: as kernels.surface and kernels.combine read them. Lights (L of them):
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
-    the position as float32 (shadow-ray length, times ``shrink``). ``counters`` (N_COUNTERS,)
+    the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
+    from texture_kernels.albedo_rows (mesh colours, textures: ``color_data`` is
+    textures.ColorTable.kernel_args(), ``spread`` the rays' cone angle). ``counters`` (N_COUNTERS,)
     int64 and ``stage_cycles`` (len(STAGES),) int64 are added to.
     """
     w = width
@@ -119,9 +137,11 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
+    c_r = np.empty((w if per_hit else 1, 3), np.float32)
 
     n_pixels = pixels.shape[0]
-    acc = np.zeros((n_pixels, 3), np.float64)
+    sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
+    bad = 0
     n_rays = n_pixels * samples
     n_lights = light_kind.shape[0]
     # the camera's vectors as scalars: a per-ray call taking arrays costs reference counts
@@ -170,6 +190,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
                                               geom, prim, u, v, d, hits, lift, rel, absolute,
                                               p, ng, ns, e, lifted, offset, material)
+            if per_hit:
+                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hits, material, p, ng,
+                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread, color_data, c_r)
             t1 = cycles()
             stage_cycles[2] += t1 - t0
             t0 = t1
@@ -221,26 +244,23 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
                                                        exponent, phong, irr, hl)
         combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
-                irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
+                irradiance[:nh], highlight[:nh], with_specular, background, color[:m],
+                c_r[:nh] if per_hit else c_r, per_hit)
         t1 = cycles()
         stage_cycles[3] += t1 - t0
+        # the film: a pixel's samples are consecutive rays, summed in float64 in order
+        # (kernels.box_filter), the pixel written when its last sample is in
         i, k = first_pix, first_sample
         for lane in range(m):
-            for a in range(3):
-                acc[i, a] += color[lane, a]
+            sum_r += color[lane, 0]
+            sum_g += color[lane, 1]
+            sum_b += color[lane, 2]
             k += 1
             if k == samples:
+                bad += _film(out, dest[i], sum_r, sum_g, sum_b, samples)
+                sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
                 k = 0
                 i += 1
         t0 = cycles()
         stage_cycles[5] += t0 - t1
-    bad = 0
-    for i in range(n_pixels):
-        for a in range(3):
-            x = acc[i, a] / samples if samples > 1 else acc[i, a]
-            if not math.isfinite(x):
-                x = 0.0
-                bad += 1
-            out[dest[i], a] = x
     counters[NON_FINITE] += bad
-    stage_cycles[5] += cycles() - t0

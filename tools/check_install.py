@@ -89,7 +89,7 @@ def main() -> int:
         check(p.stdout.strip() == f"raytrace {__version__}", f"--version: {p.stdout.strip()}")
 
         p, first = raytrace("render", SCENE, "-o", "first.png")
-        check(p.returncode == 0, f"first render: exit {p.returncode} {p.stderr.strip()}")
+        check(p.returncode == 0, f"first render: exit {p.returncode}")
         check("compiling the render kernels" in p.stderr, f"first render ({first:.2f} s), stderr: {p.stderr.strip()}")
         p, second = raytrace("render", SCENE, "-o", "second.png")
         check(p.returncode == 0 and p.stderr == "", f"second render ({second:.2f} s), stderr: {p.stderr.strip()!r}")

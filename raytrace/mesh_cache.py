@@ -217,18 +217,26 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
         offset += a.nbytes
     header = json.dumps({"key": key, "arrays": table, "value": tree, "messages": messages}).encode()
     header += b" " * (-(_HEADER.size + len(header)) % _ALIGN)   # arrays aligned in the file and in memory
-    body = bytearray(offset)
-    for a, t in zip(arrays, table):
-        body[t["offset"]:t["offset"] + a.nbytes] = np.ascontiguousarray(a).tobytes()
-    digest = hashlib.sha256(header + body).digest()
     try:
         from .atomic import atomic_output
 
         with atomic_output(path) as tmp:
             with open(tmp, "wb") as f:
-                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), len(body), digest))
+                # arrays straight from memory (no second copy of a large mesh); the header's
+                # digest is filled in once the rest is written
+                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, bytes(32)))
+                h = hashlib.sha256(header)
                 f.write(header)
-                f.write(body)
+                at = 0
+                for a, t in zip(arrays, table):
+                    pad = bytes(t["offset"] - at)
+                    data = np.ascontiguousarray(a).reshape(-1).view(np.uint8)   # also 0-d, empty
+                    for chunk in (pad, data):
+                        h.update(chunk)
+                        f.write(chunk)
+                    at = t["offset"] + a.nbytes
+                f.seek(0)
+                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, h.digest()))
     except Exception as exc:                         # noqa: BLE001 - the cache must never fail a render
         stats["unwritable"] += 1
         log.debug("mesh cache: cannot write %s: %s", path, exc)

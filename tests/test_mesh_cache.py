@@ -186,7 +186,8 @@ def test_new_array_fields_are_cached_without_changes(cache, monkeypatch):
         base = geometry.build_object(obj, scene_file)
         fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
         return Grown(**fields, colors=rng.random((len(base.vertices), 3)).astype(np.float16),
-                     texture=(np.arange(12, dtype=np.uint8).reshape(2, 2, 3), {"size": [2, 2]}))
+                     texture=(np.arange(12, dtype=np.uint8).reshape(2, 2, 3), {"size": [2, 2]},
+                              np.empty((0, 3), np.int64), np.float32(0.5), None))
 
     obj = OBJECTS["mirrored sphere"]
     first = mesh_cache.build(obj, "", builder)

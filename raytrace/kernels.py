@@ -28,7 +28,7 @@ _NG, _SCALE = 9, 12
 
 @njit(**_JIT)
 def surface(records, corner, prim_offset, smooth_object, face_material, geom, prim, u, v, d,
-            rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material):
+            rows, lift, rel, absolute, p, ng, ns, e, lifted, offset, material, n=-1):
     """The shading frame of the hits of rays ``rows`` (M,) (indices into the tile's N rays);
     returns how many got an interpolated normal.
 
@@ -41,10 +41,13 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     the corner normals interpolated with the same barycentrics, times the same sign, made unit
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
     when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
-    One loop, no per-hit call taking arrays (each would cost reference counts).
+    One loop, no per-hit call taking arrays (each would cost reference counts). ``n`` >= 0:
+    only the first n of ``rows`` (tile.py passes whole packet arrays: a slice per packet costs
+    reference counts too).
     """
+    count = rows.shape[0] if n < 0 else n
     interpolated = 0
-    for i in range(rows.shape[0]):
+    for i in range(count):
         j = rows[i]
         g = geom[j]
         t = prim_offset[g] + prim[j]
@@ -95,7 +98,7 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
 
 
 @njit(**_JIT)
-def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows):
+def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows, n=-1):
     """One light's cosines and shadow rays; returns how many shadow rays it wrote.
 
     l (1, 3) for every hit (a directional light) or (M, 3), unit, toward the light. Sets
@@ -107,7 +110,7 @@ def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, orig
     """
     per_hit = l.shape[0] > 1
     k = 0
-    for i in range(ns.shape[0]):
+    for i in range(ns.shape[0] if n < 0 else n):
         li = i if per_hit else 0
         c = ns[i, 0] * l[li, 0] + ns[i, 1] * l[li, 1] + ns[i, 2] * l[li, 2]
         f = False
@@ -158,7 +161,7 @@ def _highlight(nx, ny, nz, ex, ey, ez, lx, ly, lz, cos, phong, exponent):
 
 @njit(**_JIT)
 def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
-               irradiance, highlight):
+               irradiance, highlight, n=-1):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
 
     ``irradiance += c_l cos`` (Lambert, cos = max(0, n·l) where visible) and, on materials with
@@ -170,7 +173,7 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
     per_l = l.shape[0] > 1
     per_c = c_l.shape[0] > 1
     count = 0
-    for i in range(ns.shape[0]):
+    for i in range(ns.shape[0] if n < 0 else n):
         if not visible[i]:
             continue
         ci = i if per_c else 0
@@ -198,16 +201,17 @@ def diffuse_color(diffuse, m, g, prim, u, v):
 
 @njit(**_JIT)
 def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance, highlight,
-            with_highlight, background, color):
+            with_highlight, background, color, n_rays=-1, n_hits=-1):
     """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),
     and ``c_r (c_a + irradiance) + c_p highlight`` at hit i (ray ``rows[i]``), c_r
     (diffuse_color) and c_p those of its material (shading.combine); ``highlight`` is read only
-    ``with_highlight``. geom, prim, u, v (N,): each ray's hit."""
-    for j in range(geom.shape[0]):
+    ``with_highlight``. geom, prim, u, v (N,): each ray's hit. ``n_rays``, ``n_hits`` >= 0:
+    only the first so many rays and hits."""
+    for j in range(geom.shape[0] if n_rays < 0 else n_rays):
         if geom[j] < 0:
             for a in range(3):
                 color[j, a] = background[a]
-    for i in range(rows.shape[0]):
+    for i in range(rows.shape[0] if n_hits < 0 else n_hits):
         j = rows[i]
         m = mat[i]
         c_r = diffuse_color(diffuse, m, geom[j], prim[j], u[j], v[j])
@@ -252,7 +256,8 @@ def sample_offset(pixel, s, samples, cols, rows, seed):
     if samples == 1:
         return 0.5, 0.5
     key = np.uint64(pixel) * np.uint64(samples) + np.uint64(s)
-    return (s % cols + _uniform(key, seed, 0)) / cols, (s // cols + _uniform(key, seed, 1)) / rows
+    row = np.int64((s + 0.5) / cols)        # s // cols, by a float division (much cheaper)
+    return (s - row * cols + _uniform(key, seed, 0)) / cols, (row + _uniform(key, seed, 1)) / rows
 
 
 @njit(**_JIT)

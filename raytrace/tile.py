@@ -182,20 +182,19 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         stage_cycles[1] += t2 - t1
         t0 = t2
         if nh > 0:
-            hits = hit_rows[:nh]
+            # whole packet arrays and counts, never slices: a slice per packet costs reference
+            # counts (atomic operations) that were a third of this kernel's time
             counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
-                                              geom, prim, u, v, d, hits, lift, rel, absolute,
-                                              p, ng, ns, e, lifted, offset, material)
+                                              geom, prim, u, v, d, hit_rows, lift, rel, absolute,
+                                              p, ng, ns, e, lifted, offset, material, nh)
             t1 = cycles()
             stage_cycles[2] += t1 - t0
             t0 = t1
-            irr, hl = irradiance[:nh], highlight[:nh]
-            irr[:] = 0.0
-            hl[:] = 0.0
+            for i in range(nh):
+                for a in range(3):
+                    irradiance[i, a] = 0.0
+                    highlight[i, a] = 0.0
             if lit:
-                hp, hng, hns, he, hlift = p[:nh], ng[:nh], ns[:nh], e[:nh], lifted[:nh]
-                hoff, hmat, hcos, hflip, hvis = offset[:nh], material[:nh], cos[:nh], flip[:nh], visible[:nh]
-                hl_, hc = l[:nh], c_l[:nh]
                 for k in range(n_lights):
                     kind = light_kind[k]
                     vx, vy, vz = light_vec[k, 0], light_vec[k, 1], light_vec[k, 2]
@@ -204,14 +203,14 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     co, ci = light_cos[k, 0], light_cos[k, 1]
                     for i in range(nh):
                         lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
-                                                          np.float64(hp[i, 0]), np.float64(hp[i, 1]),
-                                                          np.float64(hp[i, 2]))
-                        hl_[i, 0], hl_[i, 1], hl_[i, 2] = lx, ly, lz
-                        hc[i, 0], hc[i, 1], hc[i, 2] = cr, cg, cb
-                    n_shadow = facing(hns, hng, hlift, hoff, hl_, hmat, two_sided, light_shadow[k],
-                                      hcos, hflip, origins, dirs, ray_rows)
+                                                          np.float64(p[i, 0]), np.float64(p[i, 1]),
+                                                          np.float64(p[i, 2]))
+                        l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
+                        c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
+                    n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided, light_shadow[k],
+                                      cos, flip, origins, dirs, ray_rows, nh)
                     for i in range(nh):
-                        hvis[i] = hcos[i] > 0
+                        visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
                     if n_shadow > 0:
                         t1 = cycles()
@@ -229,15 +228,15 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
                         for q in range(n_shadow):
                             if fspacket[e4.TFAR * w + q] == -np.inf:
-                                hvis[ray_rows[q]] = False
+                                visible[ray_rows[q]] = False
                         counters[SHADOW] += n_shadow
                         t1 = cycles()
                         stage_cycles[4] += t1 - t0
                         t0 = t1
-                    counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
-                                                       exponent, phong, irr, hl)
-        combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
-                irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
+                    counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material, has_specular,
+                                                       exponent, phong, irradiance, highlight, nh)
+        combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance, highlight,
+                with_specular, background, color, m, nh)
         t1 = cycles()
         stage_cycles[3] += t1 - t0
         # the film: a pixel's samples are consecutive rays, summed in float64 in order

@@ -118,12 +118,16 @@ def run(args, tmp: Path, before_tree: Path) -> int:
         lines.append("| " + " | ".join(cells) + " |")
 
     render_cmd = commands[2][1]
-    lines += ["", "## Where the render's time goes (after)", "",
-              "`raytrace render scenes/showcase.yaml -o x.png --stats`, set-up and wall times:", "", "```"]
-    stats = subprocess.run([*render_cmd, "--stats"], cwd=ROOT, env=sides["after"], capture_output=True,
-                           text=True, check=True).stdout
-    lines += [ln for ln in stats.splitlines() if ln.startswith(("set-up", "wall", "rays:"))] + ["```", ""]
-    lines += ["Imports over 10 ms (`python -X importtime`, cumulative, top level only):", "", "```"]
+    lines += ["", "## Where the render's time goes", "",
+              "`raytrace render scenes/showcase.yaml -o x.png --stats`, set-up and wall times (one run each):", ""]
+    for s in sides:
+        stats = subprocess.run([*render_cmd, "--stats"], cwd=cwd[s], env=sides[s], capture_output=True,
+                               text=True, check=True).stdout
+        lines += [f"{s}:", "", "```"]
+        lines += [ln for ln in stats.splitlines() if ln.startswith(("set-up", "wall", "mesh cache"))] + ["```", ""]
+    lines += ["Imports of the render over 10 ms, after (`python -X importtime`, cumulative, top level only; "
+              "numba.np.arraymath is imported by Numba's first dispatch, and imports scipy.linalg for its "
+              "BLAS check):", "", "```"]
     lines += _importtime(render_cmd, sides["after"]) + ["```", ""]
 
     text = "\n".join(lines)

@@ -189,21 +189,20 @@ def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, p
 
 
 @njit(inline='always', **_JIT)
-def diffuse_color(diffuse, m, c_r, i, per_hit):
-    """c_r (r, g, b) of hit i, of material ``m``: with ``per_hit`` (a scene with mesh colours or
-    textures) ``c_r[i]``, looked up per hit by texture_kernels.albedo_rows; else the material's."""
-    if per_hit:
-        return c_r[i, 0], c_r[i, 1], c_r[i, 2]
+def diffuse_color(diffuse, m, g, prim, u, v):
+    """c_r (r, g, b) at a hit on triangle ``prim`` of object ``g`` at barycentrics (u, v), of
+    material ``m``: every per-hit diffuse colour the compiled pipeline uses is looked up here
+    (scenes with mesh colours or textures take texture_kernels.combine_colored instead)."""
     return diffuse[m, 0], diffuse[m, 1], diffuse[m, 2]
 
 
 @njit(**_JIT)
 def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance, highlight,
-            with_highlight, background, color, c_r, per_hit):
+            with_highlight, background, color):
     """Every ray's colour into ``color`` (N, 3): ``background`` where it missed (``geom < 0``),
     and ``c_r (c_a + irradiance) + c_p highlight`` at hit i (ray ``rows[i]``), c_r
     (diffuse_color) and c_p those of its material (shading.combine); ``highlight`` is read only
-    ``with_highlight``. geom, prim, u, v (N,): each ray's hit; c_r, per_hit: diffuse_color's."""
+    ``with_highlight``. geom, prim, u, v (N,): each ray's hit."""
     for j in range(geom.shape[0]):
         if geom[j] < 0:
             for a in range(3):
@@ -211,9 +210,9 @@ def combine(geom, prim, u, v, rows, mat, diffuse, specular, ambient, irradiance,
     for i in range(rows.shape[0]):
         j = rows[i]
         m = mat[i]
-        cr = diffuse_color(diffuse, m, c_r, i, per_hit)
+        c_r = diffuse_color(diffuse, m, geom[j], prim[j], u[j], v[j])
         for a in range(3):
-            c = cr[a] * (ambient[a] + irradiance[i, a])
+            c = c_r[a] * (ambient[a] + irradiance[i, a])
             if with_highlight:
                 c += specular[m, a] * highlight[i, a]
             color[j, a] = c

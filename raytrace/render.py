@@ -353,7 +353,7 @@ class FusedCall:
                      bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow, pos32,
                      F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
                      pixel_spread(scene.camera.fov, frame.height, samples),
-                     (prepared.colors or no_colors(len(prepared.materials))).kernel_args())
+                     *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
 
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
         """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
@@ -542,9 +542,15 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
             stats.work["highlights"] += kernels.accumulate(
                 visible, cos, flip, l, c_l, surf.ns, surf.e, surf.material, table.has_specular,
                 table.exponent, table.phong, irradiance, highlight)
-    kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
-                    np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
-                    background, color, _NO_ALBEDO if c_r is None else c_r, c_r is not None)
+    if c_r is None:
+        kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
+                        np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
+                        background, color)
+    else:
+        from .texture_kernels import combine_colored
+
+        combine_colored(geom, rows, surf.material, c_r, table.specular, np.asarray(scene.ambient, np.float64),
+                        irradiance, highlight, plan.specular, background, color)
     if parts is not None:
         if c_r is None:
             parts["albedo"] = np.empty((m, 3), F32)
@@ -555,9 +561,6 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
         parts["specular"] = (table.specular[surf.material] * highlight if plan.specular
                              else np.zeros((m, 3), F32))
     return stats.timed("shade", t)
-
-
-_NO_ALBEDO = np.zeros((1, 3), F32)     # combine's c_r when the materials' colours are used
 
 
 def with_gooch(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, color: np.ndarray):

@@ -94,7 +94,7 @@ def hit_albedo(diffuse, tri, material, bu, bv, distance, cosine, spread, data, o
                                                     distance[i], cosine[i], spread, data)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)   # not inlined: a scene without colours must not pay for its code in the tile loop
 def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez,
                 spread, data, out):
     """``out[i]`` (M, 3) = c_r at hit i, of ray ``rows[i]`` (geom, prim, u, v, unit direction d
@@ -108,3 +108,23 @@ def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng
         cosine = abs(d[j, 0] * ng[i, 0] + d[j, 1] * ng[i, 1] + d[j, 2] * ng[i, 2])
         out[i, 0], out[i, 1], out[i, 2] = albedo_at(diffuse, material[i], t, np.float64(u[j]), np.float64(v[j]),
                                                     distance, cosine, spread, data)
+
+
+@njit(**_JIT)
+def combine_colored(geom, rows, mat, c_r, specular, ambient, irradiance, highlight, with_highlight,
+                    background, color):
+    """kernels.combine with c_r per hit: ``color[rows[i]] = c_r[i] (c_a + irradiance[i]) +
+    c_p highlight[i]``, ``background`` where a ray missed (``geom < 0``). Its own kernel, so a
+    scene without per-hit colours runs kernels.combine's code unchanged."""
+    for j in range(geom.shape[0]):
+        if geom[j] < 0:
+            for a in range(3):
+                color[j, a] = background[a]
+    for i in range(rows.shape[0]):
+        j = rows[i]
+        m = mat[i]
+        for a in range(3):
+            c = c_r[i, a] * (ambient[a] + irradiance[i, a])
+            if with_highlight:
+                c += specular[m, a] * highlight[i, a]
+            color[j, a] = c

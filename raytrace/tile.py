@@ -29,7 +29,7 @@ from numba.extending import intrinsic
 
 from . import embree4 as e4
 from .kernels import accumulate, combine, direction, facing, sample_offset, surface
-from .texture_kernels import albedo_rows
+from .texture_kernels import albedo_rows, combine_colored
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
@@ -98,7 +98,10 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
-                light_pos32, shrink, per_hit, spread, color_data, out, counters, stage_cycles):
+                light_pos32, shrink, per_hit, spread,
+                has_colors, corner_colors, has_uvs, corner_uvs, uv_density, material_texture, tex_first,
+                tex_levels, level_offset, level_width, level_height, texels, mip,
+                out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
     ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
 
@@ -109,8 +112,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
     the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
-    from texture_kernels.albedo_rows (mesh colours, textures: ``color_data`` is
-    textures.ColorTable.kernel_args(), ``spread`` the rays' cone angle). ``counters`` (N_COUNTERS,)
+    from texture_kernels.albedo_rows (mesh colours, textures: ``has_colors`` ... ``mip`` are
+    textures.ColorTable.kernel_args(), one argument each: a tuple argument costs the dispatcher
+    tens of microseconds per call; ``spread`` the rays' cone angle). ``counters`` (N_COUNTERS,)
     int64 and ``stage_cycles`` (len(STAGES),) int64 are added to.
     """
     w = width
@@ -138,6 +142,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
+    color_data = (has_colors, corner_colors, has_uvs, corner_uvs, uv_density, material_texture, tex_first,
+                  tex_levels, level_offset, level_width, level_height, texels, mip)
 
     n_pixels = pixels.shape[0]
     sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
@@ -243,9 +249,12 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         t0 = t1
                     counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
                                                        exponent, phong, irr, hl)
-        combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
-                irradiance[:nh], highlight[:nh], with_specular, background, color[:m],
-                c_r[:nh] if per_hit else c_r, per_hit)
+        if per_hit:
+            combine_colored(geom[:m], hit_rows[:nh], material[:nh], c_r, specular, ambient, irradiance[:nh],
+                            highlight[:nh], with_specular, background, color[:m])
+        else:
+            combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
+                    irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
         t1 = cycles()
         stage_cycles[3] += t1 - t0
         # the film: a pixel's samples are consecutive rays, summed in float64 in order

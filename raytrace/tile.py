@@ -249,12 +249,11 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         t0 = t1
                     counters[HIGHLIGHTS] += accumulate(hvis, hcos, hflip, hl_, hc, hns, he, hmat, has_specular,
                                                        exponent, phong, irr, hl)
-        if per_hit:
+        combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
+                irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
+        if per_hit:   # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
             combine_colored(geom[:m], hit_rows[:nh], material[:nh], c_r, specular, ambient, irradiance[:nh],
                             highlight[:nh], with_specular, background, color[:m])
-        else:
-            combine(geom[:m], prim[:m], u[:m], v[:m], hit_rows[:nh], material[:nh], diffuse, specular, ambient,
-                    irradiance[:nh], highlight[:nh], with_specular, background, color[:m])
         t1 = cycles()
         stage_cycles[3] += t1 - t0
         # the film: a pixel's samples are consecutive rays, summed in float64 in order

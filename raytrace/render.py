@@ -542,15 +542,14 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
             stats.work["highlights"] += kernels.accumulate(
                 visible, cos, flip, l, c_l, surf.ns, surf.e, surf.material, table.has_specular,
                 table.exponent, table.phong, irradiance, highlight)
-    if c_r is None:
-        kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
-                        np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
-                        background, color)
-    else:
+    kernels.combine(geom, prim, u, v, rows, surf.material, table.diffuse, table.specular,
+                    np.asarray(scene.ambient, np.float64), irradiance, highlight, plan.specular,
+                    background, color)
+    if c_r is not None:   # the hits again, with their own c_r
         from .texture_kernels import combine_colored
 
         combine_colored(geom, rows, surf.material, c_r, table.specular, np.asarray(scene.ambient, np.float64),
-                        irradiance, highlight, plan.specular, background, color)
+                        irradiance, highlight, plan.specular, color)
     if parts is not None:
         if c_r is None:
             parts["albedo"] = np.empty((m, 3), F32)

@@ -112,15 +112,11 @@ def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng
 
 @njit(**_JIT)
 def combine_colored(geom, rows, mat, c_r, specular, ambient, irradiance, highlight, with_highlight,
-                    background, color):
-    """kernels.combine with c_r per hit: ``color[rows[i]] = c_r[i] (c_a + irradiance[i]) +
-    c_p highlight[i]``, ``background`` where a ray missed (``geom < 0``). Its own kernel, so a
-    scene without per-hit colours runs kernels.combine's code unchanged."""
-    for j in range(geom.shape[0]):
-        if geom[j] < 0:
-            for a in range(3):
-                color[j, a] = background[a]
-    for i in range(rows.shape[0]):
+                    color, n_hits=-1):
+    """The hits' colours again with c_r per hit, after kernels.combine: ``color[rows[i]] =
+    c_r[i] (c_a + irradiance[i]) + c_p highlight[i]`` for the first ``n_hits`` hits (all when
+    negative). Its own pass, so a scene without per-hit colours runs kernels.combine alone."""
+    for i in range(rows.shape[0] if n_hits < 0 else n_hits):
         j = rows[i]
         m = mat[i]
         for a in range(3):

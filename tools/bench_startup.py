@@ -37,7 +37,11 @@ COMMANDS = [
     ("raytrace compare a.png b.png (640x480)", ["compare", "{a}", "{b}"], 0.4),
     ("raytrace render scenes/showcase.yaml -o x.png", ["render", "scenes/showcase.yaml", "-o", "{out}"], 0.6),
     ("raytrace info scenes/showcase.yaml", ["info", "scenes/showcase.yaml"], None),
+    # this checkout only: what the mesh cache saves
+    ("raytrace render scenes/showcase.yaml -o x.png --no-cache",
+     ["render", "scenes/showcase.yaml", "-o", "{out}", "--no-cache"], None),
 ]
+AFTER_ONLY = ("--no-cache", "python -c")
 MITSUBA = "import mitsuba; mitsuba.set_variant('scalar_rgb')"
 
 
@@ -77,8 +81,10 @@ def run(args, tmp: Path, before_tree: Path) -> int:
         commands.append((f'python -c "{MITSUBA}"', [sys.executable, "-c", MITSUBA], None))
 
     # warm: Numba's kernels (compiled on a first run) and this checkout's mesh cache
-    for _, cmd, _ in commands:
+    for n, cmd, _ in commands:
         for s, env in sides.items():
+            if s == "before" and any(tag in n for tag in AFTER_ONLY):
+                continue
             for _ in range(2):
                 subprocess.run(cmd, cwd=cwd[s], env=env, capture_output=True)
 
@@ -87,7 +93,7 @@ def run(args, tmp: Path, before_tree: Path) -> int:
     for _ in range(args.repeats):
         for n, cmd, _ in commands:
             for s, env in sides.items():
-                if n.startswith("python -c") and s == "before":
+                if s == "before" and any(tag in n for tag in AFTER_ONLY):
                     continue
                 t0 = time.perf_counter()
                 p = subprocess.run(cmd, cwd=cwd[s], env=env, capture_output=True)

@@ -155,6 +155,10 @@ DEFAULT_TURNTABLE_DEGREES = 360.0
 # Frame rate of the GIF preview. GIF stores delays in whole centiseconds, so 12 fps is written
 # as 8 cs (12.5 fps); OpenImageIO rounds the same way.
 DEFAULT_TURNTABLE_FPS = 12.0
+# Texture lookups (texture_kernels.py): at most this many trilinear probes along a footprint's
+# longer axis (GPUs offer up to 16): on the receding checkerboard of tests/test_mesh_color_render.py
+# 1 spp is 0.039 RMSE from the truth with 8, 0.076 with one probe, for at most 16 bilinear reads.
+TEXTURE_MAX_ANISOTROPY = 8
 # Turntable videos at constant quality: x264's CRF 18 and libvpx-vp9's CRF 24 (its 0-63 scale)
 # are the encoders' "visually lossless" settings; tests/test_video.py bounds the error they leave.
 VIDEO_H264_CRF = 18

@@ -190,8 +190,8 @@ def trilinear(tex: Texture, u, v, lod) -> np.ndarray:
 @dataclass(frozen=True)
 class ColorTable:
     """Everything the per-hit c_r lookup reads besides the material colours: per-corner colours
-    and UVs of the packed triangles, each triangle's UV-to-world area ratio, and the textures'
-    mip levels packed in one array (level ``first[k] + i`` of texture k is
+    and UVs of the packed triangles, each triangle's world-to-UV map (uv_jacobian), and the
+    textures' mip levels packed in one array (level ``first[k] + i`` of texture k is
     ``texels[level_offset[..]:..]`` of ``level_width`` x ``level_height``).
 
     ``material_texture[m]`` is material m's texture, -1 for none. ``mip`` False looks every
@@ -199,7 +199,7 @@ class ColorTable:
 
     corner_colors: np.ndarray      # (F, 3, 3) float32, or (1, 3, 3) when no mesh has colours
     corner_uvs: np.ndarray         # (F, 3, 2) float32, or (1, 3, 2) when no mesh has UVs
-    uv_density: np.ndarray         # (F,) float32 UV area / world area, or (1,)
+    uv_jacobian: np.ndarray        # (F, 2, 3) float32 d(uv)/d(position) in the triangle's plane, or (1, 2, 3)
     material_texture: np.ndarray   # (K,) int32
     first: np.ndarray              # (T,) int64 first level of each texture
     levels: np.ndarray             # (T,) int64 levels of each texture
@@ -218,7 +218,7 @@ class ColorTable:
 
     def kernel_args(self) -> tuple:
         """The tuple texture_kernels.albedo_at reads (one argument for Numba)."""
-        return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs, self.uv_density,
+        return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs, self.uv_jacobian,
                 self.material_texture, self.first, self.levels, self.level_offset, self.level_width,
                 self.level_height, self.texels, self.mip)
 
@@ -228,21 +228,27 @@ def no_colors(n_materials: int) -> ColorTable:
     same types as any other's)."""
     z = np.zeros(1, np.int64)
     return ColorTable(np.zeros((1, 3, 3), np.float32), np.zeros((1, 3, 2), np.float32),
-                      np.zeros(1, np.float32), np.full(max(1, n_materials), -1, np.int32),
+                      np.zeros((1, 2, 3), np.float32), np.full(max(1, n_materials), -1, np.int32),
                       z, np.ones(1, np.int64), z, np.ones(1, np.int64), np.ones(1, np.int64),
                       np.zeros((1, 3), np.float32))
 
 
-def uv_density(vertices, faces, corner_uvs) -> np.ndarray:
-    """(F,) float32 UV-space area over world-space area of each triangle (0 for degenerate UVs):
-    ``sqrt(density * W * H)`` texels of a W x H texture per world unit on that triangle."""
+def uv_jacobian(vertices, faces, corner_uvs) -> np.ndarray:
+    """(F, 2, 3) float32 maps J with ``d(uv) = J d(p)`` for displacements d(p) in each
+    triangle's plane: ``J = T (EᵀE)⁻¹ Eᵀ``, E the (3, 2) world edges v1 - v0, v2 - v0 and T the
+    (2, 2) UV edges. Zero for a triangle of zero area."""
     tri = np.asarray(vertices, np.float64)[np.asarray(faces)]
-    world = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=2)           # (F, 3, 2)
     uv = np.asarray(corner_uvs, np.float64)
-    a, b = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-    area_uv = np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-    out = np.where(world > 0, area_uv / np.where(world > 0, world, 1.0), 0.0)
-    return np.where(np.isfinite(out), out, 0.0).astype(np.float32)
+    t = np.stack([uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], axis=2)               # (F, 2, 2)
+    g = np.einsum("fki,fkj->fij", e, e)                                           # EᵀE (F, 2, 2)
+    det = g[:, 0, 0] * g[:, 1, 1] - g[:, 0, 1] * g[:, 1, 0]
+    ok = det > 1e-30 * np.maximum(g[:, 0, 0] * g[:, 1, 1], 1e-300)
+    inv = np.stack([np.stack([g[:, 1, 1], -g[:, 0, 1]], -1), np.stack([-g[:, 1, 0], g[:, 0, 0]], -1)], 1)
+    inv = inv / np.where(ok, det, 1.0)[:, None, None]
+    j = np.einsum("fij,fjk,flk->fil", t, inv, e)                                  # T (EᵀE)⁻¹ Eᵀ
+    j[~ok] = 0.0
+    return np.where(np.isfinite(j), j, 0.0).astype(np.float32)
 
 
 def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = True) -> ColorTable:
@@ -276,7 +282,8 @@ def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = T
     return ColorTable(
         corner_colors=np.ascontiguousarray(colors if colors is not None else np.zeros((1, 3, 3)), np.float32),
         corner_uvs=np.ascontiguousarray(uvs if has_uvs else np.zeros((1, 3, 2)), np.float32),
-        uv_density=(uv_density(geometry.vertices, geometry.faces, uvs) if has_uvs else np.zeros(1, np.float32)),
+        uv_jacobian=(uv_jacobian(geometry.vertices, geometry.faces, uvs) if has_uvs
+                     else np.zeros((1, 2, 3), np.float32)),
         material_texture=np.asarray(material_texture, np.int32),
         first=first if loaded else np.zeros(1, np.int64),
         levels=np.array([t.levels for t in loaded] or [1], np.int64),
@@ -294,30 +301,67 @@ def pixel_spread(fov_degrees: float, height: int, samples: int) -> float:
     return 2.0 * math.tan(math.radians(fov_degrees) / 2.0) / height / math.sqrt(max(1, samples))
 
 
-def reference_albedo(table: ColorTable, diffuse, tri, material, bu, bv, distance, cosine, spread):
+def footprint(jac, d, n, distance, spread, width, height):
+    """The anisotropic texture footprint of hits (N,): (lod, probes, (N, 2) uv step between
+    probes) (texture_kernels.albedo_at's equations, in NumPy). ``jac`` (N, 2, 3), ray
+    directions ``d`` and geometric normals ``n`` (N, 3) unit, level 0 of ``width`` x ``height``."""
+    from . import config
+
+    c = np.einsum("ij,ij->i", d, n)
+    a = d - c[:, None] * n
+    la = np.linalg.norm(a, axis=1)
+    # seen head-on the footprint is a circle: any direction in the plane will do
+    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    fallback = np.cross(n, helper)
+    a = np.where((la > 1e-9)[:, None], a / np.maximum(la, 1e-300)[:, None],
+                 fallback / np.linalg.norm(fallback, axis=1, keepdims=True))
+    b = np.cross(n, a)
+    w = distance * spread
+    major = np.einsum("nij,nj->ni", jac, a) * (w / np.maximum(np.abs(c), 1e-6))[:, None]
+    minor = np.einsum("nij,nj->ni", jac, b) * w[:, None]
+    scale = np.array([width, height], np.float64)
+    lm, ln = np.linalg.norm(major * scale, axis=1), np.linalg.norm(minor * scale, axis=1)
+    swap = ln > lm
+    major[swap], minor[swap] = minor[swap], major[swap].copy()
+    lm, ln = np.maximum(lm, ln), np.minimum(lm, ln)
+    probes = np.where(lm > 1.0, np.minimum(np.ceil(lm / np.maximum(ln, 1e-12) - 1e-3),
+                                           config.TEXTURE_MAX_ANISOTROPY), 1).astype(np.int64)
+    probes = np.maximum(probes, 1)
+    with np.errstate(divide="ignore"):
+        lod = np.log2(np.maximum(lm / probes, ln))
+    lod = np.where(np.isfinite(lod), lod, 0.0)
+    return lod, probes, major / probes[:, None]
+
+
+def reference_albedo(table: ColorTable, diffuse, tri, material, bu, bv, distance, d, n, spread):
     """NumPy reference of texture_kernels.albedo_at for hits (N,): packed triangle ``tri``,
     ``material``, barycentrics (bu, bv) (Embree's: p = (1-u-v) v0 + u v1 + v v2), distance to
-    the eye, |cos| of the ray with the geometric normal; the kernel's equations (module
-    texture_kernels)."""
+    the eye, unit ray direction ``d`` and geometric normal ``n`` (N, 3)."""
     diffuse = np.asarray(diffuse, np.float64)
     out = diffuse[material].copy()
     w = np.stack([1.0 - bu - bv, bu, bv], axis=1)[:, :, None]
+    colored = np.zeros(len(tri), bool)
     if table.has_colors:
         c = table.corner_colors[tri].astype(np.float64)
-        has = c[:, 0, 0] >= 0
-        out[has] = (w * c).sum(axis=1)[has]
+        colored = c[:, 0, 0] >= 0
+        out[colored] = (w * c).sum(axis=1)[colored]
     tex = table.material_texture[material]
     for k in np.unique(tex[tex >= 0]) if table.has_uvs else ():
-        sel = (tex == k) & ~(table.has_colors & (table.corner_colors[tri][:, 0, 0] >= 0))
+        sel = (tex == k) & ~colored
         uv = (w[sel] * table.corner_uvs[tri[sel]].astype(np.float64)).sum(axis=1)
         f0 = int(table.first[k])
         one = Texture(table.texels, table.level_offset[f0:f0 + table.levels[k]],
                       table.level_width[f0:f0 + table.levels[k]], table.level_height[f0:f0 + table.levels[k]])
         if table.mip:
-            with np.errstate(divide="ignore"):
-                lod = (0.5 * np.log2(table.uv_density[tri[sel]].astype(np.float64) * one.width[0] * one.height[0])
-                       + np.log2(distance[sel] * spread / np.maximum(cosine[sel], 1e-6)))
+            lod, probes, step = footprint(table.uv_jacobian[tri[sel]].astype(np.float64), np.asarray(d)[sel],
+                                          np.asarray(n)[sel], np.asarray(distance)[sel], spread,
+                                          int(one.width[0]), int(one.height[0]))
         else:
-            lod = np.zeros(int(sel.sum()))
-        out[sel] = diffuse[material[sel]] * trilinear(one, uv[:, 0], uv[:, 1], lod)
+            lod, probes, step = np.zeros(int(sel.sum())), np.ones(int(sel.sum()), np.int64), np.zeros((int(sel.sum()), 2))
+        acc = np.zeros((int(sel.sum()), 3))
+        for q in range(int(probes.max()) if len(probes) else 0):
+            on = probes > q
+            at = uv[on] + (q + 0.5 - 0.5 * probes[on])[:, None] * step[on]
+            acc[on] += trilinear(one, at[:, 0], at[:, 1], lod[on])
+        out[sel] = diffuse[material[sel]] * acc / probes[:, None]
     return out

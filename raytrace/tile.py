@@ -99,7 +99,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
                 light_pos32, shrink, per_hit, spread,
-                has_colors, corner_colors, has_uvs, corner_uvs, uv_density, material_texture, tex_first,
+                has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture, tex_first,
                 tex_levels, level_offset, level_width, level_height, texels, mip,
                 out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
@@ -142,7 +142,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
-    color_data = (has_colors, corner_colors, has_uvs, corner_uvs, uv_density, material_texture, tex_first,
+    color_data = (has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture, tex_first,
                   tex_levels, level_offset, level_width, level_height, texels, mip)
 
     n_pixels = pixels.shape[0]

@@ -170,10 +170,11 @@ def checker_scene(tmp_path, samples=1):
 
 def test_a_receding_checkerboard_does_not_alias_at_one_sample(tmp_path):
     """Truth: 64 stratified samples per pixel of the unfiltered (level 0) texture. The 1-spp
-    mipmapped render is within 0.09 RMSE of it (measured 0.076, nearly all of it in the band
-    a few checks from the horizon, where the isotropic footprint, sized by its longer axis,
-    blurs checks the pixel still resolves across); without mip selection 1 spp is 0.19 off
-    (moiré), and the far rows average the checks' mean 0.5 only with it."""
+    filtered render (anisotropic probes along the footprint) is within 0.06 RMSE of it
+    (measured 0.039; one isotropic probe sized by the footprint's longer axis: 0.076, the
+    checks a few rows from the horizon blurred away); without mip selection 1 spp is 0.19 off,
+    and in the rows nearest the horizon it keeps the checks' full contrast (moiré) where the
+    truth and the filtered render average them to about 0.5."""
     scene = checker_scene(tmp_path)
     prepared = raytrace.prepare(scene)
     from dataclasses import replace
@@ -188,8 +189,8 @@ def test_a_receding_checkerboard_does_not_alias_at_one_sample(tmp_path):
         return float(np.sqrt(((img - truth)[ground] ** 2).mean()))
 
     assert 0.4 * ground.size < ground.sum() < 0.6 * ground.size
-    assert rmse(mip) < 0.09, rmse(mip)
+    assert rmse(mip) < 0.06, rmse(mip)
     assert rmse(point) > 0.15, rmse(point)
     far = ground & (np.arange(120)[:, None] < 66)          # the rows nearest the horizon
     assert abs(mip[far].mean() - 0.5) < 0.02 and abs(truth[far].mean() - 0.5) < 0.04
-    assert mip[far].std() < 0.02 < 0.2 < point[far].std()    # no moiré left, where point sampling has it
+    assert mip[far].std() < 0.1 and truth[far].std() < 0.15 < 0.3 < point[far].std()

@@ -67,7 +67,7 @@ def table(rng, n_tri, mip=True):
     original = textures.load
     textures.load = lambda ident, *a, **k: textures._cache[(ident, "test")]
     try:
-        return textures.color_table(materials, [], geo, mip=mip)
+        return textures.color_table(materials, [], geo, mip=mip), geo.vertices
     finally:
         textures.load = original
 
@@ -75,19 +75,23 @@ def table(rng, n_tri, mip=True):
 def test_compiled_lookup_matches_the_reference():
     rng = np.random.default_rng(2)
     for mip in (True, False):
-        tab = table(rng, 400, mip)
+        tab, tab_vertices = table(rng, 400, mip)
         n = 5000
         tri = rng.integers(0, 400, n)
         material = rng.integers(0, 3, n).astype(np.int32)
         bu = rng.random(n)
         bv = rng.random(n) * (1 - bu)
         distance = np.exp(rng.normal(size=n) * 2)
-        cosine = rng.random(n)
+        d = rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        ng = np.cross(tab_vertices[tri * 3 + 1] - tab_vertices[tri * 3], tab_vertices[tri * 3 + 2] - tab_vertices[tri * 3])
+        ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+        ng[:10] = -d[:10]                                  # head-on hits: a round footprint
         diffuse = rng.random((3, 3)).astype(np.float32)
         spread = 1e-3
         out = np.empty((n, 3))
-        hit_albedo(diffuse, tri, material, bu, bv, distance, cosine, spread, tab.kernel_args(), out)
-        ref = textures.reference_albedo(tab, diffuse, tri, material, bu, bv, distance, cosine, spread)
+        hit_albedo(diffuse, tri, material, bu, bv, distance, d, ng, spread, tab.kernel_args(), out)
+        ref = textures.reference_albedo(tab, diffuse, tri, material, bu, bv, distance, d, ng, spread)
         assert np.abs(out - ref).max() < 1e-6
         has_color = tab.corner_colors[tri, 0, 0] >= 0
         assert np.array_equal(out[(material == 0) & ~has_color], np.repeat(diffuse[:1], ((material == 0) & ~has_color).sum(), 0))

@@ -51,7 +51,7 @@ def scene_info(prepared) -> dict:
         "ambient": list(scene.ambient),
         "plan": {
             "summary": plan.describe(),
-            "ray_path": prepared.accel.description,
+            "ray_path": _ray_path(prepared),
             "primary_rays": primary,
             # one shadow ray per sample, per light that casts shadows, at most (back-facing
             # points and misses cast none)
@@ -75,6 +75,13 @@ def color_source(obj, geo, i: int, materials) -> str:
     if any(m.name != "default" for m in materials):
         return "file materials"
     return "default"
+
+
+def _ray_path(prepared) -> str:
+    """The ray engine and pipeline a default render of the scene runs (render.pipeline_description)."""
+    from .render import RenderOptions, pipeline_description
+
+    return pipeline_description(prepared, RenderOptions())
 
 
 def _channels(scene):

@@ -136,3 +136,14 @@ def test_block_order_is_a_permutation_of_4x4_blocks():
     assert sorted(order.tolist()) == list(range(70))
     y, x = np.divmod(order[:16], 10)
     assert set(x.tolist()) == {0, 1, 2, 3} and set(y.tolist()) == {0, 1, 2, 3}
+
+
+def test_info_names_the_ray_path_and_pipeline(monkeypatch):
+    from raytrace.info import scene_info
+
+    s = scene(image={"width": 16, "height": 12, "samples": 1})
+    assert scene_info(prepare(s))["plan"]["ray_path"] == (
+        f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET}); one compiled call per tile")
+    monkeypatch.setenv("RAYTRACE_RAYS", "embreex")
+    path = scene_info(prepare(s))["plan"]["ray_path"]
+    assert path.startswith("embreex") and path.endswith("per-stage pipeline (embreex ray path)")

@@ -32,6 +32,7 @@ import argparse
 import csv
 import math
 import statistics
+import os
 import subprocess
 import sys
 import time
@@ -391,7 +392,31 @@ def equal_error(rows):
               f"{cell(got['mitsuba llvm_ad_rgb']):>30s}  "
               f"{(f'{l / o:.2f}x' if o and l else '-'):>9s} {(f'{s / o:.2f}x' if o and s else '-'):>11s}")
         out.append({"level": level, **{k: v[0] for k, v in got.items()}})
+    for o in out:
+        ours, llvm = o["raytrace"], o["mitsuba llvm_ad_rgb"]
+        if ours and llvm:
+            print(f"  target: at RMSE {o['level']:.5f} at least as fast as llvm_ad_rgb: {llvm / ours:.2f}x "
+                  f"({'reached' if llvm >= ours else 'NOT reached'})")
     return out
+
+
+def adaptive_flip_target(rows, name, limit=0.3):
+    """The target of issue 13: adaptive sampling at uniform 16's FLIP (not only its RMSE) in at
+    most ``limit`` of uniform 16's time (times from the sweep)."""
+    u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
+              and r["samples"] == 16), None)
+    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"], key=lambda r: r["samples"])
+    if u is None or not ada:
+        return
+    good = next((r for r in ada if r["flip"] <= u["flip"]), None)
+    if good is None:
+        print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: NOT reached "
+              f"(no adaptive count measured, up to {ada[-1]['samples']}, reaches FLIP {u['flip']:.4f})")
+        return
+    ratio = good["seconds"] / u["seconds"]
+    print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: adaptive "
+          f"{good['samples']} (FLIP {good['flip']:.4f} vs {u['flip']:.4f}) takes {ratio:.3f}x "
+          f"({'reached' if ratio <= limit else 'NOT reached'})")
 
 
 def adaptive_against_uniform(rows, name, scene, prepared):
@@ -494,7 +519,11 @@ def main(argv=None):
     ap.add_argument("--no-showcase", action="store_true")
     ap.add_argument("--csv", default=str(ROOT / "docs" / "bench_accuracy.csv"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "time_vs_error.png"))
+    ap.add_argument("--report", help="also write everything printed, with the commit, the command and "
+                                     "the load average, as a Markdown report here")
     args = ap.parse_args(argv)
+    if args.report:
+        return with_report(args, argv)
     start = time.perf_counter()
     print(f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     rows = []
@@ -517,6 +546,8 @@ def main(argv=None):
     equal_error(rows)
     for name in ["sphere"] + showcases:
         adaptive_against_uniform(rows, name, *pairs[name])
+    for name in showcases:
+        adaptive_flip_target(rows, name)
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
     write_csv(rows, args.csv)
     print(f"csv: {args.csv}")
@@ -525,6 +556,51 @@ def main(argv=None):
     print(f"\ntotal {time.perf_counter() - start:.0f} s; "
           f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     return 0
+
+
+def with_report(args, argv):
+    """Run main without --report, keeping a copy of its output, and write the report."""
+    import contextlib
+    import datetime
+    import io
+
+    class Tee(io.TextIOBase):
+        def __init__(self, *streams):
+            self.streams = streams
+
+        def write(self, text):
+            for st in self.streams:
+                st.write(text)
+            return len(text)
+
+        def flush(self):
+            for st in self.streams:
+                st.flush()
+
+    rest = list(sys.argv[1:] if argv is None else argv)
+    i = rest.index("--report")
+    del rest[i:i + 2]
+    load = os.getloadavg()
+    copy = io.StringIO()
+    with contextlib.redirect_stdout(Tee(sys.stdout, copy)):
+        code = main(rest)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True).stdout.strip()
+    end = os.getloadavg()
+    report = Path(args.report)
+    report.parent.mkdir(parents=True, exist_ok=True)
+    report.write_text("\n".join([
+        f"# Time against error, {datetime.date.today().isoformat()}", "",
+        f"Commit `{commit}`{' (with uncommitted changes)' if dirty else ''}; command: "
+        f"`python tools/bench_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
+        f"{os.cpu_count()} cores; load average {load[0]:.2f} at start, {end[0]:.2f} at end (other "
+        "processes shared the cores: only ratios within this run mean anything).", "",
+        f"CSV: [{Path(args.csv).name}]({Path(args.csv).name}); plot: [{Path(args.plot).name}]({Path(args.plot).name}).",
+        "", "```", copy.getvalue().rstrip(), "```", ""]))
+    print(f"report: {report}")
+    return code
 
 
 if __name__ == "__main__":

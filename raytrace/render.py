@@ -127,6 +127,7 @@ def prepare(scene: Scene) -> Prepared:
     from .textures import color_table
 
     colors = color_table(materials, meshes, geometry, scene.path)   # reads the textures
+    t4 = time.perf_counter()
     used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch
     # materials only runs no light loop at all.
@@ -141,7 +142,7 @@ def prepare(scene: Scene) -> Prepared:
     )
     return Prepared(scene, geometry, accel, materials, plan,
                     {"geometry": t1 - t0, "pack": t2 - t1, "embree": t3 - t2,
-                     "textures": time.perf_counter() - t3}, colors=colors)
+                     "textures": t4 - t3}, colors=colors)
 
 
 # --------------------------------------------------------------------------------------------

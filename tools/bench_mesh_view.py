@@ -10,7 +10,8 @@ creates an offscreen engine (``f3d.Engine.create(True)``), adds the mesh, render
 and saves it as PNG (f3d's default scene: its own lights, no shadows). Warm caches: each side
 runs once before the timed rounds (OS file cache, Numba's compiled kernels, raytrace's mesh
 set-up cache), then the sides alternate (A, B, A, B, ...) and medians are reported, with the
-load average. Meshes: scenes/meshes/bunny.obj (69k triangles) and the bunny subdivided once
+load average, and one more run's ``--stats`` (set-up stages; wall time of set-up, render and
+write; the render's includes loading the compiled kernels). Meshes: scenes/meshes/bunny.obj (69k triangles) and the bunny subdivided once
 (278k triangles, written as binary PLY to a temporary folder), or those given.
 """
 
@@ -87,6 +88,9 @@ def main() -> None:
             print(f"{mesh.name} ({n_tri:,} triangles): raytrace {ma:.3f} s (runs {min(a):.3f}-{max(a):.3f}), "
                   f"f3d {mb:.3f} s ({min(b):.3f}-{max(b):.3f}): raytrace/f3d = {ma / mb:.2f}")
             rows.append((mesh.name, n_tri, ma, mb))
+            stats = subprocess.run(ours + ["--stats"], capture_output=True, text=True).stdout.splitlines()
+            print("  where raytrace's time goes (one more run, --stats): "
+                  + "; ".join(line for line in stats if line.startswith(("set-up", "wall"))))
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
         table = ["| mesh | triangles | raytrace (s) | f3d (s) | raytrace / f3d | no slower? |",
                  "|---|---|---|---|---|---|"]

@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import re
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -35,8 +36,10 @@ from . import config
 from .atomic import atomic_output, write_text
 from .errors import SceneError
 from .image_io import read_image, to_display, write_image
-from .render import Prepared, RenderOptions, prepare, render
+from .render import Prepared, RenderOptions, RenderStats, prepare, render
 from .scene import Light, Scene, _Reader
+
+log = logging.getLogger("raytrace")
 
 SECTION = "turntable"
 FORMATS = ("png", "exr")
@@ -163,15 +166,15 @@ def frame_scene(scene: Scene, index: int, settings: TurntableSettings) -> tuple[
 
 
 def render_frame(prepared: Prepared, index: int, settings: TurntableSettings,
-                 options: RenderOptions | None = None) -> tuple[float, np.ndarray]:
+                 options: RenderOptions | None = None, stats=None) -> tuple[float, np.ndarray]:
     """Render frame ``index`` (0-based) of the turntable of ``prepared.scene``.
 
     Returns (angle in degrees, (H, W, 3) float32 linear RGB). Only the view (and, with
     ``light_follows``, the lights) changes between frames: geometry, normals and the Embree
-    scene are the prepared ones.
+    scene are the prepared ones. ``stats``: a render.RenderStats to add the frame's counts to.
     """
     angle, view = frame_scene(prepared.scene, index, settings)
-    return angle, render(view, options=options, prepared=prepared)
+    return angle, render(view, options=options, prepared=prepared, stats=stats)
 
 
 def turntable(scene: Scene, frames: int | None = None, degrees: float | None = None,
@@ -262,6 +265,7 @@ class TurntableRun:
     setup_seconds: float
     render_seconds: float
     preview_seconds: float
+    empty: list[int] = field(default_factory=list)   # frames rendered here whose rays hit nothing
 
 
 def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettings, *,
@@ -315,6 +319,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
 
     previews: dict[int, np.ndarray] = {}
     rendered: list[int] = []
+    empty: list[int] = []
     bar = _progress(settings.frames, len(skipped), progress)
     try:
         if client is not None:  # each worker prepares the scene itself; previews read back below
@@ -325,7 +330,10 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
                                      exposure=exposure, display=display, gather=gather,
                                      done=rendered, bar=bar)
         for i in todo if client is None else ():
-            _, image = render_frame(prepared, i, settings, options)
+            stats = RenderStats()
+            _, image = render_frame(prepared, i, settings, options, stats=stats)
+            if stats.rays["primary"] and not stats.work["hits"]:
+                empty.append(i)
             write_image(out / names[i], image, float32=float32, bit_depth=bit_depth,
                         exposure=exposure, display=display)
             # previews show what the frames show (skipped frames are read back exposed)
@@ -340,7 +348,7 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
 
     write_previews(out, names, settings.fps, previews, video)
     t3 = time.perf_counter()
-    return TurntableRun(rendered, skipped, t1 - t0, t2 - t1, t3 - t2)
+    return TurntableRun(rendered, skipped, t1 - t0, t2 - t1, t3 - t2, empty)
 
 
 FRAME_FILE = re.compile(r"frame_\d{3,}\.(png|exr)")
@@ -644,6 +652,13 @@ def cmd_turntable(args) -> int:
         print(f"raytrace: interrupted: {done} of {stop.frames} frames are complete in "
               f"{args.output}; run again with --resume to finish", file=sys.stderr)
         return 130
+    if run.empty:
+        from .cli import describe_camera
+
+        first = orbit_scene(scene, settings.angle(run.empty[0]), settings.light_follows).camera
+        log.warning("%s: nothing in view in %d of the %d frames rendered: no ray of the camera hit an "
+                    "object (frame %d: %s)", args.scene, len(run.empty), len(run.rendered), run.empty[0],
+                    describe_camera(first))
     if not args.quiet:
         per = run.render_seconds / len(run.rendered) if run.rendered else 0.0
         print(f"turntable: {len(run.rendered)} frames rendered, {len(run.skipped)} already there "

@@ -225,3 +225,17 @@ def test_width_or_height_alone_keeps_the_aspect_in_batches(tmp_path):
     proc = run("batch", tmp_path / "jobs.yaml", "-o", tmp_path / "out2", "--quiet", "--height", 6)
     sizes = [oiio.ImageInput.open(str(p)).spec() for p in sorted((tmp_path / "out2").glob("*/image.png"))]
     assert [(s.width, s.height) for s in sizes] == [(8, 6), (8, 6)]
+
+
+def test_a_turntable_that_shows_nothing_says_so_once(tmp_path):
+    box = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    box.apply_translation((2.0, 0.0, 0.0))
+    (tmp_path / "box.ply").write_bytes(box.export(file_type="ply"))
+    (tmp_path / "s.yaml").write_text(NOTHING)            # the box scaled by 1000: out of view
+    proc = run("turntable", tmp_path / "s.yaml", "-o", tmp_path / "tt", "--frames", 3, "--degrees", 20, "--quiet")
+    assert proc.returncode == 0
+    (line,) = proc.stderr.strip().splitlines()
+    assert "nothing in view in 3 of the 3 frames rendered" in line and "frame 0: camera at (0, 0, 3)" in line
+    (tmp_path / "s.yaml").write_text(NOTHING.replace("scale: 1000", "scale: 1").replace("[0, 0, 0]", "[2, 0, 0]"))
+    proc = run("turntable", tmp_path / "s.yaml", "-o", tmp_path / "tt", "--frames", 3, "--quiet")
+    assert proc.returncode == 0 and proc.stderr == ""

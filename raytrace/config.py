@@ -137,9 +137,9 @@ MIN_TILE_RAYS = 4096
 # Embree 4 C API (embree4.py), measured in docs/performance.md:
 EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/16 here
 EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak (tests/test_embree4.py)
-EMBREE_BUILD_QUALITY = "medium"     # low/high measured no faster per ray; medium builds quickly
-# Tiles of the compiled pipeline (tile.py): rays per tile, and at least this many tiles per
-# thread on small images so that uneven tiles balance (docs/performance.md).
+EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's rays (bench_speed --engine)
+# Compiled tiles (tile.py) hold only packet-sized arrays, so their size sets only how the work
+# balances: at least FUSED_TILES_PER_THREAD tiles per thread on small images (not tuned: chosen).
 FUSED_TILE_RAYS = 16384
 FUSED_TILES_PER_THREAD = 8
 

@@ -256,9 +256,10 @@ def run_tiles(fn, tiles, workers: int):
     ``workers`` threads (made once per process and thread count: no start-up per render)."""
     if workers == 1 or len(tiles) <= 1:
         return [fn(t) for t in tiles]
-    pool = _POOLS.get(workers)
+    key = (os.getpid(), workers)       # a forked child has none of its parent's threads
+    pool = _POOLS.get(key)
     if pool is None:
-        pool = _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="raytrace")
+        pool = _POOLS[key] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="raytrace")
     futures = [pool.submit(fn, t) for t in tiles]
     try:
         return [f.result() for f in futures]

@@ -147,3 +147,31 @@ def test_info_names_the_ray_path_and_pipeline(monkeypatch):
     monkeypatch.setenv("RAYTRACE_RAYS", "embreex")
     path = scene_info(prepare(s))["plan"]["ray_path"]
     assert path.startswith("embreex") and path.endswith("per-stage pipeline (embreex ray path)")
+
+
+_FORK_PROBE = """
+import os, sys
+from raytrace.render import render, prepare
+from raytrace.scene import load_scene
+scene = load_scene(sys.argv[1]).with_image(width=64, height=48)
+prepared = prepare(scene)
+before = render(scene, prepared=prepared, threads=2)
+pid = os.fork()
+if pid == 0:
+    os._exit(0 if (render(scene, prepared=prepared, threads=2) == before).all() else 3)
+print(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))
+"""
+
+
+def test_a_forked_child_renders_with_its_own_thread_pool():
+    """The pool is per process: a child forked after a render (multiprocessing's fork) has
+    none of the parent's threads, and must not wait on them."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT, SCENES
+
+    r = subprocess.run([sys.executable, "-c", _FORK_PROBE, str(SCENES / "sphere.yaml")], capture_output=True,
+                       text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["0"]

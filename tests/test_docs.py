@@ -154,3 +154,13 @@ def test_python_api_examples_run(tmp_path, monkeypatch):
         code = code.replace('"scenes/', f'"{ROOT.as_posix()}/scenes/')
         exec(compile(code, f"docs/python-api.md block {i + 1}", "exec"), namespace)
     assert (tmp_path / "out.png").is_file() and (tmp_path / "out.exr").is_file()
+
+
+def test_every_benchmark_report_is_linked_from_a_page():
+    """A dated report nobody links to is a figure no reader finds: each is linked from a docs
+    page (or the README) other than the reports themselves."""
+    reports = sorted((ROOT / "docs" / "benchmarks").glob("*.md"))
+    pages = [p for p in PAGES if p.parent != ROOT / "docs" / "benchmarks"]
+    linked = {(page.parent / t.partition("#")[0]).resolve() for page in pages for t in links(page)}
+    unlinked = [r.name for r in reports if r.resolve() not in linked]
+    assert not unlinked, f"reports linked from no page: {', '.join(unlinked)}"

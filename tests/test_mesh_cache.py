@@ -267,3 +267,17 @@ def test_an_unwritable_cache_only_costs_the_rebuild(tmp_path, monkeypatch):
     monkeypatch.setenv("RAYTRACE_CACHE_DIR", str(blocker))
     obj = OBJECTS["mirrored sphere"]
     assert_same_mesh(geometry.build_object_cached(obj), geometry.build_object(obj))
+
+
+def test_the_transform_without_trimesh_is_trimeshs_bit_for_bit():
+    # geometry._rotation replaces trimesh.transformations.rotation_matrix so that a cached
+    # render imports no trimesh; it must give the same bits, or cached and uncached scenes differ
+    import math
+
+    import trimesh
+
+    angles = [math.radians(a) for a in range(-360, 361, 7)] + list(np.random.default_rng(5).uniform(-7, 7, 200))
+    for angle in angles:
+        for axis in range(3):
+            assert geometry._rotation(angle, axis).tobytes() == \
+                trimesh.transformations.rotation_matrix(angle, np.eye(3)[axis]).tobytes()

@@ -147,6 +147,7 @@ def render_options(args):
 def cmd_render(args) -> int:
     from .image_io import write_image
     from .render import RenderStats, prepare, render
+    from .warmup import preload
 
     out = args.output
     if not out.lower().endswith((".exr", ".png", ".tif", ".tiff", ".hdr")):
@@ -157,6 +158,7 @@ def cmd_render(args) -> int:
         log.warning("%s: image.aovs not written: only an .exr output has named channels", args.scene)
         scene = scene.with_image(aovs=())
     channels = _channel_settings(scene, out)
+    preload(scene)   # the compiled kernel loads on the other core during set-up
     t0 = time.perf_counter()
     prepared = prepare(scene)
     t1 = time.perf_counter()

@@ -164,7 +164,9 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
         psnr=float(r.PSNR) if r.maxerror > 0 else math.inf,
         fail_pixels=int(r.nfail), warn_pixels=int(r.nwarn), nonfinite_pixels=nonfinite,
         **_neighbourhood(a, b),
-        flip=_flip_mean(ref, tst, tolerance.space),
+        # display-encoded RGB buffers are FLIP's inputs too (the same clip and encoding): made once
+        flip=_flip_mean(ref, tst, tolerance.space,
+                        (a, b) if tolerance.space == "display" and ref.shape[2] == 3 else None),
         tolerance=tolerance,
     )
 
@@ -246,11 +248,14 @@ def _neighbourhood(a: "oiio.ImageBuf", b: "oiio.ImageBuf") -> dict:
     return {"neighbourhood_max": float(values[y, x]), "neighbourhood_at": (int(x), int(y))}
 
 
-def _flip_mean(ref: np.ndarray, tst: np.ndarray, space: str) -> float:
-    """Mean FLIP error: LDR FLIP of the display images, or HDR FLIP of linear ones."""
+def _flip_mean(ref: np.ndarray, tst: np.ndarray, space: str, encoded=None) -> float:
+    """Mean FLIP error: LDR FLIP of the display images, or HDR FLIP of linear ones.
+    ``encoded``: the display-encoded (reference, test) buffers of ``_in_space``, if at hand."""
     if ref.shape[2] != 3:
         return math.nan
-    if space == "linear":
+    if encoded is not None:
+        (a, b), hdr = encoded, 0
+    elif space == "linear":
         a, b = _buffer(np.maximum(ref, 0.0), None), _buffer(np.maximum(tst, 0.0), None)
         hdr = 1
     else:

@@ -357,6 +357,10 @@ class FusedCall:
                      pixel_spread(scene.camera.fov, frame.height, samples),
                      *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
 
+    def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
+        """tile.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
+        return (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
         """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
         from . import tile
@@ -364,7 +368,7 @@ class FusedCall:
         counters = np.zeros(tile.N_COUNTERS, np.int64)
         cycles = np.zeros(len(tile.STAGES), np.int64)
         t = time.thread_time()
-        tile.render_tile(*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+        tile.render_tile(*self.arguments(pixels, dest, out, counters, cycles))
         cpu = time.thread_time() - t
         stats = RenderStats()
         stats.rays["primary"], stats.rays["shadow"] = int(counters[tile.PRIMARY]), int(counters[tile.SHADOW])
@@ -377,6 +381,35 @@ class FusedCall:
             log.warning("replaced %d non-finite pixel values with 0 (please report this scene)",
                         int(counters[tile.NON_FINITE]))
         return stats
+
+
+def fused_placeholder_args() -> tuple:
+    """tile.render_tile's arguments for no pixels at all, each of the type FusedCall.arguments
+    gives (tests/test_preload.py checks them against real scenes'): a call with them loads the
+    kernel (from Numba's cache, or compiles it) and renders nothing."""
+    from . import tile
+    from .textures import no_colors
+
+    f32, f64, i32, i64, b = np.float32, np.float64, np.int32, np.int64, np.bool_
+    z = np.zeros
+    head = (0, 0, 0, int(config.EMBREE_PACKET))
+    pixels = z(0, i64)
+    samples = (1, 1, 1, int(config.SAMPLE_SEED), 1, 1, z(3, f64), z(3, f64), z(3, f64), z(3, f32))
+    rest = (z((1, 7), f32), z((1, 3, 3), f32), z(1, i64), z(1, b), z(1, i32), True, 0.0, 0.0,
+            z((1, 3), f32), z((1, 3), f32), z(1, f32), z(1, b), z(1, b), z(1, b), z(3, f64), z(3, f32),
+            True, True, z(1, i64), z((1, 3), f64), z((1, 3), f64), z((1, 3), f64), z((1, 2), f64), z(1, b),
+            z((1, 3), f32), F32(1.0), False, 0.0, *no_colors(1).kernel_args())
+    return (*head, pixels, pixels, *samples, *rest, z((0, 3), f32), z(tile.N_COUNTERS, i64),
+            z(len(tile.STAGES), i64))
+
+
+@announce_compilation   # a cold cache compiles here: the line on stderr is the render's
+def preload_fused_kernel() -> None:
+    """Load tile.render_tile's compiled code now (a call on no pixels), so that a render
+    started later finds it loaded. Meant for a background thread (warmup.preload)."""
+    from . import tile
+
+    tile.render_tile(*fused_placeholder_args())
 
 
 def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:

@@ -97,3 +97,39 @@ def _isatty() -> bool:
         return sys.stderr.isatty()
     except (AttributeError, ValueError):
         return False
+
+
+def preload(scene) -> threading.Thread | None:
+    """Start loading the compiled tile kernel (render.preload_fused_kernel) on a background
+    thread, for a render of ``scene`` about to be set up: Numba's import, its first-dispatch
+    set-up and the cache load then run beside the scene's set-up instead of after it (they
+    hold the GIL most of the time, so the gain is the set-up's GIL-free parts: file reads,
+    Embree's build, LLVM's linking). Only for a scene that will run that kernel
+    (``runs_tile_kernel``), so that no other render loads or compiles a kernel it does not
+    use; returns the thread, or None."""
+    if not runs_tile_kernel(scene):
+        return None
+
+    def run():
+        try:
+            from . import embree4
+            from .render import preload_fused_kernel
+            if embree4.library_path() is not None:
+                preload_fused_kernel()
+        except Exception:   # the render itself then loads (or fails) as it would have
+            pass
+
+    thread = threading.Thread(target=run, name="raytrace-preload", daemon=True)
+    thread.start()
+    return thread
+
+
+def runs_tile_kernel(scene) -> bool:
+    """Whether a render of ``scene`` with the command line's options will run tile.render_tile,
+    judged from the scene alone (render.fused_reason says it after set-up; a scene defining
+    Gooch materials it does not use is judged not to, and merely loses the head start)."""
+    import os
+
+    return not (scene.image.adaptive or scene.image.aovs or scene.image.alpha
+                or any(m.model == "gooch" for m in scene.materials.values())
+                or os.environ.get("RAYTRACE_RAYS", "").strip().lower() == "embreex")

@@ -488,7 +488,7 @@ def hit_albedo(prepared: Prepared, hits: Hits, directions, rows, surf: SurfaceIn
     geo = prepared.geometry
     albedo_rows(prepared.table.diffuse, geo.prim_offset, hits.geom, hits.prim, hits.u, hits.v,
                 directions, rows, surf.material, surf.p, surf.ng, float(eye[0]), float(eye[1]),
-                float(eye[2]), pixel_spread(fov, frame.height, samples), prepared.colors.kernel_args(), out)
+                float(eye[2]), pixel_spread(fov, frame.height, samples), *prepared.colors.kernel_args(), out)
     return out
 
 

@@ -91,15 +91,16 @@ def _footprint(dx, dy, dz, nx, ny, nz, j00, j01, j02, j10, j11, j12, distance, s
 
 
 @njit(**_JIT)
-def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez,
-                spread, data, out):
+def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez, spread,
+                has_colors, colors, has_uvs, uvs, jac, material_texture, first, levels, level_offset,
+                level_width, level_height, texels, mip, out):
     """``out[i]`` (M, 3) = c_r at hit i (module docstring), of ray ``rows[i]`` (geom, prim, u,
     v, unit direction d per ray), at p[i] with geometric normal ng[i] (surface.py's frame),
-    seen from the eye (ex, ey, ez) in the same frame. ``data``: textures.ColorTable.kernel_args().
+    seen from the eye (ex, ey, ez) in the same frame. ``has_colors`` ... ``mip``:
+    textures.ColorTable.kernel_args(), one argument each (passed as a tuple, they cost 3 µs a
+    call: more than the lookups of a packet).
     One loop with only scalar helpers: an inlined helper taking the arrays cost 100 ns a hit in
     reference counts. Called once per packet of the tile (inlining it measured the same)."""
-    (has_colors, colors, has_uvs, uvs, jac, material_texture, first, levels, level_offset,
-     level_width, level_height, texels, mip) = data
     for i in range(rows.shape[0]):
         j = rows[i]
         t = prim_offset[geom[j]] + prim[j]
@@ -164,7 +165,7 @@ def hit_albedo(diffuse, tri, material, bu, bv, distance, d, ng, spread, data, ou
     p = (np.asarray(d, np.float64) * np.asarray(distance, np.float64)[:, None])
     albedo_rows(diffuse, np.zeros(1, np.int64), np.zeros(n, np.int32), np.asarray(tri, np.int32),
                 np.asarray(bu, np.float64), np.asarray(bv, np.float64), np.asarray(d, np.float64), rows,
-                np.asarray(material, np.int32), p, np.asarray(ng, np.float64), 0.0, 0.0, 0.0, spread, data, out)
+                np.asarray(material, np.int32), p, np.asarray(ng, np.float64), 0.0, 0.0, 0.0, spread, *data, out)
 
 
 @njit(inline="always", **_JIT)

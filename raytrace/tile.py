@@ -142,8 +142,6 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
-    color_data = (has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture, tex_first,
-                  tex_levels, level_offset, level_width, level_height, texels, mip)
 
     n_pixels = pixels.shape[0]
     sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
@@ -199,7 +197,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                               p, ng, ns, e, lifted, offset, material, nh)
             if per_hit:
                 albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p, ng,
-                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread, color_data, c_r)
+                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
+                            has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
+                            tex_first, tex_levels, level_offset, level_width, level_height, texels, mip, c_r)
             t1 = cycles()
             stage_cycles[2] += t1 - t0
             t0 = t1

@@ -25,6 +25,7 @@ infinite in one image only, or when the mean error over some 3x3 neighbourhood e
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,8 +153,16 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
     tolerance = tolerance or Tolerance()
     ref, tst, nonfinite = _prepare(reference, test, names)
     a, b = _in_space(ref, tolerance.space), _in_space(tst, tolerance.space)
-    # (CompareResults.error is set whenever a pixel fails; the sizes were checked above)
-    r = oiio.ImageBufAlgo.compare(b, a, tolerance.fail, tolerance.warn)
+    # FLIP (most of the time) on a thread of its own while the other figures are computed:
+    # OpenImageIO releases the GIL. Display-encoded RGB buffers are its inputs too (the same
+    # clip and encoding): made once.
+    encoded = (a, b) if tolerance.space == "display" and ref.shape[2] == 3 else None
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        flip = pool.submit(_flip_mean, ref, tst, tolerance.space, encoded)
+        # (CompareResults.error is set whenever a pixel fails; the sizes were checked above)
+        r = oiio.ImageBufAlgo.compare(b, a, tolerance.fail, tolerance.warn)
+        neighbourhood = _neighbourhood(a, b)
+        flip_mean = flip.result()
     h, w = ref.shape[:2]
     channels = ("R", "G", "B")[: ref.shape[2]] if ref.shape[2] <= 3 else ()
     channel = channels[r.maxc] if 0 <= r.maxc < len(channels) else str(r.maxc)
@@ -163,20 +172,24 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
         max_at=(int(r.maxx), int(r.maxy), channel),
         psnr=float(r.PSNR) if r.maxerror > 0 else math.inf,
         fail_pixels=int(r.nfail), warn_pixels=int(r.nwarn), nonfinite_pixels=nonfinite,
-        **_neighbourhood(a, b),
-        # display-encoded RGB buffers are FLIP's inputs too (the same clip and encoding): made once
-        flip=_flip_mean(ref, tst, tolerance.space,
-                        (a, b) if tolerance.space == "display" and ref.shape[2] == 3 else None),
-        tolerance=tolerance,
+        **neighbourhood, flip=flip_mean, tolerance=tolerance,
     )
 
 
 def compare_files(reference: str | Path, test: str | Path, tolerance: Tolerance | None = None) -> Comparison:
     """Compare two image files (EXR, PNG, anything OpenImageIO reads). Missing or unreadable
     files and size mismatches raise SceneError naming the file."""
-    ref = read_image(reference)
-    tst = read_image(test)
+    ref, tst = read_pair(reference, test)
     return compare_images(ref, tst, tolerance, names=(str(reference), str(test)))
+
+
+def read_pair(reference: str | Path, test: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """``read_image`` of both files, the test image on a thread of its own (OpenImageIO's
+    decoding releases the GIL); a bad reference is reported first, as when read in turn."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        tst = pool.submit(read_image, test)
+        ref = read_image(reference)
+        return ref, tst.result()
 
 
 def heat_map(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | None = None) -> np.ndarray:
@@ -310,8 +323,7 @@ def cmd_compare(args) -> int:
         raise SceneError("the heat map must end in .png or .exr (or .tif)", args.diff)
     if args.report and not args.report.lower().endswith((".html", ".htm")):
         raise SceneError("the report must end in .html", args.report)
-    ref = read_image(args.reference)
-    tst = read_image(args.test)
+    ref, tst = read_pair(args.reference, args.test)
     result = compare_images(ref, tst, tolerance, names=(args.reference, args.test))
     print(f"reference: {args.reference}\ntest:      {args.test}")
     print(result.report())

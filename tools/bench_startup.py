@@ -104,8 +104,9 @@ def run(args, tmp: Path, before_tree: Path) -> int:
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                           capture_output=True, text=True).stdout.strip()
+    # a report of an earlier run (docs/benchmarks/) is not a change of the code measured
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                            ":!docs/benchmarks"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     lines = [f"# Start-up times ({datetime.date.today()})", "",
              f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: {args.before}. "
              f"`python tools/bench_startup.py --repeats {args.repeats}` on {_cpu_name()}, {os.cpu_count()} cores; "

@@ -56,13 +56,17 @@ def commit() -> str:
     return head + (" + uncommitted changes" if dirty else "")
 
 
-def machine() -> str:
-    model = ""
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo ("" where there is none)."""
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
+    return ""
+
+
+def machine() -> str:
+    model = cpu_model()
     return f"{os.cpu_count()} cores, {model or platform.processor() or platform.machine()}, " \
            f"Python {platform.python_version()}"
 

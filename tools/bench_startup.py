@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import bench_report  # tools/bench_report.py, beside this script
+
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "b768978"
 # (name, arguments after ``raytrace``, target seconds or None); {a} {b} {out} are filled in
@@ -109,7 +111,7 @@ def run(args, tmp: Path, before_tree: Path) -> int:
                             ":!docs/benchmarks"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     lines = [f"# Start-up times ({datetime.date.today()})", "",
              f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: {args.before}. "
-             f"`python tools/bench_startup.py --repeats {args.repeats}` on {_cpu_name()}, {os.cpu_count()} cores; "
+             f"`python tools/bench_startup.py --repeats {args.repeats}` on {(bench_report.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; "
              f"load average {load[0]:.2f} at the start, {load_after[0]:.2f} at the end. Whole-process wall "
              f"time in seconds, the median of {args.repeats} interleaved runs (min and max in brackets), warm caches.",
              "",
@@ -176,16 +178,6 @@ def _has_mitsuba() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("mitsuba") is not None
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import bench_report  # tools/bench_report.py, beside this script
+
 ROOT = Path(__file__).resolve().parent.parent
 
 PATHS = {
@@ -84,7 +86,7 @@ def main() -> int:
                             text=True).stdout.strip()
     lines = [f"# Tests and references on emulated CPU paths ({datetime.date.today()})", "",
              f"Commit {commit}; `python tools/cpu_paths.py{' --suite' if args.suite else ''}` on this "
-             f"machine ({_cpu_name()}). Thresholds: a channel off by more than "
+             f"machine ({(bench_report.cpu_model() or 'unknown CPU')}). Thresholds: a channel off by more than "
              f"{config.COMPARE_FAIL} on more than {config.COMPARE_FAIL_PERCENT}% of pixels, or a 3x3 "
              f"mean over {config.COMPARE_NEIGHBOURHOOD}, fails.", ""]
     with tempfile.TemporaryDirectory() as tmp:
@@ -106,16 +108,6 @@ def main() -> int:
     out.write_text("\n".join(lines))
     print(f"wrote {out.relative_to(ROOT)}")
     return 0
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
 
 
 if __name__ == "__main__":

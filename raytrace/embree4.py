@@ -163,24 +163,31 @@ def packet_buffer(width):
 
 
 @njit(inline='always', **_JIT)
+def set_ray(packet, fpacket, width, lane, ox, oy, oz, dx, dy, dz, tfar):
+    """Lane ``lane`` of an RTCRayW (or the ray of an RTCRayHitW): origin, direction, tnear 0,
+    time 0, ``tfar``, every mask bit, id = lane, no flags. Scalars, so inlined per lane."""
+    fpacket[ORG_X * width + lane] = ox
+    fpacket[ORG_Y * width + lane] = oy
+    fpacket[ORG_Z * width + lane] = oz
+    fpacket[TNEAR * width + lane] = 0.0
+    fpacket[DIR_X * width + lane] = dx
+    fpacket[DIR_Y * width + lane] = dy
+    fpacket[DIR_Z * width + lane] = dz
+    fpacket[TIME * width + lane] = 0.0
+    fpacket[TFAR * width + lane] = tfar
+    packet[MASK * width + lane] = -1
+    packet[ID * width + lane] = lane
+    packet[FLAGS * width + lane] = 0
+
+
+@njit(inline='always', **_JIT)
 def fill_packet(packet, fpacket, width, n, eye, d):
     """Rays from the point ``eye`` (3,) along ``d[lane]`` ((width, 3) float32) into the first
     ``n`` lanes of an RTCRayHitW (tfar = inf). One call per packet: a call per ray taking
     arrays would cost reference counts per ray."""
     ox, oy, oz = eye[0], eye[1], eye[2]
     for lane in range(n):
-        fpacket[ORG_X * width + lane] = ox
-        fpacket[ORG_Y * width + lane] = oy
-        fpacket[ORG_Z * width + lane] = oz
-        fpacket[TNEAR * width + lane] = 0.0
-        fpacket[DIR_X * width + lane] = d[lane, 0]
-        fpacket[DIR_Y * width + lane] = d[lane, 1]
-        fpacket[DIR_Z * width + lane] = d[lane, 2]
-        fpacket[TIME * width + lane] = 0.0
-        fpacket[TFAR * width + lane] = np.inf
-        packet[MASK * width + lane] = -1
-        packet[ID * width + lane] = lane
-        packet[FLAGS * width + lane] = 0
+        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2], np.inf)
 
 
 @njit(inline='always', **_JIT)
@@ -188,18 +195,8 @@ def fill_shadow_packet(packet, fpacket, width, n, origins, dirs, tfar):
     """Rays ``origins[q]`` + t ``dirs[q]``, t < ``tfar[q]`` (float32) into the first ``n``
     lanes of an RTCRayW."""
     for q in range(n):
-        fpacket[ORG_X * width + q] = origins[q, 0]
-        fpacket[ORG_Y * width + q] = origins[q, 1]
-        fpacket[ORG_Z * width + q] = origins[q, 2]
-        fpacket[TNEAR * width + q] = 0.0
-        fpacket[DIR_X * width + q] = dirs[q, 0]
-        fpacket[DIR_Y * width + q] = dirs[q, 1]
-        fpacket[DIR_Z * width + q] = dirs[q, 2]
-        fpacket[TIME * width + q] = 0.0
-        fpacket[TFAR * width + q] = tfar[q]
-        packet[MASK * width + q] = -1
-        packet[ID * width + q] = q
-        packet[FLAGS * width + q] = 0
+        set_ray(packet, fpacket, width, q, origins[q, 0], origins[q, 1], origins[q, 2],
+                dirs[q, 0], dirs[q, 1], dirs[q, 2], tfar[q])
 
 
 @njit(inline='always', **_JIT)
@@ -237,18 +234,8 @@ def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t):
         for lane in range(m):
             j = start + lane
             o = 0 if one_origin else j
-            fpacket[ORG_X * width + lane] = org[o, 0]
-            fpacket[ORG_Y * width + lane] = org[o, 1]
-            fpacket[ORG_Z * width + lane] = org[o, 2]
-            fpacket[TNEAR * width + lane] = 0.0
-            fpacket[DIR_X * width + lane] = dirs[j, 0]
-            fpacket[DIR_Y * width + lane] = dirs[j, 1]
-            fpacket[DIR_Z * width + lane] = dirs[j, 2]
-            fpacket[TIME * width + lane] = 0.0
-            fpacket[TFAR * width + lane] = np.inf
-            packet[MASK * width + lane] = -1
-            packet[ID * width + lane] = lane
-            packet[FLAGS * width + lane] = 0
+            set_ray(packet, fpacket, width, lane, org[o, 0], org[o, 1], org[o, 2],
+                    dirs[j, 0], dirs[j, 1], dirs[j, 2], np.inf)
         intersect_packet(fn, scene, valid, packet, args, width, m)
         for lane in range(m):
             j = start + lane
@@ -282,18 +269,8 @@ def occluded_rays(fn, scene, width, coherent, org, dirs, tfar, out):
         for lane in range(m):
             j = start + lane
             d = 0 if one_dir else j
-            fpacket[ORG_X * width + lane] = org[j, 0]
-            fpacket[ORG_Y * width + lane] = org[j, 1]
-            fpacket[ORG_Z * width + lane] = org[j, 2]
-            fpacket[TNEAR * width + lane] = 0.0
-            fpacket[DIR_X * width + lane] = dirs[d, 0]
-            fpacket[DIR_Y * width + lane] = dirs[d, 1]
-            fpacket[DIR_Z * width + lane] = dirs[d, 2]
-            fpacket[TIME * width + lane] = 0.0
-            fpacket[TFAR * width + lane] = tfar[0] if one_t else tfar[j]
-            packet[MASK * width + lane] = -1
-            packet[ID * width + lane] = lane
-            packet[FLAGS * width + lane] = 0
+            set_ray(packet, fpacket, width, lane, org[j, 0], org[j, 1], org[j, 2],
+                    dirs[d, 0], dirs[d, 1], dirs[d, 2], tfar[0] if one_t else tfar[j])
         occluded_packet(fn, scene, valid, packet, args, width, m)
         for lane in range(m):
             out[start + lane] = fpacket[TFAR * width + lane] == -np.inf

@@ -171,22 +171,28 @@ def record_rays(prepared, scene, threads: int):
     return tiles
 
 
+def cast_calls(engine, calls, coherent: bool):
+    """Cast recorded queries ``calls`` ((kind, origins, directions, tfar) each) through the
+    Embree 4 accelerator ``engine``'s packet kernels, and nothing else."""
+    from raytrace import embree4
+
+    for kind, o, d, tfar in calls:
+        n = len(d) if kind == "intersect" else len(o)
+        if kind == "intersect":
+            embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o, d,
+                                   np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
+                                   np.empty(n, np.float32), np.empty(n, np.float32))
+        else:
+            t = np.full(1, np.inf, np.float32) if tfar is None else tfar
+            embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o, d, t,
+                                  np.empty(n, np.bool_))
+
+
 def floor_fn(engine, tiles, threads: int):
     """Cast the recorded queries through Embree 4's packet kernels, tile by tile on the same
     pool of threads: every ray our render casts, none of its other work."""
-    from raytrace import embree4
-
     def cast(calls):
-        for kind, o, d, tfar in calls:
-            n = len(d) if kind == "intersect" else len(o)
-            if kind == "intersect":
-                embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, True, o, d,
-                                       np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
-                                       np.empty(n, np.float32), np.empty(n, np.float32))
-            else:
-                t = np.full(1, np.inf, np.float32) if tfar is None else tfar
-                embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, True, o, d, t,
-                                      np.empty(n, np.bool_))
+        cast_calls(engine, calls, True)
 
     return lambda: run_tiles(cast, tiles, threads)
 
@@ -206,19 +212,10 @@ def engine_settings(prepared, scene, repeats: int) -> list[str]:
                 variants[(robust, quality, width)] = embree4.Embree4Accelerator(
                     meshes, prepared.accel.origin, width=width, robust=robust, quality=quality)
 
+    by_kind = {kind: [c for c in calls if c[0] == kind] for kind in ("intersect", "occluded")}
+
     def cast(engine, coherent, kind):
-        for k, o, d, tfar in calls:
-            if k != kind:
-                continue
-            n = len(d) if k == "intersect" else len(o)
-            if k == "intersect":
-                embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o, d,
-                                       np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
-                                       np.empty(n, np.float32), np.empty(n, np.float32))
-            else:
-                t = np.full(1, np.inf, np.float32) if tfar is None else tfar
-                embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o, d, t,
-                                      np.empty(n, np.bool_))
+        cast_calls(engine, by_kind[kind], coherent)
 
     fns = {(key, coherent, kind): (lambda e=e, c=coherent, k=kind: cast(e, c, k))
            for key, e in variants.items() for coherent in (True, False) for kind in ("intersect", "occluded")}

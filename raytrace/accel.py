@@ -18,8 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh as _EmbreeMesh
 
 MISS = -1
 
@@ -66,6 +64,10 @@ class Accelerator:
     description = "embreex (Python API, one ray at a time)"
 
     def __init__(self, meshes, origin=None):
+        # imported here: a render on the Embree 4 path (embree4_scene.py) never loads embreex's API
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh as _EmbreeMesh
+
         self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
         self._scene = rtcore_scene.EmbreeScene()
         self._meshes = []   # embreex meshes must outlive the scene
@@ -117,7 +119,7 @@ def build(meshes, origin=None):
     ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``, ``path``."""
     import os
 
-    from . import embree4
+    from . import embree4_scene as embree4
 
     if os.environ.get("RAYTRACE_RAYS", "").strip().lower() == "embreex":
         reason = "RAYTRACE_RAYS=embreex"

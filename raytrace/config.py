@@ -142,6 +142,10 @@ EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's ra
 # balances: at least FUSED_TILES_PER_THREAD tiles per thread on small images (not tuned: chosen).
 FUSED_TILE_RAYS = 16384
 FUSED_TILES_PER_THREAD = 8
+# The ahead-of-time tile kernel (aot.py): a build here takes 15-30 s (2 cores, loaded); a build
+# still running after 10 minutes is hung (a stuck compiler), and the render goes on with the JIT.
+AOT_BUILD_TIMEOUT_S = 600
+AOT_KEEP = 4                        # entries kept per machine: a few checkouts or versions side by side
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

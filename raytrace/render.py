@@ -363,12 +363,15 @@ class FusedCall:
 
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
         """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
-        from . import tile
+        from . import aot
+        from . import tile_counters as tile
 
         counters = np.zeros(tile.N_COUNTERS, np.int64)
         cycles = np.zeros(len(tile.STAGES), np.int64)
+        args = self.arguments(pixels, dest, out, counters, cycles)
+        kernel = aot.render_tile(args)      # ahead of time when it can, else Numba's
         t = time.thread_time()
-        tile.render_tile(*self.arguments(pixels, dest, out, counters, cycles))
+        kernel(*args)
         cpu = time.thread_time() - t
         stats = RenderStats()
         stats.rays["primary"], stats.rays["shadow"] = int(counters[tile.PRIMARY]), int(counters[tile.SHADOW])
@@ -387,7 +390,7 @@ def fused_placeholder_args() -> tuple:
     """tile.render_tile's arguments for no pixels at all, each of the type FusedCall.arguments
     gives (tests/test_preload.py checks them against real scenes'): a call with them loads the
     kernel (from Numba's cache, or compiles it) and renders nothing."""
-    from . import tile
+    from . import tile_counters as tile
     from .textures import no_colors
 
     f32, f64, i32, i64, b = np.float32, np.float64, np.int32, np.int64, np.bool_
@@ -405,11 +408,13 @@ def fused_placeholder_args() -> tuple:
 
 @announce_compilation   # a cold cache compiles here: the line on stderr is the render's
 def preload_fused_kernel() -> None:
-    """Load tile.render_tile's compiled code now (a call on no pixels), so that a render
-    started later finds it loaded. Meant for a background thread (warmup.preload)."""
-    from . import tile
+    """Load the tile kernel now (aot.render_tile: the ahead-of-time module, built first on a
+    new machine, else Numba's, with a call on no pixels), so that a render started later finds
+    it loaded. Meant for a background thread (warmup.preload)."""
+    from . import aot
 
-    tile.render_tile(*fused_placeholder_args())
+    args = fused_placeholder_args()
+    aot.render_tile(args)(*args)
 
 
 def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:

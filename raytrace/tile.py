@@ -30,13 +30,11 @@ from numba.extending import intrinsic
 from . import embree4 as e4
 from .kernels import accumulate, combine, direction, facing, sample_offset, surface
 from .texture_kernels import albedo_rows, combine_colored
+from .tile_counters import (HIGHLIGHTS, HITS, INTERPOLATED, LIGHT_EVALUATIONS,  # noqa: F401  (tile.X)
+                            N_COUNTERS, NON_FINITE, PRIMARY, SHADOW, STAGES)
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
-STAGES = ("rays", "intersect", "surface", "shade", "shadow", "film")
-# counters[...] of render_tile
-PRIMARY, SHADOW, HITS, INTERPOLATED, LIGHT_EVALUATIONS, HIGHLIGHTS, NON_FINITE = range(7)
-N_COUNTERS = 7
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
 
 

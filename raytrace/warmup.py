@@ -49,33 +49,74 @@ def announce_compilation(func):
 
 
 def _listen() -> None:
+    """Have Numba's compile events counted: now if Numba is imported, else as soon as it is,
+    wherever in the render that happens (a render served by the ahead-of-time tile kernel,
+    aot.py, never imports it, and must not for this)."""
     global _listening
     if _listening:
         return
     with _lock:
         if _listening:
             return
-        from numba.core import event
-
-        class Listener(event.Listener):
-            def on_start(self, ev):
-                global _depth, _started, _tty
-                with _lock:
-                    _depth += 1
-                    if _depth == 1 and _started is None and _renders > 0:
-                        _started = time.perf_counter()
-                        _tty = _isatty()
-                        if _tty:
-                            sys.stderr.write(PREFIX + " ...")
-                            sys.stderr.flush()
-
-            def on_end(self, ev):
-                global _depth
-                with _lock:
-                    _depth -= 1
-
-        event.register("numba:compile", Listener())
         _listening = True
+        if "numba" in sys.modules:
+            _register()
+        else:
+            sys.meta_path.insert(0, _AfterNumba())
+
+
+class _AfterNumba:
+    """A meta-path finder for the one module ``numba``: the real spec, whose loader registers
+    the listener once the package has run, and then steps aside (the module keeps the real
+    loader)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "numba":
+            return None
+        import contextlib
+        import importlib.util
+
+        with contextlib.suppress(ValueError):
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        real = spec.loader
+
+        class Loader:
+            def create_module(self, spec):
+                return real.create_module(spec)
+
+            def exec_module(self, module):
+                spec.loader = module.__loader__ = real
+                real.exec_module(module)
+                _register()
+
+        spec.loader = Loader()
+        return spec
+
+
+def _register() -> None:
+    from numba.core import event
+
+    class Listener(event.Listener):
+        def on_start(self, ev):
+            global _depth, _started, _tty
+            with _lock:
+                _depth += 1
+                if _depth == 1 and _started is None and _renders > 0:
+                    _started = time.perf_counter()
+                    _tty = _isatty()
+                    if _tty:
+                        sys.stderr.write(PREFIX + " ...")
+                        sys.stderr.flush()
+
+        def on_end(self, ev):
+            global _depth
+            with _lock:
+                _depth -= 1
+
+    event.register("numba:compile", Listener())
 
 
 def _report() -> None:
@@ -112,7 +153,7 @@ def preload(scene) -> threading.Thread | None:
 
     def run():
         try:
-            from . import embree4
+            from . import embree4_scene as embree4
             from .render import preload_fused_kernel
             if embree4.library_path() is not None:
                 preload_fused_kernel()

@@ -13,6 +13,12 @@ import tempfile
 from importlib.metadata import entry_points
 from pathlib import Path
 
+# The ahead-of-time tile kernel is the machine's (built once, keyed by the code it holds;
+# tests/test_aot.py builds its own where it needs to), so every run does not rebuild it.
+if not os.environ.get("RAYTRACE_KERNEL_DIR"):
+    from raytrace import aot
+
+    os.environ["RAYTRACE_KERNEL_DIR"] = str(aot.kernel_dir())
 # The whole suite (and every process it starts) uses a mesh cache of its own, never the user's.
 _CACHE = tempfile.mkdtemp(prefix="raytrace-test-cache-")
 os.environ["RAYTRACE_CACHE_DIR"] = _CACHE

@@ -18,7 +18,7 @@ import pytest
 import trimesh
 
 from conftest import ROOT, scene_files
-from raytrace import accel, config, embree4
+from raytrace import accel, config, embree4, embree4_scene
 from raytrace.camera import CameraFrame, sample_offsets
 from raytrace.geometry import build_meshes
 from raytrace.scene import load_scene
@@ -122,7 +122,7 @@ def test_fallback_to_embreex(monkeypatch):
     engine = accel.build([box])
     assert engine.path == "embreex" and engine.description.endswith("RAYTRACE_RAYS=embreex)")
     monkeypatch.delenv("RAYTRACE_RAYS")
-    monkeypatch.setattr(embree4, "_LIBRARY", ["libembree4.so lacks rtcIntersect16"])
+    monkeypatch.setattr(embree4_scene, "_LIBRARY", ["libembree4.so lacks rtcIntersect16"])
     engine = accel.build([box])
     assert engine.path == "embreex" and "lacks rtcIntersect16" in engine.description
 

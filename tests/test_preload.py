@@ -5,6 +5,7 @@ a render uses and adds none; and it starts for exactly the scenes that run that 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -75,10 +76,12 @@ NO_PRELOAD = "import raytrace.warmup as w; w.preload = lambda scene: None"
 
 
 def test_the_preload_adds_no_specialisation(tmp_path):
+    """On the JIT path (RAYTRACE_AOT=0; the ahead-of-time module has one signature anyway)."""
     out = {}
+    env = {**os.environ, "RAYTRACE_AOT": "0"}
     for name, before in (("plain", NO_PRELOAD), ("preloaded", "")):
         p = subprocess.run([sys.executable, "-c", SIGNATURES.format(before=before), str(tmp_path / f"{name}.png")],
-                           cwd=ROOT, capture_output=True, text=True, timeout=300)
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
         assert p.returncode == 0, p.stderr[-2000:]
         out[name] = json.loads(p.stdout.strip().splitlines()[-1])
     assert len(out["plain"]) == 1

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import raytrace
-from raytrace import cli
+from raytrace import aot, cli
 
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = ("trimesh", "scipy", "numba", "llvmlite", "embreex", "dask", "distributed")
@@ -70,8 +70,16 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     first = imported_by(args, tmp_path, **env)
     assert "trimesh" in first and not first & {"dask", "distributed"}     # a miss parses the file
     second = imported_by(args, tmp_path, **env)
-    assert not second & {"trimesh", "dask", "distributed"} and {"numba", "embreex"} <= second
-    assert imported_by(["info", scene], tmp_path, **env) <= second
+    assert not second & {"trimesh", "dask", "distributed"}
+    # the tile kernel ahead of time (aot.py) needs neither Numba nor embreex's Python API; the
+    # JIT kernel (RAYTRACE_AOT=0, or no C compiler to build the module) imports Numba
+    if aot.kernel(build_missing=False) is not None:
+        assert second == set()
+    else:
+        assert "numba" in second
+    jit = imported_by(args, tmp_path, RAYTRACE_AOT="0", **env)
+    assert "numba" in jit and not jit & {"trimesh", "embreex", "dask", "distributed"}
+    assert imported_by(["info", scene], tmp_path, **env) <= jit
     assert "trimesh" in imported_by([*args, "--no-cache"], tmp_path, **env)
 
 
@@ -125,7 +133,8 @@ def test_the_first_render_on_a_machine_says_it_compiles_and_later_ones_say_nothi
     scene = tmp_path / "s.yaml"
     scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: {width: 16, height: 12}\n"
                      "lights: [{direction: [-1, -1, -1]}]\nobjects: [{shape: sphere, subdivisions: 1}]\n")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}    # a machine never seen
+    # a machine never seen, on the JIT path (tests/test_aot.py: the ahead-of-time module's build)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "RAYTRACE_AOT": "0"}
 
     def stderr():
         return subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "o.png")],

@@ -84,6 +84,13 @@ def render_tile(args: tuple):
     return tile.render_tile
 
 
+def describe(function) -> str:
+    """What ``function`` (render_tile's answer) is, for ``--stats``."""
+    if type(function).__name__ == "builtin_function_or_method":
+        return "ahead-of-time kernel"
+    return "Numba JIT kernel"
+
+
 def kernel(build_missing: bool = True):
     """(function, spec) of this machine's ahead-of-time module, loading it once per process and
     building it first when it is missing or stale (``build_missing``); None when unavailable."""

@@ -128,7 +128,8 @@ def prepare(scene: Scene) -> Prepared:
 
     colors = color_table(materials, meshes, geometry, scene.path)   # reads the textures
     t4 = time.perf_counter()
-    used = {materials[i] for i in np.unique(geometry.face_material).tolist()}
+    # bincount, not np.unique: that imports numpy.ma (10-25 ms of a render's start-up)
+    used = {materials[i] for i in np.flatnonzero(np.bincount(geometry.face_material, minlength=len(materials)))}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch
     # materials only runs no light loop at all.
     lit = bool(scene.lights) and any(m.model != "gooch" for m in used)
@@ -235,6 +236,7 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
         for r in run_tiles(run_fused, [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)],
                            workers):
             total.add(r)
+        total.path = f"{total.path} ({call.kernel})"
         return image.reshape(height, width, channels)
 
     def run(tile):
@@ -316,6 +318,8 @@ def fused_pixels_per_tile(n_pixels: int, samples: int, workers: int) -> int:
 class FusedCall:
     """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
 
+    kernel = "no kernel run"            # which one ran (aot.describe), for --stats
+
     def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int, options: RenderOptions):
         from .camera import stratification
         from .textures import no_colors, pixel_spread
@@ -370,6 +374,7 @@ class FusedCall:
         cycles = np.zeros(len(tile.STAGES), np.int64)
         args = self.arguments(pixels, dest, out, counters, cycles)
         kernel = aot.render_tile(args)      # ahead of time when it can, else Numba's
+        self.kernel = aot.describe(kernel)
         t = time.thread_time()
         kernel(*args)
         cpu = time.thread_time() - t

@@ -145,7 +145,6 @@ def render_options(args):
 
 
 def cmd_render(args) -> int:
-    from .image_io import write_image
     from .render import RenderStats, prepare, render
     from .warmup import preload
 
@@ -158,14 +157,18 @@ def cmd_render(args) -> int:
         log.warning("%s: image.aovs not written: only an .exr output has named channels", args.scene)
         scene = scene.with_image(aovs=())
     channels = _channel_settings(scene, out)
-    preload(scene)   # the compiled kernel loads on the other core during set-up
+    settings = output_settings(args)
+    # the compiled kernel and the image writer load on the other core during set-up
+    preload(scene, out, settings["display"])
     t0 = time.perf_counter()
     prepared = prepare(scene)
     t1 = time.perf_counter()
     stats = RenderStats()
     image = render(scene, options=render_options(args), prepared=prepared, stats=stats)
     t2 = time.perf_counter()
-    write_image(out, image, **output_settings(args), **channels)
+    from .image_io import write_image   # imported by the preload, unless the scene has no tile kernel
+
+    write_image(out, image, **settings, **channels)
     t3 = time.perf_counter()
     if stats.rays["primary"] and not stats.work["hits"]:
         log.warning("%s: nothing in view: no ray of the camera hit an object (%s)", args.scene,

@@ -140,14 +140,15 @@ def _isatty() -> bool:
         return False
 
 
-def preload(scene) -> threading.Thread | None:
-    """Start loading the compiled tile kernel (render.preload_fused_kernel) on a background
-    thread, for a render of ``scene`` about to be set up: Numba's import, its first-dispatch
-    set-up and the cache load then run beside the scene's set-up instead of after it (they
-    hold the GIL most of the time, so the gain is the set-up's GIL-free parts: file reads,
-    Embree's build, LLVM's linking). Only for a scene that will run that kernel
-    (``runs_tile_kernel``), so that no other render loads or compiles a kernel it does not
-    use; returns the thread, or None."""
+def preload(scene, output: str | None = None, display: str = "srgb") -> threading.Thread | None:
+    """Start loading what a render of ``scene`` about to be set up will need, on a background
+    thread: the Embree library, the tile kernel (render.preload_fused_kernel: the ahead-of-time
+    module, or Numba's cache load and first-dispatch set-up) and, for an ``output`` file, the
+    image writer (OpenImageIO's import; for a PNG, its ``display`` transform made once). They
+    then run beside the scene's set-up instead of after it; what holds the GIL gains only
+    against the set-up's GIL-free parts (file reads, Embree's build, NumPy). Only for a scene
+    that will run the tile kernel (``runs_tile_kernel``), so that no other render loads or
+    compiles a kernel it does not use; returns the thread, or None."""
     if not runs_tile_kernel(scene):
         return None
 
@@ -155,10 +156,16 @@ def preload(scene) -> threading.Thread | None:
         try:
             from . import embree4_scene as embree4
             from .render import preload_fused_kernel
-            if embree4.library_path() is not None:
+            if embree4.library_path() is not None and not isinstance(embree4.load(), str):
                 preload_fused_kernel()
         except Exception:   # the render itself then loads (or fails) as it would have
             pass
+        if output is not None:
+            try:
+                from .image_io import warm_writer
+                warm_writer(output, display)
+            except Exception:   # the write then does it (or reports it)
+                pass
 
     thread = threading.Thread(target=run, name="raytrace-preload", daemon=True)
     thread.start()

@@ -72,7 +72,7 @@ from raytrace.cli import main
 main(["render", "scenes/showcase.yaml", "-o", sys.argv[1]])
 print(json.dumps(sorted(str(s) for s in tile.render_tile.signatures)))
 """
-NO_PRELOAD = "import raytrace.warmup as w; w.preload = lambda scene: None"
+NO_PRELOAD = "import raytrace.warmup as w; w.preload = lambda scene, *args: None"
 
 
 def test_the_preload_adds_no_specialisation(tmp_path):

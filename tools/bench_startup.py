@@ -1,26 +1,30 @@
 """Start-up: whole-process wall time of the everyday commands, against the targets and the code
 before the start-up work (issue #14), warm caches, medians of interleaved runs.
 
-    python tools/bench_startup.py [--before b768978] [--repeats 5]
+    python tools/bench_startup.py [--before b768978] [--repeats 5] [--report PATH | --no-report]
 
 Each command runs as a new process, the way a user runs it: ``raytrace --help``, ``raytrace
 compare`` of two 640x480 PNGs, ``raytrace render scenes/showcase.yaml -o x.png``, ``raytrace
 info scenes/showcase.yaml`` and, when Mitsuba 3 is installed, ``python -c "import mitsuba;
 mitsuba.set_variant('scalar_rgb')"``. "before" is the commit ``--before`` checked out with
 ``git worktree`` in a temporary folder and imported from there (PYTHONPATH) by this same
-interpreter, so both sides use the same dependencies. Caches are warmed first (Numba's kernels
-for both; this checkout's mesh cache in a temporary RAYTRACE_CACHE_DIR), then every round runs
-each command once per side, alternating (A, B, A, B, ...), so a change of machine load hits
-both alike. Also profiles the render's imports (``python -X importtime``) and its set-up
-(``--stats``). Writes docs/benchmarks/<date>-startup.md.
+interpreter, so both sides use the same dependencies. This checkout also renders with Numba's JIT
+kernel (``RAYTRACE_AOT=0``: what a machine without a C compiler gets) and without the mesh cache.
+Caches are warmed first (Numba's kernels for both; this checkout's ahead-of-time kernel, in the
+machine's kernel folder as a user has it, built there if missing; its mesh cache in a temporary
+RAYTRACE_CACHE_DIR), then every round runs each command once per side, alternating (A, B, A, B,
+...), so a change of machine load hits both alike. CPU time (user + system, the child's) is
+given beside wall time: on a shared machine it moves less with the load. Also profiles the
+render's imports (``python -X importtime``) and its set-up (``--stats``). Writes the dated report
+docs/benchmarks/<date>-startup.md (tools/bench_report.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -33,17 +37,19 @@ import bench_report  # tools/bench_report.py, beside this script
 
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "b768978"
-# (name, arguments after ``raytrace``, target seconds or None); {a} {b} {out} are filled in
+# (name, arguments after ``raytrace``, target seconds or None, extra environment of "after");
+# {a} {b} {out} are filled in
 COMMANDS = [
-    ("raytrace --help", ["--help"], 0.25),
-    ("raytrace compare a.png b.png (640x480)", ["compare", "{a}", "{b}"], 0.4),
-    ("raytrace render scenes/showcase.yaml -o x.png", ["render", "scenes/showcase.yaml", "-o", "{out}"], 0.6),
-    ("raytrace info scenes/showcase.yaml", ["info", "scenes/showcase.yaml"], None),
-    # this checkout only: what the mesh cache saves
-    ("raytrace render scenes/showcase.yaml -o x.png --no-cache",
-     ["render", "scenes/showcase.yaml", "-o", "{out}", "--no-cache"], None),
+    ("raytrace --help", ["--help"], 0.25, {}),
+    ("raytrace compare a.png b.png (640x480)", ["compare", "{a}", "{b}"], 0.4, {}),
+    ("raytrace render scenes/showcase.yaml -o x.png", ["render", "scenes/showcase.yaml", "-o", "{out}"], 0.6, {}),
+    ("raytrace info scenes/showcase.yaml", ["info", "scenes/showcase.yaml"], None, {}),
+    # this checkout only: the JIT kernel instead of the ahead-of-time one, and what the mesh cache saves
+    ("render, Numba's JIT kernel (RAYTRACE_AOT=0)", ["render", "scenes/showcase.yaml", "-o", "{out}"], None,
+     {"RAYTRACE_AOT": "0"}),
+    ("render --no-cache", ["render", "scenes/showcase.yaml", "-o", "{out}", "--no-cache"], None, {}),
 ]
-AFTER_ONLY = ("--no-cache", "python -c")
+AFTER_ONLY = ("--no-cache", "python -c", "RAYTRACE_AOT")
 MITSUBA = "import mitsuba; mitsuba.set_variant('scalar_rgb')"
 
 
@@ -51,25 +57,42 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", default=BEFORE, help=f"the commit to compare with (default {BEFORE})")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds (default 5)")
+    bench_report.add_report_option(ap, "startup")
     args = ap.parse_args()
 
     tmp = Path(tempfile.mkdtemp(prefix="raytrace-startup-"))
     before_tree = tmp / "before"
     subprocess.run(["git", "worktree", "add", "--detach", "-q", str(before_tree), args.before], cwd=ROOT, check=True)
     try:
-        return run(args, tmp, before_tree)
+        with bench_report.recording("startup", "Start-up times", args.report, enabled=not args.no_report) as report:
+            run(args, tmp, before_tree, report)
+        return 0
     finally:
         subprocess.run(["git", "worktree", "remove", "--force", str(before_tree)], cwd=ROOT)
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run(args, tmp: Path, before_tree: Path) -> int:
+def timed(cmd, **kwargs) -> tuple[float, float, subprocess.CompletedProcess]:
+    """(wall seconds, CPU seconds of the child, the process)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, **kwargs)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), p
+
+
+def run(args, tmp: Path, before_tree: Path, report) -> None:
+    sys.path.insert(0, str(ROOT))
+    from raytrace import aot
+
     a, b = tmp / "a.png", tmp / "b.png"
     _pngs(a, b)
-    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "RAYTRACE_NO_CACHE")}
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "RAYTRACE_NO_CACHE", "RAYTRACE_AOT")}
     sides = {
         "before": {**base, "PYTHONPATH": str(before_tree)},
-        "after": {**base, "PYTHONPATH": str(ROOT), "RAYTRACE_CACHE_DIR": str(tmp / "cache")},
+        "after": {**base, "PYTHONPATH": str(ROOT), "RAYTRACE_CACHE_DIR": str(tmp / "cache"),
+                  "RAYTRACE_KERNEL_DIR": str(aot.kernel_dir())},
     }
     cwd = {"before": before_tree, "after": ROOT}          # each side runs in its own checkout
     for name, env in sides.items():
@@ -77,75 +100,65 @@ def run(args, tmp: Path, before_tree: Path) -> int:
                                cwd=cwd[name], capture_output=True, text=True, check=True).stdout.strip()
         assert Path(where).resolve().is_relative_to(cwd[name].resolve()), (name, where)
     commands = [(n, [sys.executable, "-c", "import sys; from raytrace.cli import main; sys.exit(main())",
-                     *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]], target)
-                for n, argv, target in COMMANDS]
+                     *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]], target, extra)
+                for n, argv, target, extra in COMMANDS]
     if _has_mitsuba():
-        commands.append((f'python -c "{MITSUBA}"', [sys.executable, "-c", MITSUBA], None))
+        commands.append((f'python -c "{MITSUBA}"', [sys.executable, "-c", MITSUBA], None, {}))
 
-    # warm: Numba's kernels (compiled on a first run) and this checkout's mesh cache
-    for n, cmd, _ in commands:
-        for s, env in sides.items():
-            if s == "before" and any(tag in n for tag in AFTER_ONLY):
-                continue
-            for _ in range(2):
-                subprocess.run(cmd, cwd=cwd[s], env=env, capture_output=True)
-
-    load = os.getloadavg()
-    times = {(n, s): [] for n, _, _ in commands for s in sides}
-    for _ in range(args.repeats):
-        for n, cmd, _ in commands:
+    def pairs():
+        for n, cmd, _, extra in commands:
             for s, env in sides.items():
                 if s == "before" and any(tag in n for tag in AFTER_ONLY):
                     continue
-                t0 = time.perf_counter()
-                p = subprocess.run(cmd, cwd=cwd[s], env=env, capture_output=True)
-                times[n, s].append(time.perf_counter() - t0)
-                ok = p.returncode in (0, 1) if "compare" in n else p.returncode == 0
-                assert ok, (n, s, p.stderr.decode()[-500:])
-    load_after = os.getloadavg()
+                yield n, s, cmd, ({**env, **extra} if s == "after" else env)
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                            text=True).stdout.strip()
-    # a report of an earlier run (docs/benchmarks/) is not a change of the code measured
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                            ":!docs/benchmarks"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    lines = [f"# Start-up times ({datetime.date.today()})", "",
-             f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: {args.before}. "
-             f"`python tools/bench_startup.py --repeats {args.repeats}` on {(bench_report.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; "
-             f"load average {load[0]:.2f} at the start, {load_after[0]:.2f} at the end. Whole-process wall "
-             f"time in seconds, the median of {args.repeats} interleaved runs (min and max in brackets), warm caches.",
-             "",
-             "| command | before | after | after / before | target |",
-             "|---|---|---|---|---|"]
-    for n, _, target in commands:
-        after = times[n, "after"]
-        bef = times[n, "before"]
+    # warm: Numba's kernels (compiled on a first run), the ahead-of-time kernel, the mesh cache
+    for n, s, cmd, env in pairs():
+        for _ in range(2):
+            subprocess.run(cmd, cwd=cwd[s], env=env, capture_output=True)
+
+    print(f"{args.repeats} interleaved rounds; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
+          "at the start")
+    times = {(n, s): [] for n, _, _, _ in commands for s in sides}
+    cpu = {(n, s): [] for n, _, _, _ in commands for s in sides}
+    for _ in range(args.repeats):
+        for n, s, cmd, env in pairs():
+            wall, used, p = timed(cmd, cwd=cwd[s], env=env)
+            times[n, s].append(wall)
+            cpu[n, s].append(used)
+            ok = p.returncode in (0, 1) if "compare" in n else p.returncode == 0
+            assert ok, (n, s, p.stderr.decode()[-500:])
+            assert "compiling" not in p.stderr.decode() and "building" not in p.stderr.decode(), (n, s)
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
+
+    table = [f"Whole-process time in seconds, medians of {args.repeats} interleaved runs (min–max), warm caches; "
+             f"before: {args.before}.", "",
+             "| command | before, wall | after, wall | after / before | target | before, CPU | after, CPU |",
+             "|---|---|---|---|---|---|---|"]
+    for n, _, target, _ in commands:
+        after, bef = times[n, "after"], times[n, "before"]
         m_after = statistics.median(after)
         cells = [n, _fmt(bef) if bef else "–", _fmt(after),
                  f"{m_after / statistics.median(bef):.2f}" if bef else "–",
-                 "–" if target is None else f"≤ {target} s: {'met' if m_after <= target else 'NOT met'}"]
-        lines.append("| " + " | ".join(cells) + " |")
+                 "–" if target is None else f"≤ {target} s: {'met' if m_after <= target else 'NOT met'}",
+                 f"{statistics.median(cpu[n, 'before']):.3f}" if bef else "–",
+                 f"{statistics.median(cpu[n, 'after']):.3f}"]
+        table.append("| " + " | ".join(cells) + " |")
+        print(" | ".join(cells))
+    report.add_section("Summary", "\n".join(table))
 
     render_cmd = commands[2][1]
-    lines += ["", "## Where the render's time goes", "",
-              "`raytrace render scenes/showcase.yaml -o x.png --stats`, set-up and wall times (one run each):", ""]
+    print("\nWhere the render's time goes: `raytrace render scenes/showcase.yaml -o x.png --stats`, one run each:")
     for s in sides:
         stats = subprocess.run([*render_cmd, "--stats"], cwd=cwd[s], env=sides[s], capture_output=True,
                                text=True, check=True).stdout
-        lines += [f"{s}:", "", "```"]
-        lines += [ln for ln in stats.splitlines() if ln.startswith(("set-up", "wall", "mesh cache"))] + ["```", ""]
-    lines += ["Imports of the render over 10 ms, after (`python -X importtime`, cumulative, top level only; "
-              "numba.np.arraymath is imported by Numba's first dispatch, and imports scipy.linalg for its "
-              "BLAS check):", "", "```"]
-    lines += _importtime(render_cmd, sides["after"]) + ["```", ""]
-
-    text = "\n".join(lines)
-    print(text)
-    out = ROOT / "docs" / "benchmarks" / f"{datetime.date.today()}-startup.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    print(f"wrote {out.relative_to(ROOT)}")
-    return 0
+        print(f"{s}:")
+        for ln in stats.splitlines():
+            if ln.startswith(("ray path", "set-up", "wall", "mesh cache")):
+                print("  " + ln)
+    print("\nImports of the render over 10 ms, after (`python -X importtime`, cumulative, top level only):")
+    for line in _importtime(render_cmd, sides["after"]):
+        print("  " + line)
 
 
 def _fmt(ts: list[float]) -> str:

@@ -5,21 +5,23 @@
     for angle, image in raytrace.turntable(scene, frames=36): ...
 
 ``import raytrace`` is cheap: the public names are imported on first use (PEP 562), so a
-command or a script pays only for the modules it uses (trimesh, Embree, Numba, Dask).
+command or a script pays only for the modules it uses (trimesh, Embree, Numba, Dask). The
+modules behind them: framing (load_scene), pipeline.render, pipeline.prepare, pipeline.options,
+turntables.orbit (docs/architecture.md).
 """
 
-import sys
-import types
-
-from .errors import SceneError
+from .errors import ClusterError, InputError, OutputError, SceneError
 
 __version__ = "0.1.0"   # the one source: pyproject.toml reads it ([tool.setuptools.dynamic])
 
 # public name -> the module that defines it
-_LAZY = {"RenderOptions": "raytrace.render", "prepare": "raytrace.render", "render": "raytrace.render",
-         "load_scene": "raytrace.scene", "turntable": "raytrace.turntable"}
+_LAZY = {"RenderOptions": "raytrace.pipeline.options", "RenderStats": "raytrace.pipeline.options",
+         "prepare": "raytrace.pipeline.prepare", "render": "raytrace.pipeline.render",
+         "load_scene": "raytrace.framing", "scene_from_dict": "raytrace.framing",
+         "turntable": "raytrace.turntables.orbit"}
 
-__all__ = ["SceneError", "RenderOptions", "load_scene", "prepare", "render", "turntable"]
+__all__ = ["InputError", "SceneError", "OutputError", "ClusterError", "RenderOptions", "RenderStats",
+           "load_scene", "scene_from_dict", "prepare", "render", "turntable"]
 
 
 def __getattr__(name):
@@ -34,17 +36,3 @@ def __getattr__(name):
 
 def __dir__():
     return sorted(set(globals()) | set(_LAZY))
-
-
-class _Package(types.ModuleType):
-    """``raytrace.render`` and ``raytrace.turntable`` are the functions, not the submodules of the
-    same names: the import system binds a submodule to its package when it first loads it, and
-    this keeps the function there instead (the submodule stays in ``sys.modules``)."""
-
-    def __setattr__(self, name, value):
-        if name in ("render", "turntable") and isinstance(value, types.ModuleType):
-            value = getattr(value, name)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -19,7 +19,7 @@ import numpy as np
 from . import config
 from .camera import CameraFrame, sample_offsets
 from .lights import light_incidence
-from .scene import Material, Scene
+from .scene.model import Material, Scene
 from .shading import blinn_phong, dot, lambert, phong
 
 CHUNK_RAYS = 1 << 18

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import config
-from .scene import Camera
+from .scene.model import Camera
 
 
 @dataclass(frozen=True)

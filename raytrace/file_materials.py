@@ -23,7 +23,7 @@ from pathlib import Path
 
 from . import config
 from .errors import SceneError
-from .scene import Material
+from .scene.model import Material
 
 
 def material_from_visual(visual, file_name: str, texture: str = "") -> Material | None:

@@ -24,7 +24,7 @@ from . import config
 from .errors import SceneError
 from .file_materials import material_from_visual
 from .textures import srgb_to_linear
-from .scene import Object, Scene, Transform
+from .scene.model import Object, Scene, Transform
 
 log = logging.getLogger("raytrace")
 
@@ -257,7 +257,7 @@ def _file_type(path: Path) -> str | None:
     """trimesh's file type for ``path``: from its extension, else from its first bytes."""
     from trimesh.exchange.load import mesh_formats
 
-    from .scene import sniff_mesh_type
+    from .scene.load import sniff_mesh_type
 
     suffix = path.suffix.lower().lstrip(".")
     return suffix if suffix in mesh_formats() else sniff_mesh_type(path)

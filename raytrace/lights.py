@@ -5,11 +5,12 @@ Pure functions over arrays. ``l`` always points from the surface toward the ligh
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
-from .scene import Light
+from .scene.model import Light
 
 
 def light_incidence(light: Light, p: np.ndarray, mirrored: bool = False):
@@ -50,3 +51,23 @@ def spot_falloff(cos_angle: np.ndarray, inner_deg: float, outer_deg: float) -> n
         return (cos_angle >= cos_outer).astype(np.float64)
     x = np.clip((cos_angle - cos_outer) / (cos_inner - cos_outer), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+
+@functools.lru_cache(maxsize=64)
+def directional_rows(direction, color, intensity, dtype):
+    """(l, c_l) (1, 3) rows of a directional light, shared by every tile (never written: kept
+    writeable only because Numba compiles read-only arrays as another type)."""
+    d = np.asarray(direction, np.float64)
+    l = (-d / np.linalg.norm(d))[None, :].astype(dtype)
+    c = (np.asarray(color, np.float64) * intensity)[None, :].astype(dtype)
+    return l, c
+
+
+def incidence(light: Light, p, dtype):
+    """(l, c_l) at points p (M, 3): for a directional light (1, 3) rows for all, otherwise
+    (M, 3) (lights.light_incidence); row-major, of ``dtype``."""
+    if light.type == "directional":
+        return directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(dtype))
+    l, _, c = light_incidence(light, p)
+    return np.ascontiguousarray(l, dtype), np.ascontiguousarray(c, dtype)

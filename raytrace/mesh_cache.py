@@ -218,7 +218,7 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
     header = json.dumps({"key": key, "arrays": table, "value": tree, "messages": messages}).encode()
     header += b" " * (-(_HEADER.size + len(header)) % _ALIGN)   # arrays aligned in the file and in memory
     try:
-        from .atomic import atomic_output
+        from .io.atomic import atomic_output
 
         with atomic_output(path) as tmp:
             with open(tmp, "wb") as f:

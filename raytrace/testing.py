@@ -39,8 +39,8 @@ import numpy as np
 from . import config
 
 if TYPE_CHECKING:
-    from .compare import Comparison
-    from .report import Failure
+    from .io.compare import Comparison
+    from .io.report import Failure
 
 FAILURES_INI = "raytrace_failures"
 DEFAULT_FAILURES = "tests/failures"
@@ -79,9 +79,9 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     describing it. Returns the Comparison.
     """
     __tracebackhide__ = True
-    from .compare import Tolerance, compare_images, heat_map
+    from .io.compare import Tolerance, compare_images, heat_map
     from .errors import SceneError
-    from .image_io import read_image, write_image
+    from .io.images import read_image, write_image
 
     reference = Path(reference)
     name = name or reference.stem
@@ -124,7 +124,7 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         if reference.suffix.lower() == ".png" and _write_options(reference).get("bit_depth") == 8:
             out = previews[1]        # the render as an 8-bit PNG stores it: compare gives these figures
         if on_failure is not None:
-            from .report import Failure
+            from .io.report import Failure
 
             on_failure(Failure(test_id=name, comparison=result, reference=str(reference),
                                render=str(failures_dir / f"{stem}.exr"),
@@ -143,7 +143,7 @@ def stored_as(reference: str | Path, image: np.ndarray) -> np.ndarray:
     (after clamping to [0, 1] and sRGB encoding), an RGBE .hdr to its shared exponent. Comparing
     this with the reference compares like with like: a reference made from a render matches it
     exactly, and a changed render differs by what the file can show."""
-    from .image_io import read_image, write_image
+    from .io.images import read_image, write_image
 
     reference = Path(reference)
     with tempfile.TemporaryDirectory(prefix="raytrace-stored-") as tmp:
@@ -231,7 +231,7 @@ def pytest_sessionstart(session):
 def pytest_sessionfinish(session):
     failures = _failures_list(session.config)
     if failures:
-        from .report import write_report
+        from .io.report import write_report
 
         write_report(failures_folder(session.config) / REPORT_NAME, failures,
                      title=f"{len(failures)} failed image comparison{'s' if len(failures) > 1 else ''}")
@@ -333,7 +333,7 @@ def reference_scene(scene):
 def render_reference(scene, threads: int | None = None, prepared=None) -> np.ndarray:
     """Render ``scene`` (a Scene, already at reference size) the way its reference is made.
     ``prepared``: a ``render.prepare`` of a scene with the same geometry and materials."""
-    from .render import render
+    from .pipeline.render import render
 
     # the colour only: a scene's AOV channels (aov.py) are checked against the colour and closed
     # forms in tests/test_features.py

@@ -11,10 +11,11 @@ from raytrace import config
 from raytrace.analytic import discontinuous_pixels, truth_render
 from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
-from raytrace.render import RenderOptions, RenderStats, prepare, render
-from raytrace.sampling import (grown, render_adaptive, sample_counts, second_difference,
-                               second_difference_reference)
-from raytrace.scene import scene_from_dict
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.adaptive import grown, render_adaptive, sample_counts, second_difference, second_difference_reference
+from raytrace.framing import scene_from_dict
 
 from test_truth import showcase_like
 
@@ -171,8 +172,8 @@ def test_scene_key_and_cli_flag(tmp_path):
     assert "image.adaptive" in str(err.value) and "s.yaml" in str(err.value)
     # --adaptive on the command line gives the same image as adaptive: true in the file
     import yaml
-    from raytrace.image_io import read_image
-    from raytrace.scene import load_scene
+    from raytrace.io.images import read_image
+    from raytrace.framing import load_scene
     data["image"] = {"width": 24, "height": 18, "samples": 4}
     data["lights"] = [{"direction": [-1, -1, -1]}]
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
@@ -196,7 +197,7 @@ def test_each_pixel_is_a_uniform_render_at_its_count(case):
 def test_aov_channels_ride_along_without_changing_the_colour(case):
     scene, prepared, _, image, counts, _, _ = case
     with_aovs = scene.with_image(adaptive=True, aovs=("depth", "object_id"))
-    from raytrace.render import Prepared
+    from raytrace.pipeline.prepare import Prepared
     prep = Prepared(with_aovs, prepared.geometry, prepared.accel, prepared.materials, prepared.plan,
                     prepared.setup_seconds, prepared.table)
     out = render(with_aovs, options=RenderOptions(threads=2, tile_rays=1500), prepared=prep)

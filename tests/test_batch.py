@@ -14,9 +14,9 @@ import OpenImageIO as oiio
 import pytest
 
 import raytrace
-import raytrace.batch as batch
+from raytrace.distributed import jobs as batch_jobs, runner, tasks
 from raytrace.errors import SceneError
-from raytrace.image_io import write_image
+from raytrace.io.images import OutputSettings, write_image
 
 try:
     from distributed import WorkerPlugin
@@ -63,7 +63,7 @@ def scenes(tmp_path):
 
 
 def no_temp_files(folder: Path):
-    return [p for p in folder.rglob("*") if ".tmp" in p.name or p.name == batch.RUN_MARKER]
+    return [p for p in folder.rglob("*") if ".tmp" in p.name or p.name == runner.RUN_MARKER]
 
 
 # --------------------------------------------------------------------------------------------
@@ -74,10 +74,10 @@ def test_job_file_paths_names_and_overrides(scenes):
     path = write_jobs(scenes, ["sphere.yaml",
                                {"scene": "mesh.yaml", "image": {"width": 20}, "format": "exr"},
                                {"scene": "sub/../sphere.yaml", "turntable": {"frames": 4, "degrees": 90}}])
-    jobs = batch.load_jobs(path)
+    jobs = batch_jobs.load_jobs(path)
     assert [j.scene for j in jobs] == [str(scenes / "sphere.yaml"), str(scenes / "mesh.yaml"),
                                        str(scenes / "sphere.yaml")]
-    assert [batch.job_folder(j, len(jobs)) for j in jobs] == ["000-sphere", "001-mesh", "002-sphere"]
+    assert [batch_jobs.job_folder(j, len(jobs)) for j in jobs] == ["000-sphere", "001-mesh", "002-sphere"]
     assert jobs[0].turntable is None and jobs[0].format is None and dict(jobs[0].image) == {}
     assert dict(jobs[1].image) == {"width": 20} and jobs[1].format == "exr"
     assert jobs[2].turntable == {"frames": 4, "degrees": 90.0}
@@ -98,8 +98,34 @@ def test_bad_job_files_name_the_key(tmp_path, jobs, where):
     path = tmp_path / "jobs.yaml"
     path.write_text(json.dumps(jobs))
     with pytest.raises(SceneError) as err:
-        batch.load_jobs(path)
+        batch_jobs.load_jobs(path)
     assert str(err.value).startswith(f"{path}: {where}")
+
+
+@pytest.mark.parametrize("setting, value", [
+    ("frames", 0), ("frames", 2.5), ("frames", "many"), ("degrees", 0), ("degrees", "full"),
+    ("degrees", float("nan")), ("start_angle", float("inf")), ("light_follows", "yes"),
+    ("fps", 0), ("fps", -12), ("fps", "fast"), ("fps", float("nan")), ("fps", float("inf")),
+])
+def test_a_jobs_turntable_is_validated_as_a_scenes_turntable_section(tmp_path, setting, value):
+    """One reader for both (turntables.orbit.read_settings): a job's ``turntable:`` fails with the
+    message the scene's own section gives, at its own key path. The batch's copy of the checks
+    once let ``fps`` through; every setting is held to it here."""
+    import yaml
+
+    from raytrace.framing import scene_from_dict
+    from raytrace.turntables.orbit import settings_from_scene
+
+    scene = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]}, "objects": [{"shape": "sphere"}],
+             "turntable": {setting: value}}
+    with pytest.raises(SceneError) as in_scene:
+        settings_from_scene(scene_from_dict(scene, file="s.yaml"))
+    assert in_scene.value.key == f"turntable.{setting}"
+    path = tmp_path / "jobs.yaml"
+    path.write_text(yaml.safe_dump({"jobs": [{"scene": "s.yaml", "turntable": {setting: value}}]}))
+    with pytest.raises(SceneError) as in_job:
+        batch_jobs.load_jobs(path)
+    assert (in_job.value.key, in_job.value.message) == (f"jobs[0].turntable.{setting}", in_scene.value.message)
 
 
 # --------------------------------------------------------------------------------------------
@@ -107,11 +133,11 @@ def test_bad_job_files_name_the_key(tmp_path, jobs, where):
 # --------------------------------------------------------------------------------------------
 
 def test_in_process_batch_matches_plain_renders_and_builds_each_scene_once(scenes):
-    batch._CACHE.clear()
-    jobs = batch.load_jobs(write_jobs(scenes, ["sphere.yaml", "mesh.yaml",
+    tasks._CACHE.clear()
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, ["sphere.yaml", "mesh.yaml",
                                                {"scene": "sphere.yaml", "image": {"width": 24, "height": 18}}]))
     out = scenes / "out"
-    result = batch.run_batch(jobs, out, fmt="exr", float32=True)
+    result = runner.run_batch(jobs, out, fmt="exr", output=OutputSettings(float32=True))
     assert [j.ok for j in result.jobs] == [True, True, True]
     sphere = raytrace.load_scene(scenes / "sphere.yaml")
     expect = [raytrace.render(sphere), raytrace.render(raytrace.load_scene(scenes / "mesh.yaml")),
@@ -121,7 +147,7 @@ def test_in_process_batch_matches_plain_renders_and_builds_each_scene_once(scene
         np.testing.assert_array_equal(read(job.frames[0]), image)
     # jobs 0 and 2 are the same scene file with other image settings: one preparation
     assert result.builds == 2
-    recorded = json.loads((out / batch.RESULT).read_text())
+    recorded = json.loads((out / runner.RESULT).read_text())
     assert [j["status"] for j in recorded["jobs"]] == ["done"] * 3 and recorded["frames"] == 3
     assert no_temp_files(out) == []
 
@@ -131,8 +157,8 @@ def turntable_frames(scene_file, **kw):
 
 
 def test_in_process_turntable_job_matches_raytrace_turntable(scenes):
-    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "mesh.yaml", "turntable": {"frames": 3, "degrees": 90}}]))
-    result = batch.run_batch(jobs, scenes / "out", fmt="exr", float32=True, exposure=1.0)
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "mesh.yaml", "turntable": {"frames": 3, "degrees": 90}}]))
+    result = runner.run_batch(jobs, scenes / "out", fmt="exr", output=OutputSettings(float32=True, exposure=1.0))
     job = result.jobs[0]
     assert job.ok and job.angles == [0.0, 30.0, 60.0]
     assert [Path(f).name for f in job.frames] == ["frame_000.exr", "frame_001.exr", "frame_002.exr"]
@@ -148,17 +174,17 @@ def test_temporary_files_of_dead_writers_are_removed(scenes):
     unrelated = [folder / ".notes.tmp.txt", folder / ".frame_009.zz.tmp.png", folder / "keep.png"]
     for f in unrelated:
         f.write_bytes(b"x")
-    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 2}}]))
-    assert batch.run_batch(jobs, scenes / "out").jobs[0].ok
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 2}}]))
+    assert runner.run_batch(jobs, scenes / "out").jobs[0].ok
     assert not orphan.exists() and all(f.exists() for f in unrelated)
 
 
 def test_scene_key_follows_content(scenes):
     def key():
-        return batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml"))
+        return tasks.scene_key(raytrace.load_scene(scenes / "mesh.yaml"))
 
     first = key()
-    assert batch.scene_key(raytrace.load_scene(scenes / "mesh.yaml").with_image(width=7)) == first
+    assert tasks.scene_key(raytrace.load_scene(scenes / "mesh.yaml").with_image(width=7)) == first
     (scenes / "mesh.yaml").write_text("# a comment changes nothing that is built\n" + MESH_SCENE)
     assert key() == first
     (scenes / "mesh.yaml").write_text(MESH_SCENE.replace("specular: 0.5", "specular: 0.4"))
@@ -184,7 +210,7 @@ def test_the_command_without_dask_in_process_and_its_errors(scenes):
             ["batch", good, "-o", scenes / "out2", "--workers", 2],
             ["batch", bad, "-o", scenes / "out3"]]
     script = ("import sys, json; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"
-              "from raytrace.cli import main\n"
+              "from raytrace.cli.main import main\n"
               "for argv in json.loads(sys.argv[1]):\n"
               "    code = main(argv); print(code, flush=True); print('--', file=sys.stderr, flush=True)\n")
     proc = subprocess.run([sys.executable, "-c", script, json.dumps([[str(a) for a in r] for r in runs])],
@@ -218,9 +244,9 @@ def client():
 
 
 def _worker_builds():
-    import raytrace.batch as b
+    import raytrace.distributed.tasks as t
 
-    return sum(b._CACHE.builds.values())
+    return sum(t._CACHE.builds.values())
 
 
 class _Saboteur(WorkerPlugin):
@@ -234,7 +260,7 @@ class _Saboteur(WorkerPlugin):
         self.folder, self.victim = folder, victim
 
     def setup(self, worker):
-        import raytrace.batch as b
+        import raytrace.io.images as b   # OutputSettings.write calls it
 
         real = self.real = b.write_image
 
@@ -252,17 +278,17 @@ class _Saboteur(WorkerPlugin):
         b.write_image = write
 
     def teardown(self, worker):
-        import raytrace.batch as b
+        import raytrace.io.images as b
 
         b.write_image = self.real
 
 
 def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(scenes, client):
-    jobs = batch.load_jobs(write_jobs(scenes, [
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, [
         {"scene": "sphere.yaml", "turntable": {"frames": 6, "light_follows": True}},
         "mesh.yaml", {"scene": "mesh.yaml", "turntable": {"frames": 4, "start_angle": 45}}, "sphere.yaml"]))
     before = sum(client.run(_worker_builds).values())
-    result = batch.run_batch(jobs, scenes / "out", client=client, fmt="exr", float32=True)
+    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr", output=OutputSettings(float32=True))
     assert all(j.ok for j in result.jobs), [j.error for j in result.jobs]
     expect = [turntable_frames(scenes / "sphere.yaml", frames=6, light_follows=True),
               [raytrace.render(raytrace.load_scene(scenes / "mesh.yaml"))],
@@ -278,12 +304,12 @@ def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(sce
 
 
 def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
-    jobs = batch.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 8}}]))
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 8}}]))
     out = scenes / "out"
     frame = [str(out / "000-sphere" / f"frame_{i:03d}.exr") for i in range(8)]
     client.register_plugin(_Saboteur(str(scenes), victim=frame[2]), name=_Saboteur.name)
     try:
-        result = batch.run_batch(jobs, out, client=client, fmt="exr", float32=True)
+        result = runner.run_batch(jobs, out, client=client, fmt="exr", output=OutputSettings(float32=True))
     finally:
         client.unregister_worker_plugin(_Saboteur.name)
     assert (scenes / "killed").exists()         # a worker did die, right after writing frame 2
@@ -298,13 +324,13 @@ def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
     for f, image in zip(listed, turntable_frames(scenes / "sphere.yaml", frames=8)):
         np.testing.assert_array_equal(read(f), image)
     previews = ["sheet.png", "turntable.gif"]         # a turntable job's, made by the client
-    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == sorted([batch.RESULT] + previews
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == sorted([runner.RESULT] + previews
                                                                           + [Path(f).name for f in frame])
 
 
 def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, capsys):
     # main() in this process: a second interpreter would spend seconds importing Dask again
-    from raytrace.cli import main
+    from raytrace.cli.main import main
 
     (scenes / "wide.yaml").write_text(SCENE.replace("fov: 40", "fov: 200"))
     (scenes / "nomesh.yaml").write_text(MESH_SCENE.replace("tetra.obj", "gone.obj"))
@@ -321,7 +347,7 @@ def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, 
         f"raytrace: error: jobs[2] failed: {scenes / 'nomesh.yaml'}: objects[1].mesh: "
         f"mesh file not found: {scenes / 'gone.obj'}",
     ]
-    recorded = json.loads((out / batch.RESULT).read_text())
+    recorded = json.loads((out / runner.RESULT).read_text())
     assert [j["status"] for j in recorded["jobs"]] == ["done", "failed", "failed", "done"]
     np.testing.assert_array_equal(read(out / "000-sphere" / "image.exr"),
                                   raytrace.render(raytrace.load_scene(scenes / "sphere.yaml")))
@@ -331,25 +357,26 @@ def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, 
 
 
 def test_gathered_frames_are_written_by_the_client(scenes, client):
-    jobs = batch.load_jobs(write_jobs(scenes, ["mesh.yaml"]))
-    result = batch.run_batch(jobs, scenes / "out", client=client, fmt="exr", float32=True, gather=True)
+    jobs = batch_jobs.load_jobs(write_jobs(scenes, ["mesh.yaml"]))
+    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr", output=OutputSettings(float32=True), gather=True)
     assert result.jobs[0].ok
     np.testing.assert_array_equal(read(result.jobs[0].frames[0]),
                                   raytrace.render(raytrace.load_scene(scenes / "mesh.yaml")))
 
 
 def test_turntable_command_on_the_cluster_matches_in_process(scenes, client):
-    tt = sys.modules["raytrace.turntable"]
+    from raytrace.turntables import folder, orbit
+
     scene = raytrace.load_scene(scenes / "mesh.yaml")
     here = scenes / "here"
-    tt.write_turntable(scene, here, tt.settings_from_scene(scene, frames=3), fmt="exr", float32=True)
+    folder.write_turntable(scene, here, orbit.settings_from_scene(scene, frames=3), fmt="exr", output=OutputSettings(float32=True))
     out = scenes / "there"
     proc = cli("turntable", scenes / "mesh.yaml", "-o", out, "--frames", 3, "--format", "exr", "--float",
                "--scheduler", client.cluster.scheduler_address, "--quiet")
     assert proc.returncode == 0, proc.stderr
-    names = [f"frame_{i:03d}.exr" for i in range(3)] + [tt.SHEET]
+    names = [f"frame_{i:03d}.exr" for i in range(3)] + [folder.SHEET]
     for name in names:
         np.testing.assert_array_equal(read(out / name), read(here / name))
-    assert json.loads((out / tt.MANIFEST).read_text()) == json.loads((here / tt.MANIFEST).read_text())
-    assert (out / tt.GIF).read_bytes() == (here / tt.GIF).read_bytes()
+    assert json.loads((out / folder.MANIFEST).read_text()) == json.loads((here / folder.MANIFEST).read_text())
+    assert (out / folder.GIF).read_bytes() == (here / folder.GIF).read_bytes()
     assert no_temp_files(out) == []

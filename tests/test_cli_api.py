@@ -9,7 +9,7 @@ import OpenImageIO as oiio
 import pytest
 
 import raytrace
-from raytrace.scene import scene_from_dict
+from raytrace.framing import scene_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 SHOWCASE = ROOT / "scenes" / "showcase.yaml"

@@ -6,7 +6,7 @@ import pytest
 
 from raytrace import render
 from raytrace.analytic import analytic_render, edge_mask
-from raytrace.scene import scene_from_dict
+from raytrace.framing import scene_from_dict
 
 # The bar: pixels away from the silhouette within 0.5% for a fine icosphere. Relative
 # error is taken against max(value, 0.02) so the near-black terminator band is held to an

@@ -1,4 +1,4 @@
-"""raytrace.compare and ``raytrace compare``: figures against hand-computed values, FLIP against
+"""raytrace.io.compare and ``raytrace compare``: figures against hand-computed values, FLIP against
 NVIDIA's reference implementation, the heat map, and the command's exit statuses."""
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from raytrace import config
-from raytrace.compare import Tolerance, compare_images, heat_map
-from raytrace.cli import main
+from raytrace.io.compare import Tolerance, compare_images, heat_map
+from raytrace.cli.main import main
 from raytrace.errors import SceneError
-from raytrace.image_io import read_image, write_image
+from raytrace.io.images import read_image, write_image
 
 
 def srgb_encode(x):
@@ -128,9 +128,9 @@ def test_flip_matches_nvidia_reference_implementation():
     flip_evaluator = pytest.importorskip("flip_evaluator")
     from dataclasses import replace
 
-    from raytrace.image_io import _buffer, to_display
-    from raytrace.render import render
-    from raytrace.scene import load_scene
+    from raytrace.io.images import buffer as _buffer, to_display
+    from raytrace.pipeline.render import render
+    from raytrace.framing import load_scene
     from conftest import SCENES
 
     scene = load_scene(SCENES / "sphere.yaml").with_image(width=96, height=72, samples=1)

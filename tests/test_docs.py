@@ -127,7 +127,7 @@ def test_readme_examples_run(tmp_path, monkeypatch):
     import yaml
 
     import raytrace
-    from raytrace.scene import scene_from_dict
+    from raytrace.framing import scene_from_dict
 
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     scene = scene_from_dict(yaml.safe_load(_block(readme, "A scene", "yaml")), file="README.md",
@@ -137,7 +137,7 @@ def test_readme_examples_run(tmp_path, monkeypatch):
     code = _block(readme, "From Python", "python").replace('"scenes/', f'"{ROOT.as_posix()}/scenes/')
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {})
-    from raytrace.image_io import read_image
+    from raytrace.io.images import read_image
 
     assert read_image(tmp_path / "small.png").shape == (240, 320, 3)
 

@@ -21,7 +21,7 @@ from conftest import ROOT, scene_files
 from raytrace import accel, config, embree4
 from raytrace.camera import CameraFrame, sample_offsets
 from raytrace.geometry import build_meshes
-from raytrace.scene import load_scene
+from raytrace.framing import load_scene
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from raytrace.camera import CameraFrame
-from raytrace.render import render
-from raytrace.scene import scene_from_dict
+from raytrace.pipeline.render import render
+from raytrace.framing import scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
@@ -119,7 +119,7 @@ def run_cli(*args, subprocess_run=False):
     import io
     import types
 
-    from raytrace.cli import main
+    from raytrace.cli.main import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -130,8 +130,9 @@ def run_cli(*args, subprocess_run=False):
 def test_info_describes_the_scene_without_rendering(tmp_path):
     import json
 
-    from raytrace.render import RenderStats, prepare
-    from raytrace.scene import load_scene
+    from raytrace.pipeline.options import RenderStats
+    from raytrace.pipeline.prepare import prepare
+    from raytrace.framing import load_scene
 
     out = run_cli("info", str(SCENES / "point_spot.yaml"), "--json", "--width", "40", "--height", "30")
     assert out.returncode == 0, out.stderr
@@ -340,7 +341,7 @@ def srgb_encode(x):
 
 
 def test_exposure_and_display_transform(tmp_path):
-    from raytrace.image_io import read_image, write_image
+    from raytrace.io.images import read_image, write_image
     import OpenImageIO as oiio
 
     ramp = np.linspace(0.0, 4.0, 64, dtype=np.float32)
@@ -384,7 +385,7 @@ def aov_scene(**image):
 
 
 def channels(scene, image):
-    from raytrace.aov import layout_of
+    from raytrace.pipeline.aov import layout_of
 
     names = layout_of(scene).names
     assert image.shape[2] == len(names)
@@ -396,7 +397,7 @@ def rgb(ch, layer):
 
 
 def test_aovs_against_the_beauty_and_closed_forms():
-    from raytrace.render import prepare
+    from raytrace.pipeline.prepare import prepare
 
     scene = aov_scene(aovs=list(("depth", "normal", "albedo", "object_id", "primitive_id", "shadow",
                                  "diffuse", "specular")))
@@ -465,7 +466,7 @@ def test_aovs_against_the_beauty_and_closed_forms():
 
 def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
     import OpenImageIO as oiio
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     scene = aov_scene(samples=4, alpha=True)
     image = render(scene, threads=1)

@@ -8,8 +8,10 @@ import pytest
 
 from raytrace import kernels
 from raytrace.accel import Hits
-from raytrace.render import RenderOptions, prepare, render
-from raytrace.scene import scene_from_dict
+from raytrace.pipeline.options import RenderOptions
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.framing import scene_from_dict
 from raytrace.shading import blinn_phong, phong, power
 from raytrace.surface import surface_interaction
 

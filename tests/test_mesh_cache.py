@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 
 from raytrace import geometry, mesh_cache
-from raytrace.image_io import read_image
-from raytrace.render import prepare, render
-from raytrace.scene import Object, Transform, load_scene
+from raytrace.io.images import read_image
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.scene.model import Object, Transform
+from raytrace.framing import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 MESHES = ROOT / "scenes" / "meshes"

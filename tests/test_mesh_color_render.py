@@ -22,7 +22,7 @@ from PIL import Image
 import raytrace
 from raytrace import textures
 from raytrace.camera import CameraFrame
-from raytrace.scene import scene_from_dict
+from raytrace.framing import scene_from_dict
 
 QUAD_V = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]])
 QUAD_F = np.array([[0, 1, 2], [0, 2, 3]])

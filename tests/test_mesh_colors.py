@@ -20,7 +20,7 @@ from PIL import Image
 
 from raytrace import textures
 from raytrace.geometry import build_object, build_object_cached
-from raytrace.scene import scene_from_dict
+from raytrace.framing import scene_from_dict
 
 
 def srgb_decode(c8):
@@ -204,7 +204,7 @@ def test_info_says_where_each_colour_comes_from(tmp_path):
     (tmp_path / "plain.ply").write_bytes(trimesh.creation.box().export(file_type="ply"))
     (tmp_path / "m.mtl").write_text("newmtl red\nKd 0.8 0.1 0.1\n")
     (tmp_path / "m.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl red\nf 1 2 3\n")
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     write_image(tmp_path / "wood.png", np.full((2, 2, 3), 0.5, np.float32))
     (tmp_path / "s.yaml").write_text(json.dumps({

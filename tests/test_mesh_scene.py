@@ -17,7 +17,9 @@ import trimesh
 import raytrace
 from raytrace import config
 from raytrace.camera import CameraFrame
-from raytrace.scene import frame_distance, is_mesh_file, load_scene, scene_from_dict
+from raytrace.scene.model import frame_distance
+from raytrace.scene.load import is_mesh_file
+from raytrace.framing import load_scene, scene_from_dict
 
 
 def run(*args):
@@ -107,7 +109,7 @@ def test_look_at_without_position_centres_the_sphere_there(tmp_path):
 def test_the_mesh_extensions_are_trimeshs():
     from trimesh.exchange.load import mesh_formats
 
-    from raytrace.scene import MESH_EXTENSIONS
+    from raytrace.scene.load import MESH_EXTENSIONS
 
     assert {"obj", "ply", "stl", "off", "glb", "gltf"} <= MESH_EXTENSIONS & mesh_formats()
     assert not MESH_EXTENSIONS & {"yaml", "yml", "json", "txt"}

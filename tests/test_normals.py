@@ -9,7 +9,8 @@ import trimesh
 
 from raytrace import render
 from raytrace.geometry import averaged_corner_normals, build_object
-from raytrace.scene import Object, Transform, scene_from_dict
+from raytrace.scene.model import Object, Transform
+from raytrace.framing import scene_from_dict
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 

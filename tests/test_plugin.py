@@ -1,6 +1,6 @@
 """The pytest plugin (raytrace.testing) as a user's project sees it, run by pytest's own pytester:
 the fixture, --update-references, reference paths, failure files per test id, clean tracebacks
-and the HTML report of a run's failures (raytrace.report)."""
+and the HTML report of a run's failures (raytrace.io.report)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from raytrace.compare import compare_images
-from raytrace.image_io import read_image, write_image
-from raytrace.scene import load_scene
+from raytrace.io.compare import compare_images
+from raytrace.io.images import read_image, write_image
+from raytrace.framing import load_scene
 from raytrace.testing import (REFERENCE_FORMATS, assert_image_matches, perturbation, reference_scene, render_reference,
                               safe_file_name, stored_as)
 

@@ -12,11 +12,14 @@ import numba
 import numpy as np
 import pytest
 
-from raytrace import embree4, warmup
-from raytrace.image_io import write_image
-from raytrace.render import FusedCall, RenderOptions, fused_placeholder_args, fused_reason, prepare
+from raytrace import embree4
+from raytrace.pipeline import warmup
+from raytrace.io.images import write_image
+from raytrace.pipeline.fused import FusedCall, fused_placeholder_args, fused_reason
+from raytrace.pipeline.options import RenderOptions
+from raytrace.pipeline.prepare import prepare
 from raytrace.camera import CameraFrame
-from raytrace.scene import load_scene, scene_from_dict
+from raytrace.framing import load_scene, scene_from_dict
 
 from conftest import ROOT, scene_files
 
@@ -65,13 +68,13 @@ def test_the_placeholder_call_has_the_argument_types_of_real_renders(which, tmp_
 # a fresh process each: the signatures a render leaves, with and without the preload first
 SIGNATURES = """
 import json, sys
-from raytrace import tile
-from raytrace.cli import main
+from raytrace.pipeline import tile
+from raytrace.cli.main import main
 {before}
 main(["render", "scenes/showcase.yaml", "-o", sys.argv[1]])
 print(json.dumps(sorted(str(s) for s in tile.render_tile.signatures)))
 """
-NO_PRELOAD = "import raytrace.warmup as w; w.preload = lambda scene: None"
+NO_PRELOAD = "import raytrace.pipeline.warmup as w; w.preload = lambda scene: None"
 
 
 def test_the_preload_adds_no_specialisation(tmp_path):

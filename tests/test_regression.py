@@ -22,10 +22,10 @@ import pytest
 from conftest import REFERENCES, ROOT, SCENES as SCENES_DIR, reference_path, scene_files, update_command
 from raytrace import config
 from raytrace.analytic import NoClosedForm, analytic_objects, analytic_render, edge_mask
-from raytrace.compare import Tolerance, compare_images
-from raytrace.image_io import read_image
-from raytrace.render import prepare
-from raytrace.scene import load_scene
+from raytrace.io.compare import Tolerance, compare_images
+from raytrace.io.images import read_image
+from raytrace.pipeline.prepare import prepare
+from raytrace.framing import load_scene
 from raytrace.testing import (PERTURBATIONS, ReferenceMissing, assert_image_matches, perturbation, reference_scene,
                               render_reference)
 
@@ -174,7 +174,7 @@ def test_update_references_tool_reproduces_the_committed_reference(tmp_path):
 
 
 def test_the_light_change_is_a_two_degree_turn():
-    from raytrace.scene import Light
+    from raytrace.scene.model import Light
     from raytrace.testing import rotate_light
 
     def angle(a, b):
@@ -198,7 +198,7 @@ def test_the_light_change_is_a_two_degree_turn():
 
 
 def test_the_exponent_change_reaches_the_mtl_and_nothing_else(tmp_path):
-    from raytrace.scene import scene_from_dict
+    from raytrace.framing import scene_from_dict
 
     src = tmp_path / "src"
     src.mkdir()

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from raytrace.camera import CameraFrame, sample_offsets
-from raytrace.render import RenderOptions, RenderStats, prepare, render
-from raytrace.scene import scene_from_dict
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.framing import scene_from_dict
 
 W, H = 48, 36
 HALF = 1.5     # half-size of the floor square: the camera sees its edges, so some rays miss

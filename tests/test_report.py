@@ -1,4 +1,4 @@
-"""The HTML page of failed comparisons (raytrace.report): ``raytrace compare --report`` for one
+"""The HTML page of failed comparisons (raytrace.io.report): ``raytrace compare --report`` for one
 pair, its content parsed, and the page rendered by a real browser (headless Chromium) with the
 pixels of the screenshot checked: the three images side by side where the page puts them, and
 the wipe showing the render or the reference as the page's script sets it."""
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from raytrace.cli import main as cli
-from raytrace.compare import compare_files
-from raytrace.image_io import read_image, write_image
-from raytrace.report import DISPLAY_WIDTH, display_size
+from raytrace.cli.main import main as cli
+from raytrace.io.compare import compare_files
+from raytrace.io.images import read_image, write_image
+from raytrace.io.report import DISPLAY_WIDTH, display_size
 
 from test_plugin import parse_page
 
@@ -151,8 +151,8 @@ def test_the_page_in_a_real_browser(pair, tmp_path):
 
 def read_image_srgb_of_heat_top() -> np.ndarray:
     """8-bit display value of the heat map's colour at the fail threshold and beyond."""
-    from raytrace.compare import heat_map
-    from raytrace.report import png_data_uri
+    from raytrace.io.compare import heat_map
+    from raytrace.io.report import png_data_uri
 
     uri = png_data_uri(heat_map(solid(RED, 2, 2), solid(BLUE, 2, 2)))
     from io import BytesIO

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import raytrace
-from raytrace import cli
+from raytrace.cli import main as cli
 
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = ("trimesh", "scipy", "numba", "llvmlite", "embreex", "dask", "distributed")
@@ -28,7 +28,7 @@ argv = json.loads(sys.argv[1])
 if argv is None:
     import raytrace
 else:
-    from raytrace.cli import main
+    from raytrace.cli.main import main
     try:
         code = main(argv)
     except SystemExit as exc:
@@ -46,7 +46,7 @@ def imported_by(argv, tmp_path, **env) -> set[str]:
 
 @pytest.fixture(scope="module")
 def pngs(tmp_path_factory):
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     folder = tmp_path_factory.mktemp("pngs")
     ramp = np.linspace(0, 1, 64 * 48 * 3, dtype=np.float32).reshape(48, 64, 3)
@@ -76,17 +76,25 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
 
 
 def test_the_public_names_stay_where_they_were():
-    code = ("import raytrace, raytrace.render, raytrace.turntable, inspect, sys\n"
-            "from raytrace import RenderOptions, SceneError, load_scene, prepare, render, turntable\n"
+    """raytrace.render and raytrace.turntable are the functions, and no module of those names
+    hides behind them: the modules are raytrace.pipeline.render and raytrace.turntables.orbit."""
+    code = ("import raytrace, inspect, importlib, sys\n"
+            "from raytrace import (InputError, RenderOptions, SceneError, load_scene, prepare, render,\n"
+            "                      turntable)\n"
             "assert raytrace.render is render and inspect.isfunction(render), raytrace.render\n"
-            "assert raytrace.turntable is turntable and turntable.__module__ == 'raytrace.turntable'\n"
-            "assert sys.modules['raytrace.render'].render is render and raytrace.prepare is prepare\n"
+            "assert raytrace.turntable is turntable and turntable.__module__ == 'raytrace.turntables.orbit'\n"
+            "assert importlib.import_module('raytrace.pipeline.render').render is render\n"
+            "assert importlib.import_module('raytrace.pipeline.options').RenderOptions is RenderOptions\n"
+            "assert raytrace.prepare is prepare and SceneError is InputError\n"
+            "assert 'raytrace.render' not in sys.modules and 'raytrace.turntable' not in sys.modules\n"
             "assert raytrace.RenderOptions().tile_rays > 0 and raytrace.load_scene is load_scene\n"
             "assert set(raytrace.__all__) <= set(dir(raytrace))\n")
     subprocess.run([sys.executable, "-c", code], check=True)
-    assert raytrace.render is importlib.import_module("raytrace.render").render
+    assert raytrace.render is importlib.import_module("raytrace.pipeline.render").render
     with pytest.raises(AttributeError):
         raytrace.no_such_name
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("raytrace.render")
 
 
 def test_version_is_the_package_metadata():

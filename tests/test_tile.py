@@ -12,10 +12,15 @@ import pytest
 
 from raytrace import config, embree4
 from raytrace.lights import light_incidence
-from raytrace.render import RenderOptions, RenderStats, block_order, fused_reason, prepare, render
-from raytrace.scene import Light, scene_from_dict
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.tiles import block_order
+from raytrace.pipeline.fused import fused_reason
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.scene.model import Light
+from raytrace.framing import scene_from_dict
 
-render_module = importlib.import_module("raytrace.render")
+fused_module = importlib.import_module("raytrace.pipeline.fused")
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 
 # float32 ulps between the two pipelines' pixels (the same kernels on the same float32 inputs:
@@ -48,7 +53,7 @@ def scene(**over):
 
 
 def per_stage(monkeypatch):
-    monkeypatch.setattr(render_module, "fused_reason", lambda prepared, options: "forced")
+    monkeypatch.setattr(fused_module, "fused_reason", lambda prepared, options: "forced")
 
 
 def assert_within_ulps(a, b, ulps=ULPS):
@@ -108,7 +113,7 @@ def test_rare_features_stay_on_the_per_stage_path_and_say_so(options, aovs, reas
 
 
 def test_light_at_is_light_incidence():
-    from raytrace.tile import DIRECTIONAL, POINT, SPOT, light_at
+    from raytrace.pipeline.tile import DIRECTIONAL, POINT, SPOT, light_at
 
     rng = np.random.default_rng(5)
     p = rng.normal(size=(300, 3))
@@ -139,7 +144,7 @@ def test_block_order_is_a_permutation_of_4x4_blocks():
 
 
 def test_info_names_the_ray_path_and_pipeline(monkeypatch):
-    from raytrace.info import scene_info
+    from raytrace.pipeline.info import scene_info
 
     s = scene(image={"width": 16, "height": 12, "samples": 1})
     assert scene_info(prepare(s))["plan"]["ray_path"] == (
@@ -151,8 +156,8 @@ def test_info_names_the_ray_path_and_pipeline(monkeypatch):
 
 _FORK_PROBE = """
 import os, sys
-from raytrace.render import render, prepare
-from raytrace.scene import load_scene
+from raytrace import prepare, render
+from raytrace import load_scene
 scene = load_scene(sys.argv[1]).with_image(width=64, height=48)
 prepared = prepare(scene)
 before = render(scene, prepared=prepared, threads=2)

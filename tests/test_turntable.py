@@ -3,7 +3,6 @@ in world space), the folder outputs, --resume, Ctrl-C and the turntable: section
 
 from __future__ import annotations
 
-import importlib
 import io
 from pathlib import Path
 import math
@@ -19,13 +18,15 @@ import pytest
 import yaml
 
 import raytrace
-from raytrace import cli
+from raytrace.cli import main as cli
 from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
-from raytrace.image_io import read_image
-from raytrace.scene import scene_from_dict
+from raytrace.io.images import read_image
+from raytrace.framing import scene_from_dict
 
-tt = importlib.import_module("raytrace.turntable")   # raytrace.turntable is the generator function
+from raytrace import config
+from raytrace.io import previews
+from raytrace.turntables import folder, orbit
 
 # The light of the highlight test: from above, in front and to the right, so that for every
 # camera azimuth the half-vector point stays well inside the sphere's silhouette.
@@ -49,9 +50,9 @@ def sphere_scene(material, light_dir, width=96, height=96, **extra):
 # ---------------------------------------------------------------------------------------------
 
 def test_angles_are_evenly_spaced_and_a_full_turn_does_not_repeat_frame_0():
-    s = tt.TurntableSettings(frames=4, degrees=360, start_angle=30)
+    s = orbit.TurntableSettings(frames=4, degrees=360, start_angle=30)
     assert s.angles() == [30.0, 120.0, 210.0, 300.0]
-    assert tt.TurntableSettings(frames=3, degrees=-90).angles() == [0.0, -30.0, -60.0]
+    assert orbit.TurntableSettings(frames=3, degrees=-90).angles() == [0.0, -30.0, -60.0]
     with pytest.raises(IndexError):
         s.angle(4)
 
@@ -59,22 +60,22 @@ def test_angles_are_evenly_spaced_and_a_full_turn_does_not_repeat_frame_0():
 def test_yaml_section_then_arguments_override_it():
     scene = sphere_scene({"diffuse": 0.5}, (0, -1, 0), width=8, height=8,
                          turntable={"frames": 5, "degrees": 100, "start_angle": 10, "light_follows": True})
-    s = tt.settings_from_scene(scene)
+    s = orbit.settings_from_scene(scene)
     assert (s.frames, s.degrees, s.start_angle, s.light_follows) == (5, 100.0, 10.0, True)
-    s = tt.settings_from_scene(scene, frames=2, light_follows=False)
+    s = orbit.settings_from_scene(scene, frames=2, light_follows=False)
     assert (s.frames, s.degrees, s.light_follows) == (2, 100.0, False)
-    assert tt.settings_from_scene(sphere_scene({}, (0, -1, 0))) == tt.TurntableSettings()
+    assert orbit.settings_from_scene(sphere_scene({}, (0, -1, 0))) == orbit.TurntableSettings()
 
 
 def test_orbit_about_y_matches_the_closed_form_circle():
     scene = sphere_scene({}, (0, -1, 0))        # camera at (0, 0.6, 4) looking at the origin
     for angle in (0.0, 30.0, 90.0, 200.0, -45.0):
-        pos = np.array(tt.orbit_scene(scene, angle).camera.position)
+        pos = np.array(orbit.orbit_scene(scene, angle).camera.position)
         a = math.radians(angle)
         # right-handed about +y: +z turns toward +x, which is the camera's right
         np.testing.assert_allclose(pos, [4 * math.sin(a), 0.6, 4 * math.cos(a)], atol=1e-12)
     right = CameraFrame.from_camera(scene.camera, 8, 8).u
-    step = np.array(tt.orbit_scene(scene, 1.0).camera.position) - np.array(scene.camera.position)
+    step = np.array(orbit.orbit_scene(scene, 1.0).camera.position) - np.array(scene.camera.position)
     assert step @ right > 0
 
 
@@ -86,7 +87,7 @@ def test_orbit_about_a_tilted_up_keeps_distance_elevation_and_up():
     k = up / np.linalg.norm(up)
     rel0 = np.array(scene.camera.position) - look
     for angle in (17.0, 90.0, 233.0):
-        view = tt.orbit_scene(scene, angle)
+        view = orbit.orbit_scene(scene, angle)
         rel = np.array(view.camera.position) - look
         assert view.camera.look_at == scene.camera.look_at and view.camera.up == scene.camera.up
         assert np.linalg.norm(rel) == pytest.approx(np.linalg.norm(rel0), rel=1e-12)
@@ -104,14 +105,14 @@ def test_lights_stay_unless_they_follow_the_camera():
                    {"type": "spot", "position": [0, 3, 1], "direction": [1, 0, 0]},
                    {"type": "directional", "direction": [0, 0, -1]}],
         "objects": [{"shape": "box"}]})
-    assert tt.orbit_scene(scene, 90.0).lights == scene.lights
-    lights = tt.orbit_scene(scene, 90.0, light_follows=True).lights
+    assert orbit.orbit_scene(scene, 90.0).lights == scene.lights
+    lights = orbit.orbit_scene(scene, 90.0, light_follows=True).lights
     # about +y by 90 degrees: x -> -z, z -> x
     np.testing.assert_allclose(lights[0].position, [0, 0, -2], atol=1e-12)
     np.testing.assert_allclose(lights[1].position, [1, 3, 0], atol=1e-12)
     np.testing.assert_allclose(lights[1].direction, [0, 0, -1], atol=1e-12)
     np.testing.assert_allclose(lights[2].direction, [-1, 0, 0], atol=1e-12)
-    assert tt.orbit_scene(scene, 360.0, light_follows=True) is scene
+    assert orbit.orbit_scene(scene, 360.0, light_follows=True) is scene
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,9 +130,9 @@ def test_frame_count_angles_and_frame_0_is_a_plain_render():
     assert all(np.abs(img - plain).max() > 0.05 for _, img in frames[1:])
     # render_frame by index from one prepared scene gives the same frames in any order
     prepared = raytrace.prepare(scene)
-    settings = tt.TurntableSettings(frames=5, degrees=180)
+    settings = orbit.TurntableSettings(frames=5, degrees=180)
     for i in (3, 0):
-        angle, img = tt.render_frame(prepared, i, settings)
+        angle, img = orbit.render_frame(prepared, i, settings)
         assert angle == frames[i][0] and np.array_equal(img, frames[i][1])
 
 
@@ -162,7 +163,7 @@ def test_highlight_moves_as_the_half_vector_predicts():
     scene = sphere_scene({"diffuse": 0.0, "specular": 1.0, "exponent": 200}, -L_HIGH)
     predicted = []
     for angle, image in raytrace.turntable(scene, frames=8):
-        view = tt.orbit_scene(scene, angle)
+        view = orbit.orbit_scene(scene, angle)
         frame = CameraFrame.from_camera(view.camera, 96, 96)
         q = frame.project(predicted_highlight(np.array(view.camera.position), L_HIGH)[None])[0]
         c = highlight_centroid(image)
@@ -178,8 +179,8 @@ def test_headlight_highlight_stays_put_in_the_image():
     centroids = np.array([highlight_centroid(img) for _, img in
                           raytrace.turntable(scene, frames=4, start_angle=20, light_follows=True)])
     # the frame-0 light relative to the camera is the same in every frame (sphere: symmetric)
-    view = tt.orbit_scene(scene, 20.0, light_follows=False)
-    l0 = tt.rotation(scene.camera.up, 20.0) @ L_HIGH
+    view = orbit.orbit_scene(scene, 20.0, light_follows=False)
+    l0 = orbit.rotation(scene.camera.up, 20.0) @ L_HIGH
     q = CameraFrame.from_camera(view.camera, 96, 96).project(
         predicted_highlight(np.array(view.camera.position), l0)[None])[0]
     assert np.abs(centroids - q).max() < 0.75
@@ -194,9 +195,9 @@ def lambert_check(light_follows: bool):
     normals = np.stack([np.cos(theta) * np.sin(phi), np.sin(theta), np.cos(theta) * np.cos(phi)], -1).reshape(-1, 3)
     lit_plus_x, lit_minus_x, compared = [], [], 0
     for angle, image in raytrace.turntable(scene, frames=6, light_follows=light_follows):
-        view = tt.orbit_scene(scene, angle)
+        view = orbit.orbit_scene(scene, angle)
         eye = np.array(view.camera.position)
-        l = tt.rotation(scene.camera.up, angle) @ l_world if light_follows else l_world
+        l = orbit.rotation(scene.camera.up, angle) @ l_world if light_follows else l_world
         e = eye - normals
         e /= np.linalg.norm(e, axis=1, keepdims=True)
         visible = np.einsum("ij,ij->i", normals, e) > 0.4     # well inside the silhouette
@@ -260,7 +261,7 @@ def test_folder_frames_sheet_and_gif(tmp_path, capsys):
     assert np.array_equal(pixels(out / "frame_000.png"), pixels(tmp_path / "plain.png"))
     # contact sheet: a 3x2 grid, row by row, of the (already small) frames, 2 px apart
     sheet = pixels(out / "sheet.png")
-    gap = tt.config.TURNTABLE_SHEET_GAP
+    gap = config.TURNTABLE_SHEET_GAP
     assert sheet.shape == (2 * 30 + 3 * gap, 3 * 40 + 4 * gap, 3)
     for k in range(5):
         r, c = divmod(k, 3)
@@ -291,7 +292,7 @@ def test_exr_frames_and_large_frames_are_downsized_in_previews(tmp_path):
                      "--height", "150", "-o", str(out), "--quiet"]) == 0
     img = read_image(out / "frame_001.exr")
     assert img.shape == (150, 300, 3)
-    size = tt.config.TURNTABLE_PREVIEW_SIZE
+    size = config.TURNTABLE_PREVIEW_SIZE
     assert oiio.ImageInput.open(str(out / "turntable.gif")).spec().width == size
     sheet = oiio.ImageBuf(str(out / "sheet.png")).spec()
     assert (sheet.width, sheet.height) == (2 * size + 3 * 2, size // 2 + 2 * 2)
@@ -302,11 +303,11 @@ def test_preview_downsizes_without_moving_or_scaling_the_image():
     # normalised and symmetric, and the preview covers the same extent as the frame
     w, h = 400, 100
     ramp = np.broadcast_to(((np.arange(w) + 0.5) / w)[None, :, None], (h, w, 3)).astype(np.float32)
-    small = tt.preview(ramp, size=160)
+    small = previews.preview(ramp, size=160)
     assert small.shape == (40, 160, 3)
     expected = (np.arange(160) + 0.5) / 160
     np.testing.assert_allclose(small[20, 4:-4, 0], expected[4:-4], atol=1e-4)   # away from the borders
-    assert tt.preview(ramp, size=400) is not ramp and np.array_equal(tt.preview(ramp, size=400), ramp)
+    assert previews.preview(ramp, size=400) is not ramp and np.array_equal(previews.preview(ramp, size=400), ramp)
 
 
 def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
@@ -321,13 +322,13 @@ def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
     kept = {i: os.stat(out / f"frame_{i:03d}.png").st_ino for i in (0, 2)}
 
     calls = []
-    real = tt.render_frame
+    real = orbit.render_frame
 
     def counting(prepared, index, *a, **kw):
         calls.append(index)
         return real(prepared, index, *a, **kw)
 
-    monkeypatch.setattr(tt, "render_frame", counting)
+    monkeypatch.setattr(folder, "render_frame", counting)
     assert cli.main(args + ["--resume"]) == 0
     assert calls == [1, 3]
     captured = capsys.readouterr()
@@ -349,18 +350,18 @@ def test_an_interrupted_fresh_run_leaves_no_old_frame_for_resume(tmp_path, monke
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
     assert cli.main(["turntable", str(scene), "--frames", "3", "--start-angle", "45", "-o", str(out), "--quiet"]) == 0
-    real = tt.render_frame
+    real = orbit.render_frame
 
     def stop_at_1(prepared, index, *a, **kw):
         if index == 1:
             raise KeyboardInterrupt
         return real(prepared, index, *a, **kw)
 
-    monkeypatch.setattr(tt, "render_frame", stop_at_1)
+    monkeypatch.setattr(folder, "render_frame", stop_at_1)
     args = ["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet"]
     assert cli.main(args) == 130
     assert sorted(p.name for p in out.glob("frame_*")) == ["frame_000.png"]   # 45-degree frames gone
-    monkeypatch.setattr(tt, "render_frame", real)
+    monkeypatch.setattr(folder, "render_frame", real)
     assert cli.main(args + ["--resume"]) == 0
     fresh = tmp_path / "fresh"
     assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(fresh), "--quiet"]) == 0
@@ -481,7 +482,7 @@ def test_exposure_reaches_the_frames(tmp_path):
     """--exposure 1 doubles every frame's linear values (EXR, so no clamping or encoding)."""
     import OpenImageIO as oiio
 
-    from raytrace.cli import main
+    from raytrace.cli.main import main
 
     scene = Path(__file__).resolve().parent.parent / "scenes" / "turntable.yaml"
     plain, bright = tmp_path / "plain", tmp_path / "bright"

@@ -21,7 +21,7 @@ import OpenImageIO as oiio
 import pytest
 import yaml
 
-from raytrace import cli
+from raytrace.cli import main as cli
 
 av = pytest.importorskip("av")   # in the test extra; the import is checked in test_av_is_installed
 
@@ -113,10 +113,11 @@ def test_exr_frames_make_a_video_of_their_srgb_encoding(tmp_path):
 
 
 def test_a_failed_encoding_leaves_no_video_and_no_temporary_file(tmp_path, monkeypatch):
-    tt = sys.modules["raytrace.turntable"]
+    from raytrace.io import previews
+
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    real, calls = tt.display_pixels, []
+    real, calls = previews.display_pixels, []
 
     def fail_on_third(path):
         calls.append(path)
@@ -124,7 +125,7 @@ def test_a_failed_encoding_leaves_no_video_and_no_temporary_file(tmp_path, monke
             raise KeyboardInterrupt
         return real(path)
 
-    monkeypatch.setattr(tt, "display_pixels", fail_on_third)
+    monkeypatch.setattr(previews, "display_pixels", fail_on_third)
     assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "4", "--video", "mp4", "--quiet"]) == 130
     assert len(calls) == 3 and not (out / "turntable.mp4").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
@@ -153,7 +154,7 @@ def test_a_fresh_run_removes_every_frame_and_video_of_a_longer_earlier_run(tmp_p
 
 
 def textured_obj(tmp_path, kd="0.8 0.2 0.1"):
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     write_image(tmp_path / "tex.png", np.full((4, 4, 3), 0.5, np.float32))
     (tmp_path / "m.mtl").write_text(f"newmtl red\nKd {kd}\nmap_Kd -s 1 1 1 tex.png\n")

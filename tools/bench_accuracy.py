@@ -45,9 +45,11 @@ sys.path.insert(0, str(ROOT))
 
 from raytrace.analytic import truth_render  # noqa: E402
 from raytrace.camera import CameraFrame  # noqa: E402
-from raytrace.render import RenderOptions, RenderStats, prepare, render  # noqa: E402
-from raytrace.sampling import render_adaptive  # noqa: E402
-from raytrace.scene import load_scene, scene_from_dict  # noqa: E402
+from raytrace.pipeline.options import RenderOptions, RenderStats  # noqa: E402
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.adaptive import render_adaptive  # noqa: E402
+from raytrace.framing import load_scene, scene_from_dict  # noqa: E402
 
 THREADS = 2
 
@@ -134,7 +136,7 @@ class Errors:
         self.truth = truth.astype(np.float64)
 
     def __call__(self, image):
-        from raytrace.compare import compare_images
+        from raytrace.io.compare import compare_images
 
         diff = image.astype(np.float64) - self.truth
         return {"rmse": float(np.sqrt((diff ** 2).mean())),

@@ -28,14 +28,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import bench_report  # noqa: E402
-import raytrace.batch as batch  # noqa: E402
-from raytrace.render import RenderOptions  # noqa: E402
+from raytrace.distributed import cluster as dask_cluster, jobs as batch_jobs, runner  # noqa: E402
+from raytrace.pipeline.options import RenderOptions  # noqa: E402
 
 
 def _clear_cache():
-    import raytrace.batch as b
+    from raytrace.distributed import tasks
 
-    b._CACHE.clear()
+    tasks._CACHE.clear()
 
 
 def main() -> int:
@@ -62,7 +62,7 @@ def measure(args) -> int:
         {"scene": str(ROOT / "scenes" / "showcase.yaml"), "turntable": {"frames": args.frames}},
         {"scene": str(ROOT / "scenes" / "turntable.yaml"), "turntable": {"frames": args.frames}},
     ]}))
-    jobs = batch.load_jobs(jobs_file)
+    jobs = batch_jobs.load_jobs(jobs_file)
     image = {"width": args.width, "height": args.height}
     n_frames = 2 * args.frames
     print(f"batch: 2 turntables x {args.frames} frames at {args.width}x{args.height} "
@@ -70,12 +70,12 @@ def measure(args) -> int:
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
     t0 = time.perf_counter()
-    fast_malloc = batch._fast_malloc_on_workers()   # as `raytrace batch --workers N` starts them
+    fast_malloc = dask_cluster._fast_malloc_on_workers()   # as `raytrace batch --workers N` starts them
     fast_malloc.__enter__()
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
     client = Client(cluster)
-    client.run(lambda: bool(__import__("raytrace.batch")))   # workers import the renderer once
+    client.run(lambda: bool(__import__("raytrace.distributed.tasks")))   # workers import the renderer once
     startup = time.perf_counter() - t0
 
     ways = {
@@ -91,7 +91,7 @@ def measure(args) -> int:
                 client.run(_clear_cache)
                 out = work / f"out-{r}-{len(times[name])}-{abs(hash(name))}"
                 t = time.perf_counter()
-                result = batch.run_batch(jobs, out, image=image, **kw)
+                result = runner.run_batch(jobs, out, image=image, **kw)
                 times[name].append(time.perf_counter() - t)
                 if result.failed or result.frames != n_frames:
                     print(f"{name}: failed: {[j.error for j in result.failed]}")

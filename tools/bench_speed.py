@@ -33,9 +33,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from raytrace.render import RenderOptions, RenderStats, block_order, fused_pixels_per_tile  # noqa: E402
-from raytrace.render import prepare, render, render_tile, run_tiles  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+from raytrace.pipeline.options import RenderOptions, RenderStats  # noqa: E402
+from raytrace.pipeline.tiles import block_order, fused_pixels_per_tile
+from raytrace.pipeline.prepare import prepare  # noqa: E402
+from raytrace.pipeline.render import render
+from raytrace.pipeline.shade import render_tile
+from raytrace.pipeline.tiles import run_tiles
+from raytrace.framing import load_scene  # noqa: E402
 
 DEFAULT_MESH = ROOT / "scenes" / "meshes" / "bunny.obj"
 BEFORE = "b768978"
@@ -49,8 +53,8 @@ sys.path.insert(0, repo)
 import numpy as np
 import raytrace
 assert raytrace.__file__.startswith(repo), raytrace.__file__
-from raytrace.render import RenderOptions, prepare, render
-from raytrace.scene import load_scene
+from raytrace import RenderOptions, prepare, render
+from raytrace import load_scene
 scene = load_scene(yaml)
 prepared = prepare(scene)
 for t in (1, 2):   # compile or load the kernels, warm the caches

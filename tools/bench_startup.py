@@ -76,7 +76,7 @@ def run(args, tmp: Path, before_tree: Path) -> int:
         where = subprocess.run([sys.executable, "-c", "import raytrace; print(raytrace.__file__)"], env=env,
                                cwd=cwd[name], capture_output=True, text=True, check=True).stdout.strip()
         assert Path(where).resolve().is_relative_to(cwd[name].resolve()), (name, where)
-    commands = [(n, [sys.executable, "-c", "import sys; from raytrace.cli import main; sys.exit(main())",
+    commands = [(n, [sys.executable, "-c", "import sys; from raytrace.cli.main import main; sys.exit(main())",
                      *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]], target)
                 for n, argv, target in COMMANDS]
     if _has_mitsuba():
@@ -165,7 +165,7 @@ def _importtime(cmd: list[str], env: dict) -> list[str]:
 def _pngs(a: Path, b: Path) -> None:
     import numpy as np
 
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     rng = np.random.default_rng(1)
     y, x = np.mgrid[0:480, 0:640] / np.array([480.0, 640.0])[:, None, None]

@@ -21,9 +21,11 @@ from pathlib import Path
 
 import bench_report
 import raytrace
-from raytrace.render import RenderOptions, prepare, render
+from raytrace.pipeline.options import RenderOptions
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
 
-tt = sys.modules["raytrace.turntable"]
+from raytrace.turntables import orbit as tt
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -46,10 +46,10 @@ import numpy as np
 sys.path.insert(0, "tests")
 from conftest import reference_path, scene_files
 from raytrace import config
-from raytrace.compare import Tolerance, compare_images
-from raytrace.image_io import read_image
-from raytrace.sampling import second_difference, second_difference_reference
-from raytrace.scene import load_scene
+from raytrace.io.compare import Tolerance, compare_images
+from raytrace.io.images import read_image
+from raytrace.pipeline.adaptive import second_difference, second_difference_reference
+from raytrace import load_scene
 from raytrace.testing import reference_scene, render_reference
 from numpy._core._multiarray_umath import __cpu_features__ as features
 rows = []

@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 
 import bench_report  # noqa: E402
 from raytrace import config  # noqa: E402
-from raytrace.compare import Tolerance, compare_images  # noqa: E402
-from raytrace.image_io import read_image, write_image  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+from raytrace.io.compare import Tolerance, compare_images  # noqa: E402
+from raytrace.io.images import read_image, write_image  # noqa: E402
+from raytrace.framing import load_scene  # noqa: E402
 from raytrace.testing import perturbations, reference_scene, render_reference, stored_as  # noqa: E402
 
 # Blender's render tests (idiff -fail 0.016 -failpercent 1), for comparison
@@ -49,7 +49,7 @@ def row(label, ref, img, space="display"):
 
 
 def _disp(img, space):
-    from raytrace.compare import _in_space
+    from raytrace.io.compare import _in_space
     import OpenImageIO as oiio
     return _in_space(np.asarray(img, np.float32)[:, :, :3], space).get_pixels(oiio.FLOAT)
 

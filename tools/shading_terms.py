@@ -30,10 +30,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from raytrace.atomic import atomic_output  # noqa: E402
-from raytrace.image_io import write_image  # noqa: E402
-from raytrace.render import render  # noqa: E402
-from raytrace.scene import scene_from_dict  # noqa: E402
+from raytrace.io.atomic import atomic_output  # noqa: E402
+from raytrace.io.images import write_image  # noqa: E402
+from raytrace.pipeline.render import render  # noqa: E402
+from raytrace.framing import scene_from_dict  # noqa: E402
 
 DIFFUSE = [0.55, 0.12, 0.08]
 SPECULAR = 0.6

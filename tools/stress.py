@@ -7,7 +7,7 @@
 A full run writes the dated report docs/benchmarks/<date>-stress.md (--quick: <date>-stress-quick.md;
 tools/bench_report.py; --no-report: don't), which docs/guarantees.md links to.
 
-Each case builds its scene in code (``raytrace.scene.scene_from_dict``), renders it, and measures
+Each case builds its scene in code (``raytrace.scene_from_dict``), renders it, and measures
 one figure against what "right" means for it: a count that must be 0, an error bound, an
 identity. tests/test_stability.py imports the measuring functions from here and asserts the same
 figures at small sizes, so the table and the tests cannot drift apart.
@@ -34,8 +34,9 @@ if str(ROOT) not in sys.path:
 from raytrace.accel import Accelerator, Hits  # noqa: E402
 from raytrace.camera import CameraFrame  # noqa: E402
 from raytrace.geometry import build_meshes  # noqa: E402
-from raytrace.render import RenderOptions, render  # noqa: E402
-from raytrace.scene import scene_from_dict  # noqa: E402
+from raytrace.pipeline.options import RenderOptions  # noqa: E402
+from raytrace.pipeline.render import render
+from raytrace.framing import scene_from_dict  # noqa: E402
 from raytrace.surface import PackedGeometry, surface_interaction  # noqa: E402
 
 LIGHT = (-0.5, -1.0, -0.3)        # direction light travels in the sphere scenes
@@ -385,7 +386,7 @@ def needle_plane(strips=20000, aspect=None, width=96, height=72):
     path = write_mesh(v, f, f"needles{strips}")
     rotate = (20.0, 30.0, 10.0)
     from raytrace.geometry import transform_matrix
-    from raytrace.scene import Transform
+    from raytrace.scene.model import Transform
 
     rot = transform_matrix(Transform(rotate=rotate))[:3, :3]
     n, a, b = rot @ [0.0, 1.0, 0.0], rot @ [1.0, 0.0, 0.0], rot @ [0.0, 0.0, 1.0]

@@ -36,10 +36,12 @@ import bench_report  # noqa: E402
 from bench_accuracy import THREADS, sphere_scene  # noqa: E402
 from raytrace import config  # noqa: E402
 from raytrace.analytic import truth_render  # noqa: E402
-from raytrace.compare import compare_images  # noqa: E402
-from raytrace.render import RenderOptions, prepare, render  # noqa: E402
-from raytrace.sampling import sample_counts, second_difference  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+from raytrace.io.compare import compare_images  # noqa: E402
+from raytrace.pipeline.options import RenderOptions  # noqa: E402
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.adaptive import sample_counts, second_difference  # noqa: E402
+from raytrace.framing import load_scene  # noqa: E402
 
 COUNTS = (1, 4, 9, 16, 25, 36, 49, 64)
 BINS = (0, 1, 2, 4, 8, 16, 24, 32, 64, 128, 256)      # contrast bins, /255

@@ -20,10 +20,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from raytrace.compare import compare_images  # noqa: E402
+from raytrace.io.compare import compare_images  # noqa: E402
 from raytrace.errors import SceneError  # noqa: E402
-from raytrace.image_io import read_image, write_image  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+from raytrace.io.images import read_image, write_image  # noqa: E402
+from raytrace.framing import load_scene  # noqa: E402
 from raytrace.testing import reference_scene, render_reference, within_half_float  # noqa: E402
 
 REFERENCES = ROOT / "tests" / "references"

@@ -36,8 +36,11 @@ import os
 import numpy as np
 from numba import njit
 
-from . import config
-from .camera import CameraFrame
+from .. import config
+from ..camera import CameraFrame
+from .aov import channel_count
+from .shade import render_tile
+from .tiles import group_tiles, run_tiles
 
 log = logging.getLogger("raytrace")
 
@@ -156,10 +159,8 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a pixel
     with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only).
     """
-    from .render import render_tile
-
     width, height = frame.width, frame.height
-    first = _render_groups(render_tile, prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
+    first = _render_groups(prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
     image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
@@ -170,32 +171,18 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts, list(starts[1:]) + [len(order)])]
     if groups:
         flat = image.reshape(width * height, -1)
-        for (pixels, _), colour in zip(groups, _render_groups(render_tile, prepared, frame, groups,
-                                                              options, stats)):
+        for (pixels, _), colour in zip(groups, _render_groups(prepared, frame, groups, options, stats)):
             flat[pixels] = colour
     return image, counts
 
 
-def _render_groups(render_tile, prepared, frame, groups, options, stats):
+def _render_groups(prepared, frame, groups, options, stats):
     """Colours (P, C) float32 of each (pixels, samples) group, all their tiles on one thread
     pool (a pool per group would leave a core idle at the end of each)."""
-    from .aov import channel_count
-
     channels = channel_count(prepared.scene)
     outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
     workers = options.threads or os.cpu_count() or 1
-    # rays per tile as render.pixels_per_tile cuts a whole image: at least TILES_PER_THREAD
-    # tiles per thread over all groups, none under MIN_TILE_RAYS (unless its group is smaller)
-    rays = sum(len(pixels) * samples for pixels, samples in groups)
-    tile_rays = options.tile_rays
-    if workers > 1:
-        tile_rays = min(tile_rays, max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
-    tiles = []                                       # (group, start, end, samples)
-    for g, (pixels, samples) in enumerate(groups):
-        per_tile = max(1, tile_rays // samples)
-        tiles += [(g, s, min(s + per_tile, len(pixels)), samples) for s in range(0, len(pixels), per_tile)]
-    # the largest tiles first, so the last ones to finish are short
-    tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
+    tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays, workers)
 
     def run(tile):
         g, start, end, samples = tile
@@ -203,8 +190,6 @@ def _render_groups(render_tile, prepared, frame, groups, options, stats):
         # render_tile replaces any non-finite value by 0 (no NaN or Inf reaches an image)
         outs[g][start:end] = render_tile(prepared, frame, groups[g][0][start:end], samples, options, tile_stats)
         return tile_stats
-
-    from .render import run_tiles
 
     for r in run_tiles(run, tiles, workers):
         stats.add(r)

@@ -27,9 +27,9 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from . import embree4 as e4
-from .kernels import accumulate, combine, direction, facing, sample_offset, surface
-from .texture_kernels import albedo_rows, combine_colored
+from .. import embree4 as e4
+from ..kernels import accumulate, combine, direction, facing, sample_offset, surface
+from ..texture_kernels import albedo_rows, combine_colored
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 

@@ -63,8 +63,8 @@ def display_size(width: int, height: int) -> tuple[int, int]:
 
 def png_data_uri(pixels: np.ndarray) -> str:
     """``data:image/png;base64,...`` of a linear (H, W, C) image, display-encoded (8-bit sRGB,
-    as raytrace.image_io writes PNGs)."""
-    from .image_io import write_image
+    as raytrace.io.images writes PNGs)."""
+    from .images import write_image
 
     with tempfile.TemporaryDirectory(prefix="raytrace-report-") as tmp:
         path = Path(tmp) / "preview.png"

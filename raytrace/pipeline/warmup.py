@@ -112,7 +112,7 @@ def preload(scene) -> threading.Thread | None:
 
     def run():
         try:
-            from . import embree4
+            from .. import embree4
             from .render import preload_fused_kernel
             if embree4.library_path() is not None:
                 preload_fused_kernel()

@@ -1,4 +1,4 @@
-"""``raytrace info scene.yaml``: what a scene contains and what a render of it would do.
+"""What a prepared scene contains and what a render of it would do (``raytrace info``).
 
 Loads the scene and builds its geometry and render plan exactly as ``raytrace render`` does
 (so the triangle counts, bounds and materials are the ones that would be rendered), but casts no
@@ -7,7 +7,6 @@ ray. Bounds are world-space axis-aligned boxes after transforms.
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 
@@ -79,7 +78,8 @@ def color_source(obj, geo, i: int, materials) -> str:
 
 def _ray_path(prepared) -> str:
     """The ray engine and pipeline a default render of the scene runs (render.pipeline_description)."""
-    from .render import RenderOptions, pipeline_description
+    from .fused import pipeline_description
+    from .options import RenderOptions
 
     return pipeline_description(prepared, RenderOptions())
 
@@ -104,6 +104,8 @@ def _light(light) -> dict:
 
 
 _GOOCH_ONLY = ("cool", "warm", "alpha", "beta", "silhouette", "silhouette_color")
+
+
 _STANDARD_ONLY = ("specular", "exponent", "highlight", "two_sided")
 
 
@@ -152,23 +154,3 @@ def format_info(info: dict) -> str:
     lines.append(f"ray path: {plan['ray_path']}")
     lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} shadow")
     return "\n".join(lines)
-
-
-def cmd_info(args) -> int:
-    from .cli import scene_with_overrides
-    from .render import prepare
-
-    info = scene_info(prepare(scene_with_overrides(args)))
-    print(json.dumps(info, indent=2) if args.json else format_info(info))
-    return 0
-
-
-def add_command(subparsers) -> None:
-    from .cli import add_image_flags
-
-    p = subparsers.add_parser("info", help="describe a scene (objects, triangles, bounds, lights, "
-                                           "materials, render plan) without rendering")
-    p.add_argument("scene", help="the YAML scene file")
-    add_image_flags(p)
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=cmd_info)

@@ -11,7 +11,7 @@ import os
 import secrets
 from pathlib import Path
 
-from .errors import SceneError
+from ..errors import OutputError
 
 
 @contextlib.contextmanager
@@ -48,4 +48,4 @@ def _new_temp(path: Path) -> str:
             return str(tmp)
         except FileExistsError:
             continue
-    raise SceneError("cannot create a temporary file", str(path))
+    raise OutputError("cannot create a temporary file for this output", str(path))

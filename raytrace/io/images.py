@@ -9,19 +9,37 @@ Other extensions OpenImageIO writes (``.tif``, ``.hdr``, ...) are written as flo
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
-from . import config
+from .. import config
+from ..errors import InputError, OutputError
 from .atomic import atomic_output
-from .errors import SceneError
 
 log = logging.getLogger("raytrace")
 
 LINEAR = "lin_rec709"      # OCIO built-in config names: linear Rec.709 primaries (sRGB's)
 SRGB = "srgb_rec709_scene"  # sRGB transfer function, Rec.709 primaries
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    """How images are written (the commands' output flags): EXR in 32-bit float rather than
+    half, PNG bits per channel (8 or 16), ``exposure`` in stops (colour times 2**exposure) and
+    the PNG display transform (DISPLAYS)."""
+
+    float32: bool = False
+    bit_depth: int = config.DEFAULT_PNG_BIT_DEPTH
+    exposure: float = 0.0
+    display: str = config.DEFAULT_DISPLAY
+
+    def write(self, path: str | Path, image: np.ndarray, **channels) -> None:
+        """write_image with these settings (``channels``: its ``channels``, ``float_channels``)."""
+        write_image(path, image, float32=self.float32, bit_depth=self.bit_depth,
+                    exposure=self.exposure, display=self.display, **channels)
 
 
 def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
@@ -60,16 +78,16 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
                 pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX), pixels)
             if float_channels:
                 fmt = [oiio.HALF if half else oiio.FLOAT for half in halves]
-        buf = _buffer(pixels, channels)
+        buf = buffer(pixels, channels)
     elif ext == ".png":
         if bit_depth not in (8, 16):
-            raise SceneError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
+            raise InputError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
         fmt = oiio.UINT8 if bit_depth == 8 else oiio.UINT16
-        buf = _buffer(np.clip(pixels, 0.0, None), channels)
+        buf = buffer(np.clip(pixels, 0.0, None), channels)
         buf = oiio.ImageBufAlgo.clamp(to_display(buf, display), 0.0, 1.0)
     else:
         fmt = oiio.FLOAT
-        buf = _buffer(pixels, channels)
+        buf = buffer(pixels, channels)
     _atomic_write(buf, path, fmt)
 
 
@@ -89,7 +107,7 @@ def to_display(buf: "oiio.ImageBuf", display: str = "srgb") -> "oiio.ImageBuf":
     elif display in _OCIO_VIEWS:
         out = oiio.ImageBufAlgo.ociodisplay(buf, *_OCIO_VIEWS[display], LINEAR)
     else:
-        raise SceneError(f"unknown display transform {display!r} (expected one of {', '.join(DISPLAYS)})")
+        raise InputError(f"unknown display transform {display!r} (expected one of {', '.join(DISPLAYS)})")
     if out.has_error:
         raise RuntimeError(f"OpenImageIO colour conversion failed: {out.geterror()}")
     return out
@@ -99,19 +117,21 @@ def read_image(path: str | Path) -> np.ndarray:
     """Read an image as (H, W, C) float32 *linear* values (PNG/JPEG are decoded from sRGB)."""
     path = Path(path)
     if not path.is_file():
-        raise SceneError("no such image file", str(path))
+        raise InputError("no such image file", str(path))
     buf = oiio.ImageBuf(str(path))
     # Read as float: colour-converting an 8-bit buffer in place would store the linear values
     # in 8 bits too (1/255 steps in the darks: 11% error at sRGB level 36).
     buf.read(0, 0, True, oiio.FLOAT)
     if buf.has_error:
-        raise SceneError(f"cannot read image: {buf.geterror().splitlines()[0]}", str(path))
+        raise InputError(f"cannot read image: {buf.geterror().splitlines()[0]}", str(path))
     if path.suffix.lower() in (".png", ".jpg", ".jpeg"):
         buf = oiio.ImageBufAlgo.colorconvert(buf, SRGB, LINEAR)
     return np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)
 
 
-def _buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":
+def buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":
+    """An OpenImageIO buffer of (H, W, C) float32 ``pixels`` with the channel names ``channels``
+    (alpha and depth marked as such; four unnamed channels are RGBA)."""
     h, w, c = pixels.shape
     spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
     if channels:
@@ -138,4 +158,4 @@ def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
         else:
             ok = buf.write(tmp, fmt)
         if not ok:
-            raise SceneError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))
+            raise OutputError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))

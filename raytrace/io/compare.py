@@ -1,6 +1,6 @@
 """Image comparison: error figures between a reference and a test image, and a heat map of
-where they differ. The ``raytrace compare`` sub-command (``--report``: the HTML page of
-raytrace.report for the pair).
+where they differ (the ``raytrace compare`` command is raytrace/cli/compare.py; ``--report``,
+the HTML page of io/report.py for the pair).
 
 Built on OpenImageIO: ``ImageBufAlgo.compare`` for the error statistics and the per-pixel
 fail/warn counts, ``ImageBufAlgo.FLIP_diff`` for NVIDIA's perceptual FLIP score (its mean agrees
@@ -14,7 +14,7 @@ the same visible step in shadows and highlights, and thresholds count 8-bit leve
 ``raytrace.config``: 0.004 ~ 1/255; Blender's 0.016 = 4/255). ``space="linear"`` compares the raw
 linear values instead (for HDR images, where clamping would hide differences above 1).
 
-Conventions: images are (H, W, C) float arrays of *linear* values (``raytrace.image_io``'s
+Conventions: images are (H, W, C) float arrays of *linear* values (``raytrace.io.images``'s
 convention; PNG files are decoded from sRGB on reading); only the first three channels (RGB) are
 compared. A pixel *fails* when any of its channels differs by more than the fail threshold; the
 comparison fails when more than ``fail_percent`` of the pixels fail, when any pixel is NaN or
@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from . import config
-from .errors import SceneError
-from .image_io import _buffer, read_image, to_display, write_image
+from .. import config
+from ..errors import InputError
+from .images import buffer, read_image, to_display, write_image
+
 
 SPACES = ("display", "linear")
 
@@ -148,7 +149,7 @@ class Comparison:
 
 def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | None = None,
                    *, names: tuple[str, str] = ("reference", "test")) -> Comparison:
-    """Compare two (H, W, C) linear images. Raises SceneError (naming ``names``) when their sizes
+    """Compare two (H, W, C) linear images. Raises InputError (naming ``names``) when their sizes
     or channel counts differ."""
     tolerance = tolerance or Tolerance()
     ref, tst, nonfinite = _prepare(reference, test, names)
@@ -178,7 +179,7 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
 
 def compare_files(reference: str | Path, test: str | Path, tolerance: Tolerance | None = None) -> Comparison:
     """Compare two image files (EXR, PNG, anything OpenImageIO reads). Missing or unreadable
-    files and size mismatches raise SceneError naming the file."""
+    files and size mismatches raise InputError naming the file."""
     ref, tst = read_pair(reference, test)
     return compare_images(ref, tst, tolerance, names=(str(reference), str(test)))
 
@@ -205,7 +206,7 @@ def heat_map(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | Non
     error = np.abs(a - b).max(axis=2) / scale
     bad = ~(np.isfinite(ref).all(axis=2) & np.isfinite(tst).all(axis=2))
     error[bad] = 1.0
-    mapped = oiio.ImageBufAlgo.color_map(_buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0, "magma")
+    mapped = oiio.ImageBufAlgo.color_map(buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0, "magma")
     if mapped.has_error:
         raise RuntimeError(f"OpenImageIO color_map failed: {mapped.geterror()}")
     # OpenImageIO's maps are linear values (its magma at 1.0 is matplotlib's sRGB (0.987, 0.991,
@@ -218,21 +219,19 @@ def write_heat_map(path: str | Path, reference: np.ndarray, test: np.ndarray,
     write_image(path, heat_map(reference, test, tolerance))
 
 
-# --------------------------------------------------------------------------------------------
-
 def _prepare(reference, test, names):
     """RGB float32 copies with NaN/inf zeroed, and the number of pixels non-finite in only one."""
     ref = np.asarray(reference, dtype=np.float32)
     tst = np.asarray(test, dtype=np.float32)
     for img, name in ((ref, names[0]), (tst, names[1])):
         if img.ndim != 3 or img.shape[2] < 1 or img.shape[0] < 1 or img.shape[1] < 1:
-            raise SceneError(f"expected an (H, W, C) image, got shape {img.shape}", name)
+            raise InputError(f"expected an (H, W, C) image, got shape {img.shape}", name)
     if ref.shape[:2] != tst.shape[:2]:
-        raise SceneError(f"size mismatch: {ref.shape[1]}x{ref.shape[0]} ({names[0]}) vs "
+        raise InputError(f"size mismatch: {ref.shape[1]}x{ref.shape[0]} ({names[0]}) vs "
                          f"{tst.shape[1]}x{tst.shape[0]}", names[1])
     ref, tst = ref[:, :, :3], tst[:, :, :3]
     if ref.shape[2] != tst.shape[2]:
-        raise SceneError(f"channel mismatch: {ref.shape[2]} ({names[0]}) vs {tst.shape[2]}", names[1])
+        raise InputError(f"channel mismatch: {ref.shape[2]} ({names[0]}) vs {tst.shape[2]}", names[1])
     fin_r, fin_t = np.isfinite(ref).all(axis=2), np.isfinite(tst).all(axis=2)
     nonfinite = int((fin_r != fin_t).sum())
     ref = np.where(np.isfinite(ref), ref, 0.0).astype(np.float32)
@@ -242,8 +241,8 @@ def _prepare(reference, test, names):
 
 def _in_space(pixels: np.ndarray, space: str) -> "oiio.ImageBuf":
     if space == "linear":
-        return _buffer(pixels, _channel_names(pixels))
-    return to_display(_buffer(np.clip(pixels, 0.0, 1.0), _channel_names(pixels)))
+        return buffer(pixels, _channel_names(pixels))
+    return to_display(buffer(np.clip(pixels, 0.0, 1.0), _channel_names(pixels)))
 
 
 def _channel_names(pixels):
@@ -269,70 +268,12 @@ def _flip_mean(ref: np.ndarray, tst: np.ndarray, space: str, encoded=None) -> fl
     if encoded is not None:
         (a, b), hdr = encoded, 0
     elif space == "linear":
-        a, b = _buffer(np.maximum(ref, 0.0), None), _buffer(np.maximum(tst, 0.0), None)
+        a, b = buffer(np.maximum(ref, 0.0), None), buffer(np.maximum(tst, 0.0), None)
         hdr = 1
     else:
-        a, b = to_display(_buffer(np.clip(ref, 0.0, 1.0), None)), to_display(_buffer(np.clip(tst, 0.0, 1.0), None))
+        a, b = to_display(buffer(np.clip(ref, 0.0, 1.0), None)), to_display(buffer(np.clip(tst, 0.0, 1.0), None))
         hdr = 0
     flip = oiio.ImageBufAlgo.FLIP_diff(a, b, hdr=hdr)
     if flip.has_error:
         raise RuntimeError(f"OpenImageIO FLIP_diff failed: {flip.geterror()}")
     return float(np.mean(flip.get_pixels(oiio.FLOAT)[:, :, 0]))
-
-
-# --------------------------------------------------------------------------------------------
-# The sub-command
-# --------------------------------------------------------------------------------------------
-
-def add_command(subparsers) -> None:
-    p = subparsers.add_parser(
-        "compare", help="compare an image with a reference (exit 0 pass, 1 fail, 2 bad input)",
-        description="Compare TEST with REFERENCE (EXR, PNG or any format OpenImageIO reads) and print "
-                    "mean/RMS/max error, PSNR, the pixels over the thresholds and the FLIP score. "
-                    "Exit status: 0 pass, 1 fail, 2 bad input.")
-    p.add_argument("reference", help="the reference image")
-    p.add_argument("test", help="the image to check")
-    p.add_argument("--fail", type=float, default=config.COMPARE_FAIL,
-                   help=f"a pixel fails when a channel differs by more than this (default {config.COMPARE_FAIL})")
-    p.add_argument("--failpercent", type=float, default=config.COMPARE_FAIL_PERCENT,
-                   help=f"the comparison fails when more than this %% of pixels fail "
-                        f"(default {config.COMPARE_FAIL_PERCENT})")
-    p.add_argument("--warn", type=float, default=config.COMPARE_WARN,
-                   help=f"a pixel warns when a channel differs by more than this (default {config.COMPARE_WARN})")
-    p.add_argument("--warnpercent", type=float, default=config.COMPARE_WARN_PERCENT,
-                   help=f"warn when more than this %% of pixels warn (default {config.COMPARE_WARN_PERCENT})")
-    p.add_argument("--neighbourhood", type=float, default=config.COMPARE_NEIGHBOURHOOD,
-                   help="fail when the mean error over some 3x3 pixels exceeds this (OSPRay's test; "
-                        f"default {config.COMPARE_NEIGHBOURHOOD}, inf: not used)")
-    p.add_argument("--linear", action="store_true",
-                   help="compare linear values (default: clamped, sRGB-encoded display values)")
-    p.add_argument("--diff", metavar="IMAGE", help="write a heat map of the differences (.png or .exr)")
-    p.add_argument("--report", metavar="HTML",
-                   help="write a page with reference, test and heat map side by side, the figures and a "
-                        "wipe between the images (one self-contained .html file)")
-    p.set_defaults(func=cmd_compare)
-
-
-def cmd_compare(args) -> int:
-    try:
-        tolerance = Tolerance(args.fail, args.failpercent, args.warn, args.warnpercent,
-                              "linear" if args.linear else "display", args.neighbourhood)
-    except ValueError as exc:
-        raise SceneError(str(exc), "", "compare") from None
-    if args.diff and not args.diff.lower().endswith((".png", ".exr", ".tif", ".tiff")):
-        raise SceneError("the heat map must end in .png or .exr (or .tif)", args.diff)
-    if args.report and not args.report.lower().endswith((".html", ".htm")):
-        raise SceneError("the report must end in .html", args.report)
-    ref, tst = read_pair(args.reference, args.test)
-    result = compare_images(ref, tst, tolerance, names=(args.reference, args.test))
-    print(f"reference: {args.reference}\ntest:      {args.test}")
-    print(result.report())
-    if args.diff:
-        write_heat_map(args.diff, ref, tst, tolerance)
-        print(f"heat map:  {args.diff}")
-    if args.report:
-        from .report import pair_report
-
-        pair_report(args.report, args.reference, args.test, result, ref, tst)
-        print(f"report:    {args.report}")
-    return 0 if result.passed else 1

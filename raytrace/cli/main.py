@@ -1,0 +1,79 @@
+"""The ``raytrace`` command: the parser, its sub-commands (one module each in this package), logging. Bad input: one line on stderr naming the file and key, exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from ..errors import InputError
+
+log = logging.getLogger("raytrace")
+
+
+# Each of these modules defines ``add_command(subparsers)`` that adds its sub-command and sets
+# ``func`` (a function of the parsed args returning the exit status). Add new commands here.
+COMMAND_MODULES: list[str] = ["raytrace.cli.render", "raytrace.cli.info", "raytrace.cli.turntable",
+                              "raytrace.cli.compare", "raytrace.cli.batch"]
+
+
+# (name, help) of those commands, so that ``raytrace --help`` lists them and a command imports
+# only its own module (``compare`` never loads trimesh, Numba, Embree or Dask). A module not
+# listed here is imported for every command; tests/test_startup.py checks that these match.
+COMMAND_HELP: dict[str, tuple[str, str]] = {
+    "raytrace.cli.render": ("render", "render a YAML scene to an EXR or PNG"),
+    "raytrace.cli.info": ("info", "describe a scene (objects, triangles, bounds, lights, materials, "
+                              "render plan) without rendering"),
+    "raytrace.cli.turntable": ("turntable", "render a ring of views around the scene (frames, a contact "
+                                        "sheet and a GIF)"),
+    "raytrace.cli.compare": ("compare", "compare an image with a reference (exit 0 pass, 1 fail, 2 bad input)"),
+    "raytrace.cli.batch": ("batch", "render a list of scenes and turntables, in-process or on a Dask cluster"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .. import __version__
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = argparse.ArgumentParser(prog="raytrace", description="Embree-backed ray tracer for classic surface shading.")
+    parser.add_argument("--version", action="version", version=f"raytrace {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    chosen = next((a for a in argv if not a.startswith("-")), None)   # top-level flags take no value
+    for module in COMMAND_MODULES:
+        name, help_text = COMMAND_HELP.get(module, (None, None))
+        if name is not None and name != chosen:
+            sub.add_parser(name, help=help_text, add_help=False)   # listed, not loaded
+        else:
+            importlib.import_module(module).add_command(sub)
+
+    args = parser.parse_args(argv)
+    _setup_logging()
+    if getattr(args, "no_cache", False):
+        from .. import mesh_cache
+        mesh_cache.set_enabled(False)
+    try:
+        return args.func(args) or 0
+    except InputError as exc:
+        print(f"raytrace: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("raytrace: interrupted", file=sys.stderr)
+        return 130
+
+
+class _OneLine(logging.Formatter):
+    def format(self, record):
+        return f"raytrace: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging():
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_OneLine())
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+    # trimesh logs tracebacks for optional features (e.g. texture loading); keep stderr readable
+    logging.getLogger("trimesh").setLevel(logging.ERROR)

@@ -1,0 +1,137 @@
+"""One compiled call per tile (tile.py) on the Embree 4 path: its arguments, made once per frame,
+and when a render takes that path rather than the per-stage pipeline (shade.py)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import config
+from ..camera import CameraFrame
+from ..lights import directional_rows
+from .options import RenderOptions, RenderStats
+from .prepare import Prepared
+from .tiles import report_non_finite
+from .warmup import announce_compilation
+
+F32 = np.float32
+
+
+def fused_reason(prepared: Prepared, options: RenderOptions) -> str | None:
+    """Why a render stays on the per-stage pipeline (render_tile), or None when it runs one
+    compiled call per tile (tile.py)."""
+    scene = prepared.scene
+    if prepared.accel.path != "embree4":
+        return "embreex ray path"
+    if scene.image.aovs or scene.image.alpha:
+        return "AOVs/alpha"
+    if np.dtype(options.dtype) != np.float32:
+        return "float64"
+    if prepared.plan.gooch:
+        return "Gooch materials"
+    return None
+
+
+def pipeline_description(prepared: Prepared, options: RenderOptions) -> str:
+    """The ray path and the pipeline a render runs, one line (``--stats``, ``raytrace info``)."""
+    reason = fused_reason(prepared, options)
+    how = "one compiled call per tile" if reason is None else f"per-stage pipeline ({reason})"
+    return f"{prepared.accel.description}; {how}"
+
+
+class FusedCall:
+    """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
+
+    def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int, options: RenderOptions):
+        from ..camera import stratification
+        from ..textures import no_colors, pixel_spread
+
+        scene, accel, geo, table, plan = prepared.scene, prepared.accel, prepared.geometry, prepared.table, prepared.plan
+        kinds = {"directional": 0, "point": 1, "spot": 2}
+        n = len(scene.lights)
+        kind = np.zeros(n, np.int64)
+        vec, axis, color = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        cosines, shadow = np.zeros((n, 2)), np.zeros(n, np.bool_)
+        pos32 = np.zeros((n, 3), F32)
+        for k, light in enumerate(scene.lights):
+            kind[k] = kinds[light.type]
+            if light.type == "directional":
+                # rounded as the per-stage path rounds them (directional_rows)
+                l, c = directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(F32))
+                vec[k], color[k] = l[0], c[0]
+            else:
+                vec[k] = np.subtract(light.position, geo.origin)
+                pos32[k] = vec[k].astype(F32)
+                color[k] = np.asarray(light.color, np.float64) * light.intensity
+                if light.type == "spot":
+                    axis[k] = np.asarray(light.direction, np.float64) / np.linalg.norm(light.direction)
+                    cosines[k] = (np.cos(np.radians(light.outer_angle)), np.cos(np.radians(light.inner_angle)))
+            shadow[k] = k in plan.shadow_lights
+        smooth = geo.smooth if geo.corner_normals is not None else np.zeros_like(geo.smooth)
+        corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
+        cols, rows = stratification(samples)
+        background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
+        self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
+        self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
+                        frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
+        self.rest = (geo.records, corner, geo.prim_offset, smooth, geo.face_material,
+                     bool(options.terminator_fix), config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
+                     table.diffuse, table.specular, table.exponent, table.phong, table.two_sided,
+                     table.has_specular, np.asarray(scene.ambient, np.float64), background,
+                     bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow, pos32,
+                     F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
+                     pixel_spread(scene.camera.fov, frame.height, samples),
+                     *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
+
+    def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
+        """tile.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
+        return (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+
+    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
+        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
+        from . import tile
+
+        counters = np.zeros(tile.N_COUNTERS, np.int64)
+        cycles = np.zeros(len(tile.STAGES), np.int64)
+        t = time.thread_time()
+        tile.render_tile(*self.arguments(pixels, dest, out, counters, cycles))
+        cpu = time.thread_time() - t
+        stats = RenderStats()
+        stats.rays["primary"], stats.rays["shadow"] = int(counters[tile.PRIMARY]), int(counters[tile.SHADOW])
+        stats.work.update(hits=int(counters[tile.HITS]), interpolated_normals=int(counters[tile.INTERPOLATED]),
+                          light_evaluations=int(counters[tile.LIGHT_EVALUATIONS]),
+                          highlights=int(counters[tile.HIGHLIGHTS]))
+        total = int(cycles.sum())
+        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0 for name, c in zip(tile.STAGES, cycles)}
+        report_non_finite(int(counters[tile.NON_FINITE]))   # tile.py replaced them by 0
+        return stats
+
+
+def fused_placeholder_args() -> tuple:
+    """tile.render_tile's arguments for no pixels at all, each of the type FusedCall.arguments
+    gives (tests/test_preload.py checks them against real scenes'): a call with them loads the
+    kernel (from Numba's cache, or compiles it) and renders nothing."""
+    from . import tile
+    from ..textures import no_colors
+
+    f32, f64, i32, i64, b = np.float32, np.float64, np.int32, np.int64, np.bool_
+    z = np.zeros
+    head = (0, 0, 0, int(config.EMBREE_PACKET))
+    pixels = z(0, i64)
+    samples = (1, 1, 1, int(config.SAMPLE_SEED), 1, 1, z(3, f64), z(3, f64), z(3, f64), z(3, f32))
+    rest = (z((1, 7), f32), z((1, 3, 3), f32), z(1, i64), z(1, b), z(1, i32), True, 0.0, 0.0,
+            z((1, 3), f32), z((1, 3), f32), z(1, f32), z(1, b), z(1, b), z(1, b), z(3, f64), z(3, f32),
+            True, True, z(1, i64), z((1, 3), f64), z((1, 3), f64), z((1, 3), f64), z((1, 2), f64), z(1, b),
+            z((1, 3), f32), F32(1.0), False, 0.0, *no_colors(1).kernel_args())
+    return (*head, pixels, pixels, *samples, *rest, z((0, 3), f32), z(tile.N_COUNTERS, i64),
+            z(len(tile.STAGES), i64))
+
+
+@announce_compilation   # a cold cache compiles here: the line on stderr is the render's
+def preload_fused_kernel() -> None:
+    """Load tile.render_tile's compiled code now (a call on no pixels), so that a render
+    started later finds it loaded. Meant for a background thread (warmup.preload)."""
+    from . import tile
+
+    tile.render_tile(*fused_placeholder_args())

@@ -1,0 +1,105 @@
+"""Tile scheduling, the one owner of it: how many pixels a tile holds, the thread pool the tiles
+run on, their pixel order, and the last guard that no NaN or Inf reaches an image.
+
+Tiles are runs of whole pixels (all of a pixel's samples in one tile) that go through the whole
+pipeline on one thread; Embree and the compiled kernels release the GIL, and working memory is
+bounded by the tile, not the image. Each pixel's samples depend only on the pixel
+(camera.sample_offsets), so the image is the same for any thread count or tile size.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+from concurrent.futures import ThreadPoolExecutor, wait
+
+import numpy as np
+
+from .. import config
+
+log = logging.getLogger("raytrace")
+
+
+_POOLS: dict = {}
+
+
+def run_tiles(fn, tiles, workers: int):
+    """``fn(tile)`` for every tile, in order of the results, on a persistent pool of
+    ``workers`` threads (made once per process and thread count: no start-up per render)."""
+    if workers == 1 or len(tiles) <= 1:
+        return [fn(t) for t in tiles]
+    key = (os.getpid(), workers)       # a forked child has none of its parent's threads
+    pool = _POOLS.get(key)
+    if pool is None:
+        pool = _POOLS[key] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="raytrace")
+    futures = [pool.submit(fn, t) for t in tiles]
+    try:
+        return [f.result() for f in futures]
+    finally:
+        # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them, and
+        # wait for the running ones: they read the scene, which must outlive them
+        for f in futures:
+            f.cancel()
+        wait(futures)
+
+
+@functools.lru_cache(maxsize=8)
+def block_order(width: int, height: int, block: int = 4) -> np.ndarray:
+    """(W*H,) int64 pixel indices in ``block`` x ``block`` blocks (blocks row by row, pixels
+    row by row inside a block; partial blocks at the right and bottom edges): a packet of 16
+    rays at 1 spp is then a 4x4 block of neighbouring pixels. Shared: never written."""
+    y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
+    # writeable (never written): a read-only array would compile tile.render_tile a second time
+    return np.lexsort((x % block, y % block, x // block, y // block))
+
+
+def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:
+    """Pixels per tile: ``tile_rays`` rays' worth, fewer on small images so that each of the
+    ``workers`` threads gets config.TILES_PER_THREAD tiles, never under config.MIN_TILE_RAYS."""
+    per_tile = max(1, tile_rays // samples)
+    if workers > 1:
+        balanced = -(-n_pixels // (workers * config.TILES_PER_THREAD))
+        per_tile = min(per_tile, max(balanced, -(-config.MIN_TILE_RAYS // samples)))
+    return max(1, per_tile)
+
+
+def fused_pixels_per_tile(n_pixels: int, samples: int, workers: int) -> int:
+    """Pixels per tile on the compiled path: config.FUSED_TILE_RAYS rays' worth, in whole
+    4x4 blocks; fewer on small images so each thread gets config.FUSED_TILES_PER_THREAD."""
+    per_tile = max(1, config.FUSED_TILE_RAYS // samples)
+    if workers > 1:
+        per_tile = min(per_tile, -(-n_pixels // (workers * config.FUSED_TILES_PER_THREAD)))
+    return max(16, -(-per_tile // 16) * 16)
+
+
+def group_tiles(groups, tile_rays: int, workers: int) -> list[tuple[int, int, int, int]]:
+    """Tiles (group, start, end, samples) over groups of (pixel count, samples per pixel) (the
+    passes of an adaptive render), the largest first so the last ones to finish are short. Rays
+    per tile as pixels_per_tile cuts a whole image: at least config.TILES_PER_THREAD tiles per
+    thread over all groups, none under config.MIN_TILE_RAYS (unless its group is smaller)."""
+    rays = sum(n * samples for n, samples in groups)
+    if workers > 1:
+        tile_rays = min(tile_rays, max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
+    tiles = []
+    for g, (n, samples) in enumerate(groups):
+        per_tile = max(1, tile_rays // samples)
+        tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
+    tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
+    return tiles
+
+
+def report_non_finite(count: int) -> None:
+    """Say on stderr that ``count`` non-finite pixel values were replaced by 0 (none: silent)."""
+    if count:
+        log.warning("replaced %d non-finite pixel values with 0 (please report this scene)", count)
+
+
+def guard_finite(out: np.ndarray) -> np.ndarray:
+    """``out`` with every NaN or Inf replaced by 0, reported (report_non_finite): the last
+    guard, so that no NaN or Inf ever reaches an image (tile.py does the same in the kernel)."""
+    bad = ~np.isfinite(out)
+    if bad.any():
+        report_non_finite(int(bad.sum()))
+        out = np.where(bad, np.float32(0), out)
+    return out

@@ -1,11 +1,10 @@
-"""The ahead-of-time tile kernel (raytrace/aot.py): the same images as Numba's JIT kernel, bit
+"""The ahead-of-time tile kernel (raytrace/pipeline/aot.py): the same images as Numba's JIT kernel, bit
 for bit; used only for the argument types it was built for; a stale, corrupt or foreign entry
 rebuilt, never loaded; no C compiler: the JIT, said once; the first render on a machine builds
 it and says so, later ones import neither Numba nor llvmlite; and the GIL is released."""
 
 from __future__ import annotations
 
-import importlib
 import inspect
 import json
 import os
@@ -21,16 +20,19 @@ import numba
 import numpy as np
 import pytest
 
-from raytrace import aot, embree4, tile
+from raytrace import embree4
 from raytrace.camera import CameraFrame
-from raytrace.render import FusedCall, RenderOptions, RenderStats, fused_placeholder_args, prepare
-from raytrace.scene import load_scene
+from raytrace.framing import load_scene
+from raytrace.pipeline import aot, tile
+from raytrace.pipeline.fused import FusedCall, fused_placeholder_args
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
 
 from conftest import ROOT, scene_files
 from test_preload import real_arguments, textured
 from test_tile import scene as tile_scene
 
-render = importlib.import_module("raytrace.render").render
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 
 
@@ -166,9 +168,13 @@ def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeyp
 
 def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
-    names = {Path(p).name for p in json.loads(manifest.read_text())["sources"]}
-    assert {"tile.py", "kernels.py", "texture_kernels.py", "embree4.py", "embree4_scene.py", "aot.py"} <= names
-    assert not names & {"cli.py", "turntable.py", "batch.py", "compare.py"}    # edits there keep it
+    package = Path(aot.__file__).resolve().parent.parent
+    names = {Path(p).relative_to(package).as_posix() for p in json.loads(manifest.read_text())["sources"]}
+    assert {"pipeline/tile.py", "kernels.py", "texture_kernels.py", "embree4.py", "embree4_scene.py",
+            "pipeline/aot.py"} <= names
+    # edits elsewhere keep it: the commands, turntables, batches, image files, the per-stage pipeline
+    assert not [n for n in names if n.startswith(("cli/", "turntables/", "distributed/", "io/"))]
+    assert not names & {"pipeline/render.py", "pipeline/shade.py", "geometry.py"}
 
 
 def test_without_a_c_compiler_the_render_uses_the_jit_and_says_so_once(tmp_path, monkeypatch, capfd):
@@ -202,7 +208,7 @@ def test_the_first_render_on_a_machine_builds_it_and_later_ones_import_no_numba(
     JIT kernel's, byte for byte; a later process imports neither Numba nor llvmlite."""
     scene = str(ROOT / "scenes" / "showcase.yaml")
     env = {**os.environ, "RAYTRACE_KERNEL_DIR": str(tmp_path / "kernels")}
-    probe = ("import sys; from raytrace.cli import main; code = main(sys.argv[1:]); "
+    probe = ("import sys; from raytrace.cli.main import main; code = main(sys.argv[1:]); "
              "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'embreex') if m in sys.modules)); "
              "sys.exit(code)")
 

@@ -84,7 +84,7 @@ def timed(cmd, **kwargs) -> tuple[float, float, subprocess.CompletedProcess]:
 
 def run(args, tmp: Path, before_tree: Path, report) -> None:
     sys.path.insert(0, str(ROOT))
-    from raytrace import aot
+    from raytrace.pipeline import aot
 
     a, b = tmp / "a.png", tmp / "b.png"
     _pngs(a, b)
@@ -99,8 +99,11 @@ def run(args, tmp: Path, before_tree: Path, report) -> None:
         where = subprocess.run([sys.executable, "-c", "import raytrace; print(raytrace.__file__)"], env=env,
                                cwd=cwd[name], capture_output=True, text=True, check=True).stdout.strip()
         assert Path(where).resolve().is_relative_to(cwd[name].resolve()), (name, where)
-    commands = [(n, [sys.executable, "-c", "import sys; from raytrace.cli import main; sys.exit(main())",
-                     *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]], target, extra)
+    # raytrace.cli.main (this layout) or raytrace.cli's main (the layout before issue 17)
+    entry = ("import sys\ntry:\n    from raytrace.cli.main import main\n"
+             "except ImportError:\n    from raytrace.cli import main\nsys.exit(main())")
+    commands = [(n, [sys.executable, "-c", entry, *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]],
+                 target, extra)
                 for n, argv, target, extra in COMMANDS]
     if _has_mitsuba():
         commands.append((f'python -c "{MITSUBA}"', [sys.executable, "-c", MITSUBA], None, {}))
@@ -178,7 +181,7 @@ def _importtime(cmd: list[str], env: dict) -> list[str]:
 def _pngs(a: Path, b: Path) -> None:
     import numpy as np
 
-    from raytrace.image_io import write_image
+    from raytrace.io.images import write_image
 
     rng = np.random.default_rng(1)
     y, x = np.mgrid[0:480, 0:640] / np.array([480.0, 640.0])[:, None, None]

@@ -7,7 +7,7 @@ of time by ``numba.pycc`` is a CPython extension module that imports in about a 
 and needs neither Numba nor llvmlite (only NumPy's C API).
 
 Built once per machine: the first render that runs the tile kernel without a usable module
-builds one (``build``: a subprocess running this module, ``python -m raytrace.aot DIR``; tens of
+builds one (``build``: a subprocess running this module, ``python -m raytrace.pipeline.aot DIR``; tens of
 seconds, said on stderr like a first JIT compile) and uses it; later processes load it
 (``kernel``). Where: ``RAYTRACE_KERNEL_DIR``, else ``kernels/`` in the cache folder of
 mesh_cache.cache_dir(); inside, a folder per machine key (``machine_key``: Python, NumPy,
@@ -45,7 +45,7 @@ import threading
 import time
 from pathlib import Path
 
-from . import config
+from .. import config
 
 FORMAT = 1
 PREFIX = "raytrace: building the render kernels for this machine (once)"
@@ -63,7 +63,7 @@ def kernel_dir() -> Path:
     """RAYTRACE_KERNEL_DIR, else ``kernels`` in the user's cache folder."""
     if os.environ.get("RAYTRACE_KERNEL_DIR"):
         return Path(os.environ["RAYTRACE_KERNEL_DIR"]).expanduser()
-    from .mesh_cache import cache_dir
+    from ..mesh_cache import cache_dir
 
     return cache_dir() / "kernels"
 
@@ -73,7 +73,7 @@ def kernel_dir() -> Path:
 # --------------------------------------------------------------------------------------------
 
 def render_tile(args: tuple):
-    """The tile kernel for a call with ``args`` (render.FusedCall.arguments): the ahead-of-time
+    """The tile kernel for a call with ``args`` (fused.FusedCall.arguments): the ahead-of-time
     module's render_tile when it is (or can now be) built for exactly these argument types,
     else tile.render_tile (Numba's)."""
     found = kernel() if enabled() else None
@@ -239,7 +239,7 @@ def build(folder: Path | None = None) -> bool:
     env["PYTHONPATH"] = os.pathsep.join([package_root, *filter(None, [env.get("PYTHONPATH")])])
     env["RAYTRACE_AOT"] = "0"           # the build itself never looks for a module
     try:
-        done = subprocess.run([sys.executable, "-m", "raytrace.aot", str(folder)], env=env,
+        done = subprocess.run([sys.executable, "-m", "raytrace.pipeline.aot", str(folder)], env=env,
                               capture_output=True, text=True, timeout=config.AOT_BUILD_TIMEOUT_S)
         ok, why = done.returncode == 0, _last_line(done.stderr) or f"exit status {done.returncode}"
     except subprocess.TimeoutExpired:
@@ -252,7 +252,7 @@ def build(folder: Path | None = None) -> bool:
     sys.stderr.flush()
     if not ok:
         with contextlib.suppress(OSError):
-            from .atomic import write_text
+            from ..io.atomic import write_text
 
             write_text(folder / "failed.json", json.dumps({"machine": machine_key(), "reason": why}) + "\n")
     return ok
@@ -293,7 +293,7 @@ def _build_here(folder: Path) -> None:
     files = [Path(__file__)] + [Path(m.__file__) for name, m in list(sys.modules.items())
                                  if name.split(".")[0] == "raytrace" and getattr(m, "__file__", None)]
     sources = {str(p.resolve()): _sha256(p) for p in sorted(set(files))}
-    from .render import fused_placeholder_args
+    from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
     digest = hashlib.sha256(json.dumps([machine_key(), sorted(sources.items())]).encode()).hexdigest()[:16]
@@ -313,7 +313,7 @@ def _build_here(folder: Path) -> None:
         entry = {"format": FORMAT, "machine": machine_key(), "module": module_name, "file": filename,
                  "sha256": _sha256(final), "spec": [list(x) for x in spec(args)], "sources": sources,
                  "numpy": np.__version__, "built": time.strftime("%Y-%m-%d %H:%M:%S")}
-        from .atomic import write_text
+        from ..io.atomic import write_text
 
         write_text(folder / f"{module_name}.json", json.dumps(entry, indent=1) + "\n")
     finally:
@@ -389,7 +389,7 @@ def _evict(folder: Path, keep: int) -> None:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python -m raytrace.aot FOLDER", file=sys.stderr)
+        print("usage: python -m raytrace.pipeline.aot FOLDER", file=sys.stderr)
         return 2
     _build_here(Path(argv[0]))
     return 0

@@ -154,15 +154,15 @@ def preload(scene, output: str | None = None, display: str = "srgb") -> threadin
 
     def run():
         try:
-            from . import embree4_scene as embree4
-            from .render import preload_fused_kernel
+            from .. import embree4_scene as embree4
+            from .fused import preload_fused_kernel
             if embree4.library_path() is not None and not isinstance(embree4.load(), str):
                 preload_fused_kernel()
         except Exception:   # the render itself then loads (or fails) as it would have
             pass
         if output is not None:
             try:
-                from .image_io import warm_writer
+                from ..io.images import warm_writer
                 warm_writer(output, display)
             except Exception:   # the write then does it (or reports it)
                 pass

@@ -3,22 +3,25 @@
     pip install f3d                  # F3D's Python module (VTK, offscreen rendering)
     python tools/bench_mesh_view.py [--rounds 7] [--mesh FILE ...] [--no-report]
 
-Each side is a fresh process doing the whole job, timed from start to exit (wall clock):
-``raytrace render MESH -o out.png`` (the default mesh scene: framed camera, key light with
-shadows, fill light, ground plane; 1 sample) against a Python process that imports f3d,
-creates an offscreen engine (``f3d.Engine.create(True)``), adds the mesh, renders to an image
-and saves it as PNG (f3d's default scene: its own lights, no shadows). Warm caches: each side
-runs once before the timed rounds (OS file cache, Numba's compiled kernels, raytrace's mesh
-set-up cache), then the sides alternate (A, B, A, B, ...) and medians are reported, with the
-load average, and one more run's ``--stats`` (set-up stages; wall time of set-up, render and
-write; the render's includes loading the compiled kernels). Meshes: scenes/meshes/bunny.obj (69k triangles) and the bunny subdivided once
-(278k triangles, written as binary PLY to a temporary folder), or those given.
+Each side is a fresh process doing the whole job, timed from start to exit (wall clock, and the
+child's CPU time): ``raytrace render MESH -o out.png`` (the default mesh scene: framed camera,
+key light with shadows, fill light, ground plane; 1 sample) against a Python process that
+imports f3d, creates an offscreen engine (``f3d.Engine.create(True)``), adds the mesh, renders
+to an image and saves it as PNG (f3d's default scene: its own lights, no shadows); and the same
+render with Numba's JIT kernel (``RAYTRACE_AOT=0``: a machine without a C compiler) instead of
+the ahead-of-time one. Warm caches: each side runs twice before the timed rounds (OS file
+cache, the compiled kernels, raytrace's mesh set-up cache), then the sides alternate (A, B, C,
+A, B, C, ...) and medians are reported, with the load average, and one more run's ``--stats``
+(the kernel that ran; set-up stages; wall time of set-up, render and write). Meshes:
+scenes/meshes/bunny.obj (69k triangles) and the bunny subdivided once (278k triangles, written
+as binary PLY to a temporary folder), or those given.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -39,13 +42,18 @@ engine.window.render_to_image().save(sys.argv[2])
 """
 
 
-def timed(cmd) -> float:
+def timed(cmd, env=None) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of the child: user + system)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     seconds = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"failed: {' '.join(map(str, cmd))}\n{proc.stderr}")
-    return seconds
+    if "compiling" in proc.stderr or "building" in proc.stderr:
+        raise SystemExit(f"not warm: {' '.join(map(str, cmd))}\n{proc.stderr}")
+    return seconds, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def main() -> None:
@@ -75,27 +83,38 @@ def main() -> None:
         rows = []
         print(f"{args.rounds} interleaved rounds per mesh, medians; load average "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the start")
+        jit_env = {**os.environ, "RAYTRACE_AOT": "0"}
         for mesh in meshes:
             n_tri = len(trimesh.load(mesh, force="mesh", process=False).faces)
             ours = [sys.executable, "-m", "raytrace", "render", str(mesh), "-o", str(tmp / "ours.png")]
             theirs = [sys.executable, "-c", F3D_SCRIPT, str(mesh), str(tmp / "f3d.png")]
-            timed(ours), timed(theirs), timed(ours)          # warm: file cache, kernels, mesh cache
-            a, b = [], []
+            sides = {"raytrace": (ours, None), "f3d": (theirs, None), "raytrace, JIT kernel": (ours, jit_env)}
+            for cmd, env in sides.values():         # warm: file cache, kernels, mesh cache
+                timed(cmd, env), timed(cmd, env)
+            wall = {k: [] for k in sides}
+            cpu = {k: [] for k in sides}
             for _ in range(args.rounds):
-                a.append(timed(ours))
-                b.append(timed(theirs))
-            ma, mb = statistics.median(a), statistics.median(b)
-            print(f"{mesh.name} ({n_tri:,} triangles): raytrace {ma:.3f} s (runs {min(a):.3f}-{max(a):.3f}), "
-                  f"f3d {mb:.3f} s ({min(b):.3f}-{max(b):.3f}): raytrace/f3d = {ma / mb:.2f}")
-            rows.append((mesh.name, n_tri, ma, mb))
+                for k, (cmd, env) in sides.items():
+                    w, c = timed(cmd, env)
+                    wall[k].append(w)
+                    cpu[k].append(c)
+            m = {k: statistics.median(v) for k, v in wall.items()}
+            mc = {k: statistics.median(v) for k, v in cpu.items()}
+            print(f"{mesh.name} ({n_tri:,} triangles): " + "; ".join(
+                f"{k} {m[k]:.3f} s (runs {min(wall[k]):.3f}-{max(wall[k]):.3f}, CPU {mc[k]:.3f} s)" for k in sides)
+                + f": raytrace/f3d = {m['raytrace'] / m['f3d']:.2f}")
+            rows.append((mesh.name, n_tri, m["raytrace"], m["f3d"], m["raytrace, JIT kernel"], mc["raytrace"],
+                         mc["f3d"]))
             stats = subprocess.run(ours + ["--stats"], capture_output=True, text=True).stdout.splitlines()
             print("  where raytrace's time goes (one more run, --stats): "
-                  + "; ".join(line for line in stats if line.startswith(("set-up", "wall"))))
+                  + "; ".join(line for line in stats if line.startswith(("ray path", "set-up", "wall"))))
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
-        table = ["| mesh | triangles | raytrace (s) | f3d (s) | raytrace / f3d | no slower? |",
-                 "|---|---|---|---|---|---|"]
-        table += [f"| {n} | {t:,} | {a:.3f} | {b:.3f} | {a / b:.2f} | {'yes' if a <= b else 'no'} |"
-                  for n, t, a, b in rows]
+        table = ["| mesh | triangles | raytrace (s) | f3d (s) | raytrace / f3d | no slower? "
+                 "| raytrace, JIT kernel (s) | CPU raytrace / f3d (s) |",
+                 "|---|---|---|---|---|---|---|---|"]
+        table += [f"| {n} | {t:,} | {a:.3f} | {b:.3f} | {a / b:.2f} | {'yes' if a <= b else 'no'} | {j:.3f} "
+                  f"| {ca:.3f} / {cb:.3f} |"
+                  for n, t, a, b, j, ca, cb in rows]
         report.add_section("Summary (medians, whole process, warm caches)", "\n".join(table))
 
 

@@ -125,7 +125,8 @@ def referenced_files(path: Path, data: bytes) -> dict[str, str]:
     loads: an OBJ's ``mtllib`` files and every map those name; a glTF's buffer and image URIs."""
     found: dict[str, str] = {}
     suffix = path.suffix.lower()
-    if suffix == ".obj":
+    # (the substring test first: the line-anchored regex over a 2.4 MB OBJ took 20-50 ms)
+    if suffix == ".obj" and b"mtllib" in data:
         for m in re.finditer(rb"^[ \t]*mtllib[ \t]+([^\r\n#]+)", data, re.M):
             for name in _names(m.group(1).decode("utf-8", "replace")):
                 mtl = path.parent / name

@@ -141,6 +141,13 @@ def test_block_order_is_a_permutation_of_4x4_blocks():
     assert sorted(order.tolist()) == list(range(70))
     y, x = np.divmod(order[:16], 10)
     assert set(x.tolist()) == {0, 1, 2, 3} and set(y.tolist()) == {0, 1, 2, 3}
+    # the definition: sorted by (block row, block column, row in block, column in block)
+    for w, h in [(1, 1), (10, 7), (5, 3), (3, 17), (4, 4), (17, 9), (640, 480)]:
+        y, x = np.divmod(np.arange(w * h, dtype=np.int64), w)
+        expected = np.lexsort((x % 4, y % 4, x // 4, y // 4))
+        got = block_order(w, h)
+        assert np.array_equal(got, expected), (w, h)
+        assert got.dtype == np.int64 and got.flags.writeable and got.flags.c_contiguous
 
 
 def test_info_names_the_ray_path_and_pipeline(monkeypatch):

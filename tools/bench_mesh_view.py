@@ -9,7 +9,8 @@ key light with shadows, fill light, ground plane; 1 sample) against a Python pro
 imports f3d, creates an offscreen engine (``f3d.Engine.create(True)``), adds the mesh, renders
 to an image and saves it as PNG (f3d's default scene: its own lights, no shadows); and the same
 render with Numba's JIT kernel (``RAYTRACE_AOT=0``: a machine without a C compiler) instead of
-the ahead-of-time one. Warm caches: each side runs twice before the timed rounds (OS file
+the ahead-of-time one. Python's bytecode cache is on for all (PYTHONDONTWRITEBYTECODE dropped).
+Warm caches: each side runs twice before the timed rounds (OS file
 cache, the compiled kernels, raytrace's mesh set-up cache), then the sides alternate (A, B, C,
 A, B, C, ...) and medians are reported, with the load average, and one more run's ``--stats``
 (the kernel that ran; set-up stages; wall time of set-up, render and write). Meshes:
@@ -83,6 +84,10 @@ def main() -> None:
         rows = []
         print(f"{args.rounds} interleaved rounds per mesh, medians; load average "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the start")
+        # Python's default bytecode cache for both (.pyc written at the first import, as for a
+        # user; f3d's come with its wheel), even where the environment turns it off
+        if os.environ.pop("PYTHONDONTWRITEBYTECODE", None):
+            print("PYTHONDONTWRITEBYTECODE is set here; unset for the timed processes (Python's default)")
         jit_env = {**os.environ, "RAYTRACE_AOT": "0"}
         for mesh in meshes:
             n_tri = len(trimesh.load(mesh, force="mesh", process=False).faces)

@@ -8,7 +8,8 @@ compare`` of two 640x480 PNGs, ``raytrace render scenes/showcase.yaml -o x.png``
 info scenes/showcase.yaml`` and, when Mitsuba 3 is installed, ``python -c "import mitsuba;
 mitsuba.set_variant('scalar_rgb')"``. "before" is the commit ``--before`` checked out with
 ``git worktree`` in a temporary folder and imported from there (PYTHONPATH) by this same
-interpreter, so both sides use the same dependencies. This checkout also renders with Numba's JIT
+interpreter, so both sides use the same dependencies, with Python's bytecode cache on (as for a
+user; PYTHONDONTWRITEBYTECODE is dropped from their environment). This checkout also renders with Numba's JIT
 kernel (``RAYTRACE_AOT=0``: what a machine without a C compiler gets) and without the mesh cache.
 Caches are warmed first (Numba's kernels for both; this checkout's ahead-of-time kernel, in the
 machine's kernel folder as a user has it, built there if missing; its mesh cache in a temporary
@@ -88,7 +89,12 @@ def run(args, tmp: Path, before_tree: Path, report) -> None:
 
     a, b = tmp / "a.png", tmp / "b.png"
     _pngs(a, b)
-    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "RAYTRACE_NO_CACHE", "RAYTRACE_AOT")}
+    # Python's default bytecode cache (.pyc written at the first import, as for a user), even
+    # where the environment turns it off: else every run compiles the package's modules again
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("PYTHONPATH", "RAYTRACE_NO_CACHE", "RAYTRACE_AOT", "PYTHONDONTWRITEBYTECODE")}
+    if os.environ.get("PYTHONDONTWRITEBYTECODE"):
+        print("PYTHONDONTWRITEBYTECODE is set here; unset for the timed processes (Python's default)")
     sides = {
         "before": {**base, "PYTHONPATH": str(before_tree)},
         "after": {**base, "PYTHONPATH": str(ROOT), "RAYTRACE_CACHE_DIR": str(tmp / "cache"),

@@ -1,23 +1,24 @@
 """The tile kernel ahead of time: a plain extension module, so that a render need not import Numba.
 
-tile.render_tile is Numba code. Loaded through Numba, it costs a render's process about 0.4 s,
-mostly holding the GIL: importing Numba and llvmlite, Numba's first-dispatch set-up (which
-imports scipy.linalg) and unpickling the cached machine code. The same function compiled ahead
-of time by ``numba.pycc`` is a CPython extension module that imports in about a millisecond
-and needs neither Numba nor llvmlite (only NumPy's C API).
+tile.render_tile is Numba code. Loaded through Numba, it costs a render's process a few tenths
+of a second, mostly holding the GIL: importing Numba and llvmlite, Numba's first-dispatch set-up
+(which imports scipy.linalg) and unpickling the cached machine code (docs/performance.md has
+the measurement). The same function compiled ahead of time by ``numba.pycc`` is a CPython
+extension module that imports in about a millisecond and needs neither Numba nor llvmlite (only
+NumPy's C API).
 
 Built once per machine: the first render that runs the tile kernel without a usable module
-builds one (``build``: a subprocess running this module, ``python -m raytrace.pipeline.aot DIR``; tens of
+builds one (``build``: a subprocess, ``python -m raytrace.pipeline.aot FOLDER``, tens of
 seconds, said on stderr like a first JIT compile) and uses it; later processes load it
-(``kernel``). Where: ``RAYTRACE_KERNEL_DIR``, else ``kernels/`` in the cache folder of
-mesh_cache.cache_dir(); inside, a folder per machine key (``machine_key``: Python, NumPy,
-Numba, llvmlite, the CPU's model and flags, this format) holding entries ``<name>.json`` +
-``<name>.<ext>``. An entry's manifest records the module's SHA-256, the argument types it was
-compiled for (``spec``) and every raytrace source file imported with the kernel, with its SHA-256:
-an entry is used only when all of them match (so an edited kernel, a truncated or foreign file,
-a module of another version is rebuilt, never loaded; an edit elsewhere in the package keeps
-it). Entries are written to temporary names and renamed, the manifest last, so processes
-building at once leave complete entries; older entries beyond config.AOT_KEEP are removed.
+(``kernel``). Where: ``RAYTRACE_KERNEL_DIR``, else ``kernels/`` in mesh_cache.cache_dir();
+inside, a folder per machine key (``machine_key``: this format, Python, NumPy, Numba, llvmlite,
+the CPU's model and flags) holding entries ``<name>.json`` + ``<name>.<ext>``. An entry's
+manifest records the module's SHA-256, the argument types it was compiled for (``spec``) and
+every raytrace source file loaded with the kernel, with its SHA-256: an entry is used only when
+all of them match (so an edited kernel, a truncated or foreign file, a module of another
+version is rebuilt, never loaded; an edit elsewhere in the package keeps it). Entries are
+written to temporary names and renamed, the manifest last, so processes building at once leave
+complete entries; entries beyond the config.AOT_KEEP newest are removed.
 
 Same code, same bits: the module is compiled from render_tile's Python source with the
 dispatcher's own options (nogil, error_model numpy, no bounds checks) for this CPU's name and
@@ -26,10 +27,10 @@ features (what the JIT targets), so its images are bit-identical to the JIT kern
 threads in parallel, and the Embree function pointers arrive as integers as before.
 
 The JIT kernel (Numba's cache) stays the fallback, used whenever the module is unavailable: no
-working C compiler (pycc compiles Numba's runtime and links with the system's compiler), a
-build that fails or takes over config.AOT_BUILD_TIMEOUT_S (said once, then remembered per
-machine key in ``failed.json``; delete it to retry), arguments of other types than the module
-was built for, ``RAYTRACE_AOT=0``.
+working C compiler (pycc compiles Numba's runtime and links with the system's compiler), no
+numba.pycc (pending deprecation in Numba), a build that fails or takes over
+config.AOT_BUILD_TIMEOUT_S (said once, then remembered per machine key in ``failed.json``;
+delete it to retry), arguments of other types than the module was built for, ``RAYTRACE_AOT=0``.
 """
 
 from __future__ import annotations

@@ -48,10 +48,18 @@ def run_tiles(fn, tiles, workers: int):
 def block_order(width: int, height: int, block: int = 4) -> np.ndarray:
     """(W*H,) int64 pixel indices in ``block`` x ``block`` blocks (blocks row by row, pixels
     row by row inside a block; partial blocks at the right and bottom edges): a packet of 16
-    rays at 1 spp is then a 4x4 block of neighbouring pixels. Shared: never written."""
-    y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
+    rays at 1 spp is then a 4x4 block of neighbouring pixels. Shared: never written.
+
+    The order of the keys (y // block, x // block, y % block, x % block), made without a sort:
+    the pixel indices padded to whole blocks (padding -1), viewed as (block row, row in block,
+    block column, column in block), read block by block, padding dropped (a lexsort took
+    0.05-0.2 s of a 640x480 render's start-up)."""
+    bw, bh = -(-width // block), -(-height // block)
+    grid = np.full((bh * block, bw * block), -1, np.int64)
+    grid[:height, :width] = np.arange(width * height, dtype=np.int64).reshape(height, width)
+    order = grid.reshape(bh, block, bw, block).transpose(0, 2, 1, 3).ravel()
     # writeable (never written): a read-only array would compile tile.render_tile a second time
-    return np.lexsort((x % block, y % block, x // block, y // block))
+    return order[order >= 0]
 
 
 def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:

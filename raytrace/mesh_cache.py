@@ -16,7 +16,7 @@ part of it: they are set on the loaded mesh.
 
 Where: ``RAYTRACE_CACHE_DIR``, else ``$XDG_CACHE_HOME/raytrace``, else ``~/.cache/raytrace``
 (``meshes/`` inside). Off with ``RAYTRACE_NO_CACHE=1``, ``raytrace ... --no-cache`` or
-``set_enabled(False)``. An entry is a header (magic, format, lengths, a SHA-256 of the rest)
+``set_enabled(False)``. An entry is a header (magic, format, lengths, a CRC-32 of the rest)
 then JSON then the arrays: one that is truncated, corrupt, of another format or of another
 key is rebuilt and rewritten, never used. Entries are written to a temporary file and renamed
 (atomic.py), so processes writing the same entry at once leave one complete entry. Any error
@@ -34,13 +34,14 @@ import os
 import re
 import struct
 import threading
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-FORMAT = 1
+FORMAT = 2                  # 2: CRC-32 instead of SHA-256 over the entry, BLAKE2b keys
 _MAGIC = b"RTMESHC\0"
-_HEADER = struct.Struct("<8sIQQ32s")          # magic, format, JSON bytes, array bytes, sha256
+_HEADER = struct.Struct("<8sIQQI")            # magic, format, JSON bytes, array bytes, CRC-32 of the rest
 _ALIGN = 64
 # shapes cheaper to build than to look up
 _UNCACHED_SHAPES = ("plane",)
@@ -102,9 +103,15 @@ def build(obj, scene_file: str, builder):
 # The key
 # --------------------------------------------------------------------------------------------
 
+def _hash(data: bytes = b""):
+    """Keys name contents: BLAKE2b-256, faster than SHA-256 (the entry's own check is CRC-32,
+    which PNG and zip use against truncation and corruption)."""
+    return hashlib.blake2b(data, digest_size=32)
+
+
 def entry_key(obj) -> str:
-    """Hex SHA-256 of everything ``build_object(obj)`` depends on (see the module docstring)."""
-    h = hashlib.sha256()
+    """Hex BLAKE2b-256 of everything ``build_object(obj)`` depends on (see the module docstring)."""
+    h = _hash()
     settings = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in ("key", "mesh")}
     settings["material"] = bool(obj.material)        # a named material: no file materials
     # the file's place too: file materials and textures are named after it (the same bytes
@@ -114,14 +121,14 @@ def entry_key(obj) -> str:
                         sort_keys=True).encode())
     if obj.shape == "mesh":
         data = Path(obj.mesh).read_bytes()
-        h.update(hashlib.sha256(data).digest())
+        h.update(_hash(data).digest())
         for name, digest in sorted(referenced_files(Path(obj.mesh), data).items()):
             h.update(f"\0{name}\0{digest}".encode())
     return h.hexdigest()
 
 
 def referenced_files(path: Path, data: bytes) -> dict[str, str]:
-    """{name: SHA-256 or "missing"} of the files a mesh file refers to that change what it
+    """{name: BLAKE2b-256 or "missing"} of the files a mesh file refers to that change what it
     loads: an OBJ's ``mtllib`` files and every map those name; a glTF's buffer and image URIs."""
     found: dict[str, str] = {}
     suffix = path.suffix.lower()
@@ -165,7 +172,7 @@ def _names(rest: str) -> set[str]:
 
 def _digest(path: Path, found: dict, label: str) -> str:
     try:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+        digest = _hash(path.read_bytes()).hexdigest() if path.is_file() else "missing"
     except OSError:
         digest = "missing"
     found[label] = digest
@@ -181,7 +188,7 @@ def _code_digest() -> str:
         # every module of the package (about 1 ms): which of them shape a mesh changes as the
         # code grows (geometry, file materials, textures, scene types, config), and an edit
         # elsewhere costs one rebuild
-        h = hashlib.sha256()
+        h = _hash()
         for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
             try:
                 h.update(path.name.encode() + b"\0" + path.read_bytes())
@@ -225,19 +232,19 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
             with open(tmp, "wb") as f:
                 # arrays straight from memory (no second copy of a large mesh); the header's
                 # digest is filled in once the rest is written
-                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, bytes(32)))
-                h = hashlib.sha256(header)
+                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, 0))
+                crc = zlib.crc32(header)
                 f.write(header)
                 at = 0
                 for a, t in zip(arrays, table):
                     pad = bytes(t["offset"] - at)
                     data = np.ascontiguousarray(a).reshape(-1).view(np.uint8)   # also 0-d, empty
                     for chunk in (pad, data):
-                        h.update(chunk)
+                        crc = zlib.crc32(chunk, crc)
                         f.write(chunk)
                     at = t["offset"] + a.nbytes
                 f.seek(0)
-                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, h.digest()))
+                f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, crc))
     except Exception as exc:                         # noqa: BLE001 - the cache must never fail a render
         stats["unwritable"] += 1
         log.debug("mesh cache: cannot write %s: %s", path, exc)
@@ -262,7 +269,7 @@ def _read(path: Path, key: str):
         if size != _HEADER.size + n_json + n_body:
             raise ValueError("wrong length")
         view = memoryview(buf)
-        if hashlib.sha256(view[_HEADER.size:]).digest() != digest:
+        if zlib.crc32(view[_HEADER.size:]) != digest:
             raise ValueError("checksum mismatch")
         header = json.loads(bytes(view[_HEADER.size:_HEADER.size + n_json]))
         if header.get("key") != key:

@@ -13,8 +13,8 @@ seconds, said on stderr like a first JIT compile) and uses it; later processes l
 (``kernel``). Where: ``RAYTRACE_KERNEL_DIR``, else ``kernels/`` in mesh_cache.cache_dir();
 inside, a folder per machine key (``machine_key``: this format, Python, NumPy, Numba, llvmlite,
 the CPU's model and flags) holding entries ``<name>.json`` + ``<name>.<ext>``. An entry's
-manifest records the module's SHA-256, the argument types it was compiled for (``spec``) and
-every raytrace source file loaded with the kernel, with its SHA-256: an entry is used only when
+manifest records the module's BLAKE2b hash, the argument types it was compiled for (``spec``) and
+every raytrace source file loaded with the kernel, with its hash: an entry is used only when
 all of them match (so an edited kernel, a truncated or foreign file, a module of another
 version is rebuilt, never loaded; an edit elsewhere in the package keeps it). Entries are
 written to temporary names and renamed, the manifest last, so processes building at once leave
@@ -152,11 +152,11 @@ def _valid(manifest: Path, digests: dict):
         entry = json.loads(manifest.read_text())
         if entry.get("format") != FORMAT or entry.get("machine") != machine_key():
             return None
-        if _sha256(manifest.parent / entry["file"]) != entry["sha256"]:
+        if _digest(manifest.parent / entry["file"]) != entry["blake2b"]:
             return None
         for path, digest in entry["sources"].items():
             if path not in digests:
-                digests[path] = _sha256(Path(path))
+                digests[path] = _digest(Path(path))
             if digests[path] != digest:
                 return None
         return entry
@@ -164,8 +164,8 @@ def _valid(manifest: Path, digests: dict):
         return None
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _digest(path: Path) -> str:
+    return hashlib.blake2b(path.read_bytes(), digest_size=32).hexdigest()
 
 
 # --------------------------------------------------------------------------------------------
@@ -293,7 +293,7 @@ def _build_here(folder: Path) -> None:
     # builder (an edit elsewhere in the package keeps the entry)
     files = [Path(__file__)] + [Path(m.__file__) for name, m in list(sys.modules.items())
                                  if name.split(".")[0] == "raytrace" and getattr(m, "__file__", None)]
-    sources = {str(p.resolve()): _sha256(p) for p in sorted(set(files))}
+    sources = {str(p.resolve()): _digest(p) for p in sorted(set(files))}
     from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
@@ -312,7 +312,7 @@ def _build_here(folder: Path) -> None:
         final = folder / filename
         os.replace(work / filename, final)
         entry = {"format": FORMAT, "machine": machine_key(), "module": module_name, "file": filename,
-                 "sha256": _sha256(final), "spec": [list(x) for x in spec(args)], "sources": sources,
+                 "blake2b": _digest(final), "spec": [list(x) for x in spec(args)], "sources": sources,
                  "numpy": np.__version__, "built": time.strftime("%Y-%m-%d %H:%M:%S")}
         from ..io.atomic import write_text
 

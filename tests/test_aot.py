@@ -166,6 +166,40 @@ def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeyp
     assert found is not None and found[1] == aot.spec(fused_placeholder_args())
 
 
+def test_processes_starting_at_once_build_once(entry, tmp_path, capfd):
+    """While another process holds the build lock (building), a render waits, then loads what
+    it built instead of building again."""
+    import fcntl
+
+    folder, manifest, builds = entry
+    aside = tmp_path / "aside"
+    aside.mkdir()
+    files = list(folder.glob(manifest.stem + ".*"))
+    for path in files:
+        path.rename(aside / path.name)
+    fd = os.open(folder / "build.lock", os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    result = []
+    waiting = threading.Thread(target=lambda: result.append(aot.kernel()))
+    waiting.start()
+    deadline = time.monotonic() + 60
+    while "waiting for another process" not in capfd.readouterr().err and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert waiting.is_alive() and result == []
+    for path in files:                      # the other process's entry, complete
+        (aside / path.name).rename(path)
+    os.close(fd)
+    waiting.join(60)
+    assert result and result[0] is not None and builds == []
+
+
+def test_a_cache_folder_that_cannot_be_written_means_no_build(entry, tmp_path, monkeypatch):
+    (tmp_path / "a-file").write_text("")
+    monkeypatch.setenv("RAYTRACE_KERNEL_DIR", str(tmp_path / "a-file" / "kernels"))
+    folder, manifest, builds = entry
+    assert aot.kernel() is None and builds == []
+
+
 def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
     package = Path(aot.__file__).resolve().parent.parent

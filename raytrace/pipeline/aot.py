@@ -18,7 +18,9 @@ every raytrace source file loaded with the kernel, with its hash: an entry is us
 all of them match (so an edited kernel, a truncated or foreign file, a module of another
 version is rebuilt, never loaded; an edit elsewhere in the package keeps it). Entries are
 written to temporary names and renamed, the manifest last, so processes building at once leave
-complete entries; entries beyond the config.AOT_KEEP newest are removed.
+complete entries, and a lock (``build.lock``) has processes starting at once build only once;
+entries beyond the config.AOT_KEEP newest are removed. A cache folder that cannot be written
+means no build (the JIT).
 
 Same code, same bits: the module is compiled from render_tile's Python source with the
 dispatcher's own options (nogil, error_model numpy, no bounds checks) for this CPU's name and
@@ -101,8 +103,11 @@ def kernel(build_missing: bool = True):
             return _loaded[folder]
         found = _load(folder)
         if found is None and build_missing and not _failed(folder):
-            if build(folder):
-                found = _load(folder)
+            with _build_lock(folder) as writable:
+                if writable:                 # else no build (a read-only cache): the JIT
+                    found = _load(folder)    # another process may have built it meanwhile
+                    if found is None and not _failed(folder) and build(folder):
+                        found = _load(folder)
         if found is not None or build_missing:
             _loaded[folder] = found
         return found
@@ -257,6 +262,34 @@ def build(folder: Path | None = None) -> bool:
 
             write_text(folder / "failed.json", json.dumps({"machine": machine_key(), "reason": why}) + "\n")
     return ok
+
+
+@contextlib.contextmanager
+def _build_lock(folder: Path):
+    """Hold ``folder``/build.lock (flock) around a build, so that processes starting at once
+    build once: the others wait, saying so, then load what was built. Yields False when the
+    folder cannot be created or written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / "build.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        yield False
+        return
+    try:
+        try:
+            import fcntl
+        except ImportError:                  # not POSIX: builds may run side by side (entries stay whole)
+            fcntl = None
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                sys.stderr.write("raytrace: waiting for another process building the render kernels\n")
+                sys.stderr.flush()
+                fcntl.flock(fd, fcntl.LOCK_EX)
+        yield True
+    finally:
+        os.close(fd)                         # releases the lock
 
 
 def _failed(folder: Path) -> bool:

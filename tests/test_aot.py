@@ -204,11 +204,34 @@ def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
     package = Path(aot.__file__).resolve().parent.parent
     names = {Path(p).relative_to(package).as_posix() for p in json.loads(manifest.read_text())["sources"]}
-    assert {"pipeline/tile.py", "kernels.py", "texture_kernels.py", "embree4.py", "embree4_scene.py",
-            "pipeline/aot.py"} <= names
+    assert {"pipeline/tile.py", "pipeline/tile_counters.py", "kernels.py", "texture_kernels.py", "embree4.py",
+            "embree4_scene.py", "config.py", "pipeline/aot.py"} <= names
+    # read from the sources: the same whatever this process has imported
+    assert {str(p.resolve()) for p in aot._kernel_sources()} == set(json.loads(manifest.read_text())["sources"])
     # edits elsewhere keep it: the commands, turntables, batches, image files, the per-stage pipeline
     assert not [n for n in names if n.startswith(("cli/", "turntables/", "distributed/", "io/"))]
     assert not names & {"pipeline/render.py", "pipeline/shade.py", "geometry.py"}
+
+
+def test_an_interpreter_that_cannot_be_started_again_builds_in_process(tmp_path, monkeypatch, capfd):
+    """Where sys.executable cannot be run as a program (a sandbox), the build runs in the
+    render's process; its failure is said and remembered the same way."""
+    def no_exec(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", sys.executable)
+
+    monkeypatch.setattr(subprocess, "run", no_exec)
+    calls = []
+    monkeypatch.setattr(aot, "_build_here", calls.append)
+    assert aot.build(tmp_path) and calls == [tmp_path]
+    assert re.fullmatch(r".*\.\.\. done in \d+\.\d s\n", capfd.readouterr().err)
+
+    def fails(folder):
+        raise SystemExit("no working C compiler (cc: not found)")
+
+    monkeypatch.setattr(aot, "_build_here", fails)
+    assert not aot.build(tmp_path)
+    assert "failed (no working C compiler (cc: not found)); using Numba's JIT kernels" in capfd.readouterr().err
+    assert aot._failed(tmp_path)
 
 
 def test_without_a_c_compiler_the_render_uses_the_jit_and_says_so_once(tmp_path, monkeypatch, capfd):

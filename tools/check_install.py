@@ -7,10 +7,13 @@ through ``setpriv`` when run as root, since root writes to read-only folders any
 folder with a fresh HOME:
 
 - ``raytrace --version`` is this checkout's version;
-- the first ``raytrace render`` says it compiles the kernels, and Numba caches them in the
-  user's folder (HOME/.cache/numba: its user-wide cache locator, used when the package's
-  ``__pycache__`` is not writable), the meshes in HOME/.cache/raytrace;
-- a second render says nothing and loads both caches;
+- the first ``raytrace render`` says it builds the kernels: the tile kernel ahead of time into
+  HOME/.cache/raytrace/kernels (pipeline/aot.py), Numba's compiled functions in the user's folder
+  (HOME/.cache/numba: its user-wide cache locator, used when the package's ``__pycache__`` is
+  not writable), the meshes in HOME/.cache/raytrace;
+- a second render says nothing, loads the caches and runs the ahead-of-time kernel (``--stats``),
+  or, where the build could not run (no C compiler; here, as ``nobody``, no access to the
+  interpreter's headers in /root), said so once and runs Numba's JIT kernel, the fallback;
 - the image is this checkout's, bit for bit (``raytrace compare`` with zero tolerances).
 
 Takes about half a minute (a wheel build, one compile), so it is a tool and not a test:
@@ -69,7 +72,7 @@ def main() -> int:
             os.chmod(d, 0o777)
         env = {k: v for k, v in os.environ.items()
                if k not in ("RAYTRACE_CACHE_DIR", "RAYTRACE_NO_CACHE", "XDG_CACHE_HOME", "NUMBA_CACHE_DIR",
-                            "PYTHONPATH", "VIRTUAL_ENV")}
+                            "PYTHONPATH", "VIRTUAL_ENV", "RAYTRACE_KERNEL_DIR", "RAYTRACE_AOT")}
         env.update(HOME=str(home), PATH=f"{venv / 'bin'}:{env.get('PATH', '')}")
         as_user = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"] if os.geteuid() == 0 else []
         if as_user:
@@ -90,9 +93,18 @@ def main() -> int:
 
         p, first = raytrace("render", SCENE, "-o", "first.png")
         check(p.returncode == 0, f"first render: exit {p.returncode}")
-        check("compiling the render kernels" in p.stderr, f"first render ({first:.2f} s), stderr: {p.stderr.strip()}")
-        p, second = raytrace("render", SCENE, "-o", "second.png")
+        built = "building the render kernels" in p.stderr and "... done in" in p.stderr
+        check(built or "using Numba's JIT kernels" in p.stderr, f"first render ({first:.2f} s), stderr: {p.stderr.strip()}")
+        p, second = raytrace("render", SCENE, "-o", "second.png", "--stats")
         check(p.returncode == 0 and p.stderr == "", f"second render ({second:.2f} s), stderr: {p.stderr.strip()!r}")
+        path = next((ln for ln in p.stdout.splitlines() if ln.startswith("ray path")), "")
+        kernels = sorted((home / ".cache" / "raytrace" / "kernels").rglob("raytrace_tile_*.json"))
+        if built:
+            check("(ahead-of-time kernel)" in path, f"second render's {path}")
+            check(kernels, f"ahead-of-time kernel entries in HOME/.cache/raytrace/kernels: {len(kernels)}")
+        else:   # the designed fallback (no C compiler, no access to Python's headers, ...)
+            check("(Numba JIT kernel)" in path and not kernels,
+                  f"the build failed and said why; the fallback ran: second render's {path}")
 
         in_package = sorted(package.rglob("*.nbi"))
         numba_user = sorted((home / ".cache" / "numba").rglob("*.nbi"))

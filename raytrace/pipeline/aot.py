@@ -250,8 +250,9 @@ def build(folder: Path | None = None) -> bool:
         ok, why = done.returncode == 0, _last_line(done.stderr) or f"exit status {done.returncode}"
     except subprocess.TimeoutExpired:
         ok, why = False, f"took over {config.AOT_BUILD_TIMEOUT_S:g} s"
-    except OSError as exc:
-        ok, why = False, str(exc)
+    except OSError:
+        # this interpreter cannot be started again as a program (a sandbox): build in here
+        ok, why = _build_in_process(folder)
     seconds = time.perf_counter() - start
     tail = f"done in {seconds:.1f} s" if ok else f"failed ({why}); using Numba's JIT kernels"
     sys.stderr.write(f" {tail}\n" if tty else f"{PREFIX} ... {tail}\n")
@@ -292,6 +293,17 @@ def _build_lock(folder: Path):
         os.close(fd)                         # releases the lock
 
 
+def _build_in_process(folder: Path) -> tuple[bool, str]:
+    """_build_here in this process (it then holds Numba, which the render would load anyway)."""
+    try:
+        _build_here(folder)
+        return True, ""
+    except SystemExit as exc:                # a one-line reason
+        return False, str(exc)
+    except Exception as exc:                 # noqa: BLE001 - any failure: the JIT kernel
+        return False, _last_line(f"{type(exc).__name__}: {exc}")
+
+
 def _failed(folder: Path) -> bool:
     try:
         return json.loads((folder / "failed.json").read_text()).get("machine") == machine_key()
@@ -322,11 +334,7 @@ def _build_here(folder: Path) -> None:
     _check_compiler()
     from . import tile
 
-    # what the kernel's code comes from: every module of the package loaded with it, and this
-    # builder (an edit elsewhere in the package keeps the entry)
-    files = [Path(__file__)] + [Path(m.__file__) for name, m in list(sys.modules.items())
-                                 if name.split(".")[0] == "raytrace" and getattr(m, "__file__", None)]
-    sources = {str(p.resolve()): _digest(p) for p in sorted(set(files))}
+    sources = {str(p.resolve()): _digest(p) for p in sorted(_kernel_sources(tile.__name__))}
     from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
@@ -353,6 +361,39 @@ def _build_here(folder: Path) -> None:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     _evict(folder, keep=config.AOT_KEEP)
+
+
+def _kernel_sources(name: str = "raytrace.pipeline.tile") -> set[Path]:
+    """The files the kernel's code can come from: module ``name``'s and those of every module of
+    the package it imports (at any depth, lazy imports too), transitively; and this builder's.
+    Read from the sources, so the answer does not depend on what this process has loaded. An
+    edit elsewhere in the package keeps the entry."""
+    import ast
+
+    files, seen, todo = {Path(__file__)}, set(), [name]
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        seen.add(module)
+        try:
+            spec = importlib.util.find_spec(module)
+        except (ImportError, ValueError):   # ``from m import a_name``: not a module
+            continue
+        if spec is None or not (spec.origin or "").endswith(".py"):
+            continue
+        path = Path(spec.origin)
+        files.add(path)
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.ImportFrom):
+                base = package.split(".")[:len(package.split(".")) - node.level + 1] if node.level else []
+                target = ".".join(base + ([node.module] if node.module else []))
+                todo += [target] + [f"{target}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+        todo = [m for m in todo if m.split(".")[0] == "raytrace"]
+    return files
 
 
 def _check_compiler() -> None:

@@ -15,15 +15,14 @@ from raytrace.render import RenderOptions, RenderStats, prepare, render
 from raytrace.sampling import (grown, render_adaptive, sample_counts, second_difference,
                                second_difference_reference)
 from raytrace.scene import scene_from_dict
-
-from test_truth import showcase_like
+from raytrace.testing.scenes import showcase_like
 
 W, H, N = 96, 72, 16
 
 
 @pytest.fixture(scope="module")
 def case():
-    scene = showcase_like(W, H, samples=N, subdivisions=6)
+    scene = scene_from_dict(showcase_like(W, H, samples=N, subdivisions=6))
     prepared = prepare(scene)
     frame = CameraFrame.from_camera(scene.camera, W, H)
     stats = RenderStats()

@@ -7,6 +7,7 @@ import pytest
 from raytrace import render
 from raytrace.analytic import analytic_render, edge_mask
 from raytrace.scene import scene_from_dict
+from raytrace.testing.scenes import sphere_on_plane
 
 # The issue's bar: pixels away from the silhouette within 0.5% for a fine icosphere. Relative
 # error is taken against max(value, 0.02) so the near-black terminator band is held to an
@@ -122,16 +123,13 @@ def test_two_sided_highlight_comes_from_the_mirrored_light():
 
 
 def shadow_scene():
-    return {
-        "camera": {"position": [0, 3, 6], "look_at": [0, 0, 0], "fov": 45},
-        "image": {"width": 160, "height": 120},
-        "ambient": [0.1, 0.1, 0.1],
-        "lights": [{"direction": [-0.5, -1.0, -0.3], "shadows": True}],
-        "materials": {"ball": {"diffuse": [0.7, 0.7, 0.7], "specular": 0.3},
-                      "ground": {"diffuse": [0.5, 0.5, 0.5]}},
-        "objects": [{"shape": "sphere", "center": [0, 0.2, 0], "radius": 1, "subdivisions": 6, "material": "ball"},
-                    {"shape": "plane", "center": [0, -1, 0], "size": 12, "material": "ground"}],
-    }
+    """A sphere hovering 0.2 over a plane, one directional light casting its shadow."""
+    return sphere_on_plane(160, 120, ambient=[0.1, 0.1, 0.1], camera=((0, 3, 6), (0, 0, 0), 45),
+                           center=(0, 0.2, 0), sphere={"subdivisions": 6, "material": "ball"},
+                           floor=(0, -1, 0), plane_size=12, plane_normal=None, plane_material="ground",
+                           lights=[{"direction": [-0.5, -1.0, -0.3], "shadows": True}],
+                           materials={"ball": {"diffuse": [0.7, 0.7, 0.7], "specular": 0.3},
+                                      "ground": {"diffuse": [0.5, 0.5, 0.5]}})
 
 
 def test_sphere_shadow_on_plane_is_where_the_analytic_shadow_is():

@@ -131,7 +131,7 @@ def test_flip_matches_nvidia_reference_implementation():
     from raytrace.image_io import _buffer, to_display
     from raytrace.render import render
     from raytrace.scene import load_scene
-    from conftest import SCENES
+    from raytrace.testing.suite import SCENES
 
     scene = load_scene(SCENES / "sphere.yaml").with_image(width=96, height=72, samples=1)
     mats = {k: replace(m, exponent=m.exponent * 0.5) for k, m in scene.materials.items()}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,17 +99,16 @@ def test_readme_is_short():
 
 
 def test_shading_terms_figure_adds_up_and_stays_small():
-    """The figure of docs/shading-model.md (tools/shading_terms.py): the renderer's sum panel is
-    its ambient, Lambert and Blinn-Phong panels added (the model is linear in its terms), the
-    two-sided panel lights what Lambert leaves dark, and the committed PNG is small."""
-    import sys
+    """The figure of docs/shading-model.md (tools/shading_terms.py, its scenes from
+    raytrace.testing.scenes): the renderer's sum panel is its ambient, Lambert and Blinn-Phong
+    panels added (the model is linear in its terms), the two-sided panel lights what Lambert
+    leaves dark, and the committed PNG is small."""
+    from raytrace.render import render
+    from raytrace.scene import scene_from_dict
+    from raytrace.testing.scenes import shading_term_scenes
 
-    sys.path.insert(0, str(ROOT / "tools"))
-    import shading_terms
-
-    rendered = shading_terms.panels(48, 36, 1)
-    assert shading_terms.sum_error(rendered) <= 1e-6
-    by = {label: image for label, _, image in rendered}
+    by = {label: render(scene_from_dict(d)) for label, _, d in shading_term_scenes(48, 36, 1)}
+    assert np.abs(by["sum"] - (by["ambient"] + by["Lambert"] + by["Blinn-Phong highlight"])).max() <= 1e-6
     dark = (by["ambient"].max(axis=2) > 0) & (by["Lambert"].max(axis=2) == 0)     # teapot, unlit
     assert dark.sum() > 50 and (by["two-sided"].max(axis=2)[dark] > 0).mean() > 0.5   # lit from -l
     assert (by["Phong highlight"] > 0).sum() < (by["Blinn-Phong highlight"] > 0).sum()  # same p: narrower

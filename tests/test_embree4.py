@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from conftest import ROOT, scene_files
 from raytrace import accel, config, embree4
 from raytrace.camera import CameraFrame, sample_offsets
 from raytrace.geometry import build_meshes
 from raytrace.scene import load_scene
+from raytrace.testing.suite import CHECKOUT as ROOT
+from raytrace.testing.suite import scene_files
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 

@@ -14,6 +14,7 @@ import pytest
 from raytrace.camera import CameraFrame
 from raytrace.render import render
 from raytrace.scene import scene_from_dict
+from raytrace.testing.scenes import sphere_on_plane
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"
@@ -369,18 +370,21 @@ def test_exposure_and_display_transform(tmp_path):
 
 # --- AOVs and alpha -----------------------------------------------------------------------------
 
+def aov_data():
+    """A shiny sphere on a floor, a directional light with shadows and a point light without."""
+    return sphere_on_plane(
+        96, 72, background=(0.2, 0.3, 0.4), ambient=[0.1, 0.08, 0.06], camera=((0, 2.0, 5.0), (0, 0.5, 0), 40),
+        sphere={"material": "shiny"}, plane_material="floor",
+        lights=[{"type": "directional", "direction": [-0.5, -1.0, -0.3], "color": [1.0, 0.9, 0.8]},
+                {"type": "point", "position": [2.0, 2.5, 2.0], "intensity": 6.0, "shadows": False}],
+        materials={"shiny": {"diffuse": [0.7, 0.3, 0.2], "specular": 0.6, "exponent": 30},
+                   "floor": {"diffuse": 0.6}})
+
+
 def aov_scene(**image):
-    return scene_from_dict({
-        "camera": {"position": [0, 2.0, 5.0], "look_at": [0, 0.5, 0], "fov": 40},
-        "image": {"width": 96, "height": 72, "background": [0.2, 0.3, 0.4], **image},
-        "ambient": [0.1, 0.08, 0.06],
-        "lights": [{"type": "directional", "direction": [-0.5, -1.0, -0.3], "color": [1.0, 0.9, 0.8]},
-                   {"type": "point", "position": [2.0, 2.5, 2.0], "intensity": 6.0, "shadows": False}],
-        "materials": {"shiny": {"diffuse": [0.7, 0.3, 0.2], "specular": 0.6, "exponent": 30},
-                      "floor": {"diffuse": 0.6}},
-        "objects": [{"shape": "sphere", "center": [0, 1, 0], "radius": 1.0, "material": "shiny"},
-                    {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 8, "material": "floor"}],
-    })
+    data = aov_data()
+    data["image"].update(image)
+    return scene_from_dict(data)
 
 
 def channels(scene, image):
@@ -474,7 +478,7 @@ def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
     black = render(aov_scene(samples=4, background=[0, 0, 0]), threads=1)
     np.testing.assert_allclose(image[..., :3], black, rtol=1e-6, atol=1e-7)
     # coverage: a white, ambient-lit scene over black shows the fraction of samples that hit
-    cover = scene_from_dict({**_dict_of(aov_scene(samples=4)), "ambient": 1.0, "lights": [],
+    cover = scene_from_dict({**aov_data(), "ambient": 1.0, "lights": [],
                              "materials": {"shiny": {"diffuse": 1.0}, "floor": {"diffuse": 1.0}},
                              "image": {"width": 96, "height": 72, "samples": 4, "background": 0}})
     np.testing.assert_allclose(image[..., 3], render(cover, threads=1)[..., 0], atol=1e-6)
@@ -490,15 +494,6 @@ def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
     full = a == 1
     # within one 8-bit step (OCIO's sRGB curve and rounding)
     np.testing.assert_allclose(raw[full][:, :3], srgb_encode(image[full][:, :3]), atol=1 / 255 + 1e-6)
-
-
-def _dict_of(scene):
-    """The YAML-level dict of aov_scene()'s objects and camera (for variants)."""
-    return {"camera": {"position": list(scene.camera.position), "look_at": list(scene.camera.look_at),
-                       "fov": scene.camera.fov},
-            "objects": [{"shape": "sphere", "center": [0, 1, 0], "radius": 1.0, "material": "shiny"},
-                        {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 8,
-                         "material": "floor"}]}
 
 
 def test_aov_exr_channels_through_the_cli(tmp_path):

@@ -1,4 +1,4 @@
-"""The pytest plugin (raytrace.testing) as a user's project sees it, run by pytest's own pytester:
+"""The pytest plugin (raytrace.testing.plugin) as a user's project sees it, run by pytest's own pytester:
 the fixture, --update-references, reference paths, failure files per test id, clean tracebacks
 and the HTML report of a run's failures (raytrace.report)."""
 
@@ -50,7 +50,7 @@ def project(pytester):
 
 def run(project, *args):
     if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD"):
-        args = ("-p", "raytrace.testing") + args
+        args = ("-p", "raytrace.testing.plugin") + args
     return project.runpytest(*args)
 
 
@@ -95,7 +95,7 @@ def test_plugin_missing_update_pass_and_fail(project):
             assert read_image(failed / f"test_user.{test}{suffix}").shape == (30, 40, 3)
     # the plugin's own frames are hidden from the tracebacks: pytest prints the test's line only
     text = again.stdout.str()
-    assert "raytrace/testing.py" not in text and "def check(" not in text
+    assert "raytrace/testing/" not in text and "def check(" not in text
     assert '>       assert_image_matches(image(0.6), "refs/box.exr", name="box_changed")' in text
     again.stdout.fnmatch_lines(["*raytrace: 2 image comparison(s) failed*index.html*"])
 
@@ -182,7 +182,7 @@ def test_absolute(assert_image_matches):
     assert (sub / "refs" / "rel.exr").is_file() and absolute.is_file()
     assert not (project.path / "refs" / "rel.exr").exists()
     # from another folder, the same files are found
-    plugin = ["-p", "raytrace.testing"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
+    plugin = ["-p", "raytrace.testing.plugin"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
     result = subprocess.run([sys.executable, "-m", "pytest", "-q", *plugin, str(sub / "test_here.py")],
                             cwd=project.path / "elsewhere",
                             capture_output=True, text=True)

@@ -17,8 +17,9 @@ from raytrace.image_io import write_image
 from raytrace.render import FusedCall, RenderOptions, fused_placeholder_args, fused_reason, prepare
 from raytrace.camera import CameraFrame
 from raytrace.scene import load_scene, scene_from_dict
+from raytrace.testing.suite import CHECKOUT as ROOT
+from raytrace.testing.suite import scene_files
 
-from conftest import ROOT, scene_files
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 

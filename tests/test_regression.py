@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REFERENCES, ROOT, SCENES as SCENES_DIR, reference_path, scene_files, update_command
 from raytrace import config
 from raytrace.analytic import NoClosedForm, analytic_objects, analytic_render, edge_mask
 from raytrace.compare import Tolerance, compare_images
@@ -28,6 +27,9 @@ from raytrace.render import prepare
 from raytrace.scene import load_scene
 from raytrace.testing import (PERTURBATIONS, ReferenceMissing, assert_image_matches, perturbation, reference_scene,
                               render_reference)
+from raytrace.testing.suite import CHECKOUT as ROOT
+from raytrace.testing.suite import REFERENCES, reference_path, scene_files, update_command
+from raytrace.testing.suite import SCENES as SCENES_DIR
 
 SCENES = scene_files()
 IDS = [p.stem for p in SCENES]

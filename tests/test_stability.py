@@ -1,23 +1,18 @@
 """Numerical stability (issue 4): the fast cases of the stress suite.
 
-The scenes and measurements live in tools/stress.py (the full sweep prints them all as a table,
-at larger sizes); these tests assert the same figures at small sizes. Every render goes through
-``stress.img``, which asserts the image is finite, and ``test_no_render_needed_the_nan_guard``
+The scenes and measurements live in raytrace/testing/stress.py (tools/stress.py prints them all
+as a table, at larger sizes); these tests assert the same figures at small sizes. Every render
+goes through ``stress.img``, which asserts the image is finite, and ``test_no_render_needed_the_nan_guard``
 checks that none of them needed the renderer's last NaN/Inf guard to get there.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-import stress  # noqa: E402
-
-from raytrace import config  # noqa: E402
+from raytrace import config
+from raytrace.testing import stress
 
 W, H = 128, 96
 

@@ -169,7 +169,7 @@ def test_a_forked_child_renders_with_its_own_thread_pool():
     import subprocess
     import sys
 
-    from conftest import ROOT, SCENES
+    from raytrace.testing.suite import CHECKOUT as ROOT, SCENES
 
     r = subprocess.run([sys.executable, "-c", _FORK_PROBE, str(SCENES / "sphere.yaml")], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)

@@ -7,26 +7,13 @@ from raytrace import config
 from raytrace.analytic import analytic_render, edge_mask, truth_render
 from raytrace.render import render
 from raytrace.scene import scene_from_dict
+from raytrace.testing import scenes
 
 
 def showcase_like(width=64, height=48, samples=16, subdivisions=6):
     """A sphere on a ground plane, a key light with shadows, a fill light, a Blinn-Phong
-    highlight: every discontinuity of the showcase (silhouette, shadow edge, highlight rim)."""
-    return scene_from_dict({
-        "camera": {"position": [0.0, 1.4, 4.2], "look_at": [0.0, 0.7, 0.0], "fov": 35},
-        "image": {"width": width, "height": height, "samples": samples,
-                  "background": [0.02, 0.02, 0.03]},
-        "ambient": [0.06, 0.06, 0.07],
-        "lights": [
-            {"direction": [-0.6, -1.0, -0.5], "color": [1.0, 0.96, 0.9], "shadows": True},
-            {"direction": [0.8, -0.4, 0.3], "color": [0.2, 0.25, 0.35], "shadows": False}],
-        "materials": {"porcelain": {"diffuse": [0.8, 0.55, 0.45], "specular": 0.5, "exponent": 64},
-                      "floor": {"diffuse": 0.6}},
-        "objects": [
-            {"shape": "sphere", "center": [0, 0.7, 0], "radius": 0.7, "subdivisions": subdivisions,
-             "material": "porcelain"},
-            {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 40, "material": "floor"}],
-    })
+    highlight: every discontinuity of the showcase."""
+    return scene_from_dict(scenes.showcase_like(width, height, samples, subdivisions))
 
 
 def test_box_filter_of_a_straight_edge_is_the_covered_fraction():

@@ -40,14 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from raytrace.analytic import truth_render
+from raytrace.camera import CameraFrame
+from raytrace.render import RenderOptions, RenderStats, prepare, render
+from raytrace.sampling import render_adaptive
+from raytrace.scene import load_scene, scene_from_dict
+from raytrace.testing.scenes import showcase_like
 
-from raytrace.analytic import truth_render  # noqa: E402
-from raytrace.camera import CameraFrame  # noqa: E402
-from raytrace.render import RenderOptions, RenderStats, prepare, render  # noqa: E402
-from raytrace.sampling import render_adaptive  # noqa: E402
-from raytrace.scene import load_scene, scene_from_dict  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 THREADS = 2
 
@@ -58,25 +58,9 @@ THREADS = 2
 
 def sphere_scene(width, height, samples=16, subdivisions=6, normals="auto", weighting="angle",
                  diffuse_only=False):
-    key = {"direction": [-0.6, -1.0, -0.5], "color": [1.0, 0.96, 0.9], "shadows": True}
-    sphere = {"shape": "sphere", "center": [0, 0.7, 0], "radius": 0.7, "subdivisions": subdivisions,
-              "material": "ball", "normals": normals, "normal_weighting": weighting}
-    floor = {"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 40, "material": "floor"}
-    if diffuse_only:
-        return scene_from_dict({
-            "camera": {"position": [0.0, 1.4, 4.2], "look_at": [0.0, 0.7, 0.0], "fov": 35},
-            "image": {"width": width, "height": height, "samples": samples},
-            "lights": [key],
-            "materials": {"ball": {"diffuse": [0.8, 0.55, 0.45]}, "floor": {"diffuse": 0.6}},
-            "objects": [sphere, floor]})
-    return scene_from_dict({
-        "camera": {"position": [0.0, 1.4, 4.2], "look_at": [0.0, 0.7, 0.0], "fov": 35},
-        "image": {"width": width, "height": height, "samples": samples, "background": [0.02, 0.02, 0.03]},
-        "ambient": [0.06, 0.06, 0.07],
-        "lights": [key, {"direction": [0.8, -0.4, 0.3], "color": [0.2, 0.25, 0.35], "shadows": False}],
-        "materials": {"ball": {"diffuse": [0.8, 0.55, 0.45], "specular": 0.5, "exponent": 64},
-                      "floor": {"diffuse": 0.6}},
-        "objects": [sphere, floor]})
+    """raytrace.testing.scenes.showcase_like with the sphere's normal mode and weighting."""
+    return scene_from_dict(showcase_like(width, height, samples, subdivisions, diffuse_only=diffuse_only,
+                                         sphere={"normals": normals, "normal_weighting": weighting}))
 
 
 def mitsuba_dict(scene, mi, samples):

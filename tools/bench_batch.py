@@ -9,7 +9,7 @@ with empty scene caches (in this process and on the workers), so each includes t
 set-up as a real batch does. The three ways run interleaved, repeat by repeat, so load from
 other processes falls on all of them alike; medians are printed with the load average.
 Cluster start-up is timed on its own: it is paid once per `--workers` run, not per batch.
-Writes the dated report docs/benchmarks/<date>-batch.md (tools/bench_report.py; --no-report: don't).
+Writes the dated report docs/benchmarks/<date>-batch.md (raytrace/testing/benchmarks.py; --no-report: don't).
 """
 
 from __future__ import annotations
@@ -24,12 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from raytrace.testing import benchmarks
+import raytrace.batch as batch
+from raytrace.render import RenderOptions
 
-import bench_report  # noqa: E402
-import raytrace.batch as batch  # noqa: E402
-from raytrace.render import RenderOptions  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _clear_cache():
@@ -45,9 +44,9 @@ def main() -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
-    bench_report.add_report_option(ap, "batch")
+    benchmarks.add_report_option(ap, "batch")
     args = ap.parse_args()
-    with bench_report.recording("batch", "Batches on a local Dask cluster", args.report,
+    with benchmarks.recording("batch", "Batches on a local Dask cluster", args.report,
                                 enabled=not args.no_report):
         return measure(args)
 

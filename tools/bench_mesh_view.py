@@ -26,9 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from raytrace.testing import benchmarks
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tools"))
-import bench_report  # noqa: E402
 
 F3D_SCRIPT = """
 import sys, f3d
@@ -52,7 +52,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--mesh", nargs="*", help="mesh files (default: the bunny and the bunny subdivided)")
-    bench_report.add_report_option(ap, "mesh-view")
+    benchmarks.add_report_option(ap, "mesh-view")
     args = ap.parse_args()
     try:
         import f3d  # noqa: F401
@@ -60,7 +60,7 @@ def main() -> None:
         raise SystemExit("needs f3d: pip install f3d")
     import trimesh
 
-    with tempfile.TemporaryDirectory() as tmp, bench_report.recording(
+    with tempfile.TemporaryDirectory() as tmp, benchmarks.recording(
             "mesh-view", "A mesh file to a 640x480 PNG, against f3d", args.report,
             enabled=not args.no_report) as report:
         tmp = Path(tmp)

@@ -30,12 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from raytrace.render import RenderOptions, RenderStats, block_order, fused_pixels_per_tile
+from raytrace.render import prepare, render, render_tile, run_tiles
+from raytrace.scene import load_scene
 
-from raytrace.render import RenderOptions, RenderStats, block_order, fused_pixels_per_tile  # noqa: E402
-from raytrace.render import prepare, render, render_tile, run_tiles  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 DEFAULT_MESH = ROOT / "scenes" / "meshes" / "bunny.obj"
 BEFORE = "b768978"
@@ -45,7 +44,6 @@ TARGETS = {"before": 0.6, "mitsuba": {1: 1.0, 16: 1.25}, "scaling": 1.5}
 WORKER = r"""
 import sys, time
 repo, yaml, out = sys.argv[1], sys.argv[2], sys.argv[3]
-sys.path.insert(0, repo)
 import numpy as np
 import raytrace
 assert raytrace.__file__.startswith(repo), raytrace.__file__
@@ -66,10 +64,11 @@ for line in sys.stdin:
 
 
 class Worker:
-    """A process rendering one scene with the raytrace package found in ``repo``."""
+    """A process rendering one scene with the raytrace package found in ``repo`` (first on
+    its PYTHONPATH, ahead of the installed one)."""
 
     def __init__(self, repo: Path, yaml: Path, image: Path):
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env = dict(os.environ, PYTHONPATH=str(repo))
         self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(repo), str(yaml), str(image)],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
                                      cwd=repo)

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import bench_report  # tools/bench_report.py, beside this script
+from raytrace.testing import benchmarks
 
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "b768978"
@@ -111,7 +111,7 @@ def run(args, tmp: Path, before_tree: Path) -> int:
                             ":!docs/benchmarks"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     lines = [f"# Start-up times ({datetime.date.today()})", "",
              f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: {args.before}. "
-             f"`python tools/bench_startup.py --repeats {args.repeats}` on {(bench_report.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; "
+             f"`python tools/bench_startup.py --repeats {args.repeats}` on {(benchmarks.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; "
              f"load average {load[0]:.2f} at the start, {load_after[0]:.2f} at the end. Whole-process wall "
              f"time in seconds, the median of {args.repeats} interleaved runs (min and max in brackets), warm caches.",
              "",

@@ -7,23 +7,24 @@ Prints, as medians over --repeats (the two ways interleaved so load drifts hit b
 shared set-up, the turntable's total, the N single renders' total, and how the difference
 compares with the (N - 1) set-ups the turntable saves. Timings on a shared machine are
 noisy: read the ratios, and the load average printed with them. Writes the dated report
-docs/benchmarks/<date>-turntable.md (tools/bench_report.py; --no-report: don't).
+docs/benchmarks/<date>-turntable.md (raytrace/testing/benchmarks.py; --no-report: don't).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-import bench_report
+from raytrace.testing import benchmarks
 import raytrace
 from raytrace.render import RenderOptions, prepare, render
 
-tt = sys.modules["raytrace.turntable"]
+tt = importlib.import_module("raytrace.turntable")   # the module; raytrace.turntable is its function
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -60,9 +61,9 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=int, default=1)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--repeats", type=int, default=3)
-    bench_report.add_report_option(p, "turntable")
+    benchmarks.add_report_option(p, "turntable")
     args = p.parse_args(argv)
-    with bench_report.recording("turntable", "Turntable set-up sharing", args.report,
+    with benchmarks.recording("turntable", "Turntable set-up sharing", args.report,
                                 enabled=not args.no_report):
         return measure(args)
 

@@ -29,7 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import bench_report  # tools/bench_report.py, beside this script
+from raytrace.testing import benchmarks
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -43,8 +43,7 @@ PATHS = {
 CHILD = r"""
 import json, sys
 import numpy as np
-sys.path.insert(0, "tests")
-from conftest import reference_path, scene_files
+from raytrace.testing.suite import reference_path, scene_files
 from raytrace import config
 from raytrace.compare import Tolerance, compare_images
 from raytrace.image_io import read_image
@@ -86,7 +85,7 @@ def main() -> int:
                             text=True).stdout.strip()
     lines = [f"# Tests and references on emulated CPU paths ({datetime.date.today()})", "",
              f"Commit {commit}; `python tools/cpu_paths.py{' --suite' if args.suite else ''}` on this "
-             f"machine ({(bench_report.cpu_model() or 'unknown CPU')}). Thresholds: a channel off by more than "
+             f"machine ({(benchmarks.cpu_model() or 'unknown CPU')}). Thresholds: a channel off by more than "
              f"{config.COMPARE_FAIL} on more than {config.COMPARE_FAIL_PERCENT}% of pixels, or a 3x3 "
              f"mean over {config.COMPARE_NEIGHBOURHOOD}, fails.", ""]
     with tempfile.TemporaryDirectory() as tmp:

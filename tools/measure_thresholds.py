@@ -9,7 +9,7 @@ Prints, per pair: the percentage of pixels whose largest channel difference exce
 candidate pixel threshold (display values: clamped, sRGB-encoded), the max and mean error,
 OSPRay's worst 3x3 mean error, and FLIP; then, over all scenes, the range of each kind of pair
 (the table docs/regression-testing.md links to). Writes the dated report
-docs/benchmarks/<date>-thresholds.md (tools/bench_report.py). The choice in raytrace/config.py
+docs/benchmarks/<date>-thresholds.md (raytrace/testing/benchmarks.py). The choice in raytrace/config.py
 cites these figures.
 """
 
@@ -23,15 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from raytrace.testing import benchmarks
+from raytrace import config
+from raytrace.compare import Tolerance, compare_images
+from raytrace.image_io import read_image, write_image
+from raytrace.scene import load_scene
+from raytrace.testing import perturbations, reference_scene, render_reference, stored_as
 
-import bench_report  # noqa: E402
-from raytrace import config  # noqa: E402
-from raytrace.compare import Tolerance, compare_images  # noqa: E402
-from raytrace.image_io import read_image, write_image  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
-from raytrace.testing import perturbations, reference_scene, render_reference, stored_as  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 # Blender's render tests (idiff -fail 0.016 -failpercent 1), for comparison
 BLENDER = Tolerance(fail=0.016, fail_percent=1.0, neighbourhood=float("inf"))
@@ -57,9 +56,9 @@ def _disp(img, space):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenes", nargs="*", help="scene files (default: every scene in scenes/)")
-    bench_report.add_report_option(ap, "thresholds")
+    benchmarks.add_report_option(ap, "thresholds")
     args = ap.parse_args(argv)
-    with bench_report.recording("thresholds", "Comparison thresholds", args.report,
+    with benchmarks.recording("thresholds", "Comparison thresholds", args.report,
                                 enabled=not args.no_report) as report:
         kinds = measure([Path(a) for a in args.scenes] or sorted((ROOT / "scenes").glob("*.yaml")))
         report.add_section("Summary", summary(kinds))

@@ -3,7 +3,8 @@
     python tools/shading_terms.py [-o docs/shading-terms.png] [--width 240] [--samples 4]
 
 The teapot of scenes/turntable.yaml under one shadowed directional light from the right, rendered
-by the renderer itself once per term, each with everything else switched off through the scene:
+by the renderer itself once per term, each with everything else switched off through the scene
+(raytrace.testing.scenes.shading_term_scenes):
 
     ambient       c_r c_a                                   (no light)
     Lambert       c_r c_l V max(0, n·l)                     (c_a = 0, c_p = 0)
@@ -27,56 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
+from raytrace.atomic import atomic_output
+from raytrace.image_io import write_image
+from raytrace.render import render
+from raytrace.scene import scene_from_dict
+from raytrace.testing.scenes import (TERMS_AMBIENT, TERMS_DIFFUSE, TERMS_EXPONENT, TERMS_SPECULAR,
+                                     shading_term_scenes)
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from raytrace.atomic import atomic_output  # noqa: E402
-from raytrace.image_io import write_image  # noqa: E402
-from raytrace.render import render  # noqa: E402
-from raytrace.scene import scene_from_dict  # noqa: E402
-
-DIFFUSE = [0.55, 0.12, 0.08]
-SPECULAR = 0.6
-EXPONENT = 32
-AMBIENT = 0.12
-LIGHT = {"type": "directional", "direction": [-1.0, -0.45, -0.35], "color": [1.0, 0.97, 0.92]}
 
 LEGEND = (f"Utah teapot, smooth normals\none directional light from the right,\nshadow rays on\n"
-          f"c_r = {DIFFUSE}\nc_a = {AMBIENT}, c_p = {SPECULAR}, p = {EXPONENT}\n"
+          f"c_r = {TERMS_DIFFUSE}\nc_a = {TERMS_AMBIENT}, c_p = {TERMS_SPECULAR}, p = {TERMS_EXPONENT}\n"
           f"V: shadow visibility (0 or 1)\nGooch: the paper's defaults,\nsilhouette 0.2\n"
           f"made by tools/shading_terms.py")
 
-# (label, formula, material changes, ambient, lights)
-TERMS = [
-    ("ambient", "c_r c_a", {"specular": 0}, AMBIENT, False),
-    ("Lambert", "c_r c_l V max(0, n·l)", {"specular": 0}, 0.0, True),
-    ("two-sided", "c_r c_l V |n·l|", {"specular": 0, "two_sided": True}, 0.0, True),
-    ("Phong highlight", "c_p c_l V max(0, e·r)^p", {"diffuse": 0, "highlight": "phong"}, 0.0, True),
-    ("Blinn-Phong highlight", "c_p c_l V max(0, n·h)^p", {"diffuse": 0}, 0.0, True),
-    ("sum", "ambient + Lambert + Blinn-Phong", {}, AMBIENT, True),
-    ("Gooch", "t k_warm + (1 - t) k_cool", {"model": "gooch", "specular": None, "exponent": None,
-                                            "highlight": None, "silhouette": 0.2}, 0.0, True),
-]
-
-
-def scene(width: int, height: int, samples: int, changes: dict, ambient: float, lit: bool):
-    material = {"diffuse": DIFFUSE, "specular": SPECULAR, "exponent": EXPONENT, "highlight": "blinn-phong"}
-    material.update(changes)
-    material = {k: v for k, v in material.items() if v is not None}
-    return scene_from_dict({
-        "camera": {"position": [0.0, 1.2, 3.4], "look_at": [0.0, 0.42, 0.0], "fov": 26},
-        "image": {"width": width, "height": height, "samples": samples, "background": [0, 0, 0]},
-        "ambient": ambient,
-        "lights": [LIGHT] if lit else [],
-        "materials": {"glaze": material},
-        "objects": [{"mesh": "meshes/teapot.obj", "material": "glaze", "normals": "smooth",
-                     "transform": {"scale": 0.3, "translate": [-0.065, 0.0, 0.0]}}],
-    }, file="tools/shading_terms.py", base_dir=ROOT / "scenes")
-
 
 def panels(width: int, height: int, samples: int) -> list[tuple[str, str, np.ndarray]]:
-    return [(label, formula, render(scene(width, height, samples, changes, ambient, lit)))
-            for label, formula, changes, ambient, lit in TERMS]
+    return [(label, formula, render(scene_from_dict(d, file="tools/shading_terms.py")))
+            for label, formula, d in shading_term_scenes(width, height, samples)]
 
 
 def sum_error(rendered) -> float:

@@ -16,7 +16,7 @@ analytic.truth_render) and the bunny showcase at 640x480 and 240x180 (reference:
   uniform 16's (the centre pass adds 1/16 = 0.0625), and at N = 16 the RMSE and FLIP ratios.
 Ray counts, not times: refined pixels are dearer per ray than the average (tools/bench_accuracy.py
 times the chosen rule). Writes the dated report docs/benchmarks/<date>-tune-adaptive.md
-(tools/bench_report.py; --no-report: don't).
+(raytrace/testing/benchmarks.py; --no-report: don't).
 """
 
 from __future__ import annotations
@@ -28,25 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
+from raytrace import config
+from raytrace.analytic import truth_render
+from raytrace.compare import compare_images
+from raytrace.render import RenderOptions, prepare, render
+from raytrace.sampling import sample_counts, second_difference
+from raytrace.scene import load_scene, scene_from_dict
+from raytrace.testing import benchmarks
+from raytrace.testing.scenes import showcase_like
 
-import bench_report  # noqa: E402
-from bench_accuracy import THREADS, sphere_scene  # noqa: E402
-from raytrace import config  # noqa: E402
-from raytrace.analytic import truth_render  # noqa: E402
-from raytrace.compare import compare_images  # noqa: E402
-from raytrace.render import RenderOptions, prepare, render  # noqa: E402
-from raytrace.sampling import sample_counts, second_difference  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
+THREADS = 2                       # as tools/bench_accuracy.py: the machine's two cores
 
 COUNTS = (1, 4, 9, 16, 25, 36, 49, 64)
 BINS = (0, 1, 2, 4, 8, 16, 24, 32, 64, 128, 256)      # contrast bins, /255
 
 
 def scenes():
-    yield "sphere 200x150", sphere_scene(200, 150, 1, 6), "truth"
+    yield "sphere 200x150", scene_from_dict(showcase_like(200, 150, 1, 6)), "truth"
     bunny = load_scene(ROOT / "scenes" / "showcase.yaml")
     for w, h in ((640, 480), (240, 180)):
         yield f"showcase {w}x{h}", bunny.with_image(width=w, height=h), "uniform 256"
@@ -63,9 +62,9 @@ def assemble(images, counts):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    bench_report.add_report_option(ap, "tune-adaptive")
+    benchmarks.add_report_option(ap, "tune-adaptive")
     args = ap.parse_args(argv)
-    with bench_report.recording("tune-adaptive", "Adaptive sampling's rule", args.report,
+    with benchmarks.recording("tune-adaptive", "Adaptive sampling's rule", args.report,
                                 enabled=not args.no_report):
         return measure()
 

@@ -17,14 +17,13 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from raytrace.compare import compare_images
+from raytrace.errors import SceneError
+from raytrace.image_io import read_image, write_image
+from raytrace.scene import load_scene
+from raytrace.testing import reference_scene, render_reference, within_half_float
 
-from raytrace.compare import compare_images  # noqa: E402
-from raytrace.errors import SceneError  # noqa: E402
-from raytrace.image_io import read_image, write_image  # noqa: E402
-from raytrace.scene import load_scene  # noqa: E402
-from raytrace.testing import reference_scene, render_reference, within_half_float  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 REFERENCES = ROOT / "tests" / "references"
 

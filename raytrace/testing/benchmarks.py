@@ -1,6 +1,8 @@
 """Dated reports under docs/benchmarks/: what a measuring tool printed, with where it ran.
 
-    with bench_report.recording("thresholds", "Comparison thresholds", args.report) as report:
+    from raytrace.testing import benchmarks
+
+    with benchmarks.recording("thresholds", "Comparison thresholds", args.report) as report:
         ...                                   # everything printed here goes into the report
         report.add_section("Summary", markdown_table)
 
@@ -25,11 +27,8 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from raytrace.atomic import write_text  # noqa: E402
+from ..atomic import write_text
+from .suite import CHECKOUT as ROOT
 
 REPORTS = ROOT / "docs" / "benchmarks"
 
@@ -104,7 +103,7 @@ class Report:
     def text(self, output: str) -> str:
         seconds = time.time() - self.started
         head = (f"# {self.title}, {time.strftime('%Y-%m-%d', time.gmtime(self.started))}\n\n"
-                f"Written by the tool itself (tools/bench_report.py); nothing here is edited by hand.\n\n"
+                f"Written by the tool itself (raytrace/testing/benchmarks.py); nothing here is edited by hand.\n\n"
                 f"- commit: `{self.commit}`\n"
                 f"- command: `{self.command}`\n"
                 f"- started: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(self.started))}, "

@@ -20,7 +20,7 @@ import trimesh
 from raytrace import accel, config, embree4
 from raytrace.camera import CameraFrame, sample_offsets
 from raytrace.geometry import build_meshes
-from raytrace.scene import load_scene
+from raytrace.framing import load_scene
 from raytrace.testing.suite import CHECKOUT as ROOT
 from raytrace.testing.suite import scene_files
 

@@ -42,9 +42,11 @@ import numpy as np
 
 from raytrace.analytic import truth_render
 from raytrace.camera import CameraFrame
-from raytrace.render import RenderOptions, RenderStats, prepare, render
-from raytrace.sampling import render_adaptive
-from raytrace.scene import load_scene, scene_from_dict
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.adaptive import render_adaptive
+from raytrace.framing import load_scene, scene_from_dict
 from raytrace.testing.scenes import showcase_like
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,7 +120,7 @@ class Errors:
         self.truth = truth.astype(np.float64)
 
     def __call__(self, image):
-        from raytrace.compare import compare_images
+        from raytrace.io.compare import compare_images
 
         diff = image.astype(np.float64) - self.truth
         return {"rmse": float(np.sqrt((diff ** 2).mean())),

@@ -30,9 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from raytrace.render import RenderOptions, RenderStats, block_order, fused_pixels_per_tile
-from raytrace.render import prepare, render, render_tile, run_tiles
-from raytrace.scene import load_scene
+from raytrace.pipeline.options import RenderOptions, RenderStats
+from raytrace.pipeline.tiles import block_order, fused_pixels_per_tile
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.shade import render_tile
+from raytrace.pipeline.tiles import run_tiles
+from raytrace.framing import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,8 +51,8 @@ repo, yaml, out = sys.argv[1], sys.argv[2], sys.argv[3]
 import numpy as np
 import raytrace
 assert raytrace.__file__.startswith(repo), raytrace.__file__
-from raytrace.render import RenderOptions, prepare, render
-from raytrace.scene import load_scene
+from raytrace import RenderOptions, prepare, render
+from raytrace import load_scene
 scene = load_scene(yaml)
 prepared = prepare(scene)
 for t in (1, 2):   # compile or load the kernels, warm the caches

@@ -13,7 +13,6 @@ docs/benchmarks/<date>-turntable.md (raytrace/testing/benchmarks.py; --no-report
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import statistics
 import sys
@@ -22,9 +21,11 @@ from pathlib import Path
 
 from raytrace.testing import benchmarks
 import raytrace
-from raytrace.render import RenderOptions, prepare, render
+from raytrace.pipeline.options import RenderOptions
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
 
-tt = importlib.import_module("raytrace.turntable")   # the module; raytrace.turntable is its function
+from raytrace.turntables import orbit as tt
 
 ROOT = Path(__file__).resolve().parent.parent
 

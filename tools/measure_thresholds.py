@@ -25,9 +25,9 @@ import numpy as np
 
 from raytrace.testing import benchmarks
 from raytrace import config
-from raytrace.compare import Tolerance, compare_images
-from raytrace.image_io import read_image, write_image
-from raytrace.scene import load_scene
+from raytrace.io.compare import Tolerance, compare_images
+from raytrace.io.images import read_image, write_image
+from raytrace.framing import load_scene
 from raytrace.testing import perturbations, reference_scene, render_reference, stored_as
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,7 +48,7 @@ def row(label, ref, img, space="display"):
 
 
 def _disp(img, space):
-    from raytrace.compare import _in_space
+    from raytrace.io.compare import _in_space
     import OpenImageIO as oiio
     return _in_space(np.asarray(img, np.float32)[:, :, :3], space).get_pixels(oiio.FLOAT)
 

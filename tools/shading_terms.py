@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from raytrace.atomic import atomic_output
-from raytrace.image_io import write_image
-from raytrace.render import render
-from raytrace.scene import scene_from_dict
+from raytrace.io.atomic import atomic_output
+from raytrace.io.images import write_image
+from raytrace.pipeline.render import render
+from raytrace.framing import scene_from_dict
 from raytrace.testing.scenes import (TERMS_AMBIENT, TERMS_DIFFUSE, TERMS_EXPONENT, TERMS_SPECULAR,
                                      shading_term_scenes)
 

@@ -28,13 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
+from raytrace.testing import benchmarks
 from raytrace import config
 from raytrace.analytic import truth_render
-from raytrace.compare import compare_images
-from raytrace.render import RenderOptions, prepare, render
-from raytrace.sampling import sample_counts, second_difference
-from raytrace.scene import load_scene, scene_from_dict
-from raytrace.testing import benchmarks
+from raytrace.io.compare import compare_images
+from raytrace.pipeline.options import RenderOptions
+from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.render import render
+from raytrace.pipeline.adaptive import sample_counts, second_difference
+from raytrace.framing import load_scene, scene_from_dict
 from raytrace.testing.scenes import showcase_like
 
 ROOT = Path(__file__).resolve().parent.parent

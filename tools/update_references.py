@@ -17,10 +17,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from raytrace.compare import compare_images
+from raytrace.io.compare import compare_images
 from raytrace.errors import SceneError
-from raytrace.image_io import read_image, write_image
-from raytrace.scene import load_scene
+from raytrace.io.images import read_image, write_image
+from raytrace.framing import load_scene
 from raytrace.testing import reference_scene, render_reference, within_half_float
 
 ROOT = Path(__file__).resolve().parent.parent

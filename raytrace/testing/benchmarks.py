@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..atomic import write_text
+from ..io.atomic import write_text
 from .suite import CHECKOUT as ROOT
 
 REPORTS = ROOT / "docs" / "benchmarks"

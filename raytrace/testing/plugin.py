@@ -60,7 +60,7 @@ def pytest_sessionstart(session):
 def pytest_sessionfinish(session):
     failures = _failures_list(session.config)
     if failures:
-        from ..report import write_report
+        from ..io.report import write_report
 
         write_report(failures_folder(session.config) / REPORT_NAME, failures,
                      title=f"{len(failures)} failed image comparison{'s' if len(failures) > 1 else ''}")

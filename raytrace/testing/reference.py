@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 if TYPE_CHECKING:
-    from ..compare import Comparison
-    from ..report import Failure
+    from ..io.compare import Comparison
+    from ..io.report import Failure
 
 # formats a reference may have: those write_image writes losslessly for its own reading (JPEG
 # would store linear values lossily; the rest OpenImageIO writes as float, linear)
@@ -54,9 +54,9 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     describing it. Returns the Comparison.
     """
     __tracebackhide__ = True
-    from ..compare import Tolerance, compare_images, heat_map
-    from ..errors import SceneError
-    from ..image_io import read_image, write_image
+    from ..io.compare import Tolerance, compare_images, heat_map
+    from ..errors import InputError
+    from ..io.images import read_image, write_image
 
     reference = Path(reference)
     name = name or reference.stem
@@ -78,7 +78,7 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     tested = stored_as(reference, image)
     try:
         result = compare_images(expected, tested, tolerance, names=(str(reference), name))
-    except SceneError as exc:
+    except InputError as exc:
         raise AssertionError(f"{name}: {exc}; if the change is intended, {create_hint}") from None
     if result.passed:
         return result
@@ -99,7 +99,7 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         if reference.suffix.lower() == ".png" and _write_options(reference).get("bit_depth") == 8:
             out = previews[1]        # the render as an 8-bit PNG stores it: compare gives these figures
         if on_failure is not None:
-            from ..report import Failure
+            from ..io.report import Failure
 
             on_failure(Failure(test_id=name, comparison=result, reference=str(reference),
                                render=str(failures_dir / f"{stem}.exr"),
@@ -118,7 +118,7 @@ def stored_as(reference: str | Path, image: np.ndarray) -> np.ndarray:
     (after clamping to [0, 1] and sRGB encoding), an RGBE .hdr to its shared exponent. Comparing
     this with the reference compares like with like: a reference made from a render matches it
     exactly, and a changed render differs by what the file can show."""
-    from ..image_io import read_image, write_image
+    from ..io.images import read_image, write_image
 
     reference = Path(reference)
     with tempfile.TemporaryDirectory(prefix="raytrace-stored-") as tmp:

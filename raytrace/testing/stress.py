@@ -1,6 +1,6 @@
 """The numerical-stability cases (issue 4): every case, its measured figure, and whether it passes.
 
-Each case builds its scene in code (``raytrace.scene.scene_from_dict``), renders it, and measures
+Each case builds its scene in code (``raytrace.scene_from_dict``), renders it, and measures
 one figure against what "right" means for it: a count that must be 0, an error bound, an
 identity. ``run_cases`` runs them all as the table tools/stress.py prints (and reports, at large
 sizes); tests/test_stability.py asserts the same figures at small sizes through the same
@@ -25,8 +25,9 @@ import numpy as np
 from ..accel import Accelerator, Hits
 from ..camera import CameraFrame
 from ..geometry import build_meshes
-from ..render import RenderOptions, render
-from ..scene import scene_from_dict
+from ..framing import scene_from_dict
+from ..pipeline.options import RenderOptions
+from ..pipeline.render import render
 from ..surface import PackedGeometry, surface_interaction
 from .scenes import KEY_DIRECTION, sphere_on_plane
 from .suite import SCENES
@@ -368,7 +369,7 @@ def needle_plane(strips=20000, aspect=None, width=96, height=72):
     path = write_mesh(v, f, f"needles{strips}")
     rotate = (20.0, 30.0, 10.0)
     from ..geometry import transform_matrix
-    from ..scene import Transform
+    from ..scene.model import Transform
 
     rot = transform_matrix(Transform(rotate=rotate))[:3, :3]
     n, a, b = rot @ [0.0, 1.0, 0.0], rot @ [1.0, 0.0, 0.0], rot @ [0.0, 0.0, 1.0]

@@ -47,7 +47,7 @@ def reference_scene(scene):
 def render_reference(scene, threads: int | None = None, prepared=None) -> np.ndarray:
     """Render ``scene`` (a Scene, already at reference size) the way its reference is made.
     ``prepared``: a ``render.prepare`` of a scene with the same geometry and materials."""
-    from ..render import render
+    from ..pipeline.render import render
 
     # the colour only: a scene's AOV channels (aov.py) are checked against the colour and closed
     # forms in tests/test_features.py

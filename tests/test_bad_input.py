@@ -110,3 +110,46 @@ def test_bad_flag_values_name_the_key(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "o.png"),
                            "--samples", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and "image.samples" in proc.stderr and not (tmp_path / "o.png").exists()
+
+
+def test_an_output_that_cannot_be_written_is_an_output_error_exit_2_and_no_file(tmp_path, monkeypatch, capsys):
+    """A temporary file that cannot be made is not bad input: OutputError (an InputError, so the
+    command still says one line and exits 2), naming the output, and nothing is left."""
+    import os
+
+    from raytrace.cli.main import main
+    from raytrace.errors import InputError, OutputError
+    from raytrace.io import atomic
+
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(BASE)
+    (tmp_path / "tri.obj").write_text(GOOD_OBJ)
+    out = tmp_path / "out.png"
+
+    class TakenNames:             # os, as atomic.py sees it, where every temporary name is taken
+        def __getattr__(self, name):
+            return getattr(os, name)
+
+        @staticmethod
+        def open(*args, **kwargs):
+            raise FileExistsError
+
+    monkeypatch.setattr(atomic, "os", TakenNames())
+    with pytest.raises(OutputError) as err:
+        with atomic.atomic_output(out):
+            pass
+    assert isinstance(err.value, InputError) and err.value.file == str(out)
+    assert main(["render", str(scene), "-o", str(out)]) == 2
+    assert capsys.readouterr().err == f"raytrace: error: {out}: cannot create a temporary file for this output\n"
+    assert sorted(os.listdir(tmp_path)) == ["scene.yaml", "tri.obj"]
+
+
+def test_a_cluster_that_cannot_be_used_is_a_cluster_error():
+    from raytrace.distributed.cluster import connect
+    from raytrace.errors import ClusterError, InputError
+
+    for kwargs, message in [({"scheduler": "tcp://127.0.0.1:8786", "workers": 2}, "give either --scheduler or --workers, not both"),
+                            ({"workers": 0}, "--workers must be positive")]:
+        with pytest.raises(ClusterError) as err:
+            connect(**kwargs)
+        assert isinstance(err.value, InputError) and str(err.value) == message

@@ -10,9 +10,9 @@ import numpy as np
 import OpenImageIO as oiio
 
 from .. import config
-from ..errors import InputError
+from ..errors import InputError, OutputError
 from .atomic import atomic_output
-from .images import to_display
+from .images import buffer, to_display
 
 
 VIDEO_FILES = {"mp4": "turntable.mp4", "webm": "turntable.webm"}
@@ -51,7 +51,7 @@ def display_pixels(path: Path) -> np.ndarray:
             px = px[:, :, :3] * px[:, :, 3:]
     else:
         lin = np.clip(np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)[:, :, :3], 0.0, 1.0)
-        px = np.asarray(to_display(_to_buf(lin)).get_pixels(oiio.FLOAT), dtype=np.float32)
+        px = np.asarray(to_display(_rgb_buffer(lin)).get_pixels(oiio.FLOAT), dtype=np.float32)
     if buf.has_error:
         raise InputError(f"cannot read frame: {buf.geterror()}", str(path))
     return np.clip(np.rint(px[:, :, :3] * 255.0), 0, 255).astype(np.uint8)
@@ -125,7 +125,7 @@ def contact_sheet(frames: list[np.ndarray], gap_color=config.TURNTABLE_SHEET_GAP
     oiio.ImageBufAlgo.fill(sheet, tuple(float(c) for c in gap_color))
     for k, f in enumerate(frames):
         r, c = divmod(k, cols)
-        if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0, _to_buf(f)):
+        if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0, _rgb_buffer(f)):
             raise RuntimeError(f"OpenImageIO paste failed: {sheet.geterror()}")
     return np.asarray(sheet.get_pixels(oiio.FLOAT), dtype=np.float32)
 
@@ -150,11 +150,11 @@ def write_gif(path: str | Path, frames: list[np.ndarray], fps: float) -> None:
                 ok = ok and gif.open(tmp, spec, "AppendSubimage")
             if f.shape[:2] != (h, w):  # frames of a run all have one size; guard resumed ones
                 f = _resize(f, w, h)
-            pixels = to_display(_to_buf(np.clip(f, 0.0, 1.0))).get_pixels(oiio.UINT8)
+            pixels = to_display(_rgb_buffer(np.clip(f, 0.0, 1.0))).get_pixels(oiio.UINT8)
             ok = ok and gif.write_image(pixels)
         ok = gif.close() and ok
         if not ok:
-            raise InputError(f"cannot write GIF: {gif.geterror() or oiio.geterror()}", str(path))
+            raise OutputError(f"cannot write GIF: {gif.geterror() or oiio.geterror()}", str(path))
 
 
 def _rational(fps: float) -> tuple[int, int]:
@@ -165,16 +165,13 @@ def _rational(fps: float) -> tuple[int, int]:
 
 def _resize(image: np.ndarray, w: int, h: int) -> np.ndarray:
     """``image`` resized to w x h by OpenImageIO, with the preview filter."""
-    small = oiio.ImageBufAlgo.resize(_to_buf(image), filtername=config.TURNTABLE_PREVIEW_FILTER,
+    small = oiio.ImageBufAlgo.resize(_rgb_buffer(image), filtername=config.TURNTABLE_PREVIEW_FILTER,
                                      roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
     if small.has_error:
         raise RuntimeError(f"OpenImageIO resize failed: {small.geterror()}")
     return np.asarray(small.get_pixels(oiio.FLOAT), dtype=np.float32)
 
 
-def _to_buf(pixels: np.ndarray) -> "oiio.ImageBuf":
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
-    h, w, c = pixels.shape
-    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, oiio.FLOAT))
-    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), pixels)
-    return buf
+def _rgb_buffer(pixels: np.ndarray) -> "oiio.ImageBuf":
+    """images.buffer of (H, W, 3) linear pixels (any layout)."""
+    return buffer(np.ascontiguousarray(pixels, dtype=np.float32), None)

@@ -20,8 +20,8 @@ _LAZY = {"RenderOptions": "raytrace.pipeline.options", "RenderStats": "raytrace.
          "load_scene": "raytrace.framing", "scene_from_dict": "raytrace.framing",
          "turntable": "raytrace.turntables.orbit"}
 
-__all__ = ["InputError", "SceneError", "OutputError", "ClusterError", "RenderOptions", "RenderStats",
-           "load_scene", "scene_from_dict", "prepare", "render", "turntable"]
+__all__ = ["InputError", "SceneError", "OutputError", "ClusterError", "RenderOptions",
+           "RenderStats", "load_scene", "scene_from_dict", "prepare", "render", "turntable"]
 
 
 def __getattr__(name):

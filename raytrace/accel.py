@@ -4,7 +4,8 @@ geomID = the object's index in the scene. Embree works in float32; rays start at
 (embreex has no tnear), so callers offset secondary-ray origins themselves (see surface.py).
 
 Embree traces in a frame translated by ``origin`` (``frame_origin``: about the centre of the
-scene's bounding box): vertices go in as float32 ``v - origin`` and ray origins are given in that frame.
+scene's bounding box): vertices go in as float32 ``v - origin`` and ray origins are given in that
+frame.
 float32 keeps 24 bits relative to a coordinate's magnitude, so a scene far from the world origin
 (1e5 away) would otherwise lose its small details (ulp(1e5) = 2**-7); centred, it traces as it
 would at the origin (pbrt-v4 renders in a translated "camera-world" space for the same reason).
@@ -66,7 +67,8 @@ class Accelerator:
     description = "embreex (Python API, one ray at a time)"
 
     def __init__(self, meshes, origin=None):
-        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
+        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin,
+                                                                             dtype=np.float64)
         self._scene = rtcore_scene.EmbreeScene()
         self._meshes = []   # embreex meshes must outlive the scene
         for mesh in meshes:
@@ -91,7 +93,8 @@ class Accelerator:
         return Hits(geom, np.asarray(r["primID"], dtype=np.int32),
                     np.asarray(r["u"], dtype=np.float32), np.asarray(r["v"], dtype=np.float32), t)
 
-    def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None) -> np.ndarray:
+    def occluded(self, origins: np.ndarray, directions: np.ndarray,
+                 max_distance=None) -> np.ndarray:
         """True where something lies between each origin and ``max_distance`` along its direction.
 
         ``origins`` are in the frame; ``max_distance`` (N,) in units of the direction's length;
@@ -114,7 +117,8 @@ class Accelerator:
 def build(meshes, origin=None):
     """The scene's ray engine: embree4.Embree4Accelerator (Embree 4's C API, packet queries),
     or this module's Accelerator (embreex) when the C API is unavailable or
-    ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``, ``path``."""
+    ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``,
+    ``path``."""
     import os
 
     from . import embree4

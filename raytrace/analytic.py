@@ -40,7 +40,8 @@ def analytic_objects(scene: Scene):
         if obj.shape not in ("sphere", "plane"):
             raise NoClosedForm(f"{obj.key}: a {obj.shape} has no closed form here")
         if t.rotate != (0.0, 0.0, 0.0) or len(set(abs(s) for s in t.scale)) != 1:
-            raise NoClosedForm(f"{obj.key}: only uniform scale and translation have a closed form here")
+            raise NoClosedForm(f"{obj.key}: only uniform scale and translation have a closed form "
+                               "here")
         s = abs(t.scale[0])
         center = np.asarray(obj.center) * np.asarray(t.scale) + np.asarray(t.translate)
         if obj.shape == "sphere":
@@ -121,7 +122,8 @@ def truth_render(scene: Scene, samples: int = config.TRUTH_SAMPLES,
     return color.reshape(height, width, 3)
 
 
-def discontinuous_pixels(scene: Scene, samples: int = 64, seed: int = config.TRUTH_SEED) -> np.ndarray:
+def discontinuous_pixels(scene: Scene, samples: int = 64,
+                         seed: int = config.TRUTH_SEED) -> np.ndarray:
     """(H, W) bool: pixels with a discontinuity inside them (a silhouette, a plane's edge or a
     shadow edge), found by ``samples`` stratified samples not all seeing the same object with
     the same lights blocked."""
@@ -203,7 +205,7 @@ def shade_exact(scene: Scene, objs, o: np.ndarray, d: np.ndarray):
         for mirrored in (False, True):
             if mirrored and not two.any():
                 continue
-            l, dist, c_l = light_incidence(light, p, mirrored)
+            l, dist, c_l = light_incidence(light, p, mirrored)  # noqa: E741 (light vector)
             ndl = dot(normal, l)
             lit = ndl > 0
             if mirrored:
@@ -227,7 +229,7 @@ def shade_exact(scene: Scene, objs, o: np.ndarray, d: np.ndarray):
     return color, label
 
 
-def _blocked(objs, obj_of, p, l, dist):
+def _blocked(objs, obj_of, p, l, dist):  # noqa: E741 (light vector)
     """True where another object lies between p and the light (exact: no self-test needed)."""
     blocked = np.zeros(len(p), dtype=bool)
     for k, obj in enumerate(objs):

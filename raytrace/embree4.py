@@ -187,7 +187,8 @@ def fill_packet(packet, fpacket, width, n, eye, d):
     arrays would cost reference counts per ray."""
     ox, oy, oz = eye[0], eye[1], eye[2]
     for lane in range(n):
-        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2], np.inf)
+        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2],
+                np.inf)
 
 
 @njit(inline='always', **_JIT)
@@ -201,7 +202,8 @@ def fill_shadow_packet(packet, fpacket, width, n, origins, dirs, tfar):
 
 @njit(inline='always', **_JIT)
 def intersect_packet(fn, scene, valid, packet, args, width, n):
-    """Closest hits of the first ``n`` lanes of ``packet`` (fill_packet): rtcIntersectW at ``fn``."""
+    """Closest hits of the first ``n`` lanes of ``packet`` (fill_packet): rtcIntersectW at
+    ``fn``."""
     for lane in range(width):
         valid[lane] = -1 if lane < n else 0
         packet[GEOM_ID * width + lane] = INVALID_ID
@@ -294,13 +296,14 @@ class Embree4Accelerator:
     path = "embree4"
     description = f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET})"
 
-    def __init__(self, meshes, origin=None, library: Library | None = None, width: int | None = None,
-                 robust: bool | None = None, quality: str | None = None):
+    def __init__(self, meshes, origin=None, library: Library | None = None,
+                 width: int | None = None, robust: bool | None = None, quality: str | None = None):
         lib = library or load()
         if isinstance(lib, str):
             raise EmbreeError(lib)
         self.library = lib
-        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
+        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin,
+                                                                             dtype=np.float64)
         self.width = int(width or config.EMBREE_PACKET)
         self.robust = config.EMBREE_ROBUST if robust is None else bool(robust)
         self.quality = quality or config.EMBREE_BUILD_QUALITY
@@ -352,7 +355,8 @@ class Embree4Accelerator:
         n = len(d)
         geom, prim = np.empty(n, np.int32), np.empty(n, np.int32)
         u, v, t = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
-        intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u, v, t)
+        intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u,
+                       v, t)
         return Hits(geom, prim, u, v, t)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None,

@@ -5,7 +5,8 @@ An OBJ's MTL (trimesh's ``SimpleMaterial``): ``Kd`` -> c_r (``diffuse``), ``Ks``
 highlight) give c_p = 0. The values are MTL's own floats (trimesh keeps them in the material's
 ``kwargs``; its colour attributes are rounded to 8 bits). A glTF/GLB material (trimesh's
 ``PBRMaterial``): ``baseColorFactor`` -> c_r, which trimesh stores rounded to 8 bits (error at
-most 1/510); glTF has no Phong highlight, so c_p = 0. Colours are taken as linear RGB, as both formats define them.
+most 1/510); glTF has no Phong highlight, so c_p = 0. Colours are taken as linear RGB, as both
+formats define them.
 
 Diffuse textures (``file_textures``): an MTL's ``map_Kd`` (the file, relative to the MTL; it
 multiplies ``Kd``), a glTF's ``baseColorTexture`` (multiplying ``baseColorFactor``). A map_Kd
@@ -17,9 +18,9 @@ naming the material and the file.
 
 from __future__ import annotations
 
-import numpy as np
-
 from pathlib import Path
+
+import numpy as np
 
 from . import config
 from .errors import SceneError
@@ -57,7 +58,8 @@ def material_from_visual(visual, file_name: str, texture: str = "") -> Material 
         rgb = np.asarray(factor, dtype=np.float64)[:3]
         if np.issubdtype(np.asarray(factor).dtype, np.integer):
             rgb = rgb / 255.0
-        return Material(name=name, diffuse=_rgb(rgb), specular=(0.0, 0.0, 0.0), diffuse_texture=texture)
+        return Material(name=name, diffuse=_rgb(rgb), specular=(0.0, 0.0, 0.0),
+                        diffuse_texture=texture)
     return None
 
 
@@ -91,10 +93,13 @@ def file_textures(path: Path, parts, scene_file: str = "", key: str = ""):
             if id(image) not in seen:
                 ident = f"{path}#{len(seen)}"
                 try:
-                    embedded[ident] = np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
+                    embedded[ident] = np.ascontiguousarray(np.asarray(image.convert("RGB"),
+                                                                      dtype=np.uint8))
                 except Exception as exc:  # noqa: BLE001 - Pillow raises many types
-                    raise SceneError(f"material {path.name}:{getattr(m.visual.material, 'name', '')}: "
-                                     f"cannot read its baseColorTexture: {exc}", scene_file, key) from None
+                    raise SceneError("material "
+                                     f"{path.name}:{getattr(m.visual.material, 'name', '')}: "
+                                     f"cannot read its baseColorTexture: {exc}", scene_file,
+                                     key) from None
                 seen[id(image)] = ident
             maps[i] = seen[id(image)]
     return maps, embedded
@@ -140,7 +145,8 @@ def _check_gltf_images(path: Path, scene_file: str, key: str) -> None:
             source = doc["textures"][index].get("source")
             uri = doc["images"][source].get("uri", "") if source is not None else ""
             if uri and not uri.startswith("data:") and not (path.parent / unquote(uri)).is_file():
-                raise SceneError(f"material {path.name}:{mat.get('name', index)}: texture file not found: "
+                raise SceneError(f"material {path.name}:{mat.get('name', index)}: texture file not "
+                                 "found: "
                                  f"{path.parent / unquote(uri)}", scene_file, key)
     except (ValueError, KeyError, IndexError, TypeError, AttributeError, OSError):
         return   # trimesh reports a malformed file

@@ -23,8 +23,8 @@ import numpy as np
 from . import config
 from .errors import SceneError
 from .file_materials import material_from_visual
-from .textures import srgb_to_linear
 from .scene.model import Object, Scene, Transform
+from .textures import srgb_to_linear
 
 log = logging.getLogger("raytrace")
 
@@ -68,8 +68,8 @@ class TriangleMesh:
 def build_meshes(scene: Scene) -> list[TriangleMesh]:
     """World-space meshes for every object of the scene, in order (index = Embree geomID).
     Meshes built to frame the camera (build_for_framing) are taken over, not built again."""
-    return [_HANDED_ON.pop(_handoff_key(obj, scene.path), None) or build_object_cached(obj, scene.path)
-            for obj in scene.objects]
+    return [_HANDED_ON.pop(_handoff_key(obj, scene.path), None)
+            or build_object_cached(obj, scene.path) for obj in scene.objects]
 
 
 def build_object_cached(obj: Object, scene_file: str = "") -> TriangleMesh:
@@ -89,7 +89,8 @@ def build_for_framing(objects, scene_file: str = "") -> list[TriangleMesh]:
     """Build ``objects`` (for their bounds) and keep them for the next build_meshes."""
     meshes = [build_object_cached(obj, scene_file) for obj in objects]
     _HANDED_ON.clear()
-    _HANDED_ON.update({_handoff_key(o, scene_file): m for o, m in zip(objects, meshes)})
+    _HANDED_ON.update({_handoff_key(o, scene_file): m for o, m in zip(objects, meshes,
+                                                                      strict=True)})
     return meshes
 
 
@@ -121,7 +122,8 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
         file_normals = vertices.copy()          # the unit sphere's exact normals
         vertices = vertices * obj.radius + np.asarray(obj.center)
     elif obj.shape == "plane":
-        vertices, faces = _plane(np.asarray(obj.center, float), np.asarray(obj.normal, float), obj.size[0])
+        vertices, faces = _plane(np.asarray(obj.center, float), np.asarray(obj.normal, float),
+                                 obj.size[0])
     elif obj.shape == "box":
         vertices, faces = _box(np.asarray(obj.center, float), np.asarray(obj.size, float))
     else:  # pragma: no cover - the loader rejects other shapes
@@ -171,8 +173,9 @@ def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
         corner = averaged_corner_normals(vertices, faces, face_normals, obj.normal_weighting,
                                          obj.crease_angle)
     return TriangleMesh(vertices, faces.astype(np.int32), face_normals,
-                        None if corner is None else corner.astype(np.float32), obj.material, obj.key,
-                        face_material, file_materials, corner_colors, color_source, corner_uvs, textures)
+                        None if corner is None else corner.astype(np.float32), obj.material,
+                        obj.key, face_material, file_materials, corner_colors, color_source,
+                        corner_uvs, textures)
 
 
 def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
@@ -187,7 +190,7 @@ def load_mesh_file(path: str, scene_file: str = "", key: str = "mesh"):
 def _load_parts(path: str, scene_file: str, key: str) -> list:
     """The non-empty trimesh.Trimesh parts of a mesh file (one per OBJ material group or glTF
     primitive), in world space of the file's scene graph."""
-    import trimesh   # here, not at the top: 0.4 s of imports a cached mesh does not need
+    import trimesh  # here, not at the top: 0.4 s of imports a cached mesh does not need
 
     p = Path(path)
     if not p.is_file():
@@ -196,7 +199,8 @@ def _load_parts(path: str, scene_file: str, key: str) -> list:
         # process=False keeps the file's vertex normals (force='mesh' would drop them).
         loaded = trimesh.load(str(p), process=False, file_type=_file_type(p))
     except Exception as exc:  # trimesh raises many types for bad files
-        raise SceneError(f"cannot read mesh {path}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+        raise SceneError(f"cannot read mesh {path}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
                          scene_file, key) from None
     if isinstance(loaded, trimesh.Scene):
         parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
@@ -237,7 +241,7 @@ def mesh_inputs(path: str | Path) -> list[Path]:
                     for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
                         words = line.split()
                         if len(words) > 1 and words[0].lower().startswith("map_"):
-                            found.append(mtl.parent / words[-1])   # the file comes after any options
+                            found.append(mtl.parent / words[-1])  # the file comes after any options
         elif path.suffix.lower() == ".gltf":
             import json
 
@@ -270,12 +274,14 @@ def _part_materials(parts, path: str, scene_file: str = "", key: str = ""):
     from .file_materials import file_textures
 
     maps, embedded = file_textures(Path(path), parts, scene_file, key)
-    found = [material_from_visual(m.visual, Path(path).name, maps.get(i, "")) for i, m in enumerate(parts)]
+    found = [material_from_visual(m.visual, Path(path).name, maps.get(i, ""))
+             for i, m in enumerate(parts)]
     if all(f is None for f in found):
         return None, (), {}
     materials = list(dict.fromkeys(f for f in found if f is not None))
     index = [-1 if f is None else materials.index(f) for f in found]
-    face_material = np.concatenate([np.full(len(m.faces), i, np.int32) for m, i in zip(parts, index)])
+    face_material = np.concatenate([np.full(len(m.faces), i, np.int32)
+                                    for m, i in zip(parts, index, strict=True)])
     used = {m.diffuse_texture for m in materials}
     return face_material, tuple(materials), {k: v for k, v in embedded.items() if k in used}
 
@@ -292,7 +298,7 @@ def _part_colors(parts, path: str):
         return None, ""
     linear = Path(path).suffix.lower() in (".gltf", ".glb")
     out = []
-    for m, kind in zip(parts, kinds):
+    for m, kind in zip(parts, kinds, strict=True):
         if kind == "vertex":
             rgb = np.asarray(m.visual.vertex_colors)[:, :3][np.asarray(m.faces)]      # (f, 3, 3)
         elif kind == "face":
@@ -310,10 +316,10 @@ def _part_uvs(parts):
     """(F, 3, 2) float32 texture coordinates of concatenated parts (0 for parts without), or
     None when no part has any."""
     uvs = [getattr(m.visual, "uv", None) for m in parts]
-    if all(uv is None or len(uv) != len(m.vertices) for uv, m in zip(uvs, parts)):
+    if all(uv is None or len(uv) != len(m.vertices) for uv, m in zip(uvs, parts, strict=True)):
         return None
     out = []
-    for uv, m in zip(uvs, parts):
+    for uv, m in zip(uvs, parts, strict=True):
         if uv is None or len(uv) != len(m.vertices):
             out.append(np.zeros((len(m.faces), 3, 2), np.float32))
         else:
@@ -348,7 +354,8 @@ def _concatenate(parts, path, scene_file, key):
 
 
 def transform_matrix(t: Transform) -> np.ndarray:
-    """4x4 matrix of ``translate @ Rz @ Ry @ Rx @ scale`` (scale first, rotate X, Y, Z, translate)."""
+    """4x4 matrix of ``translate @ Rz @ Ry @ Rx @ scale`` (scale first, rotate X, Y, Z,
+    translate)."""
     rx, ry, rz = (math.radians(a) for a in t.rotate)
     m = np.diag([*t.scale, 1.0])
     for axis, angle in ((0, rx), (1, ry), (2, rz)):
@@ -379,13 +386,15 @@ def drop_degenerate(vertices, faces, scene_file="", key=""):
     area2 = np.linalg.norm(np.cross(e0, e1), axis=1)
     longest2 = np.maximum.reduce([(e * e).sum(axis=1) for e in (e0, e1, e2)])
     keep = (area2 > config.DEGENERATE_AREA_RELATIVE * longest2) & (longest2 > 0)
-    keep &= (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    keep &= ((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+             & (faces[:, 0] != faces[:, 2]))
     dropped = int((~keep).sum())
     if dropped == len(faces):
         raise SceneError("every triangle is degenerate (zero area)", scene_file, key)
     if dropped:
         where = ": ".join(p for p in (scene_file, key) if p)
-        log.warning("%s: dropped %d degenerate (zero-area) triangle%s", where, dropped, "s" if dropped > 1 else "")
+        log.warning("%s: dropped %d degenerate (zero-area) triangle%s", where, dropped,
+                    "s" if dropped > 1 else "")
     return faces[keep], keep
 
 
@@ -509,7 +518,8 @@ def _plane(center, normal, size):
         a /= np.linalg.norm(a)
         b = np.cross(n, a)
     h = 0.5 * size
-    corners = np.array([center + h * (sa * a + sb * b) for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    corners = np.array([center + h * (sa * a + sb * b) for sa, sb in ((-1, -1), (1, -1), (1, 1),
+                                                                      (-1, 1))])
     faces = np.array([[0, 1, 2], [0, 2, 3]])
     if np.dot(np.cross(corners[1] - corners[0], corners[2] - corners[0]), n) < 0:
         faces = faces[:, ::-1].copy()

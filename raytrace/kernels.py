@@ -86,7 +86,8 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
         lx, ly, lz = qx, qy, qz
         if lift:
             for k in range(3):
-                below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1]) * corner[t, k, 1]
+                below = ((qx - records[t, 3 * k]) * corner[t, k, 0] + (qy - records[t, 3 * k + 1])
+                         * corner[t, k, 1]
                          + (qz - records[t, 3 * k + 2]) * corner[t, k, 2]) * sign
                 if below < 0.0:
                     w = (b0 if k == 0 else (b1 if k == 1 else b2)) * below * sign
@@ -98,7 +99,8 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
 
 
 @njit(**_JIT)
-def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays, cos, flip, origins, dirs, rows, n=-1):
+def facing(ns, ng, lifted, offset, l, mat, two_sided, want_rays,  # noqa: E741 (light vector)
+           cos, flip, origins, dirs, rows, n=-1):
     """One light's cosines and shadow rays; returns how many shadow rays it wrote.
 
     l (1, 3) for every hit (a directional light) or (M, 3), unit, toward the light. Sets
@@ -160,8 +162,8 @@ def _highlight(nx, ny, nz, ex, ey, ez, lx, ly, lz, cos, phong, exponent):
 
 
 @njit(**_JIT)
-def accumulate(visible, cos, flip, l, c_l, ns, e, mat, has_specular, exponent, phong,
-               irradiance, highlight, n=-1):
+def accumulate(visible, cos, flip, l, c_l, ns, e, mat,  # noqa: E741 (light vector)
+               has_specular, exponent, phong, irradiance, highlight, n=-1):
     """Add one light to the hits it reaches (``visible``); returns the highlights evaluated.
 
     ``irradiance += c_l cos`` (Lambert, cos = max(0, n·l) where visible) and, on materials with
@@ -298,7 +300,8 @@ def directions(pixels, offsets, samples, width, height, forward, u, v, out):
         for s in range(samples):
             j = i * samples + s
             out[j, 0], out[j, 1], out[j, 2] = direction(pixels[i], offsets[j, 0], offsets[j, 1],
-                                                        width, height, fx, fy, fz, ux, uy, uz, vx, vy, vz)
+                                                        width, height, fx, fy, fz, ux, uy, uz, vx,
+                                                        vy, vz)
 
 
 @njit(**_JIT)

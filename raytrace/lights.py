@@ -24,14 +24,14 @@ def light_incidence(light: Light, p: np.ndarray, mirrored: bool = False):
     color = np.asarray(light.color, dtype=np.float64) * light.intensity
     if light.type == "directional":
         d = np.asarray(light.direction, dtype=np.float64)
-        l = np.broadcast_to(-d / np.linalg.norm(d), p.shape)
+        l = np.broadcast_to(-d / np.linalg.norm(d), p.shape)  # noqa: E741 (light vector)
         dist = np.full(len(p), np.inf)
         c = np.broadcast_to(color, p.shape)
     else:
         to_light = np.asarray(light.position, dtype=np.float64) - p
         dist = np.linalg.norm(to_light, axis=1)
         safe = np.where(dist > 0, dist, 1.0)
-        l = to_light / safe[:, None]
+        l = to_light / safe[:, None]  # noqa: E741 (light vector)
         falloff = np.where(dist > 0, 1.0 / (safe * safe), 0.0)
         if light.type == "spot":
             axis = np.asarray(light.direction, dtype=np.float64)
@@ -39,7 +39,7 @@ def light_incidence(light: Light, p: np.ndarray, mirrored: bool = False):
             falloff = falloff * spot_falloff(-(l @ axis), light.inner_angle, light.outer_angle)
         c = color[None, :] * falloff[:, None]
     if mirrored:
-        l = -l
+        l = -l  # noqa: E741 (light vector)
     return l, dist, c
 
 
@@ -59,7 +59,7 @@ def directional_rows(direction, color, intensity, dtype):
     """(l, c_l) (1, 3) rows of a directional light, shared by every tile (never written: kept
     writeable only because Numba compiles read-only arrays as another type)."""
     d = np.asarray(direction, np.float64)
-    l = (-d / np.linalg.norm(d))[None, :].astype(dtype)
+    l = (-d / np.linalg.norm(d))[None, :].astype(dtype)  # noqa: E741 (light vector)
     c = (np.asarray(color, np.float64) * intensity)[None, :].astype(dtype)
     return l, c
 
@@ -68,6 +68,7 @@ def incidence(light: Light, p, dtype):
     """(l, c_l) at points p (M, 3): for a directional light (1, 3) rows for all, otherwise
     (M, 3) (lights.light_incidence); row-major, of ``dtype``."""
     if light.type == "directional":
-        return directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(dtype))
-    l, _, c = light_incidence(light, p)
+        return directional_rows(tuple(light.direction), tuple(light.color), light.intensity,
+                                np.dtype(dtype))
+    l, _, c = light_incidence(light, p)  # noqa: E741 (light vector)
     return np.ascontiguousarray(l, dtype), np.ascontiguousarray(c, dtype)

@@ -66,7 +66,8 @@ def enabled() -> bool:
 
 
 def cache_dir() -> Path:
-    """The cache folder: RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else ~/.cache/raytrace."""
+    """The cache folder: RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else
+    ~/.cache/raytrace."""
     if os.environ.get("RAYTRACE_CACHE_DIR"):
         return Path(os.environ["RAYTRACE_CACHE_DIR"]).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
@@ -105,7 +106,8 @@ def build(obj, scene_file: str, builder):
 def entry_key(obj) -> str:
     """Hex SHA-256 of everything ``build_object(obj)`` depends on (see the module docstring)."""
     h = hashlib.sha256()
-    settings = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in ("key", "mesh")}
+    settings = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name
+                not in ("key", "mesh")}
     settings["material"] = bool(obj.material)        # a named material: no file materials
     # the file's place too: file materials and textures are named after it (the same bytes
     # elsewhere are another entry)
@@ -216,7 +218,8 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
         table.append({"dtype": a.dtype.str, "shape": list(a.shape), "offset": offset})
         offset += a.nbytes
     header = json.dumps({"key": key, "arrays": table, "value": tree, "messages": messages}).encode()
-    header += b" " * (-(_HEADER.size + len(header)) % _ALIGN)   # arrays aligned in the file and in memory
+    # arrays aligned in the file and in memory
+    header += b" " * (-(_HEADER.size + len(header)) % _ALIGN)
     try:
         from .io.atomic import atomic_output
 
@@ -228,7 +231,7 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
                 h = hashlib.sha256(header)
                 f.write(header)
                 at = 0
-                for a, t in zip(arrays, table):
+                for a, t in zip(arrays, table, strict=True):
                     pad = bytes(t["offset"] - at)
                     data = np.ascontiguousarray(a).reshape(-1).view(np.uint8)   # also 0-d, empty
                     for chunk in (pad, data):
@@ -237,7 +240,7 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
                     at = t["offset"] + a.nbytes
                 f.seek(0)
                 f.write(_HEADER.pack(_MAGIC, FORMAT, len(header), offset, h.digest()))
-    except Exception as exc:                         # noqa: BLE001 - the cache must never fail a render
+    except Exception as exc:  # noqa: BLE001 - the cache must never fail a render
         stats["unwritable"] += 1
         log.debug("mesh cache: cannot write %s: %s", path, exc)
 
@@ -304,7 +307,8 @@ def _encode(value, arrays: list):
         if not cls.__module__.startswith("raytrace."):
             raise _Uncacheable(f"a {cls.__qualname__}")
         return {"$c": f"{cls.__module__}:{cls.__qualname__}",
-                "f": {f.name: _encode(getattr(value, f.name), arrays) for f in dataclasses.fields(value)}}
+                "f": {f.name: _encode(getattr(value, f.name), arrays)
+                      for f in dataclasses.fields(value)}}
     raise _Uncacheable(f"a {type(value).__name__}")
 
 

@@ -23,7 +23,8 @@ def lambert(n_dot_l: np.ndarray) -> np.ndarray:
     return np.maximum(n_dot_l, 0.0)
 
 
-def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
+def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray,  # noqa: E741 (light vector)
+                p) -> np.ndarray:
     """Blinn-Phong highlight ``max(0, n·h)^p`` with ``h = (e+l)/|e+l|``; 0 where e + l = 0.
 
     0 wherever ``n·h <= 0``, for every p: with p = 0, ``0**0 = 1`` would put a full highlight
@@ -35,7 +36,8 @@ def blinn_phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
     return np.where(cos_h > 0, power(np.maximum(cos_h, 0), p), 0)
 
 
-def phong(n: np.ndarray, e: np.ndarray, l: np.ndarray, p) -> np.ndarray:
+def phong(n: np.ndarray, e: np.ndarray, l: np.ndarray,  # noqa: E741 (light vector)
+          p) -> np.ndarray:
     """Phong highlight ``max(0, e·r)^p`` with the mirror direction ``r = -l + 2(l·n)n``; 0
     wherever ``e·r <= 0``, for every p (as in ``blinn_phong``: continuous as p -> 0)."""
     r = 2 * dot(l, n)[:, None] * n - l

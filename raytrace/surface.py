@@ -66,7 +66,8 @@ class PackedGeometry:
         counts = np.array([len(m.faces) for m in meshes], dtype=np.int64)
         prim_offset = np.concatenate([[0], np.cumsum(counts)[:-1]])
         v_offsets = np.concatenate([[0], np.cumsum([len(m.vertices) for m in meshes])[:-1]])
-        faces = np.concatenate([m.faces.astype(np.int64) + o for m, o in zip(meshes, v_offsets)])
+        faces = np.concatenate([m.faces.astype(np.int64) + o for m, o in zip(meshes, v_offsets,
+                                                                             strict=True)])
         face_normals = np.concatenate([m.face_normals for m in meshes])
         smooth = np.array([m.smooth for m in meshes], dtype=bool)
         corner = None
@@ -80,7 +81,8 @@ class PackedGeometry:
         colors = uvs = None
         if any(m.corner_colors is not None for m in meshes):
             colors = np.concatenate([np.full((len(m.faces), 3, 3), -1.0, np.float32)
-                                     if m.corner_colors is None else m.corner_colors for m in meshes])
+                                     if m.corner_colors is None else m.corner_colors
+                                     for m in meshes])
         if any(m.corner_uvs is not None for m in meshes):
             uvs = np.concatenate([np.zeros((len(m.faces), 3, 2), np.float32)
                                   if m.corner_uvs is None else m.corner_uvs for m in meshes])
@@ -108,7 +110,8 @@ def _face_materials(mesh, material_index) -> np.ndarray:
     """(F,) int32 material-table index of each face of one mesh."""
     if mesh.face_material is None:
         return np.full(len(mesh.faces), material_index[mesh.material], np.int32)
-    table = np.array([material_index[m] for m in mesh.file_materials] + [material_index[""]], np.int32)
+    table = np.array([material_index[m] for m in mesh.file_materials] + [material_index[""]],
+                     np.int32)
     return table[mesh.face_material]          # -1 (no file material) picks the default, last
 
 
@@ -145,7 +148,8 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
     p, ng, ns, e, lifted = (np.empty((m, 3), dtype) for _ in range(5))
     offset, material = np.empty(m, dtype), np.empty(m, np.int32)
     smooth = geo.smooth if geo.corner_normals is not None else np.zeros_like(geo.smooth)
-    corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
+    corner = (geo.corner_normals if geo.corner_normals is not None
+              else np.zeros((1, 3, 3), np.float32))
     interpolated = kernels.surface(
         geo.records, corner, geo.prim_offset, smooth, geo.face_material, hits.geom, hits.prim,
         hits.u, hits.v, np.ascontiguousarray(directions), rows, bool(terminator_fix),

@@ -57,7 +57,8 @@ def _corners(s, t, w, h):
 
 
 @njit(inline="always", **_JIT)
-def _footprint(dx, dy, dz, nx, ny, nz, j00, j01, j02, j10, j11, j12, distance, spread, width, height):
+def _footprint(dx, dy, dz, nx, ny, nz, j00, j01, j02, j10, j11, j12, distance, spread, width,
+               height):
     """(lod, probes, step in u, step in v) of a lookup (module docstring); scalars only (an
     array argument costs reference counts per hit)."""
     c = dx * nx + dy * ny + dz * nz
@@ -91,9 +92,9 @@ def _footprint(dx, dy, dz, nx, ny, nz, j00, j01, j02, j10, j11, j12, distance, s
 
 
 @njit(**_JIT)
-def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez, spread,
-                has_colors, colors, has_uvs, uvs, jac, material_texture, first, levels, level_offset,
-                level_width, level_height, texels, mip, out):
+def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng, ex, ey, ez,
+                spread, has_colors, colors, has_uvs, uvs, jac, material_texture, first, levels,
+                level_offset, level_width, level_height, texels, mip, out):
     """``out[i]`` (M, 3) = c_r at hit i (module docstring), of ray ``rows[i]`` (geom, prim, u,
     v, unit direction d per ray), at p[i] with geometric normal ng[i] (surface.py's frame),
     seen from the eye (ex, ey, ez) in the same frame. ``has_colors`` ... ``mip``:
@@ -139,7 +140,7 @@ def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng
         for pr in range(probes):
             o = pr + 0.5 - 0.5 * probes
             ps, pq = s + o * ss, q + o * sq
-            ps, pq = ps - math.floor(ps), pq - math.floor(pq)      # repeat: the texel grid of [0, 1)
+            ps, pq = ps - math.floor(ps), pq - math.floor(pq)  # repeat: the texel grid of [0, 1)
             for level, weight in ((k0, 1.0 - frac), (k1, frac)):
                 if weight == 0.0:
                     continue
@@ -148,9 +149,12 @@ def albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, rows, material, p, ng
                 a0, a1 = off + y0 * w, off + y1 * w
                 w00, w01 = weight * (1 - fy) * (1 - fx), weight * (1 - fy) * fx
                 w10, w11 = weight * fy * (1 - fx), weight * fy * fx
-                r += w00 * texels[a0 + x0, 0] + w01 * texels[a0 + x1, 0] + w10 * texels[a1 + x0, 0] + w11 * texels[a1 + x1, 0]
-                g += w00 * texels[a0 + x0, 1] + w01 * texels[a0 + x1, 1] + w10 * texels[a1 + x0, 1] + w11 * texels[a1 + x1, 1]
-                b += w00 * texels[a0 + x0, 2] + w01 * texels[a0 + x1, 2] + w10 * texels[a1 + x0, 2] + w11 * texels[a1 + x1, 2]
+                r += (w00 * texels[a0 + x0, 0] + w01 * texels[a0 + x1, 0] + w10 * texels[a1 + x0, 0]
+                      + w11 * texels[a1 + x1, 0])
+                g += (w00 * texels[a0 + x0, 1] + w01 * texels[a0 + x1, 1] + w10 * texels[a1 + x0, 1]
+                      + w11 * texels[a1 + x1, 1])
+                b += (w00 * texels[a0 + x0, 2] + w01 * texels[a0 + x1, 2] + w10 * texels[a1 + x0, 2]
+                      + w11 * texels[a1 + x1, 2])
         out[i, 0] = diffuse[m, 0] * r / probes
         out[i, 1] = diffuse[m, 1] * g / probes
         out[i, 2] = diffuse[m, 2] * b / probes
@@ -164,8 +168,9 @@ def hit_albedo(diffuse, tri, material, bu, bv, distance, d, ng, spread, data, ou
     rows = np.arange(n, dtype=np.int64)
     p = (np.asarray(d, np.float64) * np.asarray(distance, np.float64)[:, None])
     albedo_rows(diffuse, np.zeros(1, np.int64), np.zeros(n, np.int32), np.asarray(tri, np.int32),
-                np.asarray(bu, np.float64), np.asarray(bv, np.float64), np.asarray(d, np.float64), rows,
-                np.asarray(material, np.int32), p, np.asarray(ng, np.float64), 0.0, 0.0, 0.0, spread, *data, out)
+                np.asarray(bu, np.float64), np.asarray(bv, np.float64), np.asarray(d, np.float64),
+                rows, np.asarray(material, np.int32), p, np.asarray(ng, np.float64), 0.0, 0.0, 0.0,
+                spread, *data, out)
 
 
 @njit(inline="always", **_JIT)

@@ -97,7 +97,8 @@ def read_texture_image(path: str | Path, material: str = "", scene_file: str = "
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         err = oiio.geterror().strip()
-        raise SceneError(f"{where}cannot read texture {path}: {err.splitlines()[0] if err else 'unknown format'}",
+        raise SceneError(f"{where}cannot read texture {path}: "
+                         f"{err.splitlines()[0] if err else 'unknown format'}",
                          scene_file)
     try:
         spec = inp.spec()
@@ -105,7 +106,8 @@ def read_texture_image(path: str | Path, material: str = "", scene_file: str = "
     finally:
         inp.close()
     if pixels is None or spec.width <= 0 or spec.height <= 0:
-        raise SceneError(f"{where}cannot read texture {path}: {oiio.geterror() or 'no pixels'}", scene_file)
+        raise SceneError(f"{where}cannot read texture {path}: {oiio.geterror() or 'no pixels'}",
+                         scene_file)
     pixels = np.asarray(pixels, dtype=np.float64).reshape(spec.height, spec.width, -1)
     if pixels.shape[2] < 3:
         pixels = np.repeat(pixels[:, :, :1], 3, axis=2)
@@ -121,7 +123,8 @@ _cache: dict = {}
 _lock = threading.Lock()
 
 
-def load(ident: str, embedded: dict | None = None, material: str = "", scene_file: str = "") -> Texture:
+def load(ident: str, embedded: dict | None = None, material: str = "",
+         scene_file: str = "") -> Texture:
     """The Texture named ``ident``: an image file path (read once per process while its size
     and mtime stay), or a ``<mesh>#<n>`` key of ``embedded`` (TriangleMesh.textures: uint8
     pixels decoded by trimesh)."""
@@ -199,7 +202,8 @@ class ColorTable:
 
     corner_colors: np.ndarray      # (F, 3, 3) float32, or (1, 3, 3) when no mesh has colours
     corner_uvs: np.ndarray         # (F, 3, 2) float32, or (1, 3, 2) when no mesh has UVs
-    uv_jacobian: np.ndarray        # (F, 2, 3) float32 d(uv)/d(position) in the triangle's plane, or (1, 2, 3)
+    # (F, 2, 3) float32 d(uv)/d(position) in the triangle's plane, or (1, 2, 3)
+    uv_jacobian: np.ndarray
     material_texture: np.ndarray   # (K,) int32
     first: np.ndarray              # (T,) int64 first level of each texture
     levels: np.ndarray             # (T,) int64 levels of each texture
@@ -218,7 +222,8 @@ class ColorTable:
 
     def kernel_args(self) -> tuple:
         """The tuple texture_kernels.albedo_at reads (one argument for Numba)."""
-        return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs, self.uv_jacobian,
+        return (self.has_colors, self.corner_colors, self.has_uvs, self.corner_uvs,
+                self.uv_jacobian,
                 self.material_texture, self.first, self.levels, self.level_offset, self.level_width,
                 self.level_height, self.texels, self.mip)
 
@@ -244,7 +249,8 @@ def uv_jacobian(vertices, faces, corner_uvs) -> np.ndarray:
     g = np.einsum("fki,fkj->fij", e, e)                                           # EᵀE (F, 2, 2)
     det = g[:, 0, 0] * g[:, 1, 1] - g[:, 0, 1] * g[:, 1, 0]
     ok = det > 1e-30 * np.maximum(g[:, 0, 0] * g[:, 1, 1], 1e-300)
-    inv = np.stack([np.stack([g[:, 1, 1], -g[:, 0, 1]], -1), np.stack([-g[:, 1, 0], g[:, 0, 0]], -1)], 1)
+    inv = np.stack([np.stack([g[:, 1, 1], -g[:, 0, 1]], -1),
+                    np.stack([-g[:, 1, 0], g[:, 0, 0]], -1)], 1)
     inv = inv / np.where(ok, det, 1.0)[:, None, None]
     j = np.einsum("fij,fjk,flk->fil", t, inv, e)                                  # T (EᵀE)⁻¹ Eᵀ
     j[~ok] = 0.0
@@ -264,12 +270,14 @@ def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = T
         if ident and ident not in names:
             names.append(ident)
         material_texture.append(names.index(ident) if ident else -1)
-    loaded = [load(n, embedded, next(m.name for m in materials if getattr(m, "diffuse_texture", "") == n),
+    loaded = [load(n, embedded,
+                   next(m.name for m in materials if getattr(m, "diffuse_texture", "") == n),
                    scene_file) for n in names]
     first = np.cumsum([0] + [t.levels for t in loaded])[:-1].astype(np.int64)
     texel_start = np.cumsum([0] + [len(t.texels) for t in loaded])[:-1].astype(np.int64)
     if loaded:
-        level_offset = np.concatenate([t.offset + s for t, s in zip(loaded, texel_start)])
+        level_offset = np.concatenate([t.offset + s for t, s in zip(loaded, texel_start,
+                                                                    strict=True)])
         level_width = np.concatenate([t.width for t in loaded])
         level_height = np.concatenate([t.height for t in loaded])
         texels = np.concatenate([t.texels for t in loaded])
@@ -280,7 +288,8 @@ def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = T
     uvs = getattr(geometry, "corner_uvs", None)
     has_uvs = uvs is not None and bool(names)
     return ColorTable(
-        corner_colors=np.ascontiguousarray(colors if colors is not None else np.zeros((1, 3, 3)), np.float32),
+        corner_colors=np.ascontiguousarray(colors if colors is not None else np.zeros((1, 3, 3)),
+                                           np.float32),
         corner_uvs=np.ascontiguousarray(uvs if has_uvs else np.zeros((1, 3, 2)), np.float32),
         uv_jacobian=(uv_jacobian(geometry.vertices, geometry.faces, uvs) if has_uvs
                      else np.zeros((1, 2, 3), np.float32)),
@@ -295,7 +304,8 @@ def color_table(materials, meshes, geometry, scene_file: str = "", mip: bool = T
 def pixel_spread(fov_degrees: float, height: int, samples: int) -> float:
     """The spread angle (radians) of a sample's ray cone: a pixel's angle at the image centre,
     ``2 tan(fov/2) / height``, over ``sqrt(samples)`` (the samples' spacing; Akenine-Möller et
-    al., "Texture Level of Detail Strategies for Real-Time Ray Tracing", Ray Tracing Gems ch. 20)."""
+    al., "Texture Level of Detail Strategies for Real-Time Ray Tracing", Ray Tracing Gems ch.
+    20)."""
     import math
 
     return 2.0 * math.tan(math.radians(fov_degrees) / 2.0) / height / math.sqrt(max(1, samples))
@@ -351,13 +361,16 @@ def reference_albedo(table: ColorTable, diffuse, tri, material, bu, bv, distance
         uv = (w[sel] * table.corner_uvs[tri[sel]].astype(np.float64)).sum(axis=1)
         f0 = int(table.first[k])
         one = Texture(table.texels, table.level_offset[f0:f0 + table.levels[k]],
-                      table.level_width[f0:f0 + table.levels[k]], table.level_height[f0:f0 + table.levels[k]])
+                      table.level_width[f0:f0 + table.levels[k]],
+                      table.level_height[f0:f0 + table.levels[k]])
         if table.mip:
-            lod, probes, step = footprint(table.uv_jacobian[tri[sel]].astype(np.float64), np.asarray(d)[sel],
+            lod, probes, step = footprint(table.uv_jacobian[tri[sel]].astype(np.float64),
+                                          np.asarray(d)[sel],
                                           np.asarray(n)[sel], np.asarray(distance)[sel], spread,
                                           int(one.width[0]), int(one.height[0]))
         else:
-            lod, probes, step = np.zeros(int(sel.sum())), np.ones(int(sel.sum()), np.int64), np.zeros((int(sel.sum()), 2))
+            lod, probes, step = (np.zeros(int(sel.sum())), np.ones(int(sel.sum()), np.int64),
+                                 np.zeros((int(sel.sum()), 2)))
         acc = np.zeros((int(sel.sum()), 3))
         for q in range(int(probes.max()) if len(probes) else 0):
             on = probes > q

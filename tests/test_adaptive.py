@@ -11,11 +11,17 @@ from raytrace import config
 from raytrace.analytic import discontinuous_pixels, truth_render
 from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
+from raytrace.framing import scene_from_dict
+from raytrace.pipeline.adaptive import (
+    grown,
+    render_adaptive,
+    sample_counts,
+    second_difference,
+    second_difference_reference,
+)
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-from raytrace.pipeline.adaptive import grown, render_adaptive, sample_counts, second_difference, second_difference_reference
-from raytrace.framing import scene_from_dict
 from raytrace.testing.scenes import showcase_like
 
 W, H, N = 96, 72, 16
@@ -68,7 +74,8 @@ def test_samples_go_to_the_edges_graded_by_contrast(case):
     near_edge = grown(edges, 1)
     assert counts[refined & near_edge].sum() >= 0.8 * counts[refined].sum()    # measured 0.89
     bends = second_difference(truth) > config.ADAPTIVE_CONTRAST / 2
-    assert (refined & ~near_edge & ~bends).sum() <= 0.05 * (refined & ~near_edge).sum()  # measured 0
+    # measured 0
+    assert (refined & ~near_edge & ~bends).sum() <= 0.05 * (refined & ~near_edge).sum()
     # ... the smooth pixels (two or more pixels from any edge, where the truth is near linear)
     # keep their one sample ...
     smooth = ~grown(edges, 2) & (second_difference(truth) < config.ADAPTIVE_CONTRAST / 2)
@@ -87,10 +94,14 @@ def test_samples_go_to_the_edges_graded_by_contrast(case):
 def test_uniform_error_at_a_fraction_of_the_rays(case):
     scene, prepared, _, image, counts, stats, truth = case
     uniform_stats = RenderStats()
-    uniform = render(scene, options=RenderOptions(threads=2), prepared=prepared, stats=uniform_stats)
-    rmse = lambda im: np.sqrt(((im - truth) ** 2).mean())
+    uniform = render(scene, options=RenderOptions(threads=2), prepared=prepared,
+                     stats=uniform_stats)
+    def rmse(im):
+        return np.sqrt(((im - truth) ** 2).mean())
+
     assert rmse(image) <= rmse(uniform)                  # measured 0.84x
-    assert rmse(image) <= 0.25 * rmse(render(scene.with_image(samples=1), prepared=prepared))  # 0.16x
+    # 0.16x
+    assert rmse(image) <= 0.25 * rmse(render(scene.with_image(samples=1), prepared=prepared))
     # measured 0.17 at this small size, where edges are a large share of the pixels
     assert stats.rays["primary"] <= 0.2 * uniform_stats.rays["primary"]
 
@@ -171,8 +182,9 @@ def test_scene_key_and_cli_flag(tmp_path):
     assert "image.adaptive" in str(err.value) and "s.yaml" in str(err.value)
     # --adaptive on the command line gives the same image as adaptive: true in the file
     import yaml
-    from raytrace.io.images import read_image
+
     from raytrace.framing import load_scene
+    from raytrace.io.images import read_image
     data["image"] = {"width": 24, "height": 18, "samples": 4}
     data["lights"] = [{"direction": [-1, -1, -1]}]
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))

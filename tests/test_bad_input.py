@@ -30,7 +30,8 @@ def run_cli(tmp_path, scene_text, files=None, out="out.png"):
         with open(tmp_path / name, mode) as f:
             f.write(content)
     output = tmp_path / "render" / out
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(output)],
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
+                           str(output)],
                           capture_output=True, text=True, timeout=120)
     return proc, scene, output
 
@@ -40,21 +41,24 @@ CASES = [
     ("missing-look-at", BASE.replace("look_at: [0, 0, 0], ", ""), {}, "camera.look_at: missing"),
     ("view-with-position", BASE.replace("fov: 40", "fov: 40, view: [0, 0, -1]"), {},
      "camera.view: only for a camera placed automatically"),
-    ("view-along-up", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0]", "view: [0, -2, 0]"), {},
-     "camera.view: must not be parallel to camera.up"),
+    ("view-along-up", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0]", "view: [0, -2, 0]"),
+     {}, "camera.view: must not be parallel to camera.up"),
     ("zero-view", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0]", "view: [0, 0, 0]"), {},
      "camera.view: must not be zero"),
     ("framed-missing-mesh", BASE.replace("position: [0, 0, 3], look_at: [0, 0, 0], ", "")
      .replace("tri.obj", "nothere.obj"), {}, "objects[0].mesh: mesh file not found"),
-    ("wrong-type", BASE.replace("width: 16", "width: sixteen"), {}, "image.width: expected a number"),
-    ("unknown-key", BASE.replace("fov: 40", "fvo: 40"), {}, "camera.fvo: unknown key (did you mean 'fov'?)"),
+    ("wrong-type", BASE.replace("width: 16", "width: sixteen"), {},
+     "image.width: expected a number"),
+    ("unknown-key", BASE.replace("fov: 40", "fvo: 40"), {},
+     "camera.fvo: unknown key (did you mean 'fov'?)"),
     ("unknown-material", BASE.replace("material: red}", "material: blue}"), {},
      "objects[0].material: unknown material 'blue'"),
-    ("missing-mesh", BASE.replace("tri.obj", "nothere.obj"), {}, "objects[0].mesh: mesh file not found"),
-    ("unreadable-mesh", BASE.replace("tri.obj", "bad.ply"), {"bad.ply": b"ply\nformat nonsense\n\x00\x01"},
-     "objects[0].mesh: cannot read mesh"),
-    ("nan-vertex", BASE.replace("tri.obj", "nan.obj"), {"nan.obj": GOOD_OBJ.replace("v 1 0 0", "v nan 0 0")},
-     "objects[0].mesh: mesh"),
+    ("missing-mesh", BASE.replace("tri.obj", "nothere.obj"), {},
+     "objects[0].mesh: mesh file not found"),
+    ("unreadable-mesh", BASE.replace("tri.obj", "bad.ply"),
+     {"bad.ply": b"ply\nformat nonsense\n\x00\x01"}, "objects[0].mesh: cannot read mesh"),
+    ("nan-vertex", BASE.replace("tri.obj", "nan.obj"),
+     {"nan.obj": GOOD_OBJ.replace("v 1 0 0", "v nan 0 0")}, "objects[0].mesh: mesh"),
     ("empty-mesh", BASE.replace("tri.obj", "empty.obj"), {"empty.obj": "v 0 0 0\nv 1 0 0\n"},
      "objects[0].mesh: mesh"),
     ("zero-direction", BASE.replace("direction: [0, 0, -1]", "direction: [0, 0, 0]"), {},
@@ -64,8 +68,10 @@ CASES = [
     ("zero-fov", BASE.replace("fov: 40", "fov: 0"), {}, "camera.fov: must be positive"),
     ("up-parallel", BASE.replace("fov: 40", "fov: 40, up: [0, 0, 1]"), {},
      "camera.up: must not be parallel to the view direction"),
-    ("no-objects", BASE.split("objects:")[0] + "objects: []\n", {}, "objects: expected a non-empty list"),
-    ("bad-light-type", BASE.replace("type: directional", "type: area"), {}, "lights[0].type: expected one of"),
+    ("no-objects", BASE.split("objects:")[0] + "objects: []\n", {},
+     "objects: expected a non-empty list"),
+    ("bad-light-type", BASE.replace("type: directional", "type: area"), {},
+     "lights[0].type: expected one of"),
 ]
 
 
@@ -88,9 +94,10 @@ def test_nan_vertex_message_says_what_is_wrong(tmp_path):
 
 
 def test_degenerate_triangles_are_dropped_with_a_warning(tmp_path):
-    obj = GOOD_OBJ + "v 2 2 0\nf 1 2 5\nf 1 1 2\n"       # 1-2-5 is not degenerate; add collinear ones
+    obj = GOOD_OBJ + "v 2 2 0\nf 1 2 5\nf 1 1 2\n"  # 1-2-5 is not degenerate; add collinear ones
     obj += "v 3 0 0\nf 1 2 6\n"                          # 1, 2, 6 on a line: zero area
-    proc, _, output = run_cli(tmp_path, BASE.replace("tri.obj", "deg.obj"), {"deg.obj": obj}, out="out.exr")
+    proc, _, output = run_cli(tmp_path, BASE.replace("tri.obj", "deg.obj"), {"deg.obj": obj},
+                              out="out.exr")
     assert proc.returncode == 0, proc.stderr
     assert "dropped 2 degenerate" in proc.stderr and "objects[0]" in proc.stderr
     import OpenImageIO as oiio
@@ -107,12 +114,15 @@ def test_bad_flag_values_name_the_key(tmp_path):
     scene = tmp_path / "scene.yaml"
     scene.write_text(BASE)
     (tmp_path / "tri.obj").write_text(GOOD_OBJ)
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "o.png"),
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
+                           str(tmp_path / "o.png"),
                            "--samples", "0"], capture_output=True, text=True)
-    assert proc.returncode == 2 and "image.samples" in proc.stderr and not (tmp_path / "o.png").exists()
+    assert (proc.returncode == 2 and "image.samples" in proc.stderr and
+            not (tmp_path / "o.png").exists())
 
 
-def test_an_output_that_cannot_be_written_is_an_output_error_exit_2_and_no_file(tmp_path, monkeypatch, capsys):
+def test_an_output_that_cannot_be_written_is_an_output_error_exit_2_and_no_file(
+        tmp_path, monkeypatch, capsys):
     """A temporary file that cannot be made is not bad input: OutputError (an InputError, so the
     command still says one line and exits 2), naming the output, and nothing is left."""
     import os
@@ -140,7 +150,8 @@ def test_an_output_that_cannot_be_written_is_an_output_error_exit_2_and_no_file(
             pass
     assert isinstance(err.value, InputError) and err.value.file == str(out)
     assert main(["render", str(scene), "-o", str(out)]) == 2
-    assert capsys.readouterr().err == f"raytrace: error: {out}: cannot create a temporary file for this output\n"
+    assert (capsys.readouterr().err
+            == f"raytrace: error: {out}: cannot create a temporary file for this output\n")
     assert sorted(os.listdir(tmp_path)) == ["scene.yaml", "tri.obj"]
 
 
@@ -148,7 +159,8 @@ def test_a_cluster_that_cannot_be_used_is_a_cluster_error():
     from raytrace.distributed.cluster import connect
     from raytrace.errors import ClusterError, InputError
 
-    for kwargs, message in [({"scheduler": "tcp://127.0.0.1:8786", "workers": 2}, "give either --scheduler or --workers, not both"),
+    for kwargs, message in [({"scheduler": "tcp://127.0.0.1:8786", "workers": 2},
+                             "give either --scheduler or --workers, not both"),
                             ({"workers": 0}, "--workers must be positive")]:
         with pytest.raises(ClusterError) as err:
             connect(**kwargs)

@@ -14,7 +14,8 @@ import OpenImageIO as oiio
 import pytest
 
 import raytrace
-from raytrace.distributed import jobs as batch_jobs, runner, tasks
+from raytrace.distributed import jobs as batch_jobs
+from raytrace.distributed import runner, tasks
 from raytrace.errors import SceneError
 from raytrace.io.images import OutputSettings, write_image
 
@@ -36,7 +37,8 @@ objects:
   - {shape: plane, size: 6}
 """
 TRI_OBJ = "v -1 0 -1\nv 1 0 -1\nv 0 1.2 0\nv 0 0 1\nf 1 2 3\nf 2 4 3\nf 4 1 3\nf 1 4 2\n"
-MESH_SCENE = SCENE.replace("- {shape: plane, size: 6}", "- {mesh: tetra.obj, transform: {translate: [1, 0, 0]}}")
+MESH_SCENE = SCENE.replace("- {shape: plane, size: 6}",
+                           "- {mesh: tetra.obj, transform: {translate: [1, 0, 0]}}")
 
 
 def read(path):
@@ -73,11 +75,13 @@ def no_temp_files(folder: Path):
 def test_job_file_paths_names_and_overrides(scenes):
     path = write_jobs(scenes, ["sphere.yaml",
                                {"scene": "mesh.yaml", "image": {"width": 20}, "format": "exr"},
-                               {"scene": "sub/../sphere.yaml", "turntable": {"frames": 4, "degrees": 90}}])
+                               {"scene": "sub/../sphere.yaml",
+                                "turntable": {"frames": 4, "degrees": 90}}])
     jobs = batch_jobs.load_jobs(path)
     assert [j.scene for j in jobs] == [str(scenes / "sphere.yaml"), str(scenes / "mesh.yaml"),
                                        str(scenes / "sphere.yaml")]
-    assert [batch_jobs.job_folder(j, len(jobs)) for j in jobs] == ["000-sphere", "001-mesh", "002-sphere"]
+    assert [batch_jobs.job_folder(j, len(jobs)) for j in jobs] == ["000-sphere", "001-mesh",
+                                                                   "002-sphere"]
     assert jobs[0].turntable is None and jobs[0].format is None and dict(jobs[0].image) == {}
     assert dict(jobs[1].image) == {"width": 20} and jobs[1].format == "exr"
     assert jobs[2].turntable == {"frames": 4, "degrees": 90.0}
@@ -86,12 +90,17 @@ def test_job_file_paths_names_and_overrides(scenes):
 @pytest.mark.parametrize("jobs, where", [
     ({"jobs": []}, "jobs: expected a non-empty list"),
     ({"job": [{"scene": "a.yaml"}]}, "job: unknown key (did you mean 'jobs'?)"),
-    ({"jobs": [{"scene": "a.yaml"}, {"secne": "b.yaml"}]}, "jobs[1].secne: unknown key (did you mean 'scene'?)"),
+    ({"jobs": [{"scene": "a.yaml"}, {"secne": "b.yaml"}]},
+     "jobs[1].secne: unknown key (did you mean 'scene'?)"),
     ({"jobs": [{"turntable": True}]}, "jobs[0].scene: missing"),
-    ({"jobs": [{"scene": "a.yaml", "turntable": {"frames": 0}}]}, "jobs[0].turntable.frames: must be positive"),
-    ({"jobs": [{"scene": "a.yaml", "turntable": {"frame": 3}}]}, "jobs[0].turntable.frame: unknown key"),
-    ({"jobs": [{"scene": "a.yaml", "turntable": "yes"}]}, "jobs[0].turntable: expected true, false or a mapping"),
-    ({"jobs": [{"scene": "a.yaml", "image": {"width": 2.5}}]}, "jobs[0].image.width: expected a whole number"),
+    ({"jobs": [{"scene": "a.yaml", "turntable": {"frames": 0}}]},
+     "jobs[0].turntable.frames: must be positive"),
+    ({"jobs": [{"scene": "a.yaml", "turntable": {"frame": 3}}]},
+     "jobs[0].turntable.frame: unknown key"),
+    ({"jobs": [{"scene": "a.yaml", "turntable": "yes"}]},
+     "jobs[0].turntable: expected true, false or a mapping"),
+    ({"jobs": [{"scene": "a.yaml", "image": {"width": 2.5}}]},
+     "jobs[0].image.width: expected a whole number"),
     ({"jobs": [{"scene": "a.yaml", "format": "jpg"}]}, "jobs[0].format: expected one of png, exr"),
 ])
 def test_bad_job_files_name_the_key(tmp_path, jobs, where):
@@ -116,8 +125,8 @@ def test_a_jobs_turntable_is_validated_as_a_scenes_turntable_section(tmp_path, s
     from raytrace.framing import scene_from_dict
     from raytrace.turntables.orbit import settings_from_scene
 
-    scene = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]}, "objects": [{"shape": "sphere"}],
-             "turntable": {setting: value}}
+    scene = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]},
+             "objects": [{"shape": "sphere"}], "turntable": {setting: value}}
     with pytest.raises(SceneError) as in_scene:
         settings_from_scene(scene_from_dict(scene, file="s.yaml"))
     assert in_scene.value.key == f"turntable.{setting}"
@@ -125,7 +134,8 @@ def test_a_jobs_turntable_is_validated_as_a_scenes_turntable_section(tmp_path, s
     path.write_text(yaml.safe_dump({"jobs": [{"scene": "s.yaml", "turntable": {setting: value}}]}))
     with pytest.raises(SceneError) as in_job:
         batch_jobs.load_jobs(path)
-    assert (in_job.value.key, in_job.value.message) == (f"jobs[0].turntable.{setting}", in_scene.value.message)
+    assert (in_job.value.key, in_job.value.message) == (f"jobs[0].turntable.{setting}",
+                                                        in_scene.value.message)
 
 
 # --------------------------------------------------------------------------------------------
@@ -135,14 +145,15 @@ def test_a_jobs_turntable_is_validated_as_a_scenes_turntable_section(tmp_path, s
 def test_in_process_batch_matches_plain_renders_and_builds_each_scene_once(scenes):
     tasks._CACHE.clear()
     jobs = batch_jobs.load_jobs(write_jobs(scenes, ["sphere.yaml", "mesh.yaml",
-                                               {"scene": "sphere.yaml", "image": {"width": 24, "height": 18}}]))
+                                               {"scene": "sphere.yaml",
+                                                "image": {"width": 24, "height": 18}}]))
     out = scenes / "out"
     result = runner.run_batch(jobs, out, fmt="exr", output=OutputSettings(float32=True))
     assert [j.ok for j in result.jobs] == [True, True, True]
     sphere = raytrace.load_scene(scenes / "sphere.yaml")
     expect = [raytrace.render(sphere), raytrace.render(raytrace.load_scene(scenes / "mesh.yaml")),
               raytrace.render(sphere.with_image(width=24, height=18))]
-    for job, image in zip(result.jobs, expect):
+    for job, image in zip(result.jobs, expect, strict=True):
         assert job.frames == [str(Path(job.folder) / "image.exr")]
         np.testing.assert_array_equal(read(job.frames[0]), image)
     # jobs 0 and 2 are the same scene file with other image settings: one preparation
@@ -157,13 +168,17 @@ def turntable_frames(scene_file, **kw):
 
 
 def test_in_process_turntable_job_matches_raytrace_turntable(scenes):
-    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "mesh.yaml", "turntable": {"frames": 3, "degrees": 90}}]))
-    result = runner.run_batch(jobs, scenes / "out", fmt="exr", output=OutputSettings(float32=True, exposure=1.0))
+    jobs = batch_jobs.load_jobs(write_jobs(scenes,
+                                           [{"scene": "mesh.yaml",
+                                             "turntable": {"frames": 3, "degrees": 90}}]))
+    result = runner.run_batch(jobs, scenes / "out", fmt="exr",
+                              output=OutputSettings(float32=True, exposure=1.0))
     job = result.jobs[0]
     assert job.ok and job.angles == [0.0, 30.0, 60.0]
     assert [Path(f).name for f in job.frames] == ["frame_000.exr", "frame_001.exr", "frame_002.exr"]
-    for f, image in zip(job.frames, turntable_frames(scenes / "mesh.yaml", frames=3, degrees=90)):
-        np.testing.assert_array_equal(read(f), 2 * image)     # --exposure 1: one stop up, exactly x2
+    for f, image in zip(job.frames, turntable_frames(scenes / "mesh.yaml", frames=3, degrees=90),
+                        strict=True):
+        np.testing.assert_array_equal(read(f), 2 * image)  # --exposure 1: one stop up, exactly x2
 
 
 def test_temporary_files_of_dead_writers_are_removed(scenes):
@@ -174,7 +189,8 @@ def test_temporary_files_of_dead_writers_are_removed(scenes):
     unrelated = [folder / ".notes.tmp.txt", folder / ".frame_009.zz.tmp.png", folder / "keep.png"]
     for f in unrelated:
         f.write_bytes(b"x")
-    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 2}}]))
+    jobs = batch_jobs.load_jobs(write_jobs(scenes,
+                                           [{"scene": "sphere.yaml", "turntable": {"frames": 2}}]))
     assert runner.run_batch(jobs, scenes / "out").jobs[0].ok
     assert not orphan.exists() and all(f.exists() for f in unrelated)
 
@@ -212,8 +228,10 @@ def test_the_command_without_dask_in_process_and_its_errors(scenes):
     script = ("import sys, json; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"
               "from raytrace.cli.main import main\n"
               "for argv in json.loads(sys.argv[1]):\n"
-              "    code = main(argv); print(code, flush=True); print('--', file=sys.stderr, flush=True)\n")
-    proc = subprocess.run([sys.executable, "-c", script, json.dumps([[str(a) for a in r] for r in runs])],
+              "    code = main(argv); print(code, flush=True); print('--', file=sys.stderr, "
+              "flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", script,
+                           json.dumps([[str(a) for a in r] for r in runs])],
                           capture_output=True, text=True, timeout=120)
     assert proc.stdout.split() == ["0", "2", "2"], proc.stderr
     errors = [e.strip() for e in proc.stderr.split("--\n")]
@@ -222,7 +240,8 @@ def test_the_command_without_dask_in_process_and_its_errors(scenes):
                           "pip install 'raytrace[distributed]'",
                           f"raytrace: error: {bad}: jobs[0].turntable.degrees: must not be zero"]
     write_image(scenes / "direct.png", raytrace.render(raytrace.load_scene(scenes / "sphere.yaml")))
-    np.testing.assert_array_equal(read(scenes / "out" / "000-sphere" / "image.png"), read(scenes / "direct.png"))
+    np.testing.assert_array_equal(read(scenes / "out" / "000-sphere" / "image.png"),
+                                  read(scenes / "direct.png"))
     assert not (scenes / "out2").exists() and not (scenes / "out3").exists()
 
 
@@ -237,7 +256,8 @@ def client():
 
     # the helpers below run on the workers, which cannot import this test module
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1",
                                   dashboard_address=None, silence_logs=logging.CRITICAL) as cluster:
         with distributed.Client(cluster) as c:
             yield c
@@ -260,7 +280,7 @@ class _Saboteur(WorkerPlugin):
         self.folder, self.victim = folder, victim
 
     def setup(self, worker):
-        import raytrace.io.images as b   # OutputSettings.write calls it
+        import raytrace.io.images as b  # OutputSettings.write calls it
 
         real = self.real = b.write_image
 
@@ -270,7 +290,8 @@ class _Saboteur(WorkerPlugin):
                 f.write(f"{path}\n")
             if str(path) == self.victim:
                 try:
-                    os.close(os.open(os.path.join(self.folder, "killed"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+                    os.close(os.open(os.path.join(self.folder, "killed"),
+                                     os.O_CREAT | os.O_EXCL | os.O_WRONLY))
                 except FileExistsError:
                     return
                 os._exit(1)
@@ -286,17 +307,19 @@ class _Saboteur(WorkerPlugin):
 def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(scenes, client):
     jobs = batch_jobs.load_jobs(write_jobs(scenes, [
         {"scene": "sphere.yaml", "turntable": {"frames": 6, "light_follows": True}},
-        "mesh.yaml", {"scene": "mesh.yaml", "turntable": {"frames": 4, "start_angle": 45}}, "sphere.yaml"]))
+        "mesh.yaml", {"scene": "mesh.yaml", "turntable": {"frames": 4, "start_angle": 45}},
+        "sphere.yaml"]))
     before = sum(client.run(_worker_builds).values())
-    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr", output=OutputSettings(float32=True))
+    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr",
+                              output=OutputSettings(float32=True))
     assert all(j.ok for j in result.jobs), [j.error for j in result.jobs]
     expect = [turntable_frames(scenes / "sphere.yaml", frames=6, light_follows=True),
               [raytrace.render(raytrace.load_scene(scenes / "mesh.yaml"))],
               turntable_frames(scenes / "mesh.yaml", frames=4, start_angle=45),
               [raytrace.render(raytrace.load_scene(scenes / "sphere.yaml"))]]
-    for job, images in zip(result.jobs, expect):
+    for job, images in zip(result.jobs, expect, strict=True):
         assert len(job.frames) == len(images)
-        for f, image in zip(job.frames, images):
+        for f, image in zip(job.frames, images, strict=True):
             np.testing.assert_array_equal(read(f), image)
     # 2 scenes, 2 workers: at most one build of each scene on each worker, for 12 frames
     assert 2 <= sum(client.run(_worker_builds).values()) - before <= 4
@@ -304,12 +327,14 @@ def test_cluster_frames_are_pixel_identical_and_scenes_built_once_per_worker(sce
 
 
 def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
-    jobs = batch_jobs.load_jobs(write_jobs(scenes, [{"scene": "sphere.yaml", "turntable": {"frames": 8}}]))
+    jobs = batch_jobs.load_jobs(write_jobs(scenes,
+                                           [{"scene": "sphere.yaml", "turntable": {"frames": 8}}]))
     out = scenes / "out"
     frame = [str(out / "000-sphere" / f"frame_{i:03d}.exr") for i in range(8)]
     client.register_plugin(_Saboteur(str(scenes), victim=frame[2]), name=_Saboteur.name)
     try:
-        result = runner.run_batch(jobs, out, client=client, fmt="exr", output=OutputSettings(float32=True))
+        result = runner.run_batch(jobs, out, client=client, fmt="exr",
+                                  output=OutputSettings(float32=True))
     finally:
         client.unregister_worker_plugin(_Saboteur.name)
     assert (scenes / "killed").exists()         # a worker did die, right after writing frame 2
@@ -321,11 +346,11 @@ def test_workers_killed_mid_batch_lose_no_frame(scenes, client):
     writes = (scenes / "writes.log").read_text().splitlines()
     assert sorted(writes) == frame, writes
     assert result.kept >= 1, result.to_dict()
-    for f, image in zip(listed, turntable_frames(scenes / "sphere.yaml", frames=8)):
+    for f, image in zip(listed, turntable_frames(scenes / "sphere.yaml", frames=8), strict=True):
         np.testing.assert_array_equal(read(f), image)
     previews = ["sheet.png", "turntable.gif"]         # a turntable job's, made by the client
-    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == sorted([runner.RESULT] + previews
-                                                                          + [Path(f).name for f in frame])
+    files = sorted(p.name for p in out.rglob("*") if p.is_file())
+    assert files == sorted([runner.RESULT] + previews + [Path(f).name for f in frame])
 
 
 def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, capsys):
@@ -334,16 +359,19 @@ def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, 
 
     (scenes / "wide.yaml").write_text(SCENE.replace("fov: 40", "fov: 200"))
     (scenes / "nomesh.yaml").write_text(MESH_SCENE.replace("tetra.obj", "gone.obj"))
-    path = write_jobs(scenes, ["sphere.yaml", "wide.yaml", {"scene": "nomesh.yaml", "turntable": {"frames": 6}},
+    path = write_jobs(scenes,
+                      ["sphere.yaml", "wide.yaml",
+                       {"scene": "nomesh.yaml", "turntable": {"frames": 6}},
                                "mesh.yaml"])
     out = scenes / "out"
-    code = main(["batch", str(path), "-o", str(out), "--scheduler", client.cluster.scheduler_address,
-                 "--format", "exr", "--float"])
+    code = main(["batch", str(path), "-o", str(out), "--scheduler",
+                 client.cluster.scheduler_address, "--format", "exr", "--float"])
     captured = capsys.readouterr()
     assert code == 1, captured.err
     errors = captured.err.strip().splitlines()
     assert errors == [
-        f"raytrace: error: jobs[1] failed: {scenes / 'wide.yaml'}: camera.fov: must be below 180 degrees",
+        f"raytrace: error: jobs[1] failed: {scenes / 'wide.yaml'}: camera.fov: must be below 180 "
+        "degrees",
         f"raytrace: error: jobs[2] failed: {scenes / 'nomesh.yaml'}: objects[1].mesh: "
         f"mesh file not found: {scenes / 'gone.obj'}",
     ]
@@ -358,7 +386,8 @@ def test_bad_jobs_fail_alone_on_the_cluster_through_the_command(scenes, client, 
 
 def test_gathered_frames_are_written_by_the_client(scenes, client):
     jobs = batch_jobs.load_jobs(write_jobs(scenes, ["mesh.yaml"]))
-    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr", output=OutputSettings(float32=True), gather=True)
+    result = runner.run_batch(jobs, scenes / "out", client=client, fmt="exr",
+                              output=OutputSettings(float32=True), gather=True)
     assert result.jobs[0].ok
     np.testing.assert_array_equal(read(result.jobs[0].frames[0]),
                                   raytrace.render(raytrace.load_scene(scenes / "mesh.yaml")))
@@ -369,14 +398,16 @@ def test_turntable_command_on_the_cluster_matches_in_process(scenes, client):
 
     scene = raytrace.load_scene(scenes / "mesh.yaml")
     here = scenes / "here"
-    folder.write_turntable(scene, here, orbit.settings_from_scene(scene, frames=3), fmt="exr", output=OutputSettings(float32=True))
+    folder.write_turntable(scene, here, orbit.settings_from_scene(scene, frames=3), fmt="exr",
+                           output=OutputSettings(float32=True))
     out = scenes / "there"
-    proc = cli("turntable", scenes / "mesh.yaml", "-o", out, "--frames", 3, "--format", "exr", "--float",
-               "--scheduler", client.cluster.scheduler_address, "--quiet")
+    proc = cli("turntable", scenes / "mesh.yaml", "-o", out, "--frames", 3, "--format", "exr",
+               "--float", "--scheduler", client.cluster.scheduler_address, "--quiet")
     assert proc.returncode == 0, proc.stderr
     names = [f"frame_{i:03d}.exr" for i in range(3)] + [folder.SHEET]
     for name in names:
         np.testing.assert_array_equal(read(out / name), read(here / name))
-    assert json.loads((out / folder.MANIFEST).read_text()) == json.loads((here / folder.MANIFEST).read_text())
+    manifest = json.loads((here / folder.MANIFEST).read_text())
+    assert json.loads((out / folder.MANIFEST).read_text()) == manifest
     assert (out / folder.GIF).read_bytes() == (here / folder.GIF).read_bytes()
     assert no_temp_files(out) == []

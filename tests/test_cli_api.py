@@ -41,7 +41,8 @@ def test_python_api_renders_the_showcase(small_showcase):
     assert image.shape == (60, 80, 3) and image.dtype == np.float32
     assert np.isfinite(image).all()
     # the top row looks past the ground plane into the background
-    np.testing.assert_allclose(image[0], np.broadcast_to(scene.image.background, (80, 3)), rtol=1e-6)
+    np.testing.assert_allclose(image[0], np.broadcast_to(scene.image.background, (80, 3)),
+                               rtol=1e-6)
     # the bunny (porcelain: red > green > blue) sits in the middle, lit
     centre = image[25:40, 30:50].reshape(-1, 3)
     assert (centre[:, 0] > centre[:, 2]).mean() > 0.9 and centre.max() > 0.5
@@ -54,7 +55,8 @@ def test_exr_is_linear_half_and_float_is_exact(tmp_path, small_showcase):
     scene, image = small_showcase
     half, full = tmp_path / "h.exr", tmp_path / "f.exr"
     assert cli("render", SHOWCASE, "-o", half, "--width", 80, "--height", 60).returncode == 0
-    assert cli("render", SHOWCASE, "-o", full, "--width", 80, "--height", 60, "--float").returncode == 0
+    assert cli("render", SHOWCASE, "-o", full, "--width", 80, "--height", 60,
+               "--float").returncode == 0
     assert oiio.ImageInput.open(str(half)).spec().format == oiio.HALF
     assert oiio.ImageInput.open(str(full)).spec().format == oiio.FLOAT
     np.testing.assert_array_equal(read(full), image)
@@ -91,7 +93,8 @@ def test_half_overflow_is_clamped_with_a_warning_and_float_keeps_it(tmp_path):
 
 def test_cli_flags_override_the_image_section(tmp_path):
     out = tmp_path / "o.exr"
-    assert cli("render", SHOWCASE, "-o", out, "--width", 33, "--height", 21, "--samples", 2).returncode == 0
+    assert cli("render", SHOWCASE, "-o", out, "--width", 33, "--height", 21, "--samples",
+               2).returncode == 0
     assert read(out).shape == (21, 33, 3)
 
 

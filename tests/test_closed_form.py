@@ -64,7 +64,7 @@ def test_highlight_sits_where_the_half_vector_says():
     # the brightest pixel is where n = h for the eye and the light
     from raytrace.camera import CameraFrame
     frame = CameraFrame.from_camera(scene.camera, 128, 96)
-    l = -np.array([-1, -1.2, -0.8]) / np.linalg.norm([-1, -1.2, -0.8])
+    l = -np.array([-1, -1.2, -0.8]) / np.linalg.norm([-1, -1.2, -0.8])  # noqa: E741 (light vector)
     point = np.zeros(3)
     for _ in range(20):   # fixed point: n(p) = h(p) on the unit sphere
         e = frame.origin - point
@@ -97,14 +97,15 @@ def backlit_plane(two_sided: bool, specular=0.0):
         "image": {"width": 64, "height": 48},
         "ambient": [0.1, 0.1, 0.1],
         "lights": [{"direction": [0.3, 0.2, 1.0], "color": [1.0, 0.5, 0.25]}],
-        "materials": {"m": {"diffuse": [0.5, 0.6, 0.7], "two_sided": two_sided, "specular": specular,
-                            "exponent": 8}},
-        "objects": [{"shape": "plane", "center": [0, 0, 0], "normal": [0, 0, 1], "size": 10, "material": "m"}],
+        "materials": {"m": {"diffuse": [0.5, 0.6, 0.7], "two_sided": two_sided,
+                            "specular": specular, "exponent": 8}},
+        "objects": [{"shape": "plane", "center": [0, 0, 0], "normal": [0, 0, 1], "size": 10,
+                     "material": "m"}],
     }
 
 
 def test_two_sided_lights_the_back_with_abs_n_dot_l():
-    l = -np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    l = -np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])  # noqa: E741 (light vector)
     cos = abs(l[2])                                   # |n·l| with n = +z
     c_r, c_l = np.array([0.5, 0.6, 0.7]), np.array([1.0, 0.5, 0.25])
     one = render(scene_from_dict(backlit_plane(False)))
@@ -126,7 +127,8 @@ def shadow_scene():
     """A sphere hovering 0.2 over a plane, one directional light casting its shadow."""
     return sphere_on_plane(160, 120, ambient=[0.1, 0.1, 0.1], camera=((0, 3, 6), (0, 0, 0), 45),
                            center=(0, 0.2, 0), sphere={"subdivisions": 6, "material": "ball"},
-                           floor=(0, -1, 0), plane_size=12, plane_normal=None, plane_material="ground",
+                           floor=(0, -1, 0), plane_size=12, plane_normal=None,
+                           plane_material="ground",
                            lights=[{"direction": [-0.5, -1.0, -0.3], "shadows": True}],
                            materials={"ball": {"diffuse": [0.7, 0.7, 0.7], "specular": 0.3},
                                       "ground": {"diffuse": [0.5, 0.5, 0.5]}})

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from raytrace import config
-from raytrace.io.compare import Tolerance, compare_images, heat_map
 from raytrace.cli.main import main
 from raytrace.errors import SceneError
+from raytrace.io.compare import Tolerance, compare_images, heat_map
 from raytrace.io.images import read_image, write_image
 
 
@@ -36,7 +36,8 @@ def test_identical_images_pass_with_zero_error():
     img = np.random.default_rng(1).random((40, 50, 3)).astype(np.float32)
     c = compare_images(img, img)
     assert c.passed and c.verdict == "PASS"
-    assert (c.mean_error, c.max_error, c.fail_pixels, c.warn_pixels, c.flip) == (0.0, 0.0, 0, 0, 0.0)
+    assert (c.mean_error, c.max_error, c.fail_pixels, c.warn_pixels,
+            c.flip) == (0.0, 0.0, 0, 0, 0.0)
     assert c.psnr == math.inf and (c.width, c.height) == (50, 40)
 
 
@@ -82,7 +83,8 @@ def test_neighbourhood_test_catches_a_change_confined_to_a_few_pixels():
     # the 9 places of the window centred on it
     corner = ref.copy()
     corner[0, 0, :] += 0.09
-    assert compare_images(ref, corner, Tolerance(space="linear")).neighbourhood_max == pytest.approx(0.04, rel=1e-4)
+    assert (compare_images(ref, corner, Tolerance(space="linear")).neighbourhood_max
+            == pytest.approx(0.04, rel=1e-4))
 
 
 def test_display_space_compares_srgb_encoded_values():
@@ -128,9 +130,10 @@ def test_flip_matches_nvidia_reference_implementation():
     flip_evaluator = pytest.importorskip("flip_evaluator")
     from dataclasses import replace
 
-    from raytrace.io.images import buffer as _buffer, to_display
-    from raytrace.pipeline.render import render
     from raytrace.framing import load_scene
+    from raytrace.io.images import buffer as _buffer
+    from raytrace.io.images import to_display
+    from raytrace.pipeline.render import render
     from raytrace.testing.suite import SCENES
 
     scene = load_scene(SCENES / "sphere.yaml").with_image(width=96, height=72, samples=1)
@@ -218,7 +221,8 @@ def test_cli_fail_and_diff_heat_map(images, tmp_path):
     diff = tmp_path / "diff.png"
     r = run(images["ref"], images["changed"], "--diff", diff)
     assert r.returncode == 1, r.stderr
-    assert "pixels over fail 0.004: 200 (4.167%, limit 0.2%)" in r.stdout and r.stdout.rstrip().endswith(diff.name)
+    assert ("pixels over fail 0.004: 200 (4.167%, limit 0.2%)" in r.stdout
+            and r.stdout.rstrip().endswith(diff.name))
     hm = read_image(diff).sum(axis=2)
     assert hm.shape == (60, 80)
     changed = np.zeros((60, 80), bool)
@@ -229,11 +233,14 @@ def test_cli_fail_and_diff_heat_map(images, tmp_path):
 def test_cli_thresholds_from_flags(images, capsys):
     # 4.2% of pixels changed, strongly: it takes both limits raised (or off) to pass
     assert run_here(capsys, images["ref"], images["changed"], "--failpercent", "5")[0] == 1
-    assert run_here(capsys, images["ref"], images["changed"], "--failpercent", "5", "--neighbourhood", "inf")[0] == 0
-    assert run_here(capsys, images["ref"], images["changed"], "--fail", "1.0", "--neighbourhood", "0.5")[0] == 0
+    assert run_here(capsys, images["ref"], images["changed"], "--failpercent", "5",
+                    "--neighbourhood", "inf")[0] == 0
+    assert run_here(capsys, images["ref"], images["changed"], "--fail", "1.0", "--neighbourhood",
+                    "0.5")[0] == 0
     assert run_here(capsys, images["ref"], images["slight"], "--failpercent", "0.1")[0] == 1
     assert run_here(capsys, images["ref"], images["slight"], "--neighbourhood", "5e-4")[0] == 1
-    status, out, _ = run_here(capsys, images["ref"], images["slight"], "--linear", "--neighbourhood", "0.01")
+    status, out, _ = run_here(capsys, images["ref"], images["slight"], "--linear",
+                              "--neighbourhood", "0.01")
     assert status == 0 and "compared in linear values" in out
 
 
@@ -256,6 +263,8 @@ def test_cli_bad_inputs(images, tmp_path, capsys, case):
     status, out, err = run_here(capsys, *args)
     assert status == 2 and out == "" and not diff.exists()
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
-    expect = {"size": "small.exr: size mismatch: 80x60", "bad-flag": "fail must be a finite number >= 0",
-              "bad-diff": "d.txt: the heat map must end in", "not-an-image": "junk.png: cannot read image"}[case]
+    expect = {"size": "small.exr: size mismatch: 80x60",
+              "bad-flag": "fail must be a finite number >= 0",
+              "bad-diff": "d.txt: the heat map must end in",
+              "not-an-image": "junk.png: cannot read image"}[case]
     assert expect in err

@@ -3,7 +3,8 @@
 Every relative link and image in README.md and docs/**/*.md must name a file or folder of the
 repository, and a ``#fragment`` a heading of the target page (GitHub's anchor rule: lower case,
 punctuation but ``-`` and ``_`` dropped, spaces to ``-``). The Quick start block must be exactly
-the two commands .ci/run runs after making its venv, so the README's promise is tested by CI.
+the two commands .ci/run runs after making its venv (then the linter, ``ruff check .``, which the
+README names), so the README's promise is tested by CI.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 LINK = re.compile(r"!?\[(?:[^\]\[]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 FENCE = re.compile(r"^```.*?^```", re.S | re.M)
 INLINE_CODE = re.compile(r"`[^`\n]*`")
+LINT = "ruff check ."                 # what .ci/run runs after the Quick start's commands
 
 
 def prose(text: str) -> str:
@@ -49,7 +51,8 @@ def links(page: Path) -> list[str]:
 def test_the_pages_exist():
     names = {p.relative_to(ROOT).as_posix() for p in PAGES}
     for page in ("scene-format", "command-line", "python-api", "shading-model", "turntables",
-                 "regression-testing", "batches", "guarantees", "architecture", "performance", "index"):
+                 "regression-testing", "batches", "guarantees", "architecture", "performance",
+                 "index"):
         assert f"docs/{page}.md" in names
 
 
@@ -86,16 +89,21 @@ def test_readme_quick_start_is_what_ci_runs():
     quick = [line for line in m.group(1).splitlines() if line.strip()]
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     after_venv = [line for line in ci if line.strip() and not line.startswith("#")]
-    # .ci/run: set -e, cd, make and activate the venv, upgrade pip, then the README's two commands
-    start = next(i for i, line in enumerate(after_venv) if line.startswith("python -m pip install --upgrade pip"))
-    assert after_venv[start + 1:] == quick, (
-        f"README Quick start {quick} differs from the commands .ci/run runs {after_venv[start + 1:]}")
+    # .ci/run: set -e, cd, make and activate the venv, upgrade pip, the README's two commands,
+    # then the linter
+    start = next(i for i, line in enumerate(after_venv)
+                 if line.startswith("python -m pip install --upgrade pip"))
+    assert after_venv[start + 1:] == quick + [LINT], (
+        f"README Quick start {quick} and then {LINT!r} differ from the commands .ci/run runs "
+        f"{after_venv[start + 1:]}")
     assert len(quick) == 2
+    assert f"`{LINT}`" in readme           # the README says what else CI runs
 
 
 def test_readme_is_short():
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
-    assert len(lines) <= 150, f"README.md has {len(lines)} lines (at most 150: move the rest into docs/)"
+    assert len(lines) <= 150, (f"README.md has {len(lines)} lines (at most 150: move the rest into "
+                               "docs/)")
 
 
 def test_shading_terms_figure_adds_up_and_stays_small():
@@ -103,15 +111,17 @@ def test_shading_terms_figure_adds_up_and_stays_small():
     raytrace.testing.scenes): the renderer's sum panel is its ambient, Lambert and Blinn-Phong
     panels added (the model is linear in its terms), the two-sided panel lights what Lambert
     leaves dark, and the committed PNG is small."""
-    from raytrace.pipeline.render import render
     from raytrace.framing import scene_from_dict
+    from raytrace.pipeline.render import render
     from raytrace.testing.scenes import shading_term_scenes
 
     by = {label: render(scene_from_dict(d)) for label, _, d in shading_term_scenes(48, 36, 1)}
-    assert np.abs(by["sum"] - (by["ambient"] + by["Lambert"] + by["Blinn-Phong highlight"])).max() <= 1e-6
+    assert (np.abs(by["sum"] - (by["ambient"] + by["Lambert"] + by["Blinn-Phong highlight"])).max()
+            <= 1e-6)
     dark = (by["ambient"].max(axis=2) > 0) & (by["Lambert"].max(axis=2) == 0)     # teapot, unlit
     assert dark.sum() > 50 and (by["two-sided"].max(axis=2)[dark] > 0).mean() > 0.5   # lit from -l
-    assert (by["Phong highlight"] > 0).sum() < (by["Blinn-Phong highlight"] > 0).sum()  # same p: narrower
+    # same p: narrower
+    assert (by["Phong highlight"] > 0).sum() < (by["Blinn-Phong highlight"] > 0).sum()
     assert (ROOT / "docs" / "shading-terms.png").stat().st_size < 400_000
 
 
@@ -134,7 +144,8 @@ def test_readme_examples_run(tmp_path, monkeypatch):
                             base_dir=ROOT / "scenes")
     image = raytrace.render(scene.with_image(width=32, height=24, samples=1), threads=1)
     assert image.shape == (24, 32, 3) and image.max() > 0.1      # the bunny is lit and in view
-    code = _block(readme, "From Python", "python").replace('"scenes/', f'"{ROOT.as_posix()}/scenes/')
+    code = _block(readme, "From Python", "python").replace('"scenes/',
+                                                           f'"{ROOT.as_posix()}/scenes/')
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {})
     from raytrace.io.images import read_image

@@ -19,8 +19,8 @@ import trimesh
 
 from raytrace import accel, config, embree4
 from raytrace.camera import CameraFrame, sample_offsets
-from raytrace.geometry import build_meshes
 from raytrace.framing import load_scene
+from raytrace.geometry import build_meshes
 from raytrace.testing.suite import CHECKOUT as ROOT
 from raytrace.testing.suite import scene_files
 
@@ -40,7 +40,8 @@ def closed_meshes():
 def edge_and_vertex_targets(mesh) -> np.ndarray:
     """Every vertex and points at fractions 1/10, 1/4, 1/3, 1/2, 9/10 of every edge."""
     v, e = mesh.vertices, mesh.edges_unique
-    return np.concatenate([v] + [v[e[:, 0]] * (1 - f) + v[e[:, 1]] * f for f in (0.1, 0.25, 1 / 3, 0.5, 0.9)])
+    return np.concatenate([v] + [v[e[:, 0]] * (1 - f) + v[e[:, 1]] * f
+                                 for f in (0.1, 0.25, 1 / 3, 0.5, 0.9)])
 
 
 @pytest.mark.parametrize("mesh", closed_meshes(), ids=["icosphere", "box", "cylinder"])
@@ -88,7 +89,8 @@ def test_same_hits_as_embreex(scene_file):
     assert np.isinf(a.t[a.geom < 0]).all()
     # shadow rays toward a fixed direction from the hits: the same answers
     p = (o + d * a.t[:, None])[both]
-    l = np.array([[0.3, 0.9, 0.3]], np.float32) / np.float32(np.linalg.norm([0.3, 0.9, 0.3]))
+    norm = np.float32(np.linalg.norm([0.3, 0.9, 0.3]))
+    l = np.array([[0.3, 0.9, 0.3]], np.float32) / norm  # noqa: E741 (light vector)
     origins = (p + 1e-3 * l).astype(np.float32)
     mismatch = (fast.occluded(origins, l, coherent=True) != slow.occluded(origins, l)).sum()
     assert mismatch <= 1e-4 * len(origins)
@@ -132,11 +134,14 @@ _CACHE_PROBE = """
 import numpy as np, trimesh
 from raytrace import embree4, kernels
 engine = embree4.Embree4Accelerator([trimesh.creation.box((1, 1, 1))])
-h = engine.intersect(np.asarray([[0, 0, 3]], np.float32), np.asarray([[0, 0, -1]] * 3, np.float32), coherent=True)
-b = engine.occluded(np.asarray([[0, 0, 3]] * 3, np.float32), np.asarray([[0, 0, -1]], np.float32), coherent=True)
+h = engine.intersect(np.asarray([[0, 0, 3]], np.float32), np.asarray([[0, 0, -1]] * 3, np.float32),
+                     coherent=True)
+b = engine.occluded(np.asarray([[0, 0, 3]] * 3, np.float32), np.asarray([[0, 0, -1]], np.float32),
+                    coherent=True)
 assert h.geom.tolist() == [0, 0, 0] and b.all()
-misses = sum(sum(f.stats.cache_misses.values()) for f in (embree4.intersect_rays, embree4.occluded_rays))
-hits = sum(sum(f.stats.cache_hits.values()) for f in (embree4.intersect_rays, embree4.occluded_rays))
+queries = (embree4.intersect_rays, embree4.occluded_rays)
+misses = sum(sum(f.stats.cache_misses.values()) for f in queries)
+hits = sum(sum(f.stats.cache_hits.values()) for f in queries)
 print(hits, misses)
 """
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from raytrace.camera import CameraFrame
-from raytrace.pipeline.render import render
 from raytrace.framing import scene_from_dict
+from raytrace.pipeline.render import render
 from raytrace.testing.scenes import sphere_on_plane
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,7 +23,8 @@ SCENES = ROOT / "scenes"
 def floor_scene(lights, extra_objects=(), size=64, cam_height=4.0, material=None):
     """A camera straight above a large grey floor (y = 0), looking down."""
     return scene_from_dict({
-        "camera": {"position": [0, cam_height, 0], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov": 60},
+        "camera": {"position": [0, cam_height, 0], "look_at": [0, 0, 0], "up": [0, 0, -1],
+                   "fov": 60},
         "image": {"width": size, "height": size},
         "materials": {"floor": material or {"diffuse": 0.5}},
         "lights": lights,
@@ -114,8 +115,8 @@ def run_cli(*args, subprocess_run=False):
     seconds of a fresh interpreter's imports), or as ``python -m raytrace`` with
     ``subprocess_run``. Returns an object with returncode, stdout and stderr."""
     if subprocess_run:
-        return subprocess.run([sys.executable, "-m", "raytrace", *args], capture_output=True, text=True,
-                              cwd=ROOT, timeout=120)
+        return subprocess.run([sys.executable, "-m", "raytrace", *args], capture_output=True,
+                              text=True, cwd=ROOT, timeout=120)
     import contextlib
     import io
     import types
@@ -131,11 +132,12 @@ def run_cli(*args, subprocess_run=False):
 def test_info_describes_the_scene_without_rendering(tmp_path):
     import json
 
+    from raytrace.framing import load_scene
     from raytrace.pipeline.options import RenderStats
     from raytrace.pipeline.prepare import prepare
-    from raytrace.framing import load_scene
 
-    out = run_cli("info", str(SCENES / "point_spot.yaml"), "--json", "--width", "40", "--height", "30")
+    out = run_cli("info", str(SCENES / "point_spot.yaml"), "--json", "--width", "40", "--height",
+                  "30")
     assert out.returncode == 0, out.stderr
     info = json.loads(out.stdout)
     assert [o["triangles"] for o in info["objects"]] == [2, 20 * 4 ** 5, 12]
@@ -144,7 +146,7 @@ def test_info_describes_the_scene_without_rendering(tmp_path):
     np.testing.assert_allclose(sphere["bounds"], [[0.0, 0.0, -0.6], [1.2, 1.2, 0.6]], atol=1e-9)
     assert sphere["normals"] == "smooth" and sphere["materials"] == ["red"]
     np.testing.assert_allclose(info["bounds"], [[-6, 0, -6], [6, 1.2, 6]], atol=1e-9)
-    assert [l["type"] for l in info["lights"]] == ["point", "spot"]
+    assert [light["type"] for light in info["lights"]] == ["point", "spot"]
     assert info["lights"][1]["outer_angle"] == 28.0
     assert {m["name"] for m in info["materials"]} == {"floor", "red", "white"}
     # the plan's ray counts are the ones a render of the same scene casts
@@ -222,19 +224,25 @@ def test_mtl_kd_ks_ns_reach_the_image(tmp_path):
     left = inside & (x < -0.05)
     right = inside & (x > 0.05)
     assert left.sum() > 100 and right.sum() > 100
-    np.testing.assert_allclose(image[left], np.broadcast_to([0.7, 0.1, 0.05], image[left].shape), rtol=1e-6)
-    np.testing.assert_allclose(image[right], np.broadcast_to([0.1, 0.2, 0.9], image[right].shape), rtol=1e-6)
+    np.testing.assert_allclose(image[left], np.broadcast_to([0.7, 0.1, 0.05], image[left].shape),
+                               rtol=1e-6)
+    np.testing.assert_allclose(image[right], np.broadcast_to([0.1, 0.2, 0.9], image[right].shape),
+                               rtol=1e-6)
 
     # A light along +z: c = Kd (0.1 + n.l) + Ks (n.h)^Ns on the right; "illum 1" has no highlight.
-    lit = quads_scene(tmp_path, ambient=0.1, lights=[{"type": "directional", "direction": [0, 0, -1]}])
+    lit = quads_scene(tmp_path, ambient=0.1,
+                      lights=[{"type": "directional", "direction": [0, 0, -1]}])
     image = render(lit, threads=1)
-    l = np.array([0.0, 0.0, 1.0])
+    l = np.array([0.0, 0.0, 1.0])  # noqa: E741 (light vector)
     hv = e + l
     n_h = hv[..., 2] / np.linalg.norm(hv, axis=-1)
-    expected_right = np.array([0.1, 0.2, 0.9]) * 1.1 + np.array([0.3, 0.25, 0.2]) * (n_h[..., None] ** 40)
+    expected_right = (np.array([0.1, 0.2, 0.9]) * 1.1 + np.array([0.3, 0.25, 0.2])
+                      * (n_h[..., None] ** 40))
     np.testing.assert_allclose(image[right], expected_right[right], rtol=2e-5)
-    np.testing.assert_allclose(image[left], np.broadcast_to([0.77, 0.11, 0.055], image[left].shape), rtol=1e-6)
-    assert (n_h[right] ** 40).max() > 0.9 and (n_h[right] ** 40).min() < 0.6   # the highlight is in view
+    np.testing.assert_allclose(image[left], np.broadcast_to([0.77, 0.11, 0.055], image[left].shape),
+                               rtol=1e-6)
+    # the highlight is in view
+    assert (n_h[right] ** 40).max() > 0.9 and (n_h[right] ** 40).min() < 0.6
 
     # A material named in the scene wins over the file's.
     named = render(quads_scene(tmp_path, ambient=1.0, material="grey"), threads=1)
@@ -246,8 +254,8 @@ def test_glb_base_colour_and_info_groups(tmp_path):
 
     import trimesh
 
-    quad = trimesh.Trimesh([[-1, -0.5, 0], [1, -0.5, 0], [1, 0.5, 0], [-1, 0.5, 0]], [[0, 1, 2], [0, 2, 3]],
-                           process=False)
+    quad = trimesh.Trimesh([[-1, -0.5, 0], [1, -0.5, 0], [1, 0.5, 0], [-1, 0.5, 0]],
+                           [[0, 1, 2], [0, 2, 3]], process=False)
     # 51/255 = 0.2 and 204/255 = 0.8: trimesh keeps glTF colours in 8 bits, these survive exactly
     quad.visual = trimesh.visual.TextureVisuals(material=trimesh.visual.material.PBRMaterial(
         name="paint", baseColorFactor=[0.2, 0.8, 0.2, 1.0]))
@@ -255,14 +263,16 @@ def test_glb_base_colour_and_info_groups(tmp_path):
     scene = quads_scene(tmp_path, ambient=1.0, mesh="quad.glb")
     image = render(scene, threads=1)
     inside, _, _ = quad_hits(scene)
-    np.testing.assert_allclose(image[inside], np.broadcast_to([0.2, 0.8, 0.2], image[inside].shape), rtol=1e-6)
+    np.testing.assert_allclose(image[inside], np.broadcast_to([0.2, 0.8, 0.2], image[inside].shape),
+                               rtol=1e-6)
 
     (tmp_path / "two.yaml").write_text(
         "camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nobjects: [{mesh: two.obj}]\n")
     out = run_cli("info", str(tmp_path / "two.yaml"), "--json")
     assert out.returncode == 0, out.stderr
     obj = json.loads(out.stdout)["objects"][0]
-    assert dict(zip(obj["materials"], obj["faces_per_material"])) == {"two.obj:red": 2, "two.obj:shiny_blue": 2}
+    assert dict(zip(obj["materials"], obj["faces_per_material"], strict=True)) == {"two.obj:red": 2,
+                                                                      "two.obj:shiny_blue": 2}
 
 
 # --- Gooch shading -----------------------------------------------------------------------------
@@ -284,7 +294,8 @@ def sphere_hits(scene, center, radius):
 def test_gooch_closed_form_on_a_sphere():
     from raytrace.shading import gooch
 
-    mat = {"model": "gooch", "diffuse": [0.6, 0.3, 0.2], "cool": [0.0, 0.1, 0.5], "warm": [0.5, 0.4, 0.0],
+    mat = {"model": "gooch", "diffuse": [0.6, 0.3, 0.2], "cool": [0.0, 0.1, 0.5],
+           "warm": [0.5, 0.4, 0.0],
            "alpha": 0.25, "beta": 0.5, "silhouette": 0.25, "silhouette_color": [0.05, 0.05, 0.05]}
     scene = scene_from_dict({
         "camera": {"position": [0, 0, 4], "look_at": [0, 0, 0], "fov": 35},
@@ -296,12 +307,13 @@ def test_gooch_closed_form_on_a_sphere():
     })
     image = render(scene, threads=1)
     hit, n, e = sphere_hits(scene, (0, 0, 0), 1.0)
-    l = np.array([1, 0.5, 0.6]) / np.linalg.norm([1, 0.5, 0.6])
+    l = np.array([1, 0.5, 0.6]) / np.linalg.norm([1, 0.5, 0.6])  # noqa: E741 (light vector)
     n_dot_l = n @ l
     # the closed form, written out: t k_warm + (1 - t) k_cool, t = (1 + n.l) / 2
     t = (1 + n_dot_l)[..., None] / 2
     c_r = np.array(mat["diffuse"])
-    expected = t * (np.array(mat["warm"]) + 0.5 * c_r) + (1 - t) * (np.array(mat["cool"]) + 0.25 * c_r)
+    expected = t * (np.array(mat["warm"]) + 0.5 * c_r) + (1 - t) * (np.array(mat["cool"]) + 0.25
+                                                                    * c_r)
     n_dot_e = np.einsum("ijk,ijk->ij", n, e)
     body = hit & (n_dot_e > 0.35)                 # clear of the line and the tessellated rim
     line = hit & (n_dot_e < 0.2) & (n_dot_e > 0.05)
@@ -321,10 +333,12 @@ def test_gooch_material_errors():
 
     def load(mat):
         return scene_from_dict({"camera": {"position": [0, 0, 4], "look_at": [0, 0, 0]},
-                                "materials": {"g": mat}, "objects": [{"shape": "sphere", "material": "g"}]},
+                                "materials": {"g": mat},
+                                "objects": [{"shape": "sphere", "material": "g"}]},
                                file="s.yaml")
 
-    with pytest.raises(SceneError, match=r"s.yaml: materials.g.specular: a gooch material has no highlight"):
+    with pytest.raises(SceneError,
+                       match=r"s.yaml: materials.g.specular: a gooch material has no highlight"):
         load({"model": "gooch", "specular": 0.5})
     with pytest.raises(SceneError, match=r"materials.g.cool: only gooch materials"):
         load({"cool": [0, 0, 1]})
@@ -342,8 +356,9 @@ def srgb_encode(x):
 
 
 def test_exposure_and_display_transform(tmp_path):
-    from raytrace.io.images import read_image, write_image
     import OpenImageIO as oiio
+
+    from raytrace.io.images import read_image, write_image
 
     ramp = np.linspace(0.0, 4.0, 64, dtype=np.float32)
     image = np.repeat(np.stack([ramp, ramp * 0.5, ramp * 0.25], -1)[None], 2, axis=0)
@@ -365,7 +380,8 @@ def test_exposure_and_display_transform(tmp_path):
     assert aces.max() < 1.0 and png("plain.png")[0, ramp * 0.5 > 1.0, 1].min() == 1.0
     mid = np.argmin(np.abs(ramp * 0.5 - 0.18))
     assert aces[mid] < srgb_encode(ramp[mid] * 0.5)
-    bad = run_cli("render", str(SCENES / "point_spot.yaml"), "-o", str(tmp_path / "x.png"), "--exposure", "nan")
+    bad = run_cli("render", str(SCENES / "point_spot.yaml"), "-o", str(tmp_path / "x.png"),
+                  "--exposure", "nan")
     assert bad.returncode == 2 and "--exposure" in bad.stderr and not (tmp_path / "x.png").exists()
 
 
@@ -374,7 +390,8 @@ def test_exposure_and_display_transform(tmp_path):
 def aov_data():
     """A shiny sphere on a floor, a directional light with shadows and a point light without."""
     return sphere_on_plane(
-        96, 72, background=(0.2, 0.3, 0.4), ambient=[0.1, 0.08, 0.06], camera=((0, 2.0, 5.0), (0, 0.5, 0), 40),
+        96, 72, background=(0.2, 0.3, 0.4), ambient=[0.1, 0.08, 0.06],
+        camera=((0, 2.0, 5.0), (0, 0.5, 0), 40),
         sphere={"material": "shiny"}, plane_material="floor",
         lights=[{"type": "directional", "direction": [-0.5, -1.0, -0.3], "color": [1.0, 0.9, 0.8]},
                 {"type": "point", "position": [2.0, 2.5, 2.0], "intensity": 6.0, "shadows": False}],
@@ -412,11 +429,13 @@ def test_aovs_against_the_beauty_and_closed_forms():
     obj = ch["id.object"]
     hit = obj >= 0
     # the decomposition: beauty = albedo x (ambient + diffuse) + specular, on every hit
-    rebuilt = rgb(ch, "albedo") * (np.array([0.1, 0.08, 0.06]) + rgb(ch, "diffuse")) + rgb(ch, "specular")
+    rebuilt = (rgb(ch, "albedo") * (np.array([0.1, 0.08, 0.06]) + rgb(ch, "diffuse"))
+               + rgb(ch, "specular"))
     np.testing.assert_allclose(rebuilt[hit], beauty[hit], rtol=1e-5, atol=1e-6)
     assert rgb(ch, "specular")[hit].max() > 0.3 and (ch["shadow.light0"][hit] == 0).sum() > 50
     # misses: background colour, zero AOVs, ids -1
-    np.testing.assert_array_equal(beauty[~hit], np.broadcast_to(np.float32([0.2, 0.3, 0.4]), beauty[~hit].shape))
+    np.testing.assert_array_equal(beauty[~hit],
+                                  np.broadcast_to(np.float32([0.2, 0.3, 0.4]), beauty[~hit].shape))
     assert np.all(ch["Z"][~hit] == 0) and np.all(ch["id.primitive"][~hit] == -1)
     assert set(np.unique(obj).tolist()) == {-1.0, 0.0, 1.0}
 
@@ -441,12 +460,14 @@ def test_aovs_against_the_beauty_and_closed_forms():
     np.testing.assert_allclose(ch["Z"][floor], t_plane[floor], rtol=1e-5)
     # normals: the floor's is +y; the sphere's within 2e-3 of the true one (interpolated)
     normal = np.stack([ch["N.X"], ch["N.Y"], ch["N.Z"]], -1)
-    np.testing.assert_allclose(normal[floor], np.broadcast_to([0, 1, 0], normal[floor].shape), atol=1e-6)
+    np.testing.assert_allclose(normal[floor], np.broadcast_to([0, 1, 0], normal[floor].shape),
+                               atol=1e-6)
     ball = obj == 0
     true_n = p[ball] - [0, 1, 0]
     true_n /= np.linalg.norm(true_n, axis=1, keepdims=True)
     assert np.abs(normal[ball] - true_n).max() < 5e-3
-    np.testing.assert_allclose(rgb(ch, "albedo")[ball], np.broadcast_to([0.7, 0.3, 0.2], normal[ball].shape))
+    np.testing.assert_allclose(rgb(ch, "albedo")[ball],
+                               np.broadcast_to([0.7, 0.3, 0.2], normal[ball].shape))
     # shadow visibility: light 1 casts no shadow ray, so it reaches exactly where n.l > 0;
     # light 0 is blocked on the floor exactly where the sphere stands between
     to_point = np.array([2.0, 2.5, 2.0]) - p
@@ -461,7 +482,8 @@ def test_aovs_against_the_beauty_and_closed_forms():
     b = rel @ l0
     blocked = (b * b - ((rel * rel).sum(1) - 1.0) > 0) & (b < 0)
     rim = np.abs(b * b - ((rel * rel).sum(1) - 1.0)) < 0.05       # tessellated sphere's edge
-    np.testing.assert_array_equal(ch["shadow.light0"][floor][~rim], (~blocked[~rim]).astype(np.float32))
+    np.testing.assert_array_equal(ch["shadow.light0"][floor][~rim],
+                                  (~blocked[~rim]).astype(np.float32))
     # no AOV asked: the same colour, three channels
     plain = render(aov_scene(), threads=1)
     assert plain.shape == (h, w, 3)
@@ -470,6 +492,7 @@ def test_aovs_against_the_beauty_and_closed_forms():
 
 def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
     import OpenImageIO as oiio
+
     from raytrace.io.images import write_image
 
     scene = aov_scene(samples=4, alpha=True)
@@ -494,20 +517,22 @@ def test_alpha_is_coverage_and_colour_is_premultiplied(tmp_path):
     np.testing.assert_allclose(raw[..., 3], a, atol=0.5 / 255 + 1e-9)
     full = a == 1
     # within one 8-bit step (OCIO's sRGB curve and rounding)
-    np.testing.assert_allclose(raw[full][:, :3], srgb_encode(image[full][:, :3]), atol=1 / 255 + 1e-6)
+    np.testing.assert_allclose(raw[full][:, :3], srgb_encode(image[full][:, :3]),
+                               atol=1 / 255 + 1e-6)
 
 
 def test_aov_exr_channels_through_the_cli(tmp_path):
     import OpenImageIO as oiio
 
     out = tmp_path / "aovs.exr"
-    r = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(out), "--width", "64", "--height", "48",
-                "--samples", "1", "--aov", "depth,normal,object_id", "--alpha")
+    r = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(out), "--width", "64", "--height",
+                "48", "--samples", "1", "--aov", "depth,normal,object_id", "--alpha")
     assert r.returncode == 0, r.stderr
     inp = oiio.ImageInput.open(str(out))
     spec = inp.spec()
     assert spec.channelnames == ("R", "G", "B", "A", "Z", "N.X", "N.Y", "N.Z", "id.object")
-    assert [str(f) for f in spec.channelformats] == ["half"] * 4 + ["float"] + ["half"] * 3 + ["float"]
+    assert ([str(f) for f in spec.channelformats] == ["half"] * 4 + ["float"] + ["half"] * 3
+            + ["float"])
     assert spec.alpha_channel == 3 and spec.z_channel == 4
     pixels = inp.read_image(oiio.FLOAT)
     inp.close()
@@ -515,10 +540,13 @@ def test_aov_exr_channels_through_the_cli(tmp_path):
     # the scene file's own list, and "all"
     info = run_cli("info", str(SCENES / "aovs.yaml"), "--json")
     import json
-    assert json.loads(info.stdout)["image"]["aovs"] == ["depth", "normal", "albedo", "shadow", "diffuse", "specular"]
-    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.png"), "--aov", "depth")
+    assert json.loads(info.stdout)["image"]["aovs"] == ["depth", "normal", "albedo", "shadow",
+                                                        "diffuse", "specular"]
+    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.png"), "--aov",
+                  "depth")
     assert bad.returncode == 2 and "EXR" in bad.stderr and not (tmp_path / "x.png").exists()
-    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.exr"), "--aov", "depht")
+    bad = run_cli("render", str(SCENES / "aovs.yaml"), "-o", str(tmp_path / "x.exr"), "--aov",
+                  "depht")
     assert bad.returncode == 2 and "depht" in bad.stderr and bad.stderr.count("\n") == 1
 
 
@@ -529,13 +557,15 @@ def test_aov_decomposition_with_two_sided_phong_and_spot_light():
         "camera": {"position": [0, 0.5, 5], "look_at": [0, 0.5, 0], "fov": 45},
         "image": {"width": 80, "height": 60, "aovs": "all"},
         "ambient": 0.05,
-        "lights": [{"type": "spot", "position": [0, 1, -3], "direction": [0, -0.2, 1], "intensity": 20,
-                    "inner_angle": 30, "outer_angle": 50},
+        "lights": [{"type": "spot", "position": [0, 1, -3], "direction": [0, -0.2, 1],
+                    "intensity": 20, "inner_angle": 30, "outer_angle": 50},
                    {"type": "directional", "direction": [0.3, -1, -0.5]}],
         "materials": {"card": {"diffuse": [0.2, 0.7, 0.3], "specular": 0.3, "two_sided": True},
-                      "ph": {"diffuse": 0.5, "specular": [0.5, 0.4, 0.3], "exponent": 12, "highlight": "phong"},
+                      "ph": {"diffuse": 0.5, "specular": [0.5, 0.4, 0.3], "exponent": 12,
+                             "highlight": "phong"},
                       "g": {"model": "gooch", "diffuse": 0.5}},
-        "objects": [{"shape": "plane", "center": [-1.2, 0.5, 0], "normal": [0, 0, 1], "size": 1.6, "material": "card"},
+        "objects": [{"shape": "plane", "center": [-1.2, 0.5, 0], "normal": [0, 0, 1], "size": 1.6,
+                     "material": "card"},
                     {"shape": "sphere", "center": [0.9, 0.5, 0], "radius": 0.6, "material": "ph"},
                     {"shape": "sphere", "center": [0.9, 1.6, -1], "radius": 0.4, "material": "g"}],
     })

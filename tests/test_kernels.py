@@ -8,10 +8,10 @@ import pytest
 
 from raytrace import kernels
 from raytrace.accel import Hits
+from raytrace.framing import scene_from_dict
 from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-from raytrace.framing import scene_from_dict
 from raytrace.shading import blinn_phong, phong, power
 from raytrace.surface import surface_interaction
 
@@ -24,7 +24,7 @@ def random_frames(m, seed=1):
     rng = np.random.default_rng(seed)
     n = unit(rng.normal(size=(m, 3)))
     e = unit(n + rng.normal(size=(m, 3)) * 0.8)        # mostly in front of the surface
-    l = unit(rng.normal(size=(m, 3)))
+    l = unit(rng.normal(size=(m, 3)))  # noqa: E741 (light vector)
     return n, e, l
 
 
@@ -32,13 +32,14 @@ def random_frames(m, seed=1):
 @pytest.mark.parametrize("model", ["blinn-phong", "phong"])
 def test_accumulate_matches_the_reference_shading(exponent, model):
     m = 4000
-    n, e, l = random_frames(m)
+    n, e, l = random_frames(m)  # noqa: E741 (light vector)
     c_l = np.random.default_rng(2).uniform(0.2, 2.0, size=(m, 3))
     two_sided = np.array([False, True])
     mat = (np.arange(m) % 2).astype(np.int32)          # odd hits two-sided
     cos, flip = np.empty(m), np.empty(m, bool)
     none3 = np.empty((0, 3), np.float32)
-    kernels.facing(n, n, n, np.zeros(m), l, mat, two_sided, False, cos, flip, none3, none3, np.empty(0, np.intp))
+    kernels.facing(n, n, n, np.zeros(m), l, mat, two_sided, False, cos, flip, none3, none3,
+                   np.empty(0, np.intp))
     ndl = (n * l).sum(axis=1)
     expect_flip = (ndl < 0) & (mat == 1)
     # the flip is the sign of a dot product: compared exactly only where it is clear of rounding
@@ -50,11 +51,13 @@ def test_accumulate_matches_the_reference_shading(exponent, model):
     visible = cos > 0
     irr, hl = np.zeros((m, 3)), np.zeros((m, 3))
     count = kernels.accumulate(visible, cos, flip, l, c_l, n, e, mat, np.array([True, True]),
-                               np.array([exponent, exponent]), np.array([model == "phong"] * 2), irr, hl)
+                               np.array([exponent, exponent]), np.array([model == "phong"] * 2),
+                               irr, hl)
     assert count == visible.sum()
     l_eff = np.where(flip[:, None], -l, l)
     s = (phong if model == "phong" else blinn_phong)(n, e, l_eff, exponent)
-    np.testing.assert_allclose(irr, c_l * np.where(visible, cos, 0)[:, None], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(irr, c_l * np.where(visible, cos, 0)[:, None], rtol=1e-12,
+                               atol=1e-15)
     np.testing.assert_allclose(hl, c_l * np.where(visible, s, 0)[:, None], rtol=1e-9, atol=1e-15)
 
 

@@ -71,7 +71,8 @@ def module_name(path: Path, root: Path) -> str:
     return ".".join(parts)
 
 
-def imports_of(module: str, source: str, is_package: bool, known: set[str]) -> list[tuple[int, str]]:
+def imports_of(module: str, source: str, is_package: bool,
+               known: set[str]) -> list[tuple[int, str]]:
     """(line, dotted module) of every import in ``source``, at any depth (lazy ones too), of the
     package's own modules; ``from . import x`` counts as the module ``x`` when there is one."""
     package = module if is_package else module.rpartition(".")[0]
@@ -127,17 +128,20 @@ def test_the_checker_reads_real_imports_lazy_ones_included(tree):
         source, is_package = tree[module]
         return {m for _, m in imports_of(module, source, is_package, set(tree))}
 
-    assert {"raytrace.pipeline.prepare", "raytrace.pipeline.fused", "raytrace.camera"} <= edges("raytrace.pipeline.render")
-    assert "raytrace.pipeline.tile" in edges("raytrace.pipeline.fused")          # lazy: from . import tile
-    assert "raytrace.pipeline.warmup" in edges("raytrace.cli.render")             # lazy, in cmd_render
-    assert "raytrace.config" in edges("raytrace.scene.model")                     # from .. import config
+    assert ({"raytrace.pipeline.prepare", "raytrace.pipeline.fused", "raytrace.camera"}
+            <= edges("raytrace.pipeline.render"))
+    assert "raytrace.pipeline.tile" in edges("raytrace.pipeline.fused")  # lazy: from . import tile
+    assert "raytrace.pipeline.warmup" in edges("raytrace.cli.render")  # lazy, in cmd_render
+    assert "raytrace.config" in edges("raytrace.scene.model")  # from .. import config
 
 
 @pytest.mark.parametrize("module, source, wrong", [
     # a scene module reaching into a stage, lazily (what scene.py did with geometry)
-    ("raytrace.scene.load", "def f():\n    from ..geometry import build_for_framing\n", "raytrace.geometry"),
+    ("raytrace.scene.load", "def f():\n    from ..geometry import build_for_framing\n",
+     "raytrace.geometry"),
     # a stage importing the pipeline
-    ("raytrace.camera", "from .pipeline.options import RenderOptions\n", "raytrace.pipeline.options"),
+    ("raytrace.camera", "from .pipeline.options import RenderOptions\n",
+     "raytrace.pipeline.options"),
     # the pipeline importing turntables, and turntables importing the cluster code
     ("raytrace.pipeline.render", "from ..turntables import orbit\n", "raytrace.turntables.orbit"),
     ("raytrace.turntables.folder", "def f():\n    from ..distributed.runner import run_batch\n",

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from raytrace import geometry, mesh_cache
+from raytrace.framing import load_scene
 from raytrace.io.images import read_image
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
 from raytrace.scene.model import Object, Transform
-from raytrace.framing import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 MESHES = ROOT / "scenes" / "meshes"
@@ -41,7 +41,8 @@ def entries(folder: Path) -> list[Path]:
 
 
 def assert_same_mesh(a, b):
-    """Every field equal; arrays (also inside tuples and dicts) with the same dtype, shape and bytes."""
+    """Every field equal; arrays (also inside tuples and dicts) with the same dtype, shape and
+    bytes."""
     assert type(a) is type(b)
     for f in dataclasses.fields(a):
         assert same(getattr(a, f.name), getattr(b, f.name)), f.name
@@ -59,9 +60,12 @@ def same(x, y) -> bool:
 
 
 OBJECTS = {
-    "file normals, rotated": Object(shape="mesh", mesh=str(MESHES / "suzanne.obj"), key="objects[0]",
-                                    transform=Transform(scale=(1.0, 2.0, 1.0), rotate=(10.0, 20.0, 30.0))),
-    "creased, area weights": Object(shape="mesh", mesh=str(MESHES / "fandisk.obj"), normals="smooth",
+    "file normals, rotated": Object(shape="mesh", mesh=str(MESHES / "suzanne.obj"),
+                                    key="objects[0]",
+                                    transform=Transform(scale=(1.0, 2.0, 1.0),
+                                                        rotate=(10.0, 20.0, 30.0))),
+    "creased, area weights": Object(shape="mesh", mesh=str(MESHES / "fandisk.obj"),
+                                    normals="smooth",
                                     normal_weighting="area", crease_angle=40.0, key="objects[1]"),
     "file materials": Object(shape="mesh", mesh=str(MESHES / "house.obj"), key="objects[2]"),
     "mirrored sphere": Object(shape="sphere", subdivisions=3, radius=0.5, material="m",
@@ -85,7 +89,8 @@ def test_a_hit_is_the_uncached_build_bit_for_bit(cache, name):
     # the object's key path and material name are set on the loaded mesh, not cached
     renamed = dataclasses.replace(obj, key="objects[9]", material="other" if obj.material else "")
     third = geometry.build_object_cached(renamed)
-    assert mesh_cache.stats["hits"] == 2 and (third.key, third.material) == (renamed.key, renamed.material)
+    assert mesh_cache.stats["hits"] == 2 and (third.key, third.material) == (renamed.key,
+                                                                             renamed.material)
 
 
 def test_a_cached_render_is_the_uncached_render(cache):
@@ -98,13 +103,15 @@ def test_a_cached_render_is_the_uncached_render(cache):
     assert entries(cache) == []
     miss = render(scene, prepared=prepare(scene))
     hit = render(scene, prepared=prepare(scene))
-    assert mesh_cache.stats["hits"] == 1 and mesh_cache.stats["misses"] == 1   # the plane is not cached
+    # the plane is not cached
+    assert mesh_cache.stats["hits"] == 1 and mesh_cache.stats["misses"] == 1
     np.testing.assert_array_equal(miss, uncached)
     np.testing.assert_array_equal(hit, uncached)
     assert uncached.max() > 0.3
 
 
-@pytest.mark.parametrize("damage", ["flip a byte", "truncate", "empty", "another key", "another format"])
+@pytest.mark.parametrize("damage",
+                         ["flip a byte", "truncate", "empty", "another key", "another format"])
 def test_a_bad_entry_is_rebuilt_never_used(cache, damage):
     obj = OBJECTS["creased, area weights"]
     good = geometry.build_object_cached(obj)
@@ -149,13 +156,15 @@ def test_a_changed_file_or_setting_is_a_miss(cache, tmp_path):
     assert mesh_cache.stats["misses"] == 3 and changed.file_materials != before.file_materials
     # a setting that changes the result
     geometry.build_object_cached(dataclasses.replace(obj, normals="flat"))
-    geometry.build_object_cached(dataclasses.replace(obj, transform=Transform(translate=(0.0, 1e-9, 0.0))))
+    moved = Transform(translate=(0.0, 1e-9, 0.0))
+    geometry.build_object_cached(dataclasses.replace(obj, transform=moved))
     assert mesh_cache.stats["misses"] == 5 and mesh_cache.stats["hits"] == 0
     # the same bytes in another place (file materials and textures are named after the path)
     (tmp_path / "copy").mkdir()
     for name in ("house.obj", "house.mtl"):
         shutil.copy(tmp_path / name, tmp_path / "copy" / name)
-    geometry.build_object_cached(dataclasses.replace(obj, mesh=str(tmp_path / "copy" / "house.obj")))
+    geometry.build_object_cached(dataclasses.replace(obj,
+                                                     mesh=str(tmp_path / "copy" / "house.obj")))
     assert mesh_cache.stats["misses"] == 6 and mesh_cache.stats["hits"] == 0
     assert len(entries(cache)) == 6
 
@@ -170,7 +179,8 @@ def test_the_key_follows_the_textures_an_mtl_names(tmp_path):
     (tmp_path / "tex.png").write_bytes(b"two")
     two = mesh_cache.entry_key(obj)
     assert len({without, one, two}) == 3
-    assert mesh_cache.referenced_files(tmp_path / "a.obj", (tmp_path / "a.obj").read_bytes()).keys() >= {"a.mtl", "a.mtl/tex.png"}
+    named = mesh_cache.referenced_files(tmp_path / "a.obj", (tmp_path / "a.obj").read_bytes())
+    assert named.keys() >= {"a.mtl", "a.mtl/tex.png"}
 
 
 def test_new_array_fields_are_cached_without_changes(cache, monkeypatch):
@@ -238,14 +248,15 @@ def test_the_cache_folder_and_its_controls(tmp_path, monkeypatch):
     assert mesh_cache.cache_dir() == tmp_path / "home" / ".cache" / "raytrace"
     # RAYTRACE_CACHE_DIR and --no-cache through the command line
     scene = tmp_path / "s.yaml"
-    scene.write_text(f"camera: {{position: [0, 0, 3], look_at: [0, 0, 0]}}\nimage: {{width: 16, height: 12}}\n"
+    scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: "
+                     "{width: 16, height: 12}\n"
                      f"objects: [{{mesh: {MESHES / 'suzanne.obj'}}}]\n")
     env = {**os.environ, "RAYTRACE_CACHE_DIR": str(tmp_path / "mine")}
 
     def run(*flags):
         out = tmp_path / f"o{len(list(tmp_path.glob('o*.exr')))}.exr"
-        subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(out), "--float",
-                        *flags], check=True, env=env)
+        subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(out),
+                        "--float", *flags], check=True, env=env)
         return read_image(out)
 
     off = run("--no-cache")
@@ -254,7 +265,8 @@ def test_the_cache_folder_and_its_controls(tmp_path, monkeypatch):
     assert len(entries(tmp_path / "mine")) == 1
     np.testing.assert_array_equal(on, off)
     np.testing.assert_array_equal(run(), off)                 # from the entry
-    stats = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "s.png"),
+    stats = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
+                            str(tmp_path / "s.png"),
                             "--stats"], check=True, env=env, capture_output=True, text=True).stdout
     assert f"mesh cache: 1 hits, 0 misses, 0 rebuilt ({tmp_path / 'mine'})" in stats
     env["RAYTRACE_NO_CACHE"] = "1"
@@ -278,7 +290,8 @@ def test_the_transform_without_trimesh_is_trimeshs_bit_for_bit():
 
     import trimesh
 
-    angles = [math.radians(a) for a in range(-360, 361, 7)] + list(np.random.default_rng(5).uniform(-7, 7, 200))
+    angles = ([math.radians(a) for a in range(-360, 361, 7)]
+              + list(np.random.default_rng(5).uniform(-7, 7, 200)))
     for angle in angles:
         for axis in range(3):
             assert geometry._rotation(angle, axis).tobytes() == \

@@ -66,7 +66,8 @@ def hit_points(scene):
 
 def test_vertex_colours_interpolate_across_each_face(tmp_path):
     levels = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [250, 200, 10]], np.uint8)
-    mesh = trimesh.Trimesh(QUAD_V, QUAD_F, vertex_colors=np.c_[levels, np.full(4, 255)], process=False)
+    mesh = trimesh.Trimesh(QUAD_V, QUAD_F, vertex_colors=np.c_[levels, np.full(4, 255)],
+                           process=False)
     (tmp_path / "q.ply").write_bytes(mesh.export(file_type="ply"))
     scene = quad_scene(tmp_path, "q.ply")
     image = raytrace.render(scene).reshape(-1, 3)
@@ -77,12 +78,14 @@ def test_vertex_colours_interpolate_across_each_face(tmp_path):
     assert on.sum() > 0.5 * W * H
     assert np.abs(image[on] - expected).max() < 2e-6      # float32 barycentrics and colours
     # a perturbation the test must catch: the colours not decoded from sRGB
-    assert np.abs(image[on] - np.einsum("nk,nkc->nc", bary[on], levels[QUAD_F[face[on]]] / 255.0)).max() > 0.1
+    assert np.abs(image[on] - np.einsum("nk,nkc->nc", bary[on],
+                                        levels[QUAD_F[face[on]]] / 255.0)).max() > 0.1
 
 
 def test_face_colours_fill_their_faces(tmp_path):
     levels = np.array([[200, 30, 90], [20, 160, 240]], np.uint8)
-    mesh = trimesh.Trimesh(QUAD_V, QUAD_F, face_colors=np.c_[levels, np.full(2, 255)], process=False)
+    mesh = trimesh.Trimesh(QUAD_V, QUAD_F, face_colors=np.c_[levels, np.full(2, 255)],
+                           process=False)
     (tmp_path / "q.ply").write_bytes(mesh.export(file_type="ply"))
     scene = quad_scene(tmp_path, "q.ply")
     image = raytrace.render(scene).reshape(-1, 3)
@@ -95,11 +98,14 @@ def textured_quad(tmp_path, pixels, factor=(255, 255, 255, 255)):
     img = Image.fromarray(pixels)
     img.save(tmp_path / "q.png")
     (tmp_path / "q.mtl").write_text("newmtl q\nKd 1 1 1\nmap_Kd q.png\n")    # no Ks: no highlight
-    (tmp_path / "q.obj").write_text("mtllib q.mtl\n" + "".join(f"v {x} {y} {z}\n" for x, y, z in QUAD_V)
+    (tmp_path / "q.obj").write_text("mtllib q.mtl\n"
+                                    + "".join(f"v {x} {y} {z}\n" for x, y, z in QUAD_V)
                                     + "".join(f"vt {a} {b}\n" for a, b in QUAD_UV) + "usemtl q\n"
-                                    + "".join("f " + " ".join(f"{i + 1}/{i + 1}" for i in f) + "\n" for f in QUAD_F))
+                                    + "".join("f " + " ".join(f"{i + 1}/{i + 1}" for i in f) + "\n"
+                                              for f in QUAD_F))
     pbr = trimesh.visual.material.PBRMaterial(baseColorTexture=img, baseColorFactor=list(factor))
-    glb = trimesh.Trimesh(QUAD_V, QUAD_F, visual=trimesh.visual.TextureVisuals(uv=QUAD_UV, material=pbr),
+    glb = trimesh.Trimesh(QUAD_V, QUAD_F,
+                          visual=trimesh.visual.TextureVisuals(uv=QUAD_UV, material=pbr),
                           process=False)
     (tmp_path / "q.glb").write_bytes(glb.export(file_type="glb"))
     Image.fromarray(pixels).save(tmp_path / "wood.png")
@@ -124,9 +130,11 @@ def test_textures_are_looked_up_bilinearly_at_the_interpolated_uv(tmp_path, sour
         scene, factor = quad_scene(tmp_path, "q.glb"), (1.0, 128 / 255, 64 / 255)
     else:
         scene = quad_scene(tmp_path, "q.obj", object={"material": "wood"},
-                           materials={"wood": {"diffuse": [0.5, 1.0, 0.25], "diffuse_texture": "wood.png"}})
+                           materials={"wood": {"diffuse": [0.5, 1.0, 0.25],
+                                               "diffuse_texture": "wood.png"}})
         factor = (0.5, 1.0, 0.25)
-    # the quad covers about 30 x 30 pixels at this distance, the texture 6 x 4 texels: magnified, level 0
+    # the quad covers about 30 x 30 pixels at this distance, the texture 6 x 4 texels: magnified,
+    # level 0
     on, expected = expected_textured(scene, pixels, factor)
     image = raytrace.render(scene).reshape(-1, 3)
     assert np.abs(image[on] - expected).max() < 2e-5
@@ -138,13 +146,15 @@ def test_textures_are_looked_up_bilinearly_at_the_interpolated_uv(tmp_path, sour
 
 def test_an_unreadable_texture_names_the_material_and_the_file(tmp_path):
     (tmp_path / "bad.png").write_bytes(b"not an image at all")
-    (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nmaterials: {wood: {diffuse_texture: bad.png}}\n"
+    (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nmaterials: {wood: "
+                                     "{diffuse_texture: bad.png}}\n"
                                      "objects: [{shape: sphere, material: wood}]\n")
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"), "-o",
-                           str(tmp_path / "x.png")], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"),
+                           "-o", str(tmp_path / "x.png")], capture_output=True, text=True)
     assert proc.returncode == 2 and not (tmp_path / "x.png").exists()
     (line,) = proc.stderr.strip().splitlines()
-    assert line.startswith(f"raytrace: error: {tmp_path / 's.yaml'}: material wood: cannot read texture "
+    assert line.startswith(f"raytrace: error: {tmp_path / 's.yaml'}: material wood: cannot read "
+                           "texture "
                            f"{tmp_path / 'bad.png'}"), line
 
 
@@ -155,7 +165,7 @@ def test_an_unreadable_texture_names_the_material_and_the_file(tmp_path):
 def checker_scene(tmp_path, samples=1):
     checks = np.kron((np.indices((2, 2)).sum(axis=0) % 2), np.ones((4, 4))).astype(np.uint8) * 255
     Image.fromarray(np.repeat(checks[:, :, None], 3, axis=2)).save(tmp_path / "checker.png")
-    n = 200.0                                   # the plane repeats the 2x2 checks 200 times each way
+    n = 200.0  # the plane repeats the 2x2 checks 200 times each way
     v = np.array([[-100, 0, -100], [100, 0, -100], [100, 0, 100], [-100, 0, 100]], float)
     uv = np.array([[0, 0], [n, 0], [n, n], [0, n]])
     lines = [f"v {x} {y} {z}" for x, y, z in v] + [f"vt {a} {b}" for a, b in uv]
@@ -165,7 +175,8 @@ def checker_scene(tmp_path, samples=1):
     return scene_from_dict({
         "camera": {"position": [0.0, 1.0, 0.0], "look_at": [0.0, 0.55, -10.0], "fov": 50},
         "image": {"width": 160, "height": 120, "samples": samples},
-        "ambient": 1.0, "objects": [{"mesh": "plane.obj"}]}, file=str(tmp_path / "s.yaml"), base_dir=tmp_path)
+        "ambient": 1.0, "objects": [{"mesh": "plane.obj"}]}, file=str(tmp_path / "s.yaml"),
+                           base_dir=tmp_path)
 
 
 def test_a_receding_checkerboard_does_not_alias_at_one_sample(tmp_path):

@@ -13,14 +13,12 @@ import subprocess
 import sys
 
 import numpy as np
-import OpenImageIO as oiio
-import pytest
 import trimesh
 from PIL import Image
 
 from raytrace import textures
-from raytrace.geometry import build_object, build_object_cached
 from raytrace.framing import scene_from_dict
+from raytrace.geometry import build_object, build_object_cached
 
 
 def srgb_decode(c8):
@@ -86,7 +84,7 @@ def test_ply_face_colours_cover_their_faces(tmp_path):
 def test_obj_vertex_colours(tmp_path):
     levels = np.array([[0, 51, 255], [128, 64, 32], [10, 200, 100]])
     lines = [f"v {x} 0 {z} " + " ".join(f"{c / 255:.8f}" for c in rgb)
-             for (x, z), rgb in zip([(0, 0), (1, 0), (0, 1)], levels)]
+             for (x, z), rgb in zip([(0, 0), (1, 0), (0, 1)], levels, strict=True)]
     (tmp_path / "t.obj").write_text("\n".join(lines) + "\nf 1 2 3\n")
     mesh = built(tmp_path, "t.obj")
     # trimesh keeps the floats in 8 bits: k/255 comes back as k exactly
@@ -105,7 +103,8 @@ def test_a_scene_material_overrides_the_file_colours(tmp_path):
     box, _ = colored_box("vertex")
     (tmp_path / "c.ply").write_bytes(box.export(file_type="ply"))
     scene = scene_from_dict({"camera": {"view": [0, 0, -1]}, "materials": {"m": {}},
-                             "objects": [{"mesh": "c.ply", "material": "m"}]}, file="s", base_dir=tmp_path)
+                             "objects": [{"mesh": "c.ply", "material": "m"}]}, file="s",
+                            base_dir=tmp_path)
     assert build_object(scene.objects[0]).corner_colors is None
 
 
@@ -115,14 +114,15 @@ def textured_box(tmp_path, size=(8, 4)):
     pixels = rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
     box = trimesh.creation.box()
     uv = rng.random((8, 2))
-    mat = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(pixels), diffuse=[255, 255, 255, 255])
-    mesh = trimesh.Trimesh(box.vertices, box.faces, visual=trimesh.visual.TextureVisuals(uv=uv, material=mat),
-                           process=False)
+    mat = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(pixels),
+                                                 diffuse=[255, 255, 255, 255])
+    mesh = trimesh.Trimesh(box.vertices, box.faces,
+                           visual=trimesh.visual.TextureVisuals(uv=uv, material=mat), process=False)
     mesh.export(tmp_path / "t.obj")
     pbr = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(pixels),
                                               baseColorFactor=[255, 128, 64, 255])
-    glb = trimesh.Trimesh(box.vertices, box.faces, visual=trimesh.visual.TextureVisuals(uv=uv, material=pbr),
-                          process=False)
+    glb = trimesh.Trimesh(box.vertices, box.faces,
+                          visual=trimesh.visual.TextureVisuals(uv=uv, material=pbr), process=False)
     (tmp_path / "t.glb").write_bytes(glb.export(file_type="glb"))
     return box, uv, pixels
 
@@ -132,12 +132,14 @@ def test_obj_uvs_and_map_kd(tmp_path):
     mesh = built(tmp_path, "t.obj")
     index = {tuple(v): i for i, v in enumerate(box.vertices)}
     expected = np.array([[uv[index[tuple(p)]] for p in c] for c in corner_positions(mesh)])
-    assert np.abs(mesh.corner_uvs - expected).max() < 1e-6      # OBJ's vt are written with 8 decimals
+    assert np.abs(mesh.corner_uvs - expected).max() < 1e-6  # OBJ's vt are written with 8 decimals
     (mat,) = mesh.file_materials
-    assert mat.diffuse == (1.0, 1.0, 1.0) and mat.diffuse_texture == str(tmp_path / "material_0.png")
+    assert (mat.diffuse == (1.0, 1.0, 1.0) and mat.diffuse_texture
+            == str(tmp_path / "material_0.png"))
     tex = textures.load(mat.diffuse_texture)
     assert np.abs(tex.level(0) - srgb_decode(pixels)).max() < 1e-6
-    assert [(int(w), int(h)) for w, h in zip(tex.width, tex.height)] == [(8, 4), (4, 2), (2, 1), (1, 1)]
+    sizes = [(int(w), int(h)) for w, h in zip(tex.width, tex.height, strict=True)]
+    assert sizes == [(8, 4), (4, 2), (2, 1), (1, 1)]
     lin = srgb_decode(pixels)
     assert np.abs(tex.level(1) - lin.reshape(2, 2, 4, 2, 3).mean(axis=(1, 3))).max() < 1e-6
     assert np.abs(tex.level(3)[0, 0] - lin.mean(axis=(0, 1))).max() < 1e-6
@@ -173,7 +175,8 @@ def test_colours_uvs_and_textures_survive_the_mesh_cache(tmp_path, monkeypatch):
         for field in ("corner_colors", "corner_uvs"):
             a, b = getattr(first, field), getattr(again, field)
             assert (a is None and b is None) or np.array_equal(a, b)
-        assert again.color_source == first.color_source and again.file_materials == first.file_materials
+        assert (again.color_source == first.color_source
+                and again.file_materials == first.file_materials)
         assert first.textures.keys() == again.textures.keys()
         assert all(np.array_equal(first.textures[k], again.textures[k]) for k in first.textures)
 
@@ -182,18 +185,20 @@ def test_missing_textures_name_the_material_and_the_file(tmp_path):
     textured_box(tmp_path)
     (tmp_path / "material_0.png").unlink()
     (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nobjects: [{mesh: t.obj}]\n")
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"), "-o",
-                           str(tmp_path / "x.png")], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"),
+                           "-o", str(tmp_path / "x.png")], capture_output=True, text=True)
     assert proc.returncode == 2 and not (tmp_path / "x.png").exists()
     assert proc.stderr.strip().splitlines() == [
         f"raytrace: error: {tmp_path / 's.yaml'}: objects[0].mesh: material t.obj:material_0: "
         f"texture file not found: {tmp_path / 'material_0.png'}"]
-    (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nmaterials: {wood: {diffuse_texture: nope.png}}\n"
+    (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nmaterials: {wood: "
+                                     "{diffuse_texture: nope.png}}\n"
                                      "objects: [{shape: sphere, material: wood}]\n")
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"), "-o",
-                           str(tmp_path / "x.png")], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "render", str(tmp_path / "s.yaml"),
+                           "-o", str(tmp_path / "x.png")], capture_output=True, text=True)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == (f"raytrace: error: {tmp_path / 's.yaml'}: materials.wood.diffuse_texture: "
+    assert proc.stderr.strip() == (f"raytrace: error: {tmp_path / 's.yaml'}: "
+                                   "materials.wood.diffuse_texture: "
                                    f"texture file not found: {tmp_path / 'nope.png'}")
 
 
@@ -203,7 +208,8 @@ def test_info_says_where_each_colour_comes_from(tmp_path):
         (tmp_path / name).write_bytes(colored_box(kind)[0].export(file_type="ply"))
     (tmp_path / "plain.ply").write_bytes(trimesh.creation.box().export(file_type="ply"))
     (tmp_path / "m.mtl").write_text("newmtl red\nKd 0.8 0.1 0.1\n")
-    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl red\nf 1 2 3\n")
+    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\n"
+                                    "usemtl red\nf 1 2 3\n")
     from raytrace.io.images import write_image
 
     write_image(tmp_path / "wood.png", np.full((2, 2, 3), 0.5, np.float32))
@@ -213,9 +219,10 @@ def test_info_says_where_each_colour_comes_from(tmp_path):
         "objects": [{"mesh": "v.ply"}, {"mesh": "f.ply"}, {"mesh": "t.obj"}, {"mesh": "m.obj"},
                     {"mesh": "plain.ply", "material": "red"}, {"mesh": "plain.ply"},
                     {"mesh": "t.obj", "material": "wood"}]}))
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "info", str(tmp_path / "s.yaml"), "--json"],
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "info", str(tmp_path / "s.yaml"),
+                           "--json"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     sources = [o["color"] for o in json.loads(proc.stdout)["objects"]]
-    assert sources == ["vertex colours", "face colours", "texture (file materials)", "file materials",
-                       "scene material", "default", "texture (scene material)"]
+    assert sources == ["vertex colours", "face colours", "texture (file materials)",
+                       "file materials", "scene material", "default", "texture (scene material)"]

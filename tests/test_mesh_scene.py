@@ -17,9 +17,9 @@ import trimesh
 import raytrace
 from raytrace import config
 from raytrace.camera import CameraFrame
-from raytrace.scene.model import frame_distance
-from raytrace.scene.load import is_mesh_file
 from raytrace.framing import load_scene, scene_from_dict
+from raytrace.scene.load import is_mesh_file
+from raytrace.scene.model import frame_distance
 
 
 def run(*args):
@@ -55,7 +55,8 @@ def tangent_raster(frame: CameraFrame, centre, radius, axis):
 def test_framed_camera_fills_the_shorter_view_with_the_bounding_sphere(tmp_path, size):
     box = flat_box_obj(tmp_path / "box.obj")
     view = (1.0, -0.5, -2.0)
-    data = {"camera": {"view": list(view), "fov": 40}, "image": {"width": size[0], "height": size[1]},
+    data = {"camera": {"view": list(view), "fov": 40},
+            "image": {"width": size[0], "height": size[1]},
             "objects": [{"mesh": "box.obj"}, {"shape": "plane", "size": 1000}]}
     scene = scene_from_dict(data, file=str(tmp_path / "s.yaml"), base_dir=tmp_path)
     cam, framing = scene.camera, scene.camera.framing
@@ -68,7 +69,8 @@ def test_framed_camera_fills_the_shorter_view_with_the_bounding_sphere(tmp_path,
     assert np.allclose(offset / np.linalg.norm(offset), -np.asarray(view) / np.linalg.norm(view))
     w, h = size
     half = math.tan(math.radians(20)) * min(1.0, w / h)
-    assert math.isclose(np.linalg.norm(offset), radius / math.sin(math.atan(half / config.FRAMING_MARGIN)))
+    assert math.isclose(np.linalg.norm(offset),
+                        radius / math.sin(math.atan(half / config.FRAMING_MARGIN)))
     frame = CameraFrame.from_camera(cam, w, h)
     if w >= h:   # the vertical view is the shorter: the outline's top is at h/2 (1 - 1/margin)
         y = tangent_raster(frame, centre, radius, "up")[1]
@@ -92,7 +94,8 @@ def test_a_new_aspect_ratio_frames_again_and_width_alone_keeps_it(tmp_path):
     assert scene.with_size(height=120).image.width == 160
     tall = scene.with_size(width=100, height=200)
     d = np.linalg.norm(np.subtract(tall.camera.position, tall.camera.look_at))
-    assert math.isclose(d, frame_distance(r, fov, 100, 200)) and d > frame_distance(r, fov, 640, 480)
+    assert (math.isclose(d, frame_distance(r, fov, 100, 200)) and d
+            > frame_distance(r, fov, 640, 480))
     # a camera moved by hand (a turntable orbit) is no longer framed
     assert scene.with_camera(position=(9.0, 9.0, 9.0)).camera.framing is None
 
@@ -102,7 +105,8 @@ def test_look_at_without_position_centres_the_sphere_there(tmp_path):
     scene = scene_from_dict({"camera": {"look_at": [0, 0, 0], "view": [0, 0, -1]},
                              "objects": [{"mesh": "box.obj"}]}, file="s.yaml", base_dir=tmp_path)
     radius = np.linalg.norm(box.vertices, axis=1).max()
-    assert scene.camera.look_at == (0.0, 0.0, 0.0) and math.isclose(scene.camera.framing.radius, radius)
+    assert scene.camera.look_at == (0.0, 0.0, 0.0) and math.isclose(scene.camera.framing.radius,
+                                                                    radius)
     assert scene.camera.position[:2] == (0.0, 0.0) and scene.camera.position[2] > radius
 
 
@@ -135,8 +139,8 @@ def test_mesh_scene_is_framed_lit_and_grounded_in_closed_form(tmp_path):
     alone in the key's shadow (both occur); the box's top face, flat, is lit by both."""
     box = flat_box_obj(tmp_path / "box.obj")
     out = tmp_path / "x.exr"
-    proc = run("render", tmp_path / "box.obj", "-o", out, "--width", 96, "--aov", "object_id,shadow,normal",
-               "--float")
+    proc = run("render", tmp_path / "box.obj", "-o", out, "--width", 96, "--aov",
+               "object_id,shadow,normal", "--float")
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     buf = oiio.ImageBuf(str(out))
     names = list(buf.spec().channelnames)
@@ -148,7 +152,8 @@ def test_mesh_scene_is_framed_lit_and_grounded_in_closed_form(tmp_path):
     assert key.shadows and not fill.shadows
     ground = scene.objects[1]
     assert ground.center[1] < box.vertices[:, 1].min() and ground.normal == (0.0, 1.0, 0.0)
-    lk, lf = (-np.asarray(light.direction) / np.linalg.norm(light.direction) for light in (key, fill))
+    lk, lf = (-np.asarray(light.direction) / np.linalg.norm(light.direction)
+              for light in (key, fill))
     amb = config.MESH_SCENE_AMBIENT[0]
     rgb = px[:, [names.index(c) for c in "RGB"]]
     obj = px[:, names.index("id.object")]
@@ -175,12 +180,15 @@ def test_info_and_turntable_take_a_mesh_file(tmp_path):
     import json
 
     info = json.loads(proc.stdout)
-    assert [o["shape"] for o in info["objects"]] == ["mesh", "plane"] and info["lights"][0]["shadows"]
-    proc = run("turntable", tmp_path / "box.obj", "-o", tmp_path / "tt", "--frames", 3, "--width", 32, "--quiet")
+    assert ([o["shape"] for o in info["objects"]] == ["mesh", "plane"]
+            and info["lights"][0]["shadows"])
+    proc = run("turntable", tmp_path / "box.obj", "-o", tmp_path / "tt", "--frames", 3, "--width",
+               32, "--quiet")
     assert proc.returncode == 0, proc.stderr
     frames = sorted(p.name for p in (tmp_path / "tt").glob("frame_*.png"))
     assert frames == ["frame_000.png", "frame_001.png", "frame_002.png"]
-    images = [np.asarray(oiio.ImageBuf(str(tmp_path / "tt" / f)).get_pixels(oiio.FLOAT)) for f in frames]
+    images = [np.asarray(oiio.ImageBuf(str(tmp_path / "tt" / f)).get_pixels(oiio.FLOAT))
+              for f in frames]
     assert images[0].shape == (24, 32, 3) and not np.array_equal(images[0], images[1])
 
 
@@ -199,7 +207,8 @@ def test_a_render_that_shows_nothing_says_so_and_names_the_camera(tmp_path, case
     box.apply_translation((2.0, 0.0, 0.0) if case == "scaled-by-1000" else (0.0, 0.0, 0.0))
     (tmp_path / "box.ply").write_bytes(box.export(file_type="ply"))
     text = {"scaled-by-1000": NOTHING,
-            "looking-away": NOTHING.replace("look_at: [0, 0, 0]", "look_at: [0, 0, 6]").replace("scale: 1000", "scale: 1"),
+            "looking-away": NOTHING.replace("look_at: [0, 0, 0]", "look_at: [0, 0, 6]")
+                                   .replace("scale: 1000", "scale: 1"),
             "in-view": NOTHING.replace("scale: 1000", "scale: 1")}[case]
     (tmp_path / "s.yaml").write_text(text)
     proc = run("render", tmp_path / "s.yaml", "-o", tmp_path / "x.png")
@@ -208,7 +217,8 @@ def test_a_render_that_shows_nothing_says_so_and_names_the_camera(tmp_path, case
         assert proc.stderr == ""
         return
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "nothing in view" in lines[0] and str(tmp_path / "s.yaml") in lines[0]
+    assert (len(lines) == 1 and "nothing in view" in lines[0] and str(tmp_path / "s.yaml")
+            in lines[0])
     look = "(0, 0, 6)" if case == "looking-away" else "(0, 0, 0)"
     assert f"camera at (0, 0, 3) looking at {look}, fov 40" in lines[0]
     pixels = np.asarray(oiio.ImageBuf(str(tmp_path / "x.png")).get_pixels(oiio.FLOAT))
@@ -219,13 +229,16 @@ def test_width_or_height_alone_keeps_the_aspect_in_batches(tmp_path):
     flat_box_obj(tmp_path / "box.obj")
     (tmp_path / "s.yaml").write_text("camera: {view: [0, 0, -1]}\nimage: {width: 40, height: 30}\n"
                                      "objects: [{mesh: box.obj}]\n")
-    (tmp_path / "jobs.yaml").write_text("jobs:\n  - {scene: s.yaml, image: {width: 20}}\n  - s.yaml\n")
+    (tmp_path / "jobs.yaml").write_text("jobs:\n  - {scene: s.yaml, image: {width: 20}}\n  - "
+                                        "s.yaml\n")
     proc = run("batch", tmp_path / "jobs.yaml", "-o", tmp_path / "out", "--quiet")
     assert proc.returncode == 0, proc.stderr
-    sizes = [oiio.ImageInput.open(str(p)).spec() for p in sorted((tmp_path / "out").glob("*/image.png"))]
+    sizes = [oiio.ImageInput.open(str(p)).spec()
+             for p in sorted((tmp_path / "out").glob("*/image.png"))]
     assert [(s.width, s.height) for s in sizes] == [(20, 15), (40, 30)]
     proc = run("batch", tmp_path / "jobs.yaml", "-o", tmp_path / "out2", "--quiet", "--height", 6)
-    sizes = [oiio.ImageInput.open(str(p)).spec() for p in sorted((tmp_path / "out2").glob("*/image.png"))]
+    sizes = [oiio.ImageInput.open(str(p)).spec()
+             for p in sorted((tmp_path / "out2").glob("*/image.png"))]
     assert [(s.width, s.height) for s in sizes] == [(8, 6), (8, 6)]
 
 
@@ -234,10 +247,13 @@ def test_a_turntable_that_shows_nothing_says_so_once(tmp_path):
     box.apply_translation((2.0, 0.0, 0.0))
     (tmp_path / "box.ply").write_bytes(box.export(file_type="ply"))
     (tmp_path / "s.yaml").write_text(NOTHING)            # the box scaled by 1000: out of view
-    proc = run("turntable", tmp_path / "s.yaml", "-o", tmp_path / "tt", "--frames", 3, "--degrees", 20, "--quiet")
+    proc = run("turntable", tmp_path / "s.yaml", "-o", tmp_path / "tt", "--frames", 3, "--degrees",
+               20, "--quiet")
     assert proc.returncode == 0
     (line,) = proc.stderr.strip().splitlines()
-    assert "nothing in view in 3 of the 3 frames rendered" in line and "frame 0: camera at (0, 0, 3)" in line
-    (tmp_path / "s.yaml").write_text(NOTHING.replace("scale: 1000", "scale: 1").replace("[0, 0, 0]", "[2, 0, 0]"))
+    assert ("nothing in view in 3 of the 3 frames rendered" in line
+            and "frame 0: camera at (0, 0, 3)" in line)
+    beside = NOTHING.replace("scale: 1000", "scale: 1").replace("[0, 0, 0]", "[2, 0, 0]")
+    (tmp_path / "s.yaml").write_text(beside)
     proc = run("turntable", tmp_path / "s.yaml", "-o", tmp_path / "tt", "--frames", 3, "--quiet")
     assert proc.returncode == 0 and proc.stderr == ""

@@ -8,9 +8,9 @@ import pytest
 import trimesh
 
 from raytrace import render
+from raytrace.framing import scene_from_dict
 from raytrace.geometry import averaged_corner_normals, build_object
 from raytrace.scene.model import Object, Transform
-from raytrace.framing import scene_from_dict
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -26,24 +26,28 @@ def reference_vertex_normals(vertices, faces, weighting):
             a, b = p[(k + 1) % 3] - p[k], p[(k + 2) % 3] - p[k]
             w = {"uniform": 1.0,
                  "area": 0.5 * np.linalg.norm(cross),
-                 "angle": math.acos(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b))}[weighting]
+                 "angle": math.acos(np.dot(a, b) / np.linalg.norm(a)
+                                    / np.linalg.norm(b))}[weighting]
             summed[f[k]] += w * n
     return summed / np.linalg.norm(summed, axis=1, keepdims=True)
 
 
 @pytest.mark.parametrize("weighting", ["angle", "area", "uniform"])
 def test_cube_vertex_normals_follow_the_weighting(weighting):
-    mesh = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth", normal_weighting=weighting))
+    mesh = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth",
+                               normal_weighting=weighting))
     expected = reference_vertex_normals(mesh.vertices, mesh.faces, weighting)[mesh.faces]
     np.testing.assert_allclose(mesh.corner_normals, expected, atol=1e-6)
 
 
 def test_angle_weighting_is_independent_of_triangulation():
     # every corner of a box gets the diagonal direction, whatever the diagonals of its squares
-    mesh = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth", normal_weighting="angle"))
+    mesh = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth",
+                               normal_weighting="angle"))
     signs = np.sign(mesh.vertices[mesh.faces])
     np.testing.assert_allclose(mesh.corner_normals, signs / math.sqrt(3), atol=1e-6)
-    area = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth", normal_weighting="area"))
+    area = build_object(Object(shape="box", size=(1.0, 2.0, 4.0), normals="smooth",
+                               normal_weighting="area"))
     assert np.abs(area.corner_normals - signs / math.sqrt(3)).max() > 0.1
 
 
@@ -60,7 +64,8 @@ def cube_scene(normals, weighting="angle"):
 
 def test_flat_cube_faces_are_constant_and_exact():
     image = render(cube_scene("flat"))[..., 0]
-    l = -np.array([-0.3, -1.0, -0.5]) / np.linalg.norm([-0.3, -1.0, -0.5])
+    toward = np.array([-0.3, -1.0, -0.5])
+    l = -toward / np.linalg.norm(toward)  # noqa: E741 (light vector)
     visible = {round(float(max(0.0, c)), 5) for c in l}          # n·l of the +x, +y, +z faces
     values = {round(float(v), 5) for v in np.unique(image[image > 0])}
     assert values == visible
@@ -76,8 +81,8 @@ def test_smooth_cube_shading_depends_on_the_weighting():
 
 
 def fandisk(crease=None, normals="auto"):
-    return build_object(Object(shape="mesh", mesh=str(SCENES / "meshes" / "fandisk.obj"), normals=normals,
-                               crease_angle=crease, key="objects[0]"))
+    return build_object(Object(shape="mesh", mesh=str(SCENES / "meshes" / "fandisk.obj"),
+                               normals=normals, crease_angle=crease, key="objects[0]"))
 
 
 def angle_to_face(mesh):
@@ -97,7 +102,8 @@ def test_fandisk_crease_angle_keeps_sharp_edges_sharp():
     same = np.isclose(creased.corner_normals, smooth.corner_normals, atol=1e-6).all(axis=2)
     assert same.mean() > 0.7
     # a crease of 180° is plain averaging
-    np.testing.assert_allclose(fandisk(crease=180.0).corner_normals, smooth.corner_normals, atol=1e-6)
+    np.testing.assert_allclose(fandisk(crease=180.0).corner_normals, smooth.corner_normals,
+                               atol=1e-6)
 
 
 def test_fandisk_crease_changes_the_render_only_near_edges():

@@ -1,4 +1,5 @@
-"""The pytest plugin (raytrace.testing.plugin) as a user's project sees it, run by pytest's own pytester:
+"""The pytest plugin (raytrace.testing.plugin) as a user's project sees it, run by pytest's own
+pytester:
 the fixture, --update-references, reference paths, failure files per test id, clean tracebacks
 and the HTML report of a run's failures (raytrace.io.report)."""
 
@@ -13,11 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from raytrace.framing import load_scene
 from raytrace.io.compare import compare_images
 from raytrace.io.images import read_image, write_image
-from raytrace.framing import load_scene
-from raytrace.testing import (REFERENCE_FORMATS, assert_image_matches, perturbation, reference_scene, render_reference,
-                              safe_file_name, stored_as)
+from raytrace.testing import (
+    REFERENCE_FORMATS,
+    assert_image_matches,
+    perturbation,
+    reference_scene,
+    render_reference,
+    safe_file_name,
+    stored_as,
+)
 
 pytest_plugins = ["pytester"]
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,13 +75,14 @@ def test_plugin_missing_update_pass_and_fail(project):
     first = run(project)
     first.assert_outcomes(failed=3)
     ref = project.path / "refs" / "box.exr"
-    first.stdout.fnmatch_lines([f"*box: no reference image {ref}; to create it, "
-                                "run python -m pytest test_user.py::test_same --update-references*"])
+    first.stdout.fnmatch_lines([f"*box: no reference image {ref}; to create it, run python -m "
+                                "pytest test_user.py::test_same --update-references*"])
 
     made = run(project, "-k", "test_same", "--update-references")
     made.assert_outcomes(passed=1)
     assert ref.is_file()
-    made.stdout.fnmatch_lines(["*raytrace: --update-references wrote 1 reference(s), left 0 as they were*",
+    made.stdout.fnmatch_lines(["*raytrace: --update-references wrote 1 reference(s), left 0 as "
+                               "they were*",
                                f"*  {ref}"])
     run(project, "-k", "test_same", "--update-references").stdout.fnmatch_lines(
         ["*raytrace: --update-references wrote 0 reference(s), left 1 as they were*"])
@@ -86,7 +95,8 @@ def test_plugin_missing_update_pass_and_fail(project):
         "*FAIL: 200 of 1200 pixels (16.67%, limit 0.2%) differ by more than 0.004*",
         f"*render:    {failed / 'test_user.test_changed.exr'}*",
         f"*heat map:  {failed / 'test_user.test_changed.diff.png'}*",
-        "*if the change is intended, run python -m pytest test_user.py::test_changed --update-references*"])
+        "*if the change is intended, run python -m pytest test_user.py::test_changed "
+        "--update-references*"])
     # two tests sharing a reference: each has its own files, named by its test id
     for test, level in (("test_changed", 0.6), ("test_changed_too", 0.7)):
         render = read_image(failed / f"test_user.{test}.exr")
@@ -100,9 +110,11 @@ def test_plugin_missing_update_pass_and_fail(project):
     again.stdout.fnmatch_lines(["*raytrace: 2 image comparison(s) failed*index.html*"])
 
 
-@pytest.mark.parametrize("suffix, bits", [(".png", 8), (".png", 16), (".exr", None), (".exr", "float"),
+@pytest.mark.parametrize("suffix, bits",
+                         [(".png", 8), (".png", 16), (".exr", None), (".exr", "float"),
                                           (".tif", None), (".hdr", None)])
-def test_a_made_reference_passes_on_the_next_run_in_every_format(project, sphere_render, suffix, bits):
+def test_a_made_reference_passes_on_the_next_run_in_every_format(project, sphere_render, suffix,
+                                                                 bits):
     """--update-references, then a plain run: it passes, for every format the plugin takes (an
     existing reference's bit depth or float width is kept), and the changed render still fails."""
     image, turned = sphere_render
@@ -126,8 +138,9 @@ def test_turned(assert_image_matches):
     result = run(project, "test_formats.py")
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*test_turned*image differs*"])
-    # the compare command it prints gives the same verdict (for an 8-bit PNG: on the render as stored)
-    line = next(l for l in result.stdout.lines if "compare: raytrace compare" in l)
+    # the compare command it prints gives the same verdict (for an 8-bit PNG: on the render as
+    # stored)
+    line = next(s for s in result.stdout.lines if "compare: raytrace compare" in s)
     ref_file, test_file = line.split("raytrace compare ", 1)[1].split()
     assert compare_images(read_image(ref_file), read_image(test_file)).passed is False
     if suffix == ".exr" or (suffix, bits) == (".png", 8):        # the same figures as the plugin's
@@ -150,7 +163,8 @@ def test_png_reference_of_a_real_render_compares_in_its_own_quantisation(tmp_pat
     png = tmp_path / "sphere.png"
     assert_image_matches(image, png, update=True)
     raw = compare_images(read_image(png), image)
-    assert raw.fail_pixels == 0 and raw.neighbourhood_max > raw.tolerance.neighbourhood and not raw.passed
+    assert (raw.fail_pixels == 0 and raw.neighbourhood_max > raw.tolerance.neighbourhood and
+            not raw.passed)
     stored = stored_as(png, image)
     assert np.array_equal(stored, read_image(png))
     assert assert_image_matches(image, png).passed
@@ -182,8 +196,10 @@ def test_absolute(assert_image_matches):
     assert (sub / "refs" / "rel.exr").is_file() and absolute.is_file()
     assert not (project.path / "refs" / "rel.exr").exists()
     # from another folder, the same files are found
-    plugin = ["-p", "raytrace.testing.plugin"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD") else []
-    result = subprocess.run([sys.executable, "-m", "pytest", "-q", *plugin, str(sub / "test_here.py")],
+    plugin = (["-p", "raytrace.testing.plugin"] if os.environ.get("PYTEST_DISABLE_PLUGIN_AUTOLOAD")
+              else [])
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", *plugin,
+                             str(sub / "test_here.py")],
                             cwd=project.path / "elsewhere",
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -234,17 +250,19 @@ def test_failed_run_writes_an_html_report_per_test_id(project):
     failed = project.path / "out" / "failed"
     index = failed / "index.html"
     page = parse_page(index)
-    assert [s["id"] for s in page.sections] == ["test_user.py::test_changed", "test_user.py::test_changed_too"]
+    assert [s["id"] for s in page.sections] == ["test_user.py::test_changed",
+                                                "test_user.py::test_changed_too"]
     text = index.read_text(encoding="utf-8")
     reference = read_image(project.path / "refs" / "box.exr")
-    for section, level in zip(page.sections, (0.6, 0.7)):
+    for section, level in zip(page.sections, (0.6, 0.7), strict=True):
         images = {k: read_image(index.parent / v["src"]) for k, v in section["images"].items()}
         assert set(images) == {"reference", "render", "diff"}
         assert all(im.shape == (30, 40, 3) for im in images.values())
         # previews are the display encoding (8-bit sRGB) of the linear images
         assert images["reference"][15, 20, 0] == pytest.approx(0.5, abs=0.004)
         assert images["render"][15, 20, 0] == pytest.approx(level, abs=0.004)
-        assert images["diff"][0, 0].max() < 0.01 and images["diff"][15, 20].min() > 0.5   # dark equal, bright changed
+        # dark equal, bright changed
+        assert images["diff"][0, 0].max() < 0.01 and images["diff"][15, 20].min() > 0.5
         assert [w["src"] for w in section["wipe"]] == [section["images"]["reference"]["src"],
                                                       section["images"]["render"]["src"]]
         render = np.full((30, 40, 3), 0.25, np.float32)
@@ -257,7 +275,8 @@ def test_failed_run_writes_an_html_report_per_test_id(project):
         assert figures["max_error"] == pytest.approx(c.max_error, rel=1e-12)
         test = section["id"].split("::")[1]
         assert f"python -m pytest test_user.py::{test} --update-references" in text
-    assert page.scripts == 1 and "http://" not in text and "https://" not in text    # no server, no web
+    # no server, no web
+    assert page.scripts == 1 and "http://" not in text and "https://" not in text
 
     run(project, "-k", "test_same").assert_outcomes(passed=1)
     assert not index.exists()

@@ -13,16 +13,15 @@ import numpy as np
 import pytest
 
 from raytrace import embree4
-from raytrace.pipeline import warmup
+from raytrace.camera import CameraFrame
+from raytrace.framing import load_scene, scene_from_dict
 from raytrace.io.images import write_image
+from raytrace.pipeline import warmup
 from raytrace.pipeline.fused import FusedCall, fused_placeholder_args, fused_reason
 from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
-from raytrace.camera import CameraFrame
-from raytrace.framing import load_scene, scene_from_dict
 from raytrace.testing.suite import CHECKOUT as ROOT
 from raytrace.testing.suite import scene_files
-
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 
@@ -38,9 +37,11 @@ def real_arguments(scene):
 
 
 def textured(tmp_path):
-    write_image(tmp_path / "wood.png", np.random.default_rng(0).random((8, 8, 3)).astype(np.float32))
+    write_image(tmp_path / "wood.png",
+                np.random.default_rng(0).random((8, 8, 3)).astype(np.float32))
     (tmp_path / "quad.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\n"
-                                       "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+                                       "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 "
+                                       "4/4\n")
     return scene_from_dict({
         "camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]},
         "image": {"width": 16, "height": 12, "samples": 4},
@@ -57,13 +58,14 @@ def test_the_placeholder_call_has_the_argument_types_of_real_renders(which, tmp_
     elif which == "no lights":
         scene = scene_from_dict({"camera": {"position": [0, 1, 3], "look_at": [0, 0, 0]},
                                  "image": {"width": 8, "height": 8},
-                                 "objects": [{"shape": "sphere", "center": [0, 0, 0], "radius": 1}]})
+                                 "objects": [{"shape": "sphere", "center": [0, 0, 0],
+                                              "radius": 1}]})
     else:
         scene = textured(tmp_path)
     real = tuple(numba.typeof(a) for a in real_arguments(scene))
     placeholder = tuple(numba.typeof(a) for a in fused_placeholder_args())
     assert len(placeholder) == len(real)
-    assert [i for i, (p, r) in enumerate(zip(placeholder, real)) if p != r] == []
+    assert [i for i, (p, r) in enumerate(zip(placeholder, real, strict=True)) if p != r] == []
 
 
 # a fresh process each: the signatures a render leaves, with and without the preload first
@@ -81,7 +83,8 @@ NO_PRELOAD = "import raytrace.pipeline.warmup as w; w.preload = lambda scene: No
 def test_the_preload_adds_no_specialisation(tmp_path):
     out = {}
     for name, before in (("plain", NO_PRELOAD), ("preloaded", "")):
-        p = subprocess.run([sys.executable, "-c", SIGNATURES.format(before=before), str(tmp_path / f"{name}.png")],
+        p = subprocess.run([sys.executable, "-c", SIGNATURES.format(before=before),
+                            str(tmp_path / f"{name}.png")],
                            cwd=ROOT, capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr[-2000:]
         out[name] = json.loads(p.stdout.strip().splitlines()[-1])

@@ -21,12 +21,18 @@ import pytest
 
 from raytrace import config
 from raytrace.analytic import NoClosedForm, analytic_objects, analytic_render, edge_mask
+from raytrace.framing import load_scene
 from raytrace.io.compare import Tolerance, compare_images
 from raytrace.io.images import read_image
 from raytrace.pipeline.prepare import prepare
-from raytrace.framing import load_scene
-from raytrace.testing import (PERTURBATIONS, ReferenceMissing, assert_image_matches, perturbation, reference_scene,
-                              render_reference)
+from raytrace.testing import (
+    PERTURBATIONS,
+    ReferenceMissing,
+    assert_image_matches,
+    perturbation,
+    reference_scene,
+    render_reference,
+)
 from raytrace.testing.suite import CHECKOUT as ROOT
 from raytrace.testing.suite import REFERENCES, reference_path, scene_files, update_command
 from raytrace.testing.suite import SCENES as SCENES_DIR
@@ -94,9 +100,11 @@ def test_a_real_change_fails_with_a_useful_message(scene_file, change, reference
         assert_image_matches(image, reference, name=scene_file.stem, failures_dir=tmp_path,
                              create_hint=f"run {update_command(scene_file)}")
     message = str(failure.value)
-    render_out, diff_out = tmp_path / f"{scene_file.stem}.exr", tmp_path / f"{scene_file.stem}.diff.png"
+    render_out, diff_out = (tmp_path / f"{scene_file.stem}.exr",
+                            tmp_path / f"{scene_file.stem}.diff.png")
     assert message.startswith(f"{scene_file.stem}: image differs from {reference}")
-    assert "FAIL: " in message and "pixels (" in message and f"limit {config.COMPARE_FAIL_PERCENT:g}%" in message and "PSNR" in message
+    assert ("FAIL: " in message and "pixels (" in message
+            and f"limit {config.COMPARE_FAIL_PERCENT:g}%" in message and "PSNR" in message)
     assert str(render_out) in message and str(diff_out) in message
     assert update_command(scene_file) in message
     # the written render is the changed image (half float), the heat map is the image's size
@@ -109,8 +117,10 @@ def test_a_missing_reference_fails_with_the_command_to_create_it(tmp_path, refer
     _, _, image = reference_renders(scene_file)
     with pytest.raises(ReferenceMissing) as failure:
         assert_image_matches(image, tmp_path / "nothing.exr", name="new_scene",
-                             create_hint="run python tools/update_references.py scenes/new_scene.yaml")
-    assert str(failure.value) == (f"new_scene: no reference image {tmp_path / 'nothing.exr'}; to create it, "
+                             create_hint="run python tools/update_references.py "
+                                         "scenes/new_scene.yaml")
+    assert str(failure.value) == (f"new_scene: no reference image {tmp_path / 'nothing.exr'}; to "
+                                  "create it, "
                                   "run python tools/update_references.py scenes/new_scene.yaml")
 
 
@@ -140,16 +150,19 @@ def test_reference_matches_the_closed_form(scene_file):
     if scene.image.adaptive:
         # measured: sphere.yaml made adaptive has 75 interior pixels over 0.004 (its skipped
         # pixels are within the adaptive contrast of the box filter, not of the exact image)
-        pytest.skip(f"{scene_file.name}: adaptive sampling approximates the box filter the closed form computes")
+        pytest.skip(f"{scene_file.name}: adaptive sampling approximates the box filter the closed "
+                    "form computes")
     exact = analytic_render(scene)
     reference = read_image(reference_path(scene_file))
     # tessellation moves silhouettes by a fraction of a pixel: a few pixels differ there, so the
     # 3x3 test (made for changes confined to a few pixels) applies only away from the edges
     result = compare_images(exact, reference, Tolerance(neighbourhood=math.inf))
-    assert result.passed, f"{scene_file.stem}: reference differs from the closed form: {result.summary()}"
+    assert result.passed, (f"{scene_file.stem}: reference differs from the closed form: "
+                           f"{result.summary()}")
     edges = edge_mask(scene)[:, :, None]
     interior = compare_images(exact, np.where(edges, exact, reference), Tolerance(fail_percent=0.0))
-    assert interior.passed, (f"{scene_file.stem}: away from edges, reference differs from the closed form: "
+    assert interior.passed, (f"{scene_file.stem}: away from edges, reference differs from the "
+                             "closed form: "
                              f"{interior.summary()}")
 
 
@@ -172,7 +185,8 @@ def test_update_references_tool_reproduces_the_committed_reference(tmp_path):
     made, committed = read_image(tmp_path / "sphere.exr"), read_image(reference_path(scene))
     assert np.all(np.abs(made - committed) <= 2.0 ** -10 * np.abs(committed) + 2.0 ** -24)
     again = subprocess.run(tool + [str(scene)], capture_output=True, text=True)
-    assert again.stdout.strip() == f"{tmp_path / 'sphere.exr'}: unchanged (within half-float rounding)"
+    assert (again.stdout.strip() == f"{tmp_path / 'sphere.exr'}: unchanged (within half-float "
+                                    "rounding)")
 
 
 def test_the_light_change_is_a_two_degree_turn():
@@ -181,7 +195,8 @@ def test_the_light_change_is_a_two_degree_turn():
 
     def angle(a, b):
         a, b = np.asarray(a, float), np.asarray(b, float)
-        return math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+        return math.degrees(math.acos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1,
+                                              1)))
 
     sun = Light(type="directional", direction=(-0.5, -1.0, -0.4))
     turned = rotate_light(sun, config.PERTURB_LIGHT_DEGREES)
@@ -196,7 +211,8 @@ def test_the_light_change_is_a_two_degree_turn():
     assert rel_b[1] == pytest.approx(rel_a[1])                        # about the vertical axis
     assert angle(rel_a[[0, 2]], rel_b[[0, 2]]) == pytest.approx(2.0, abs=1e-9)
     assert angle(spot.direction, moved.direction) == pytest.approx(2.0, abs=1e-9)
-    assert (moved.color, moved.intensity, moved.inner_angle) == (spot.color, spot.intensity, spot.inner_angle)
+    assert (moved.color, moved.intensity, moved.inner_angle) == (spot.color, spot.intensity,
+                                                                 spot.inner_angle)
 
 
 def test_the_exponent_change_reaches_the_mtl_and_nothing_else(tmp_path):
@@ -205,7 +221,8 @@ def test_the_exponent_change_reaches_the_mtl_and_nothing_else(tmp_path):
     src = tmp_path / "src"
     src.mkdir()
     (src / "tex.png").write_bytes(b"")
-    (src / "part.obj").write_text("mtllib part.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl shiny\nf 1 2 3\n")
+    (src / "part.obj").write_text("mtllib part.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl shiny\nf 1 2 "
+                                  "3\n")
     (src / "part.mtl").write_text("\n".join([
         "newmtl shiny", "Kd 0.5 0.5 0.5", "Ks 0.5 0.5 0.5", "Ns 64", "map_Kd tex.png",
         "newmtl matte", "Kd 0.5 0.5 0.5", "Ks 0 0 0", "Ns 10",

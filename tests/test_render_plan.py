@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from raytrace.camera import CameraFrame, sample_offsets
+from raytrace.framing import scene_from_dict
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-from raytrace.framing import scene_from_dict
 
 W, H = 48, 36
 HALF = 1.5     # half-size of the floor square: the camera sees its edges, so some rays miss
@@ -23,7 +23,8 @@ def floor_scene(lights, floor=None, extra=(), samples=1, ambient=0.1):
         "image": {"width": W, "height": H, "samples": samples},
         "ambient": ambient,
         "lights": lights,
-        "materials": {"floor": floor or {"diffuse": 0.5}, "ball": {"diffuse": 0.7, "specular": 0.4}},
+        "materials": {"floor": floor or {"diffuse": 0.5},
+                      "ball": {"diffuse": 0.7, "specular": 0.4}},
         "objects": [{"shape": "plane", "center": [0, 0, 0], "normal": [0, 1, 0], "size": 2 * HALF,
                      "material": "floor"}, *extra],
     })
@@ -83,7 +84,8 @@ def test_skipping_shadows_changes_nothing_where_nothing_occludes():
 
 
 def test_highlights_only_where_a_specular_material_is_lit():
-    ball = {"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "subdivisions": 3, "material": "ball"}
+    ball = {"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "subdivisions": 3,
+            "material": "ball"}
     _, plain = run(floor_scene([SUN, UNDER]))
     assert plain.work["highlights"] == 0
     scene = floor_scene([SUN, UNDER], extra=[ball])
@@ -118,7 +120,8 @@ def test_ambient_only_has_no_light_work_and_is_c_r_times_c_a():
 
 @pytest.mark.parametrize("threads,tile_rays", [(1, 97), (2, 1000), (2, 1 << 20)])
 def test_same_image_and_counts_for_any_tiling_and_thread_count(threads, tile_rays):
-    ball = {"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "subdivisions": 3, "material": "ball"}
+    ball = {"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.5, "subdivisions": 3,
+            "material": "ball"}
     scene = floor_scene([SUN, {**UNDER, "direction": [0.5, -0.5, 0.5]}], extra=[ball], samples=2)
     ref, ref_stats = run(scene, threads=1)
     image, stats = run(scene, threads=threads, tile_rays=tile_rays)

@@ -12,13 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_plugin import parse_page
 
 from raytrace.cli.main import main as cli
 from raytrace.io.compare import compare_files
 from raytrace.io.images import read_image, write_image
 from raytrace.io.report import DISPLAY_WIDTH, display_size
-
-from test_plugin import parse_page
 
 W, H = 64, 48
 RED, BLUE = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
@@ -56,17 +55,20 @@ def test_compare_report_is_one_self_contained_page(pair, tmp_path, capsys):
     # the previews are the display encodings: the reference PNG's own pixels, the EXR's sRGB PNG
     assert np.array_equal(images["reference"], read_image(ref))
     assert np.allclose(images["render"], solid(BLUE), atol=1e-4)      # sRGB decoding: 1.00002
-    assert np.allclose(images["diff"], images["diff"][0, 0]) and images["diff"][0, 0].min() > 0.5   # all at fail
+    # all at fail
+    assert np.allclose(images["diff"], images["diff"][0, 0]) and images["diff"][0, 0].min() > 0.5
     for v in section["images"].values():
-        assert (int(v["width"]), int(v["height"])) == display_size(W, H) == (DISPLAY_WIDTH, DISPLAY_WIDTH * H // W)
+        assert (int(v["width"]), int(v["height"])) == display_size(W, H) == (DISPLAY_WIDTH,
+                                                                             DISPLAY_WIDTH * H // W)
     c = compare_files(ref, test)
     f = section["figures"]
     assert f["fail_pixels"] == c.fail_pixels == W * H
     assert f["neighbourhood_max"] == pytest.approx(c.neighbourhood_max, rel=1e-12)
-    assert f["flip"] == pytest.approx(c.flip, rel=1e-12) and f["max_error"] == pytest.approx(c.max_error, rel=1e-12)
+    assert (f["flip"] == pytest.approx(c.flip, rel=1e-12) and f["max_error"]
+            == pytest.approx(c.max_error, rel=1e-12))
     text = out.read_text(encoding="utf-8")
     assert "src=\"data:image/png" in text and "http" not in text   # nothing outside the file
-    assert f"cp {test} {ref}" not in text                          # formats differ: no copy to offer
+    assert f"cp {test} {ref}" not in text  # formats differ: no copy to offer
 
 
 def test_compare_report_of_matching_images_says_so_and_offers_the_copy(tmp_path):
@@ -88,14 +90,17 @@ def test_compare_report_must_be_html(pair, tmp_path, capsys):
     assert not (tmp_path / "r.png").exists()
 
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+CHROMIUM = (shutil.which("chromium") or shutil.which("chromium-browser")
+            or shutil.which("google-chrome"))
 
 
 def screenshot(page: Path, tmp: Path, query: str = "", size=(1600, 900)) -> np.ndarray:
     shot = tmp / f"shot{len(list(tmp.glob('shot*')))}.png"
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+           "--disable-background-networking",
            "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
-           f"--user-data-dir={tmp / 'profile'}", f"--screenshot={shot}", f"--window-size={size[0]},{size[1]}",
+           f"--user-data-dir={tmp / 'profile'}", f"--screenshot={shot}",
+           f"--window-size={size[0]},{size[1]}",
            "--force-device-scale-factor=1", page.resolve().as_uri() + query]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert shot.is_file(), done.stderr[-2000:]
@@ -119,7 +124,8 @@ def boxes(shot: np.ndarray, color) -> list[tuple[int, int, int, int]]:
     return runs
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium is not installed (Debian: apt-get install chromium)")
+@pytest.mark.skipif(CHROMIUM is None,
+                    reason="headless Chromium is not installed (Debian: apt-get install chromium)")
 def test_the_page_in_a_real_browser(pair, tmp_path):
     """Chromium renders the page: reference (red), render (blue) and heat map (magma's pale
     yellow at the fail threshold) side by side at the page's display size, in that order on one
@@ -137,7 +143,7 @@ def test_the_page_in_a_real_browser(pair, tmp_path):
     (r0, r1), (b0, b1), p = red, blue, pale[0]
     for box in (r0, b0, p):                    # the three images at full display size
         assert (box[1] - box[0], box[3] - box[2]) == (w, h), box
-    assert r0[0] < b0[0] < p[0] < b1[0] < r1[0]                      # reference, render, heat map, wipe
+    assert r0[0] < b0[0] < p[0] < b1[0] < r1[0]  # reference, render, heat map, wipe
     assert r0[2] == b0[2] == p[2] == b1[2] == r1[2]                  # one band
     assert b1[1] == r1[0] and b1[1] - b1[0] == w // 2 == r1[1] - r1[0]   # the wipe's halves
 
@@ -159,4 +165,5 @@ def read_image_srgb_of_heat_top() -> np.ndarray:
 
     from PIL import Image
 
-    return np.asarray(Image.open(BytesIO(base64.b64decode(uri.split(",", 1)[1]))).convert("RGB"))[0, 0] / 255.0
+    png = Image.open(BytesIO(base64.b64decode(uri.split(",", 1)[1])))
+    return np.asarray(png.convert("RGB"))[0, 0] / 255.0

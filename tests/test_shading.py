@@ -26,7 +26,8 @@ def test_phong_mirror_direction():
     # light 30° on one side, eye 30° on the other: the eye sits on r, so e·r = 1
     assert math.isclose(phong(N, unit_at(-30), unit_at(30), 50)[0], 1.0, rel_tol=1e-12)
     # eye 10° from the mirror direction: (cos 10°)^p
-    assert math.isclose(phong(N, unit_at(-20), unit_at(30), 50)[0], math.cos(math.radians(10)) ** 50, rel_tol=1e-9)
+    assert math.isclose(phong(N, unit_at(-20), unit_at(30), 50)[0],
+                        math.cos(math.radians(10)) ** 50, rel_tol=1e-9)
     # eye on the light's side, 60° from r: (cos 60°)^2 = 0.25
     assert math.isclose(phong(N, unit_at(30), unit_at(30), 2)[0], 0.25, rel_tol=1e-9)
     # e·r < 0 is clamped to 0
@@ -35,11 +36,11 @@ def test_phong_mirror_direction():
 
 def test_blinn_phong_half_vector():
     # h halfway between eye at -20° and light at 40° is at +10°: (n·h)^p = cos(10°)^p
-    assert math.isclose(blinn_phong(N, unit_at(-20), unit_at(40), 64)[0], math.cos(math.radians(10)) ** 64,
-                        rel_tol=1e-9)
+    assert math.isclose(blinn_phong(N, unit_at(-20), unit_at(40), 64)[0],
+                        math.cos(math.radians(10)) ** 64, rel_tol=1e-9)
     # eye and light together at 50°: h = l, (cos 50°)^3
-    assert math.isclose(blinn_phong(N, unit_at(50), unit_at(50), 3)[0], math.cos(math.radians(50)) ** 3,
-                        rel_tol=1e-9)
+    assert math.isclose(blinn_phong(N, unit_at(50), unit_at(50), 3)[0],
+                        math.cos(math.radians(50)) ** 3, rel_tol=1e-9)
 
 
 def test_blinn_phong_is_zero_where_e_plus_l_vanishes():

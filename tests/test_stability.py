@@ -2,7 +2,8 @@
 
 The scenes and measurements live in raytrace/testing/stress.py (tools/stress.py prints them all
 as a table, at larger sizes); these tests assert the same figures at small sizes. Every render
-goes through ``stress.img``, which asserts the image is finite, and ``test_no_render_needed_the_nan_guard``
+goes through ``stress.img``, which asserts the image is finite, and
+``test_no_render_needed_the_nan_guard``
 checks that none of them needed the renderer's last NaN/Inf guard to get there.
 """
 
@@ -62,7 +63,7 @@ def test_barycentric_hit_points_lie_on_the_surface_far_from_the_origin():
     # float32 round-off of the point itself, |p - c| <= 7 in the centred frame: ulp 4.8e-7
     assert off_bary < 5e-7
     assert off_otd > 2 * off_bary    # o + t·d carries the float32 error of t off the plane
-    assert err_bary < 1e-5           # in-plane error: float32 barycentrics, ~1e-6 for a 14-wide triangle
+    assert err_bary < 1e-5  # in-plane error: float32 barycentrics, ~1e-6 for a 14-wide triangle
 
 
 def test_frame_origin_is_stable_and_zero_near_the_world_origin():
@@ -112,8 +113,8 @@ def test_terminator_fix_holds_far_from_the_frame_centre():
     """A coarse sphere 1e3 from the centre of a large scene: its offsets (2**-18 of 1e3) dwarf
     the lift; pushing the origin to the geometric normal's side would undo the lift there."""
     far = {"shape": "plane", "center": [2000.0, -1.0, 0.0], "normal": [0, 1, 0], "size": 1.0}
-    d = stress.sphere_scene(1.0, 0.0, subdivisions=2, plane=False, normals="smooth", width=W, height=H,
-                            extra_objects=[far])
+    d = stress.sphere_scene(1.0, 0.0, subdivisions=2, plane=False, normals="smooth", width=W,
+                            height=H, extra_objects=[far])
     changed, _, _ = stress.shadow_difference(d)
     assert changed == 0
 
@@ -133,7 +134,8 @@ def test_hanika_lift_closed_form():
                              np.zeros(1, np.int64), np.array([True]), np.zeros(1, np.int32),
                              triangle_records(vertices, faces, face_normal))
         third = np.full(1, 1.0 / 3, np.float32)
-        hits = Hits(np.zeros(1, np.int32), np.zeros(1, np.int32), third, third, np.ones(1, np.float32))
+        hits = Hits(np.zeros(1, np.int32), np.zeros(1, np.int32), third, third,
+                    np.ones(1, np.float32))
         return surface_interaction(geo, hits, -face_normal, dtype=np.float64).lifted[0]
 
     p = np.full(3, 1.0 / 3)

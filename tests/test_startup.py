@@ -39,8 +39,8 @@ print(json.dumps(sorted(m for m in %r if m in sys.modules)))
 
 
 def imported_by(argv, tmp_path, **env) -> set[str]:
-    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv)], capture_output=True, text=True,
-                         cwd=tmp_path, env={**os.environ, **env}, check=True)
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv)], capture_output=True,
+                         text=True, cwd=tmp_path, env={**os.environ, **env}, check=True)
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
@@ -79,27 +79,29 @@ def test_the_public_names_stay_where_they_were():
     """raytrace.render and raytrace.turntable are the functions, and no module of those names
     hides behind them: the modules are raytrace.pipeline.render and raytrace.turntables.orbit."""
     code = ("import raytrace, inspect, importlib, sys\n"
-            "from raytrace import (InputError, RenderOptions, SceneError, load_scene, prepare, render,\n"
-            "                      turntable)\n"
+            "from raytrace import (InputError, RenderOptions, SceneError, load_scene, prepare, "
+            "render,\n                      turntable)\n"
             "assert raytrace.render is render and inspect.isfunction(render), raytrace.render\n"
-            "assert raytrace.turntable is turntable and turntable.__module__ == 'raytrace.turntables.orbit'\n"
-            "assert importlib.import_module('raytrace.pipeline.render').render is render\n"
-            "assert importlib.import_module('raytrace.pipeline.options').RenderOptions is RenderOptions\n"
-            "assert raytrace.prepare is prepare and SceneError is InputError\n"
-            "assert 'raytrace.render' not in sys.modules and 'raytrace.turntable' not in sys.modules\n"
-            "assert raytrace.RenderOptions().tile_rays > 0 and raytrace.load_scene is load_scene\n"
+            "assert raytrace.turntable is turntable and turntable.__module__ == "
+            "'raytrace.turntables.orbit'\nassert "
+            "importlib.import_module('raytrace.pipeline.render').render is render\nassert "
+            "importlib.import_module('raytrace.pipeline.options').RenderOptions is "
+            "RenderOptions\nassert raytrace.prepare is prepare and SceneError is "
+            "InputError\nassert 'raytrace.render' not in sys.modules and 'raytrace.turntable' not "
+            "in sys.modules\nassert raytrace.RenderOptions().tile_rays > 0 and raytrace.load_scene "
+            "is load_scene\n"
             "assert set(raytrace.__all__) <= set(dir(raytrace))\n")
     subprocess.run([sys.executable, "-c", code], check=True)
     assert raytrace.render is importlib.import_module("raytrace.pipeline.render").render
     with pytest.raises(AttributeError):
-        raytrace.no_such_name
+        raytrace.no_such_name  # noqa: B018 - the attribute access is what must raise
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("raytrace.render")
 
 
 def test_version_is_the_package_metadata():
-    out = subprocess.run([sys.executable, "-m", "raytrace", "--version"], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-m", "raytrace", "--version"], capture_output=True,
+                         text=True, check=True)
     assert out.stdout.strip() == f"raytrace {raytrace.__version__}"
     assert raytrace.__version__ == importlib.metadata.version("raytrace")
 
@@ -121,7 +123,7 @@ def test_the_command_list_matches_the_commands():
         importlib.import_module(module).add_command(rec)
         assert rec.seen == {name: help_text}, module
     # and every command still parses its own flags
-    for module, (name, _) in cli.COMMAND_HELP.items():
+    for name, _ in cli.COMMAND_HELP.values():
         with pytest.raises(SystemExit) as exc:
             cli.main([name, "--help"])
         assert exc.value.code == 0
@@ -131,12 +133,15 @@ def test_the_first_render_on_a_machine_says_it_compiles_and_later_ones_say_nothi
     import re
 
     scene = tmp_path / "s.yaml"
-    scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: {width: 16, height: 12}\n"
-                     "lights: [{direction: [-1, -1, -1]}]\nobjects: [{shape: sphere, subdivisions: 1}]\n")
+    scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: {width: 16, "
+                     "height: 12}\n"
+                     "lights: [{direction: [-1, -1, -1]}]\nobjects: [{shape: sphere, subdivisions: "
+                     "1}]\n")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}    # a machine never seen
 
     def stderr():
-        return subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o", str(tmp_path / "o.png")],
+        return subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
+                               str(tmp_path / "o.png")],
                               capture_output=True, text=True, env=env, check=True).stderr
 
     first = stderr()

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from raytrace import config, embree4
+from raytrace.framing import scene_from_dict
 from raytrace.lights import light_incidence
-from raytrace.pipeline.options import RenderOptions, RenderStats
-from raytrace.pipeline.tiles import block_order
 from raytrace.pipeline.fused import fused_reason
+from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
+from raytrace.pipeline.tiles import block_order
 from raytrace.scene.model import Light
-from raytrace.framing import scene_from_dict
 
 fused_module = importlib.import_module("raytrace.pipeline.fused")
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
@@ -35,17 +35,18 @@ def scene(**over):
         "image": {"width": 48, "height": 36, "samples": 4, "background": [0.1, 0.2, 0.3]},
         "ambient": [0.05, 0.05, 0.05],
         "lights": [{"type": "directional", "direction": [-0.4, -1, -0.3], "intensity": 0.8},
-                   {"type": "point", "position": [1.5, 2, 1.5], "intensity": 6, "color": [1, 0.9, 0.8]},
+                   {"type": "point", "position": [1.5, 2, 1.5], "intensity": 6,
+                    "color": [1, 0.9, 0.8]},
                    {"type": "spot", "position": [-1.5, 2.5, 1], "direction": [1.5, -2.3, -1],
                     "intensity": 9, "inner_angle": 15, "outer_angle": 30, "shadows": False}],
         "materials": {"shiny": {"diffuse": [0.7, 0.3, 0.2], "specular": 0.5, "exponent": 40},
-                      "phong": {"diffuse": [0.2, 0.6, 0.3], "specular": [0.4, 0.4, 0.2], "exponent": 12,
-                                "highlight": "phong"},
+                      "phong": {"diffuse": [0.2, 0.6, 0.3], "specular": [0.4, 0.4, 0.2],
+                                "exponent": 12, "highlight": "phong"},
                       "both": {"diffuse": 0.6, "two_sided": True}},
         "objects": [{"shape": "sphere", "center": [0, 0.5, 0], "radius": 0.6, "subdivisions": 3,
                      "material": "shiny"},
-                    {"shape": "sphere", "center": [1.1, 0.3, -0.4], "radius": 0.35, "subdivisions": 1,
-                     "material": "phong", "normals": "flat"},
+                    {"shape": "sphere", "center": [1.1, 0.3, -0.4], "radius": 0.35,
+                     "subdivisions": 1, "material": "phong", "normals": "flat"},
                     {"shape": "plane", "center": [0, -0.1, 0], "size": 6, "material": "both"}],
     }
     base.update(over)
@@ -65,7 +66,8 @@ SCENES = {
     "three lights, 4 spp": scene(),
     "1 spp": scene(image={"width": 50, "height": 37, "samples": 1}),
     "9 spp": scene(image={"width": 20, "height": 14, "samples": 9}),
-    "no shadows": scene(lights=[{"type": "point", "position": [1, 2, 2], "intensity": 5, "shadows": False}]),
+    "no shadows": scene(lights=[{"type": "point", "position": [1, 2, 2], "intensity": 5,
+                                 "shadows": False}]),
     "ambient only": scene(lights=[]),
     "adaptive": scene(image={"width": 40, "height": 30, "samples": 16, "adaptive": True}),
 }
@@ -118,10 +120,10 @@ def test_light_at_is_light_incidence():
     rng = np.random.default_rng(5)
     p = rng.normal(size=(300, 3))
     lights = [Light(type="point", position=(0.5, 2.0, -1.0), intensity=3.0, color=(1.0, 0.5, 0.25)),
-              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05), intensity=2.0,
-                    inner_angle=40.0, outer_angle=70.0),
-              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05), intensity=2.0,
-                    inner_angle=50.0, outer_angle=50.0)]
+              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05),
+                    intensity=2.0, inner_angle=40.0, outer_angle=70.0),
+              Light(type="spot", position=(0.1, 3.0, 0.2), direction=(0.1, -1.0, 0.05),
+                    intensity=2.0, inner_angle=50.0, outer_angle=50.0)]
     for light in lights:
         l_ref, _, c_ref = light_incidence(light, p)
         kind = POINT if light.type == "point" else SPOT
@@ -130,10 +132,12 @@ def test_light_at_is_light_incidence():
         cosines = (np.cos(np.radians(light.outer_angle)), np.cos(np.radians(light.inner_angle)))
         got = np.array([light_at(kind, *light.position, *axis, *color, *cosines, *q) for q in p])
         np.testing.assert_allclose(got[:, :3], l_ref, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(got[:, 3:], np.broadcast_to(c_ref, p.shape), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(got[:, 3:], np.broadcast_to(c_ref, p.shape), rtol=1e-13,
+                                   atol=1e-15)
         if light.type == "spot":
             assert 0 < (got[:, 3] == 0).sum() < len(p)     # some points outside the cone
-    assert light_at(DIRECTIONAL, 0.0, 1.0, 0.0, 0, 0, 0, 0.5, 0.5, 0.5, 0, 0, 9.0, 9.0, 9.0) == (0, 1, 0, 0.5, 0.5, 0.5)
+    assert (light_at(DIRECTIONAL, 0.0, 1.0, 0.0, 0, 0, 0, 0.5, 0.5, 0.5, 0, 0, 9.0, 9.0, 9.0)
+            == (0, 1, 0, 0.5, 0.5, 0.5))
 
 
 def test_block_order_is_a_permutation_of_4x4_blocks():
@@ -174,9 +178,10 @@ def test_a_forked_child_renders_with_its_own_thread_pool():
     import subprocess
     import sys
 
-    from raytrace.testing.suite import CHECKOUT as ROOT, SCENES
+    from raytrace.testing.suite import CHECKOUT as ROOT
+    from raytrace.testing.suite import SCENES
 
-    r = subprocess.run([sys.executable, "-c", _FORK_PROBE, str(SCENES / "sphere.yaml")], capture_output=True,
-                       text=True, cwd=ROOT, timeout=60)
+    r = subprocess.run([sys.executable, "-c", _FORK_PROBE, str(SCENES / "sphere.yaml")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["0"]

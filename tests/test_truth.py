@@ -5,8 +5,8 @@ import numpy as np
 
 from raytrace import config
 from raytrace.analytic import analytic_render, edge_mask, truth_render
-from raytrace.pipeline.render import render
 from raytrace.framing import scene_from_dict
+from raytrace.pipeline.render import render
 from raytrace.testing import scenes
 
 

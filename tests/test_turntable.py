@@ -4,13 +4,13 @@ in world space), the folder outputs, --resume, Ctrl-C and the turntable: section
 from __future__ import annotations
 
 import io
-from pathlib import Path
 import math
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
@@ -18,14 +18,13 @@ import pytest
 import yaml
 
 import raytrace
-from raytrace.cli import main as cli
-from raytrace.camera import CameraFrame
-from raytrace.errors import SceneError
-from raytrace.io.images import read_image
-from raytrace.framing import scene_from_dict
-
 from raytrace import config
+from raytrace.camera import CameraFrame
+from raytrace.cli import main as cli
+from raytrace.errors import SceneError
+from raytrace.framing import scene_from_dict
 from raytrace.io import previews
+from raytrace.io.images import read_image
 from raytrace.turntables import folder, orbit
 
 # The light of the highlight test: from above, in front and to the right, so that for every
@@ -37,7 +36,8 @@ def sphere_scene(material, light_dir, width=96, height=96, **extra):
     data = {
         "camera": {"position": [0.0, 0.6, 4.0], "look_at": [0, 0, 0], "fov": 32},
         "image": {"width": width, "height": height},
-        "lights": [{"type": "directional", "direction": [float(x) for x in light_dir], "shadows": False}],
+        "lights": [{"type": "directional", "direction": [float(x) for x in light_dir],
+                    "shadows": False}],
         "materials": {"m": material},
         "objects": [{"shape": "sphere", "radius": 1.0, "subdivisions": 5, "material": "m"}],
     }
@@ -59,7 +59,8 @@ def test_angles_are_evenly_spaced_and_a_full_turn_does_not_repeat_frame_0():
 
 def test_yaml_section_then_arguments_override_it():
     scene = sphere_scene({"diffuse": 0.5}, (0, -1, 0), width=8, height=8,
-                         turntable={"frames": 5, "degrees": 100, "start_angle": 10, "light_follows": True})
+                         turntable={"frames": 5, "degrees": 100, "start_angle": 10,
+                                    "light_follows": True})
     s = orbit.settings_from_scene(scene)
     assert (s.frames, s.degrees, s.start_angle, s.light_follows) == (5, 100.0, 10.0, True)
     s = orbit.settings_from_scene(scene, frames=2, light_follows=False)
@@ -81,7 +82,8 @@ def test_orbit_about_y_matches_the_closed_form_circle():
 
 def test_orbit_about_a_tilted_up_keeps_distance_elevation_and_up():
     scene = scene_from_dict({
-        "camera": {"position": [1.0, 2.0, 3.0], "look_at": [0.5, -1.0, 0.25], "up": [0.2, 1.0, -0.3]},
+        "camera": {"position": [1.0, 2.0, 3.0], "look_at": [0.5, -1.0, 0.25],
+                   "up": [0.2, 1.0, -0.3]},
         "objects": [{"shape": "box"}]})
     look, up = np.array(scene.camera.look_at), np.array(scene.camera.up)
     k = up / np.linalg.norm(up)
@@ -120,7 +122,8 @@ def test_lights_stay_unless_they_follow_the_camera():
 # ---------------------------------------------------------------------------------------------
 
 def test_frame_count_angles_and_frame_0_is_a_plain_render():
-    scene = sphere_scene({"diffuse": 0.7, "specular": 0.5, "exponent": 40}, (-1, -1, -1), width=48, height=36)
+    scene = sphere_scene({"diffuse": 0.7, "specular": 0.5, "exponent": 40}, (-1, -1, -1), width=48,
+                         height=36)
     frames = list(raytrace.turntable(scene, frames=5, degrees=180, start_angle=0))
     assert [a for a, _ in frames] == [0.0, 36.0, 72.0, 108.0, 144.0]
     assert all(img.shape == (36, 48, 3) and img.dtype == np.float32 for _, img in frames)
@@ -136,7 +139,7 @@ def test_frame_count_angles_and_frame_0_is_a_plain_render():
         assert angle == frames[i][0] and np.array_equal(img, frames[i][1])
 
 
-def predicted_highlight(eye: np.ndarray, l: np.ndarray) -> np.ndarray:
+def predicted_highlight(eye: np.ndarray, l: np.ndarray) -> np.ndarray:  # noqa: E741 (light vector)
     """The point of the unit sphere at the origin whose normal is the Blinn-Phong half-vector
     n = normalize(l + e(p)), e(p) = normalize(eye - p): fixed-point iteration (contracts
     because |p| = 1 << |eye|)."""
@@ -192,12 +195,14 @@ def lambert_check(light_follows: bool):
     c_r, l_world = 0.8, np.array([1.0, 0.0, 0.0])           # lit side: world +x
     scene = sphere_scene({"diffuse": c_r}, -l_world, width=128, height=128)
     theta, phi = np.meshgrid(np.radians(np.arange(-60, 61, 15)), np.radians(np.arange(0, 360, 10)))
-    normals = np.stack([np.cos(theta) * np.sin(phi), np.sin(theta), np.cos(theta) * np.cos(phi)], -1).reshape(-1, 3)
+    normals = np.stack([np.cos(theta) * np.sin(phi), np.sin(theta), np.cos(theta) * np.cos(phi)],
+                       -1).reshape(-1, 3)
     lit_plus_x, lit_minus_x, compared = [], [], 0
     for angle, image in raytrace.turntable(scene, frames=6, light_follows=light_follows):
         view = orbit.orbit_scene(scene, angle)
         eye = np.array(view.camera.position)
-        l = orbit.rotation(scene.camera.up, angle) @ l_world if light_follows else l_world
+        turn = orbit.rotation(scene.camera.up, angle)
+        l = turn @ l_world if light_follows else l_world  # noqa: E741 (light vector)
         e = eye - normals
         e /= np.linalg.norm(e, axis=1, keepdims=True)
         visible = np.einsum("ij,ij->i", normals, e) > 0.4     # well inside the silhouette
@@ -252,10 +257,12 @@ def pixels(path):
 def test_folder_frames_sheet_and_gif(tmp_path, capsys):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    assert cli.main(["turntable", str(scene), "--frames", "5", "--fps", "10", "-o", str(out), "--quiet"]) == 0
+    assert cli.main(["turntable", str(scene), "--frames", "5", "--fps", "10", "-o", str(out),
+                     "--quiet"]) == 0
     assert capsys.readouterr().out == ""                      # --quiet: nothing on stdout
     names = sorted(p.name for p in out.iterdir())
-    assert names == [f"frame_{i:03d}.png" for i in range(5)] + ["sheet.png", "turntable.gif", "turntable.json"]
+    assert names == [f"frame_{i:03d}.png" for i in range(5)] + ["sheet.png", "turntable.gif",
+                                                                "turntable.json"]
     # frame 0 is the plain `raytrace render` of the scene, byte for byte in its pixels
     assert cli.main(["render", str(scene), "-o", str(tmp_path / "plain.png")]) == 0
     assert np.array_equal(pixels(out / "frame_000.png"), pixels(tmp_path / "plain.png"))
@@ -306,8 +313,10 @@ def test_preview_downsizes_without_moving_or_scaling_the_image():
     small = previews.preview(ramp, size=160)
     assert small.shape == (40, 160, 3)
     expected = (np.arange(160) + 0.5) / 160
-    np.testing.assert_allclose(small[20, 4:-4, 0], expected[4:-4], atol=1e-4)   # away from the borders
-    assert previews.preview(ramp, size=400) is not ramp and np.array_equal(previews.preview(ramp, size=400), ramp)
+    # away from the borders
+    np.testing.assert_allclose(small[20, 4:-4, 0], expected[4:-4], atol=1e-4)
+    assert (previews.preview(ramp, size=400) is not ramp
+            and np.array_equal(previews.preview(ramp, size=400), ramp))
 
 
 def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
@@ -349,7 +358,8 @@ def test_resume_renders_only_the_missing_frames(tmp_path, monkeypatch, capsys):
 def test_an_interrupted_fresh_run_leaves_no_old_frame_for_resume(tmp_path, monkeypatch):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    assert cli.main(["turntable", str(scene), "--frames", "3", "--start-angle", "45", "-o", str(out), "--quiet"]) == 0
+    assert cli.main(["turntable", str(scene), "--frames", "3", "--start-angle", "45", "-o",
+                     str(out), "--quiet"]) == 0
     real = orbit.render_frame
 
     def stop_at_1(prepared, index, *a, **kw):
@@ -360,32 +370,36 @@ def test_an_interrupted_fresh_run_leaves_no_old_frame_for_resume(tmp_path, monke
     monkeypatch.setattr(folder, "render_frame", stop_at_1)
     args = ["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet"]
     assert cli.main(args) == 130
-    assert sorted(p.name for p in out.glob("frame_*")) == ["frame_000.png"]   # 45-degree frames gone
+    assert sorted(p.name for p in out.glob("frame_*")) == ["frame_000.png"]  # 45-degree frames gone
     monkeypatch.setattr(folder, "render_frame", real)
     assert cli.main(args + ["--resume"]) == 0
     fresh = tmp_path / "fresh"
     assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(fresh), "--quiet"]) == 0
     for i in range(3):
-        assert np.array_equal(pixels(out / f"frame_{i:03d}.png"), pixels(fresh / f"frame_{i:03d}.png"))
+        assert np.array_equal(pixels(out / f"frame_{i:03d}.png"),
+                              pixels(fresh / f"frame_{i:03d}.png"))
 
 
 def test_resume_refuses_frames_of_other_settings(tmp_path, capsys):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
     assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet"]) == 0
-    assert cli.main(["turntable", str(scene), "--frames", "6", "-o", str(out), "--quiet", "--resume"]) == 2
+    assert cli.main(["turntable", str(scene), "--frames", "6", "-o", str(out), "--quiet",
+                     "--resume"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.splitlines() == [err]
     assert err.startswith(f"raytrace: error: {out / 'turntable.json'}: frames: --resume: ")
     assert "frames = 3, not 6" in err
     assert not (out / "frame_005.png").exists()
     for flags, key in ((["--samples", "4"], "samples"), (["--adaptive"], "adaptive"),
-                       (["--bit-depth", "16"], "bit_depth"), (["--light-follows"], "light_follows")):
+                       (["--bit-depth", "16"], "bit_depth"),
+                       (["--light-follows"], "light_follows")):
         assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet",
                          "--resume"] + flags) == 2
         assert f"turntable.json: {key}: --resume: " in capsys.readouterr().err
     scene.write_text(scene.read_text() + "\n# an edit\n")
-    assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet", "--resume"]) == 2
+    assert cli.main(["turntable", str(scene), "--frames", "3", "-o", str(out), "--quiet",
+                     "--resume"]) == 2
     assert "inputs_sha256: --resume: the scene file changed" in capsys.readouterr().err
 
 
@@ -413,8 +427,9 @@ def test_ctrl_c_stops_cleanly_with_no_partial_frame(tmp_path):
     out = tmp_path / "out"
     # SIG_DFL in the child: Python then installs its KeyboardInterrupt handler even when the
     # test runner was started with SIGINT ignored (background jobs of a non-interactive shell)
-    proc = subprocess.Popen([sys.executable, "-m", "raytrace", "turntable", str(scene), "--frames", "500",
-                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([sys.executable, "-m", "raytrace", "turntable", str(scene), "--frames",
+                             "500", "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while not (out / "frame_002.png").exists():
@@ -460,7 +475,8 @@ def test_bad_turntable_input(tmp_path, capsys, section, flags, message):
 
 def test_bad_turntable_key_from_the_command_line(tmp_path):
     scene = write_scene(tmp_path, turntable={"frames": -3})
-    r = subprocess.run([sys.executable, "-m", "raytrace", "turntable", str(scene), "-o", str(tmp_path / "o")],
+    r = subprocess.run([sys.executable, "-m", "raytrace", "turntable", str(scene), "-o",
+                        str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr == f"raytrace: error: {scene}: turntable.frames: must be positive\n"

@@ -126,7 +126,8 @@ def test_a_failed_encoding_leaves_no_video_and_no_temporary_file(tmp_path, monke
         return real(path)
 
     monkeypatch.setattr(previews, "display_pixels", fail_on_third)
-    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "4", "--video", "mp4", "--quiet"]) == 130
+    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "4", "--video", "mp4",
+                     "--quiet"]) == 130
     assert len(calls) == 3 and not (out / "turntable.mp4").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
 
@@ -143,8 +144,10 @@ def test_without_av_video_is_one_clear_error_before_rendering(tmp_path, monkeypa
 def test_a_fresh_run_removes_every_frame_and_video_of_a_longer_earlier_run(tmp_path):
     scene = write_scene(tmp_path)
     out = tmp_path / "out"
-    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "12", "--video", "mp4", "--quiet"]) == 0
-    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "4", "--format", "exr", "--quiet"]) == 0
+    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "12", "--video", "mp4",
+                     "--quiet"]) == 0
+    assert cli.main(["turntable", str(scene), "-o", str(out), "--frames", "4", "--format", "exr",
+                     "--quiet"]) == 0
     assert sorted(p.name for p in out.glob("frame_*")) == [f"frame_{i:03d}.exr" for i in range(4)]
     assert not (out / "turntable.mp4").exists()
     # and 1,000 frames (4 digits) leave nothing of a 3-digit run either
@@ -158,7 +161,8 @@ def textured_obj(tmp_path, kd="0.8 0.2 0.1"):
 
     write_image(tmp_path / "tex.png", np.full((4, 4, 3), 0.5, np.float32))
     (tmp_path / "m.mtl").write_text(f"newmtl red\nKd {kd}\nmap_Kd -s 1 1 1 tex.png\n")
-    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\nv 0 1 0\n"
+    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv -1 0 -1\nv 1 0 -1\nv 1 0 1\nv -1 0 1\nv 0 1 "
+                                    "0\n"
                                     "usemtl red\nf 1 2 5\nf 2 3 5\nf 3 4 5\nf 4 1 5\n")
     return tmp_path / "m.obj"
 
@@ -171,7 +175,9 @@ def test_resume_refuses_frames_of_an_edited_mesh_mtl_or_texture(tmp_path, edit, 
     args = ["turntable", str(scene), "-o", str(out), "--frames", "3", "--quiet"]
     assert cli.main(args) == 0
     manifest = json.loads((out / "turntable.json").read_text())
-    assert sorted(p.rsplit("/", 1)[-1] for p in manifest["inputs_sha256"]) == ["m.mtl", "m.obj", "scene.yaml", "tex.png"]
+    assert sorted(p.rsplit("/", 1)[-1] for p in manifest["inputs_sha256"]) == ["m.mtl", "m.obj",
+                                                                               "scene.yaml",
+                                                                               "tex.png"]
     (out / "frame_002.png").unlink()
     assert cli.main(args + ["--resume"]) == 0                  # nothing changed: resumes
     capsys.readouterr()
@@ -199,8 +205,9 @@ def test_batch_turntables_write_sheet_gif_and_video_like_the_command(tmp_path):
     (tmp_path / "jobs.yaml").write_text(
         "jobs:\n  - {scene: scene.yaml, turntable: {frames: 4, fps: 8, video: webm}}\n"
         "  - {scene: scene.yaml, turntable: {frames: 3}}\n  - scene.yaml\n")
-    proc = subprocess.run([sys.executable, "-m", "raytrace", "batch", str(tmp_path / "jobs.yaml"), "-o",
-                           str(tmp_path / "out"), "--quiet", "--video", "mp4"], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "raytrace", "batch", str(tmp_path / "jobs.yaml"),
+                           "-o", str(tmp_path / "out"), "--quiet", "--video", "mp4"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     first, second, single = (tmp_path / "out" / d for d in ("000-scene", "001-scene", "002-scene"))
     for folder, n in ((first, 4), (second, 3)):
@@ -213,4 +220,4 @@ def test_batch_turntables_write_sheet_gif_and_video_like_the_command(tmp_path):
     _, _, rate, frames = decode(second / "turntable.mp4")          # --video for the others
     assert rate == 12 and len(frames) == 3
     assert close(frames[2], png(second / "frame_002.png"))[0]
-    assert sorted(p.name for p in single.iterdir()) == ["image.png"]   # a single render: no previews
+    assert sorted(p.name for p in single.iterdir()) == ["image.png"]  # a single render: no previews

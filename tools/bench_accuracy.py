@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import math
-import statistics
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -42,11 +43,11 @@ import numpy as np
 
 from raytrace.analytic import truth_render
 from raytrace.camera import CameraFrame
+from raytrace.framing import load_scene, scene_from_dict
+from raytrace.pipeline.adaptive import render_adaptive
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-from raytrace.pipeline.adaptive import render_adaptive
-from raytrace.framing import load_scene, scene_from_dict
 from raytrace.testing.scenes import showcase_like
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,8 +62,10 @@ THREADS = 2
 def sphere_scene(width, height, samples=16, subdivisions=6, normals="auto", weighting="angle",
                  diffuse_only=False):
     """raytrace.testing.scenes.showcase_like with the sphere's normal mode and weighting."""
-    return scene_from_dict(showcase_like(width, height, samples, subdivisions, diffuse_only=diffuse_only,
-                                         sphere={"normals": normals, "normal_weighting": weighting}))
+    return scene_from_dict(showcase_like(width, height, samples, subdivisions,
+                                         diffuse_only=diffuse_only,
+                                         sphere={"normals": normals,
+                                                 "normal_weighting": weighting}))
 
 
 def mitsuba_dict(scene, mi, samples):
@@ -70,26 +73,32 @@ def mitsuba_dict(scene, mi, samples):
     box-filtered film, a stratified sampler, direct lighting with one emitter sample."""
     T = mi.ScalarTransform4f
     cam = scene.camera
+
+    def diffuse(material):
+        return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(material.diffuse)}}
+
     sphere, plane = scene.objects
     d = {"type": "scene",
          "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
          "sensor": {"type": "perspective", "fov": cam.fov, "fov_axis": "y",
-                    "to_world": T().look_at(origin=list(cam.position), target=list(cam.look_at), up=list(cam.up)),
-                    "film": {"type": "hdrfilm", "width": scene.image.width, "height": scene.image.height,
+                    "to_world": T().look_at(origin=list(cam.position), target=list(cam.look_at),
+                                            up=list(cam.up)),
+                    "film": {"type": "hdrfilm", "width": scene.image.width,
+                             "height": scene.image.height,
                              "rfilter": {"type": "box"}, "pixel_format": "rgb"},
                     "sampler": {"type": "stratified", "sample_count": samples}},
          "ball": {"type": "sphere", "center": list(sphere.center), "radius": sphere.radius,
-                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb",
-                                                             "value": list(scene.materials["ball"].diffuse)}}},
+                  "bsdf": diffuse(scene.materials["ball"])},
          # Mitsuba's rectangle is [-1, 1]^2 in z = 0 facing +z: rotated to face +y, scaled to size
          "floor": {"type": "rectangle",
-                   "to_world": T().translate(list(plane.center)).rotate([1, 0, 0], -90).scale(plane.size[0] / 2),
-                   "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb",
-                                                              "value": list(scene.materials["floor"].diffuse)}}}}
+                   "to_world": T().translate(list(plane.center)).rotate([1, 0, 0], -90)
+                                  .scale(plane.size[0] / 2),
+                   "bsdf": diffuse(scene.materials["floor"])}}
     for i, light in enumerate(scene.lights):
         d[f"light{i}"] = {"type": "directional", "direction": list(light.direction),
                           "irradiance": {"type": "rgb",
-                                         "value": [math.pi * c * light.intensity for c in light.color]}}
+                                         "value": [math.pi * c * light.intensity
+                                                   for c in light.color]}}
     return d
 
 
@@ -125,7 +134,8 @@ class Errors:
         diff = image.astype(np.float64) - self.truth
         return {"rmse": float(np.sqrt((diff ** 2).mean())),
                 "p99": float(np.percentile(np.abs(diff), 99)),
-                "flip": float(compare_images(self.truth.astype(np.float32), image.astype(np.float32)).flip)}
+                "flip": float(compare_images(self.truth.astype(np.float32),
+                                             image.astype(np.float32)).flip)}
 
 
 def ours(scene, prepared, options, adaptive=False):
@@ -152,7 +162,8 @@ def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, a
     first = time.perf_counter() - t
     seconds, (image, stats) = median_time(run, first)
     row = {"scene": scene_name, "group": group, "label": label, "renderer": "raytrace",
-           "pattern": "adaptive" if adaptive else ("centre" if scene.image.samples == 1 else "stratified"),
+           "pattern": "adaptive" if adaptive
+           else ("centre" if scene.image.samples == 1 else "stratified"),
            "samples": scene.image.samples, "seconds": seconds, "setup_seconds": setup,
            "primary_rays": stats.rays["primary"], **fields, **errors(image)}
     rows.append(row)
@@ -167,7 +178,8 @@ def interleaved_ratios(scene, prepared, adaptive_samples, rounds=7):
     shared machine the load changes between sweeps, less within a round."""
     options = RenderOptions(threads=THREADS)
     uniform = ours(scene, prepared, options)
-    adaptive = {n: ours(scene.with_image(samples=n), prepared, options, adaptive=True) for n in adaptive_samples}
+    adaptive = {n: ours(scene.with_image(samples=n), prepared, options, adaptive=True)
+                for n in adaptive_samples}
     uniform()
     for run in adaptive.values():
         run()
@@ -187,7 +199,8 @@ def pareto(rows):
     """Mark the rows no other row beats on both time and RMSE."""
     for r in rows:
         r["pareto"] = not any(o is not r and o["seconds"] <= r["seconds"] and o["rmse"] <= r["rmse"]
-                              and (o["seconds"] < r["seconds"] or o["rmse"] < r["rmse"]) for o in rows)
+                              and (o["seconds"] < r["seconds"] or o["rmse"] < r["rmse"])
+                              for o in rows)
 
 
 # --------------------------------------------------------------------------------------------
@@ -206,7 +219,8 @@ def sweep_sphere(rows, width, height, max_subdivisions):
     for s in range(1, max_subdivisions + 1):
         scene = sphere_scene(width, height, 16, s)
         f = dict(fixed, subdivisions=s)
-        image, prep = measure_ours(rows, errors, "sphere", "subdivisions", f"subdiv {s}, 16 spp", scene, **f)
+        image, prep = measure_ours(rows, errors, "sphere", "subdivisions", f"subdiv {s}, 16 spp",
+                                   scene, **f)
         if s == 6:
             prep6 = prep
 
@@ -218,7 +232,8 @@ def sweep_sphere(rows, width, height, max_subdivisions):
         measure_ours(rows, errors, "sphere", "samples", label, scene, prep6, **fixed)
     for n in (2, 4, 9, 12, 14, 16, 20, 25, 64):
         scene = base.with_image(samples=n)
-        measure_ours(rows, errors, "sphere", "adaptive", f"adaptive {n} spp", scene, prep6, adaptive=True, **fixed)
+        measure_ours(rows, errors, "sphere", "adaptive", f"adaptive {n} spp", scene, prep6,
+                     adaptive=True, **fixed)
 
     for s in (2, 4):
         for w in ("angle", "area", "uniform"):
@@ -230,8 +245,8 @@ def sweep_sphere(rows, width, height, max_subdivisions):
     opt64 = RenderOptions(threads=THREADS, dtype=np.float64)
     render(base.with_image(width=8, height=8), options=opt64, prepared=prep6)  # JIT-compile float64
     img32 = render(scene, options=RenderOptions(threads=THREADS), prepared=prep6)
-    img64, _ = measure_ours(rows, errors, "sphere", "dtype", "float64 shading, 16 spp", scene, prep6,
-                            options=opt64, **dict(fixed, dtype="float64"))
+    img64, _ = measure_ours(rows, errors, "sphere", "dtype", "float64 shading, 16 spp", scene,
+                            prep6, options=opt64, **dict(fixed, dtype="float64"))
     diff = float(np.abs(img64.astype(np.float64) - img32).max())
     rows[-1]["note"] = f"max |float64 - float32| = {diff:.2e}"
     print(f"  (float64 against float32 shading at 16 spp: largest pixel difference {diff:.2e})")
@@ -250,10 +265,11 @@ def sweep_diffuse(rows, width, height, mitsuba):
     prep = prepare(scene)
     for n in (1, 4, 16, 64, 256):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
-        measure_ours(rows, errors, "diffuse", "uniform", label, scene.with_image(samples=n), prep, **fixed)
+        measure_ours(rows, errors, "diffuse", "uniform", label, scene.with_image(samples=n), prep,
+                     **fixed)
     for n in (2, 4, 9, 16, 64, 256):
-        measure_ours(rows, errors, "diffuse", "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
-                     prep, adaptive=True, **fixed)
+        measure_ours(rows, errors, "diffuse", "adaptive", f"adaptive {n} spp",
+                     scene.with_image(samples=n), prep, adaptive=True, **fixed)
     if mitsuba:
         for variant in ("scalar_rgb", "llvm_ad_rgb"):
             run_mitsuba(rows, errors, scene, variant)
@@ -266,7 +282,8 @@ def run_mitsuba(rows, errors, scene, variant):
         mi.set_variant(variant)
         dr.set_thread_count(THREADS)
     except Exception as exc:  # say why, never hide it
-        print(f"  mitsuba {variant}: cannot run here: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+        print(f"  mitsuba {variant}: cannot run here: {type(exc).__name__}: "
+              f"{str(exc).splitlines()[0]}")
         return
     for n in (1, 4, 16, 64, 256):
         t = time.perf_counter()
@@ -282,7 +299,8 @@ def run_mitsuba(rows, errors, scene, variant):
         seconds, image = median_time(run, first, warm=variant.startswith("llvm"))
         row = {"scene": "diffuse", "group": "mitsuba", "label": f"mitsuba {variant} {n} spp",
                "renderer": f"mitsuba {variant}", "pattern": "stratified", "samples": n,
-               "seconds": seconds, "setup_seconds": setup, "primary_rays": scene.image.width * scene.image.height * n,
+               "seconds": seconds, "setup_seconds": setup,
+               "primary_rays": scene.image.width * scene.image.height * n,
                "subdivisions": "", "normals": "exact sphere", "weighting": "", "dtype": "float32",
                "note": f"first render {first:.2f} s", **errors(image)}
         rows.append(row)
@@ -296,16 +314,18 @@ def sweep_showcase(rows, width, height):
     scene = load_scene(ROOT / "scenes" / "showcase.yaml").with_image(width=width, height=height)
     prep = prepare(scene)
     t = time.perf_counter()
-    reference = render(scene.with_image(samples=256), options=RenderOptions(threads=THREADS), prepared=prep)
+    reference = render(scene.with_image(samples=256), options=RenderOptions(threads=THREADS),
+                       prepared=prep)
     print(f"  reference: {time.perf_counter() - t:.1f} s", flush=True)
     errors = Errors(reference)
     fixed = {"subdivisions": "", "normals": "file", "weighting": "", "dtype": "float32"}
     for n in (1, 4, 16, 64):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
-        measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep, **fixed)
+        measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep,
+                     **fixed)
     for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 64):
-        measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp", scene.with_image(samples=n),
-                     prep, adaptive=True, **fixed)
+        measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp",
+                     scene.with_image(samples=n), prep, adaptive=True, **fixed)
     return name, scene.with_image(samples=16), prep
 
 
@@ -328,7 +348,8 @@ def write_csv(rows, path):
 
 def print_table(rows, title):
     print(f"\n{title}")
-    print(f"  {'setting':36s} {'time (s)':>9s} {'rays':>10s} {'RMSE':>8s} {'p99':>7s} {'FLIP':>7s}  front")
+    print(f"  {'setting':36s} {'time (s)':>9s} {'rays':>10s} {'RMSE':>8s} {'p99':>7s} {'FLIP':>7s} "
+          " front")
     for r in sorted(rows, key=lambda r: r["seconds"]):
         print(f"  {r['label']:36s} {r['seconds']:9.3f} {r['primary_rays']:10,} {r['rmse']:8.5f} "
               f"{r['p99']:7.4f} {r['flip']:7.4f}  {'*' if r.get('pareto') else ''}")
@@ -339,12 +360,13 @@ def time_to_reach(rs, level):
     of its time/error front that bracket the level; its fastest setting if that is already below
     the level (it cannot go faster); None if no setting reaches it."""
     front = sorted([r for r in rs if not any(o["seconds"] <= r["seconds"] and o["rmse"] < r["rmse"]
-                                             for o in rs if o is not r)], key=lambda r: r["seconds"])
+                                             for o in rs if o is not r)],
+                   key=lambda r: r["seconds"])
     if not front or front[-1]["rmse"] > level:
         return None, ""
     if front[0]["rmse"] <= level:
         return front[0]["seconds"], short(front[0])
-    for a, b in zip(front, front[1:]):
+    for a, b in itertools.pairwise(front):
         if a["rmse"] > level >= b["rmse"]:
             f = math.log(a["rmse"] / level) / math.log(a["rmse"] / b["rmse"])
             seconds = math.exp(math.log(a["seconds"]) + f * math.log(b["seconds"] / a["seconds"]))
@@ -365,23 +387,29 @@ def equal_error(rows):
           "mitsuba llvm_ad_rgb": [r for r in diffuse if r["renderer"] == "mitsuba llvm_ad_rgb"]}
     levels = sorted({r["rmse"] for r in by["mitsuba llvm_ad_rgb"]}, reverse=True) or \
         sorted({r["rmse"] for r in by["raytrace"] if r["group"] == "uniform"}, reverse=True)
-    print("\nEqual error (diffuse scene): seconds to reach each RMSE, interpolated log-log along each")
+    print("\nEqual error (diffuse scene): seconds to reach each RMSE, interpolated log-log along "
+          "each")
     print("renderer's own time/error front (the settings bracketing the level in brackets)")
     print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  {'Mitsuba scalar_rgb':>30s}  "
           f"{'Mitsuba llvm_ad_rgb':>30s}  {'llvm/ours':>9s} {'scalar/ours':>11s}")
     out = []
     for level in levels:
         got = {name: time_to_reach(rs, level) for name, rs in by.items()}
-        o, s, l = got["raytrace"][0], got["mitsuba scalar_rgb"][0], got["mitsuba llvm_ad_rgb"][0]
-        cell = lambda g: f"{g[0]:7.3f} s [{g[1]}]" if g[0] is not None else "not reached"
-        print(f"  {level:8.5f}  {cell(got['raytrace']):>36s}  {cell(got['mitsuba scalar_rgb']):>30s}  "
-              f"{cell(got['mitsuba llvm_ad_rgb']):>30s}  "
-              f"{(f'{l / o:.2f}x' if o and l else '-'):>9s} {(f'{s / o:.2f}x' if o and s else '-'):>11s}")
+        o, s, llvm = got["raytrace"][0], got["mitsuba scalar_rgb"][0], got["mitsuba llvm_ad_rgb"][0]
+
+        def cell(g):
+            return f"{g[0]:7.3f} s [{g[1]}]" if g[0] is not None else "not reached"
+
+        print(f"  {level:8.5f}  {cell(got['raytrace']):>36s}  "
+              f"{cell(got['mitsuba scalar_rgb']):>30s}  {cell(got['mitsuba llvm_ad_rgb']):>30s}  "
+              f"{(f'{llvm / o:.2f}x' if o and llvm else '-'):>9s} "
+              f"{(f'{s / o:.2f}x' if o and s else '-'):>11s}")
         out.append({"level": level, **{k: v[0] for k, v in got.items()}})
     for o in out:
         ours, llvm = o["raytrace"], o["mitsuba llvm_ad_rgb"]
         if ours and llvm:
-            print(f"  target: at RMSE {o['level']:.5f} at least as fast as llvm_ad_rgb: {llvm / ours:.2f}x "
+            print(f"  target: at RMSE {o['level']:.5f} at least as fast as llvm_ad_rgb: "
+                  f"{llvm / ours:.2f}x "
                   f"({'reached' if llvm >= ours else 'NOT reached'})")
     return out
 
@@ -391,13 +419,16 @@ def adaptive_flip_target(rows, name, limit=0.3):
     most ``limit`` of uniform 16's time (times from the sweep)."""
     u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
               and r["samples"] == 16), None)
-    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"], key=lambda r: r["samples"])
+    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"],
+                 key=lambda r: r["samples"])
     if u is None or not ada:
         return
     good = next((r for r in ada if r["flip"] <= u["flip"]), None)
     if good is None:
-        print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: NOT reached "
-              f"(no adaptive count measured, up to {ada[-1]['samples']}, reaches FLIP {u['flip']:.4f})")
+        print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: NOT "
+              "reached "
+              f"(no adaptive count measured, up to {ada[-1]['samples']}, reaches FLIP "
+              f"{u['flip']:.4f})")
         return
     ratio = good["seconds"] / u["seconds"]
     print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: adaptive "
@@ -412,19 +443,23 @@ def adaptive_against_uniform(rows, name, scene, prepared):
     ratios from back-to-back rounds (interleaved_ratios)."""
     u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
               and r["samples"] == 16), None)
-    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"], key=lambda r: r["samples"])
+    ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"],
+                 key=lambda r: r["samples"])
     if u is None or not ada:
         return
     at16 = next((r for r in ada if r["samples"] == 16), None)
     below = next((r for r in ada if r["rmse"] <= u["rmse"]), None)
-    above = next((r for r in reversed(ada) if r["rmse"] > u["rmse"] and (below is None or r["samples"] < below["samples"])), None)
-    ratios = interleaved_ratios(scene, prepared, sorted({r["samples"] for r in (at16, below, above) if r}))
+    above = next((r for r in reversed(ada) if r["rmse"] > u["rmse"]
+                  and (below is None or r["samples"] < below["samples"])), None)
+    ratios = interleaved_ratios(scene, prepared,
+                                sorted({r["samples"] for r in (at16, below, above) if r}))
 
     def line(a, what):
         med, lo, hi = ratios[a["samples"]]
-        print(f"\n{what} (adaptive {a['samples']}) vs uniform 16 ({name}): time {med:.3f}x (median of 7 "
-              f"back-to-back rounds, {lo:.3f}-{hi:.3f}; {a['seconds'] / u['seconds']:.3f}x from the sweep), "
-              f"rays {a['primary_rays'] / u['primary_rays']:.3f}x, RMSE {a['rmse'] / u['rmse']:.3f}x, "
+        print(f"\n{what} (adaptive {a['samples']}) vs uniform 16 ({name}): time {med:.3f}x (median "
+              f"of 7 back-to-back rounds, {lo:.3f}-{hi:.3f}; {a['seconds'] / u['seconds']:.3f}x "
+              f"from the sweep), rays {a['primary_rays'] / u['primary_rays']:.3f}x, RMSE "
+              f"{a['rmse'] / u['rmse']:.3f}x, "
               f"FLIP {a['flip'] / u['flip']:.3f}x", flush=True)
 
     if at16:
@@ -437,14 +472,15 @@ def adaptive_against_uniform(rows, name, scene, prepared):
         f = math.log(above["rmse"] / u["rmse"]) / math.log(above["rmse"] / below["rmse"])
         ra, rb = ratios[above["samples"]][0], ratios[below["samples"]][0]
         ratio = math.exp(math.log(ra) + f * math.log(rb / ra))
-        print(f"equal RMSE ({name}), interpolated between adaptive {above['samples']} and {below['samples']}: "
+        print(f"equal RMSE ({name}), interpolated between adaptive {above['samples']} and "
+              f"{below['samples']}: "
               f"time {ratio:.3f}x uniform 16's", flush=True)
 
 
 def time_error_axes(ax, matplotlib, title):
     """Log-log time against RMSE, with legend and grid, for both panels of the plot."""
-    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)", ylabel="RMSE against the truth",
-           title=title)
+    ax.set(xscale="log", yscale="log", xlabel="render time (s, median, 2 threads)",
+           ylabel="RMSE against the truth", title=title)
     ax.legend(fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
@@ -467,17 +503,20 @@ def plot(rows, path):
     for group, marker in markers.items():
         rs = [r for r in sphere if r["group"] == group]
         if rs:
-            ax.scatter([r["seconds"] for r in rs], [r["rmse"] for r in rs], marker=marker, label=group, s=36)
+            ax.scatter([r["seconds"] for r in rs], [r["rmse"] for r in rs], marker=marker,
+                       label=group, s=36)
     front = sorted([r for r in sphere if r.get("pareto")], key=lambda r: r["seconds"])
-    ax.plot([r["seconds"] for r in front], [r["rmse"] for r in front], "k--", lw=1, drawstyle="steps-post",
-            label="Pareto front")
+    ax.plot([r["seconds"] for r in front], [r["rmse"] for r in front], "k--", lw=1,
+            drawstyle="steps-post", label="Pareto front")
     for r in front:
-        ax.annotate(r["label"], (r["seconds"], r["rmse"]), fontsize=7, xytext=(4, 3), textcoords="offset points")
+        ax.annotate(r["label"], (r["seconds"], r["rmse"]), fontsize=7, xytext=(4, 3),
+                    textcoords="offset points")
     time_error_axes(ax, matplotlib, "showcase-like sphere scene: every setting")
 
     ax = axes[1]
     diffuse = [r for r in rows if r["scene"] == "diffuse"]
-    curves = [("raytrace uniform", lambda r: r["renderer"] == "raytrace" and r["group"] == "uniform", "s-"),
+    curves = [("raytrace uniform",
+               lambda r: r["renderer"] == "raytrace" and r["group"] == "uniform", "s-"),
               ("raytrace adaptive", lambda r: r["group"] == "adaptive", "D-"),
               ("Mitsuba 3 scalar_rgb", lambda r: r["renderer"] == "mitsuba scalar_rgb", "o--"),
               ("Mitsuba 3 llvm_ad_rgb", lambda r: r["renderer"] == "mitsuba llvm_ad_rgb", "^--")]
@@ -488,7 +527,8 @@ def plot(rows, path):
             for r in rs:
                 ax.annotate(str(r["samples"]), (r["seconds"], r["rmse"]), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
-    time_error_axes(ax, matplotlib, "diffuse scene: raytrace vs Mitsuba 3 (labels: samples per pixel)")
+    time_error_axes(ax, matplotlib,
+                    "diffuse scene: raytrace vs Mitsuba 3 (labels: samples per pixel)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     print(f"\nplot: {path}")
@@ -499,13 +539,15 @@ def main(argv=None):
     ap.add_argument("--size", type=int, nargs=2, default=(200, 150), metavar=("W", "H"),
                     help="image size of the closed-form scenes (default 200 150)")
     ap.add_argument("--showcase-size", type=int, nargs=2, action="append", metavar=("W", "H"),
-                    help="image size of the bunny showcase, repeatable (default: 640 480 and 240 180)")
+                    help="image size of the bunny showcase, repeatable (default: 640 480 and 240 "
+                         "180)")
     ap.add_argument("--max-subdivisions", type=int, default=7)
     ap.add_argument("--no-mitsuba", action="store_true")
     ap.add_argument("--no-showcase", action="store_true")
     ap.add_argument("--csv", default=str(ROOT / "docs" / "bench_accuracy.csv"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "time_vs_error.png"))
-    ap.add_argument("--report", help="also write everything printed, with the commit, the command and "
+    ap.add_argument("--report",
+                    help="also write everything printed, with the commit, the command and "
                                      "the load average, as a Markdown report here")
     args = ap.parse_args(argv)
     if args.report:
@@ -525,10 +567,12 @@ def main(argv=None):
             pareto([r for r in rows if r["scene"] == name])
     pareto([r for r in rows if r["scene"] == "diffuse"])
 
-    print_table([r for r in rows if r["scene"] == "sphere"], "sphere scene (showcase-like), * = on the Pareto front")
+    print_table([r for r in rows if r["scene"] == "sphere"],
+                "sphere scene (showcase-like), * = on the Pareto front")
     print_table([r for r in rows if r["scene"] == "diffuse"], "diffuse scene, ours and Mitsuba 3")
     for name in showcases:
-        print_table([r for r in rows if r["scene"] == name], f"{name} bunny (reference: ours at 256 spp)")
+        print_table([r for r in rows if r["scene"] == name],
+                    f"{name} bunny (reference: ours at 256 spp)")
     equal_error(rows)
     for name in ["sphere"] + showcases:
         adaptive_against_uniform(rows, name, *pairs[name])
@@ -570,9 +614,10 @@ def with_report(args, argv):
     copy = io.StringIO()
     with contextlib.redirect_stdout(Tee(sys.stdout, copy)):
         code = main(rest)
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain",
+                            "--untracked-files=no"],
                            capture_output=True, text=True).stdout.strip()
     end = os.getloadavg()
     report = Path(args.report)
@@ -583,7 +628,8 @@ def with_report(args, argv):
         f"`python tools/bench_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
         f"{os.cpu_count()} cores; load average {load[0]:.2f} at start, {end[0]:.2f} at end (other "
         "processes shared the cores: only ratios within this run mean anything).", "",
-        f"CSV: [{Path(args.csv).name}]({Path(args.csv).name}); plot: [{Path(args.plot).name}]({Path(args.plot).name}).",
+        f"CSV: [{Path(args.csv).name}]({Path(args.csv).name}); plot: "
+        f"[{Path(args.plot).name}]({Path(args.plot).name}).",
         "", "```", copy.getvalue().rstrip(), "```", ""]))
     print(f"report: {report}")
     return code

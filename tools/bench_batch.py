@@ -9,7 +9,8 @@ with empty scene caches (in this process and on the workers), so each includes t
 set-up as a real batch does. The three ways run interleaved, repeat by repeat, so load from
 other processes falls on all of them alike; medians are printed with the load average.
 Cluster start-up is timed on its own: it is paid once per `--workers` run, not per batch.
-Writes the dated report docs/benchmarks/<date>-batch.md (raytrace/testing/benchmarks.py; --no-report: don't).
+Writes the dated report docs/benchmarks/<date>-batch.md (raytrace/testing/benchmarks.py;
+--no-report: don't).
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from raytrace.testing import benchmarks
-from raytrace.distributed import cluster as dask_cluster, jobs as batch_jobs, runner
+from raytrace.distributed import cluster as dask_cluster
+from raytrace.distributed import jobs as batch_jobs
+from raytrace.distributed import runner
 from raytrace.pipeline.options import RenderOptions
+from raytrace.testing import benchmarks
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -69,12 +72,14 @@ def measure(args) -> int:
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
     t0 = time.perf_counter()
-    fast_malloc = dask_cluster._fast_malloc_on_workers()   # as `raytrace batch --workers N` starts them
+    # as `raytrace batch --workers N` starts them
+    fast_malloc = dask_cluster._fast_malloc_on_workers()
     fast_malloc.__enter__()
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
     client = Client(cluster)
-    client.run(lambda: bool(__import__("raytrace.distributed.tasks")))   # workers import the renderer once
+    # workers import the renderer once
+    client.run(lambda: bool(__import__("raytrace.distributed.tasks")))
     startup = time.perf_counter() - t0
 
     ways = {

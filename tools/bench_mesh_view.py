@@ -11,7 +11,8 @@ and saves it as PNG (f3d's default scene: its own lights, no shadows). Warm cach
 runs once before the timed rounds (OS file cache, Numba's compiled kernels, raytrace's mesh
 set-up cache), then the sides alternate (A, B, A, B, ...) and medians are reported, with the
 load average, and one more run's ``--stats`` (set-up stages; wall time of set-up, render and
-write; the render's includes loading the compiled kernels). Meshes: scenes/meshes/bunny.obj (69k triangles) and the bunny subdivided once
+write; the render's includes loading the compiled kernels). Meshes: scenes/meshes/bunny.obj (69k
+triangles) and the bunny subdivided once
 (278k triangles, written as binary PLY to a temporary folder), or those given.
 """
 
@@ -51,13 +52,14 @@ def timed(cmd) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--mesh", nargs="*", help="mesh files (default: the bunny and the bunny subdivided)")
+    ap.add_argument("--mesh", nargs="*",
+                    help="mesh files (default: the bunny and the bunny subdivided)")
     benchmarks.add_report_option(ap, "mesh-view")
     args = ap.parse_args()
     try:
         import f3d  # noqa: F401
     except ImportError:
-        raise SystemExit("needs f3d: pip install f3d")
+        raise SystemExit("needs f3d: pip install f3d") from None
     import trimesh
 
     with tempfile.TemporaryDirectory() as tmp, benchmarks.recording(
@@ -77,7 +79,8 @@ def main() -> None:
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the start")
         for mesh in meshes:
             n_tri = len(trimesh.load(mesh, force="mesh", process=False).faces)
-            ours = [sys.executable, "-m", "raytrace", "render", str(mesh), "-o", str(tmp / "ours.png")]
+            ours = [sys.executable, "-m", "raytrace", "render", str(mesh), "-o",
+                    str(tmp / "ours.png")]
             theirs = [sys.executable, "-c", F3D_SCRIPT, str(mesh), str(tmp / "f3d.png")]
             timed(ours), timed(theirs), timed(ours)          # warm: file cache, kernels, mesh cache
             a, b = [], []
@@ -85,10 +88,12 @@ def main() -> None:
                 a.append(timed(ours))
                 b.append(timed(theirs))
             ma, mb = statistics.median(a), statistics.median(b)
-            print(f"{mesh.name} ({n_tri:,} triangles): raytrace {ma:.3f} s (runs {min(a):.3f}-{max(a):.3f}), "
+            print(f"{mesh.name} ({n_tri:,} triangles): raytrace {ma:.3f} s (runs "
+                  f"{min(a):.3f}-{max(a):.3f}), "
                   f"f3d {mb:.3f} s ({min(b):.3f}-{max(b):.3f}): raytrace/f3d = {ma / mb:.2f}")
             rows.append((mesh.name, n_tri, ma, mb))
-            stats = subprocess.run(ours + ["--stats"], capture_output=True, text=True).stdout.splitlines()
+            stats = subprocess.run(ours + ["--stats"], capture_output=True,
+                                   text=True).stdout.splitlines()
             print("  where raytrace's time goes (one more run, --stats): "
                   + "; ".join(line for line in stats if line.startswith(("set-up", "wall"))))
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")

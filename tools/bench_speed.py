@@ -26,17 +26,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from raytrace.framing import load_scene
 from raytrace.pipeline.options import RenderOptions, RenderStats
-from raytrace.pipeline.tiles import block_order, fused_pixels_per_tile
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
 from raytrace.pipeline.shade import render_tile
-from raytrace.pipeline.tiles import run_tiles
-from raytrace.framing import load_scene
+from raytrace.pipeline.tiles import block_order, fused_pixels_per_tile, run_tiles
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,9 +73,10 @@ class Worker:
 
     def __init__(self, repo: Path, yaml: Path, image: Path):
         env = dict(os.environ, PYTHONPATH=str(repo))
-        self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(repo), str(yaml), str(image)],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
-                                     cwd=repo)
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(repo), str(yaml),
+                                      str(image)],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     env=env, cwd=repo)
         line = self.proc.stdout.readline()
         if line.strip() != "ready":
             raise RuntimeError(f"worker for {repo} failed to start")
@@ -169,7 +170,8 @@ def record_rays(prepared, scene, threads: int):
     tiles = []
     for s in range(0, n, per_tile):
         recorder.calls = []
-        render_tile(recording, frame, order[s:s + per_tile], samples, RenderOptions(threads=1), RenderStats())
+        render_tile(recording, frame, order[s:s + per_tile], samples, RenderOptions(threads=1),
+                    RenderStats())
         tiles.append(recorder.calls)
     return tiles
 
@@ -182,13 +184,14 @@ def cast_calls(engine, calls, coherent: bool):
     for kind, o, d, tfar in calls:
         n = len(d) if kind == "intersect" else len(o)
         if kind == "intersect":
-            embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o, d,
-                                   np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32),
+            embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o,
+                                   d, np.empty(n, np.int32), np.empty(n, np.int32),
+                                   np.empty(n, np.float32),
                                    np.empty(n, np.float32), np.empty(n, np.float32))
         else:
             t = np.full(1, np.inf, np.float32) if tfar is None else tfar
-            embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o, d, t,
-                                  np.empty(n, np.bool_))
+            embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o,
+                                  d, t, np.empty(n, np.bool_))
 
 
 def floor_fn(engine, tiles, threads: int):
@@ -221,21 +224,27 @@ def engine_settings(prepared, scene, repeats: int) -> list[str]:
         cast_calls(engine, by_kind[kind], coherent)
 
     fns = {(key, coherent, kind): (lambda e=e, c=coherent, k=kind: cast(e, c, k))
-           for key, e in variants.items() for coherent in (True, False) for kind in ("intersect", "occluded")}
+           for key, e in variants.items() for coherent in (True, False)
+           for kind in ("intersect", "occluded")}
     times = {k: [] for k in fns}
     for _ in range(repeats):
         for k, f in fns.items():
             times[k].append(timed(f)[1])
     med = {k: statistics.median(v) for k, v in times.items()}
-    base = med[((True, "medium", 16), True, "intersect")], med[((True, "medium", 16), True, "occluded")]
-    out = [f"\n== Embree 4 settings on this render's rays (1 thread, CPU ms; relative to robust, medium, "
+    base = (med[((True, "medium", 16), True, "intersect")],
+            med[((True, "medium", 16), True, "occluded")])
+    out = ["\n== Embree 4 settings on this render's rays (1 thread, CPU ms; relative to robust, "
+           "medium, "
            f"16, coherent: {1e3 * base[0]:.1f} ms primary, {1e3 * base[1]:.1f} ms shadow)"]
     for (robust, quality, width) in variants:
         row = []
         for coherent in (True, False):
-            p, q = med[((robust, quality, width), coherent, "intersect")], med[((robust, quality, width), coherent, "occluded")]
-            row.append(f"{'coherent' if coherent else 'incoherent'} {p / base[0]:.2f} / {q / base[1]:.2f}")
-        out.append(f"  {'robust' if robust else 'fast  '} {quality:6s} packets of {width:2d}: primary / shadow "
+            p, q = (med[((robust, quality, width), coherent, "intersect")],
+                    med[((robust, quality, width), coherent, "occluded")])
+            row.append(f"{'coherent' if coherent else 'incoherent'} {p / base[0]:.2f} / "
+                       f"{q / base[1]:.2f}")
+        out.append(f"  {'robust' if robust else 'fast  '} {quality:6s} packets of {width:2d}: "
+                   "primary / shadow "
                    + ", ".join(row))
     return out
 
@@ -257,9 +266,10 @@ def mitsuba_scene(scene, mi, directory: Path):
          "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
          "sensor": {"type": "perspective", "fov": cam.fov, "fov_axis": "y",
                     "to_world": mi.ScalarTransform4f().look_at(origin=list(cam.position),
-                                                              target=list(cam.look_at), up=list(cam.up)),
-                    "film": {"type": "hdrfilm", "width": scene.image.width, "height": scene.image.height,
-                             "rfilter": {"type": "box"}},
+                                                              target=list(cam.look_at),
+                                                               up=list(cam.up)),
+                    "film": {"type": "hdrfilm", "width": scene.image.width,
+                             "height": scene.image.height, "rfilter": {"type": "box"}},
                     "sampler": {"type": "independent", "sample_count": scene.image.samples}}}
     for i, mesh in enumerate(build_meshes(scene)):
         path = directory / f"mitsuba_mesh{i}.ply"
@@ -268,10 +278,12 @@ def mitsuba_scene(scene, mi, directory: Path):
         mat = scene.materials.get(mesh.material)
         diffuse = list(mat.diffuse) if mat else [0.8, 0.8, 0.8]
         d[f"mesh{i}"] = {"type": "ply", "filename": str(path), "face_normals": not mesh.smooth,
-                         "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": diffuse}}}
+                         "bsdf": {"type": "diffuse",
+                                  "reflectance": {"type": "rgb", "value": diffuse}}}
     for i, light in enumerate(scene.lights):
         d[f"light{i}"] = {"type": "directional", "direction": list(light.direction),
-                          "irradiance": {"type": "rgb", "value": [c * light.intensity for c in light.color]}}
+                          "irradiance": {"type": "rgb",
+                                         "value": [c * light.intensity for c in light.color]}}
     return d
 
 
@@ -317,7 +329,8 @@ def before_tree(commit: str) -> Path:
     """A git worktree of ``commit`` in the temporary directory (made once, reused)."""
     path = Path(tempfile.gettempdir()) / f"raytrace-before-{commit}"
     if not (path / "raytrace").is_dir():
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", str(path), commit],
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", str(path),
+                        commit],
                        check=True, capture_output=True)
     return path
 
@@ -328,12 +341,14 @@ def verdict(ok: bool) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mesh", type=Path, default=DEFAULT_MESH, help="the figure's mesh (default: the repo's bunny)")
+    ap.add_argument("--mesh", type=Path, default=DEFAULT_MESH,
+                    help="the figure's mesh (default: the repo's bunny)")
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (medians)")
     ap.add_argument("--before", default=BEFORE, help="the commit to compare against")
     ap.add_argument("--no-mitsuba", action="store_true")
     ap.add_argument("--engine", action="store_true",
-                    help="also measure the Embree 4 settings (packet width, robust flag, build quality, coherent flag)")
+                    help="also measure the Embree 4 settings (packet width, robust flag, build "
+                         "quality, coherent flag)")
     ap.add_argument("--report", type=Path, help="write the figures as a Markdown report here")
     args = ap.parse_args()
     load_start = os.getloadavg()
@@ -352,8 +367,8 @@ def main():
         old = Worker(before, yaml, work / "before.npy")
         diff = float(np.abs(np.load(ours.image) - np.load(old.image)).max())
         tiles = {t: record_rays(prepared, scene, t) for t in (1, 2)}
-        fns = {("ours", 1): lambda: ours.render(1), ("ours", 2): lambda: ours.render(2),
-               ("before", 1): lambda: old.render(1), ("before", 2): lambda: old.render(2),
+        fns = {("ours", 1): partial(ours.render, 1), ("ours", 2): partial(ours.render, 2),
+               ("before", 1): partial(old.render, 1), ("before", 2): partial(old.render, 2),
                ("embree", 1): floor_fn(prepared.accel, tiles[1], 1),
                ("embree", 2): floor_fn(prepared.accel, tiles[2], 2)}
         mitsuba = None if args.no_mitsuba else mitsuba_fn(scene, work)
@@ -363,7 +378,7 @@ def main():
         # in-process sides are timed around the call
         for k in fns:
             if k[0] not in ("ours", "before"):
-                fns[k] = (lambda f: lambda: timed(f))(fns[k])
+                fns[k] = partial(timed, fns[k])
         for f in fns.values():
             f()
         samples_of = {k: [] for k in fns}
@@ -378,26 +393,29 @@ def main():
         rows.append((name, m, diff, mitsuba, stats))
 
     stamp = datetime.date.today().isoformat()
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain",
+                            "--untracked-files=no"],
                            capture_output=True, text=True).stdout.strip()
     load_end = os.getloadavg()
     for name, m, diff, mitsuba, stats in rows:
         samples = int(name.split("/")[1].split()[0])
-        lines.append(f"\n== {name}, {stats.work['hits']:,} hits, rays {stats.rays['primary']:,} primary + "
+        lines.append(f"\n== {name}, {stats.work['hits']:,} hits, rays {stats.rays['primary']:,} "
+                     "primary + "
                      f"{stats.rays['shadow']:,} shadow")
         lines.append(f"  ray path: {stats.path}")
         lines.append(f"  largest pixel difference from the code before: {diff:.2e}")
         for t in (2, 1):
             o, b, e = m[("ours", t)], m[("before", t)], m[("embree", t)]
             ratio, cpu_ratio = o[0] / b[0], o[1] / b[1]
-            lines.append(f"  {t} thread{'s' if t > 1 else ''}: ours {1e3 * o[0]:.1f} ms wall ({1e3 * o[1]:.1f} CPU) | "
-                         f"before {1e3 * b[0]:.1f} ms ({1e3 * b[1]:.1f}) | bare Embree {1e3 * e[0]:.1f} ms "
+            lines.append(f"  {t} thread{'s' if t > 1 else ''}: ours {1e3 * o[0]:.1f} ms wall "
+                         f"({1e3 * o[1]:.1f} CPU) | before {1e3 * b[0]:.1f} ms ({1e3 * b[1]:.1f}) "
+                         f"| bare Embree {1e3 * e[0]:.1f} ms "
                          f"({1e3 * e[1]:.1f})")
-            lines.append(f"    ours / before = {ratio:.2f} wall, {cpu_ratio:.2f} CPU (target <= {TARGETS['before']}: "
-                         f"{verdict(ratio <= TARGETS['before'])} in wall time, "
-                         f"{verdict(cpu_ratio <= TARGETS['before'])} in CPU time); "
+            lines.append(f"    ours / before = {ratio:.2f} wall, {cpu_ratio:.2f} CPU (target <= "
+                         f"{TARGETS['before']}: {verdict(ratio <= TARGETS['before'])} in wall "
+                         f"time, {verdict(cpu_ratio <= TARGETS['before'])} in CPU time); "
                          f"ours / bare Embree = {o[0] / e[0]:.2f} wall, {o[1] / e[1]:.2f} CPU")
         scaling = m[("ours", 1)][0] / m[("ours", 2)][0]
         lines.append(f"  2 threads vs 1: ours {scaling:.2f}x (target >= {TARGETS['scaling']}: "
@@ -408,7 +426,8 @@ def main():
             mt = m[("mitsuba", 2)]
             q = m[("ours", 2)][0] / mt[0]
             target = TARGETS["mitsuba"][samples]
-            lines.append(f"  Mitsuba 3 llvm_ad_rgb, 2 threads: {1e3 * mt[0]:.1f} ms wall; ours / Mitsuba = {q:.2f} "
+            lines.append(f"  Mitsuba 3 llvm_ad_rgb, 2 threads: {1e3 * mt[0]:.1f} ms wall; ours / "
+                         f"Mitsuba = {q:.2f} "
                          f"(target <= {target}: {verdict(q <= target)})")
         else:
             lines.append(f"  Mitsuba 3 llvm_ad_rgb: not run ({mitsuba or 'disabled'})")
@@ -427,14 +446,17 @@ def main():
             a if not a.startswith("/") else f"<{Path(a).name}>" for a in sys.argv[1:])
         header = [f"# Speed, {stamp}", "",
                   f"Commit `{commit}`{' (with uncommitted changes)' if dirty else ''}; command: "
-                  f"`{command}`; mesh `{args.mesh.name}`; machine {platform.processor() or platform.machine()}, "
-                  f"{os.cpu_count()} cores; load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end "
-                  "(other processes shared the cores: only the ratios within this run mean anything).", "",
+                  f"`{command}`; mesh `{args.mesh.name}`; machine "
+                  f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; load "
+                  f"average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end (other "
+                  "processes shared the cores: only the ratios within this run mean anything).", "",
                   f"Medians of {args.repeats} interleaved rounds. *before* = commit {args.before} "
-                  "(embreex, per-stage pipeline); *bare Embree* = the same rays cast through Embree 4's "
+                  "(embreex, per-stage pipeline); *bare Embree* = the same rays cast through "
+                  "Embree 4's "
                   "packet queries on the same threads, nothing else.", "", "```"]
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text("\n".join(header + [lines[0].lstrip("\n")] + lines[1:] + ["```", ""]))
+        args.report.write_text("\n".join(header + [lines[0].lstrip("\n")] + lines[1:]
+                                         + ["```", ""]))
         print(f"wrote {args.report}")
 
 

@@ -37,7 +37,8 @@ BEFORE = "b768978"
 COMMANDS = [
     ("raytrace --help", ["--help"], 0.25),
     ("raytrace compare a.png b.png (640x480)", ["compare", "{a}", "{b}"], 0.4),
-    ("raytrace render scenes/showcase.yaml -o x.png", ["render", "scenes/showcase.yaml", "-o", "{out}"], 0.6),
+    ("raytrace render scenes/showcase.yaml -o x.png",
+     ["render", "scenes/showcase.yaml", "-o", "{out}"], 0.6),
     ("raytrace info scenes/showcase.yaml", ["info", "scenes/showcase.yaml"], None),
     # this checkout only: what the mesh cache saves
     ("raytrace render scenes/showcase.yaml -o x.png --no-cache",
@@ -49,13 +50,15 @@ MITSUBA = "import mitsuba; mitsuba.set_variant('scalar_rgb')"
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--before", default=BEFORE, help=f"the commit to compare with (default {BEFORE})")
+    ap.add_argument("--before", default=BEFORE,
+                    help=f"the commit to compare with (default {BEFORE})")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds (default 5)")
     args = ap.parse_args()
 
     tmp = Path(tempfile.mkdtemp(prefix="raytrace-startup-"))
     before_tree = tmp / "before"
-    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(before_tree), args.before], cwd=ROOT, check=True)
+    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(before_tree), args.before],
+                   cwd=ROOT, check=True)
     try:
         return run(args, tmp, before_tree)
     finally:
@@ -73,10 +76,13 @@ def run(args, tmp: Path, before_tree: Path) -> int:
     }
     cwd = {"before": before_tree, "after": ROOT}          # each side runs in its own checkout
     for name, env in sides.items():
-        where = subprocess.run([sys.executable, "-c", "import raytrace; print(raytrace.__file__)"], env=env,
-                               cwd=cwd[name], capture_output=True, text=True, check=True).stdout.strip()
+        where = subprocess.run([sys.executable, "-c", "import raytrace; print(raytrace.__file__)"],
+                               env=env, cwd=cwd[name], capture_output=True, text=True,
+                               check=True).stdout.strip()
         assert Path(where).resolve().is_relative_to(cwd[name].resolve()), (name, where)
-    commands = [(n, [sys.executable, "-c", "import sys; from raytrace.cli.main import main; sys.exit(main())",
+    commands = [(n,
+                 [sys.executable, "-c",
+                  "import sys; from raytrace.cli.main import main; sys.exit(main())",
                      *[x.format(a=a, b=b, out=tmp / "x.png") for x in argv]], target)
                 for n, argv, target in COMMANDS]
     if _has_mitsuba():
@@ -108,12 +114,15 @@ def run(args, tmp: Path, before_tree: Path) -> int:
                             text=True).stdout.strip()
     # a report of an earlier run (docs/benchmarks/) is not a change of the code measured
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                            ":!docs/benchmarks"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+                            ":!docs/benchmarks"], cwd=ROOT, capture_output=True,
+                           text=True).stdout.strip()
     lines = [f"# Start-up times ({datetime.date.today()})", "",
-             f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: {args.before}. "
-             f"`python tools/bench_startup.py --repeats {args.repeats}` on {(benchmarks.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; "
-             f"load average {load[0]:.2f} at the start, {load_after[0]:.2f} at the end. Whole-process wall "
-             f"time in seconds, the median of {args.repeats} interleaved runs (min and max in brackets), warm caches.",
+             f"After: commit {commit}{' (with uncommitted changes)' if dirty else ''}; before: "
+             f"{args.before}. `python tools/bench_startup.py --repeats {args.repeats}` on "
+             f"{(benchmarks.cpu_model() or 'unknown CPU')}, {os.cpu_count()} cores; load average "
+             f"{load[0]:.2f} at the start, {load_after[0]:.2f} at the end. Whole-process wall time "
+             f"in seconds, the median of {args.repeats} interleaved runs (min and max in "
+             "brackets), warm caches.",
              "",
              "| command | before | after | after / before | target |",
              "|---|---|---|---|---|"]
@@ -123,19 +132,23 @@ def run(args, tmp: Path, before_tree: Path) -> int:
         m_after = statistics.median(after)
         cells = [n, _fmt(bef) if bef else "–", _fmt(after),
                  f"{m_after / statistics.median(bef):.2f}" if bef else "–",
-                 "–" if target is None else f"≤ {target} s: {'met' if m_after <= target else 'NOT met'}"]
+                 "–" if target is None else f"≤ {target} s: "
+                                            f"{'met' if m_after <= target else 'NOT met'}"]
         lines.append("| " + " | ".join(cells) + " |")
 
     render_cmd = commands[2][1]
     lines += ["", "## Where the render's time goes", "",
-              "`raytrace render scenes/showcase.yaml -o x.png --stats`, set-up and wall times (one run each):", ""]
+              "`raytrace render scenes/showcase.yaml -o x.png --stats`, set-up and wall times (one "
+              "run each):", ""]
     for s in sides:
-        stats = subprocess.run([*render_cmd, "--stats"], cwd=cwd[s], env=sides[s], capture_output=True,
-                               text=True, check=True).stdout
+        stats = subprocess.run([*render_cmd, "--stats"], cwd=cwd[s], env=sides[s],
+                               capture_output=True, text=True, check=True).stdout
         lines += [f"{s}:", "", "```"]
-        lines += [ln for ln in stats.splitlines() if ln.startswith(("set-up", "wall", "mesh cache"))] + ["```", ""]
-    lines += ["Imports of the render over 10 ms, after (`python -X importtime`, cumulative, top level only; "
-              "numba.np.arraymath is imported by Numba's first dispatch, and imports scipy.linalg for its "
+        lines += [ln for ln in stats.splitlines() if ln.startswith(("set-up", "wall",
+                                                                    "mesh cache"))] + ["```", ""]
+    lines += ["Imports of the render over 10 ms, after (`python -X importtime`, cumulative, top "
+              "level only; numba.np.arraymath is imported by Numba's first dispatch, and imports "
+              "scipy.linalg for its "
               "BLAS check):", "", "```"]
     lines += _importtime(render_cmd, sides["after"]) + ["```", ""]
 
@@ -153,7 +166,8 @@ def _fmt(ts: list[float]) -> str:
 
 
 def _importtime(cmd: list[str], env: dict) -> list[str]:
-    p = subprocess.run([cmd[0], "-X", "importtime", *cmd[1:]], cwd=ROOT, env=env, capture_output=True, text=True)
+    p = subprocess.run([cmd[0], "-X", "importtime", *cmd[1:]], cwd=ROOT, env=env,
+                       capture_output=True, text=True)
     rows = []
     for line in p.stderr.splitlines():
         m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \| ( *)(\S+)", line)

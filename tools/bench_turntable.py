@@ -19,12 +19,11 @@ import sys
 import time
 from pathlib import Path
 
-from raytrace.testing import benchmarks
 import raytrace
 from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-
+from raytrace.testing import benchmarks
 from raytrace.turntables import orbit as tt
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -94,11 +93,16 @@ def measure(args) -> int:
     print(f"scene {args.scene}: {args.width}x{args.height}, {args.samples} spp, {n} frames, "
           f"threads {args.threads or os.cpu_count()}, medians of {args.repeats} repeats")
     print(f"load average (1, 5, 15 min): before {load_before[0]:.2f} {load_before[1]:.2f} "
-          f"{load_before[2]:.2f}, after {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}")
-    print(f"set-up (prepare) per scene:   {setup:8.3f} s  (turntable's own: {med['shared_setup']:.3f} s)")
-    print(f"turntable, {n} frames:        {med['shared']:8.3f} s  ({med['shared'] / n:.3f} s per frame)")
-    print(f"{n} single renders + set-ups: {med['singles']:8.3f} s  ({med['singles'] / n:.3f} s per frame)")
-    print(f"saved by sharing:            {saved:8.3f} s  vs (N - 1) x set-up = {(n - 1) * setup:.3f} s "
+          f"{load_before[2]:.2f}, after {load_after[0]:.2f} {load_after[1]:.2f} "
+          f"{load_after[2]:.2f}")
+    print(f"set-up (prepare) per scene:   {setup:8.3f} s  (turntable's own: "
+          f"{med['shared_setup']:.3f} s)")
+    print(f"turntable, {n} frames:        {med['shared']:8.3f} s  ({med['shared'] / n:.3f} s per "
+          "frame)")
+    print(f"{n} single renders + set-ups: {med['singles']:8.3f} s  ({med['singles'] / n:.3f} s per "
+          "frame)")
+    print(f"saved by sharing:            {saved:8.3f} s  vs (N - 1) x set-up = "
+          f"{(n - 1) * setup:.3f} s "
           f"(ratio {saved / ((n - 1) * setup):.2f})")
     print(f"singles / turntable:         {med['singles'] / med['shared']:8.2f}x")
     return 0

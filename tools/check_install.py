@@ -51,14 +51,18 @@ def main() -> int:
 
     try:
         wheel_dir, venv = tmp / "wheel", tmp / "venv"
-        run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(wheel_dir)])
+        run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w",
+             str(wheel_dir)])
         (wheel,) = wheel_dir.glob("raytrace-*.whl")
         run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
         python = venv / "bin" / "python"
-        purelib = Path(subprocess.check_output([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        purelib = Path(subprocess.check_output([str(python), "-c",
+                                                "import sysconfig; "
+                                                "print(sysconfig.get_paths()['purelib'])"],
                                                text=True).strip())
         (purelib / "_raytrace_deps.pth").write_text("\n".join(_dependency_dirs()) + "\n")
-        run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)])
+        run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q",
+             str(wheel)])
         package = purelib / "raytrace"
         _read_only(package)
         say(f"installed {wheel.name} into {venv}; {package} made read-only")
@@ -68,21 +72,24 @@ def main() -> int:
             d.mkdir()
             os.chmod(d, 0o777)
         env = {k: v for k, v in os.environ.items()
-               if k not in ("RAYTRACE_CACHE_DIR", "RAYTRACE_NO_CACHE", "XDG_CACHE_HOME", "NUMBA_CACHE_DIR",
-                            "PYTHONPATH", "VIRTUAL_ENV")}
+               if k not in ("RAYTRACE_CACHE_DIR", "RAYTRACE_NO_CACHE", "XDG_CACHE_HOME",
+                            "NUMBA_CACHE_DIR", "PYTHONPATH", "VIRTUAL_ENV")}
         env.update(HOME=str(home), PATH=f"{venv / 'bin'}:{env.get('PATH', '')}")
-        as_user = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"] if os.geteuid() == 0 else []
+        as_user = (["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"] if os.geteuid()
+                   == 0 else [])
         if as_user:
             say("running as uid 65534 (nobody): root would write to the read-only folder anyway")
 
         def raytrace(*a):
             t0 = time.perf_counter()
-            p = subprocess.run([*as_user, str(venv / "bin" / "raytrace"), *map(str, a)], cwd=work, env=env,
-                               capture_output=True, text=True)
+            p = subprocess.run([*as_user, str(venv / "bin" / "raytrace"), *map(str, a)], cwd=work,
+                               env=env, capture_output=True, text=True)
             return p, time.perf_counter() - t0
 
-        where = subprocess.run([*as_user, str(python), "-c", "import raytrace; print(raytrace.__file__)"],
-                               cwd=work, env=env, capture_output=True, text=True, check=True).stdout.strip()
+        where = subprocess.run([*as_user, str(python), "-c",
+                                "import raytrace; print(raytrace.__file__)"],
+                               cwd=work, env=env, capture_output=True, text=True,
+                               check=True).stdout.strip()
         check(Path(where).is_relative_to(package), f"raytrace imported from {where}")
         p, _ = raytrace("--version")
         from raytrace import __version__
@@ -90,9 +97,11 @@ def main() -> int:
 
         p, first = raytrace("render", SCENE, "-o", "first.png")
         check(p.returncode == 0, f"first render: exit {p.returncode}")
-        check("compiling the render kernels" in p.stderr, f"first render ({first:.2f} s), stderr: {p.stderr.strip()}")
+        check("compiling the render kernels" in p.stderr,
+              f"first render ({first:.2f} s), stderr: {p.stderr.strip()}")
         p, second = raytrace("render", SCENE, "-o", "second.png")
-        check(p.returncode == 0 and p.stderr == "", f"second render ({second:.2f} s), stderr: {p.stderr.strip()!r}")
+        check(p.returncode == 0 and p.stderr == "",
+              f"second render ({second:.2f} s), stderr: {p.stderr.strip()!r}")
 
         in_package = sorted(package.rglob("*.nbi"))
         numba_user = sorted((home / ".cache" / "numba").rglob("*.nbi"))
@@ -102,10 +111,13 @@ def main() -> int:
         check(meshes, f"mesh cache entries in HOME/.cache/raytrace/meshes: {len(meshes)}")
 
         here = tmp / "checkout.png"
-        run([sys.executable, "-m", "raytrace", "render", str(SCENE), "-o", str(here)], env_extra={"RAYTRACE_NO_CACHE": "1"})
-        p, _ = raytrace("compare", here, work / "second.png", "--fail", "0", "--warn", "0", "--neighbourhood", "0")
+        run([sys.executable, "-m", "raytrace", "render", str(SCENE), "-o", str(here)],
+            env_extra={"RAYTRACE_NO_CACHE": "1"})
+        p, _ = raytrace("compare", here, work / "second.png", "--fail", "0", "--warn", "0",
+                        "--neighbourhood", "0")
+        said = p.stdout.strip().splitlines()[-1] if p.stdout.strip() else p.stderr.strip()
         check(p.returncode == 0, f"the installed render against this checkout's (zero tolerances): "
-                                 f"{p.stdout.strip().splitlines()[-1] if p.stdout.strip() else p.stderr.strip()}")
+                                 f"{said}")
         say("\n".join(_results))
         ok = all(_passed)
         say("all checks passed" if ok else "SOME CHECKS FAILED")
@@ -118,8 +130,10 @@ def main() -> int:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     out = ROOT / "docs" / "benchmarks" / f"{datetime.date.today()}-install.md"
-    out.write_text(f"# A non-editable install with a read-only package folder ({datetime.date.today()})\n\n"
-                   f"Commit {commit}; `python tools/check_install.py`.\n\n```\n" + "\n".join(lines) + "\n```\n")
+    out.write_text("# A non-editable install with a read-only package folder "
+                   f"({datetime.date.today()})\n\n"
+                   f"Commit {commit}; `python tools/check_install.py`.\n\n```\n" + "\n".join(lines)
+                   + "\n```\n")
     print(f"wrote {out.relative_to(ROOT)}")
     return 0 if ok else 1
 
@@ -140,7 +154,8 @@ def run(cmd, env_extra=None):
 
 def _dependency_dirs() -> list[str]:
     """This interpreter's package folders (where the dependencies are installed)."""
-    dirs = [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"], *site.getsitepackages()]
+    dirs = [sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"],
+            *site.getsitepackages()]
     return list(dict.fromkeys(d for d in dirs if os.path.isdir(d)))
 
 

@@ -35,7 +35,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 PATHS = {
     "native": {},
-    "x86-64-v3": {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "NUMBA_CPU_NAME": "znver3"},
+    "x86-64-v3": {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+                  "NUMBA_CPU_NAME": "znver3"},
     "x86-64-v2": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
                   "NUMBA_CPU_NAME": "x86-64-v2"},
 }
@@ -53,12 +54,14 @@ from raytrace.testing import reference_scene, render_reference
 from numpy._core._multiarray_umath import __cpu_features__ as features
 rows = []
 for p in scene_files():
-    c = compare_images(read_image(reference_path(p)), render_reference(reference_scene(load_scene(p))), Tolerance())
+    c = compare_images(read_image(reference_path(p)),
+                       render_reference(reference_scene(load_scene(p))), Tolerance())
     rows.append([p.stem, c.max_error, c.fail_fraction_percent, c.neighbourhood_max, c.verdict])
 im = np.random.default_rng(7).normal(0.5, 0.6, (64, 64, 3)).astype(np.float32)
 got, ref = second_difference(im), second_difference_reference(im)
 print(json.dumps({"scenes": rows, "sd_max_abs": float(np.abs(got - ref).max()),
-                  "sd_differ": int((got != ref).sum()), "sd_total": int(got.size), "numpy_v4": bool(features.get("X86_V4"))}))
+                  "sd_differ": int((got != ref).sum()), "sd_total": int(got.size),
+                  "numpy_v4": bool(features.get("X86_V4"))}))
 """
 
 
@@ -71,7 +74,8 @@ def run_path(name: str, env_extra: dict, suite: bool, tmp: Path) -> dict:
     if suite:
         proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"],
                               cwd=ROOT, env=env, capture_output=True, text=True)
-        result["suite"] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-300:]
+        result["suite"] = (proc.stdout.strip().splitlines()[-1] if proc.stdout.strip()
+                           else proc.stderr[-300:])
     return result
 
 
@@ -84,20 +88,23 @@ def main() -> int:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     lines = [f"# Tests and references on emulated CPU paths ({datetime.date.today()})", "",
-             f"Commit {commit}; `python tools/cpu_paths.py{' --suite' if args.suite else ''}` on this "
-             f"machine ({(benchmarks.cpu_model() or 'unknown CPU')}). Thresholds: a channel off by more than "
-             f"{config.COMPARE_FAIL} on more than {config.COMPARE_FAIL_PERCENT}% of pixels, or a 3x3 "
+             f"Commit {commit}; `python tools/cpu_paths.py{' --suite' if args.suite else ''}` on "
+             f"this machine ({(benchmarks.cpu_model() or 'unknown CPU')}). Thresholds: a channel "
+             f"off by more than {config.COMPARE_FAIL} on more than {config.COMPARE_FAIL_PERCENT}% "
+             "of pixels, or a 3x3 "
              f"mean over {config.COMPARE_NEIGHBOURHOOD}, fails.", ""]
     with tempfile.TemporaryDirectory() as tmp:
         for name, env in PATHS.items():
             r = run_path(name, env, args.suite, Path(tmp))
-            section = [f"## {name} ({', '.join(f'{k}={v}' for k, v in env.items()) or 'as is'})", "",
-                       f"NumPy's AVX-512 loops on: {r['numpy_v4']}. second_difference kernel against "
-                       f"its NumPy reference: {r['sd_differ']} of {r['sd_total']} values differ, by at "
-                       f"most {r['sd_max_abs']:.2e}.", "",
+            section = [f"## {name} ({', '.join(f'{k}={v}' for k, v in env.items()) or 'as is'})",
+                       "",
+                       f"NumPy's AVX-512 loops on: {r['numpy_v4']}. second_difference kernel "
+                       f"against its NumPy reference: {r['sd_differ']} of {r['sd_total']} values "
+                       f"differ, by at most {r['sd_max_abs']:.2e}.", "",
                        "| scene | max error | pixels over fail % | 3x3 mean max | verdict |",
                        "|---|---|---|---|---|"]
-            section += [f"| {s} | {m:.5f} | {f:.3f} | {n:.6f} | {v} |" for s, m, f, n, v in r["scenes"]]
+            section += [f"| {s} | {m:.5f} | {f:.3f} | {n:.6f} | {v} |"
+                        for s, m, f, n, v in r["scenes"]]
             if args.suite:
                 section += ["", f"Suite: {r['suite']}"]
             print("\n".join(section), flush=True)

@@ -9,7 +9,8 @@ Prints, per pair: the percentage of pixels whose largest channel difference exce
 candidate pixel threshold (display values: clamped, sRGB-encoded), the max and mean error,
 OSPRay's worst 3x3 mean error, and FLIP; then, over all scenes, the range of each kind of pair
 (the table docs/regression-testing.md links to). Writes the dated report
-docs/benchmarks/<date>-thresholds.md (raytrace/testing/benchmarks.py). The choice in raytrace/config.py
+docs/benchmarks/<date>-thresholds.md (raytrace/testing/benchmarks.py). The choice in
+raytrace/config.py
 cites these figures.
 """
 
@@ -17,18 +18,17 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from raytrace.testing import benchmarks
 from raytrace import config
+from raytrace.framing import load_scene
 from raytrace.io.compare import Tolerance, compare_images
 from raytrace.io.images import read_image, write_image
-from raytrace.framing import load_scene
-from raytrace.testing import perturbations, reference_scene, render_reference, stored_as
+from raytrace.testing import benchmarks, perturbations, reference_scene, render_reference, stored_as
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -43,13 +43,15 @@ def row(label, ref, img, space="display"):
     d = np.abs(np.asarray(_disp(ref, space)) - np.asarray(_disp(img, space))).max(axis=2)
     pct = "  ".join(f"{100.0 * (d > t).mean():7.3f}" for t in CANDIDATES)
     print(f"  {label:<22} {pct}   max {c.max_error:8.5f}  mean {c.mean_error:9.2e}  "
-          f"3x3 {c.neighbourhood_max:9.2e}  FLIP {c.flip:.5f}  {c.verdict}  (Blender's: {b.verdict})")
+          f"3x3 {c.neighbourhood_max:9.2e}  FLIP {c.flip:.5f}  {c.verdict}  (Blender's: "
+          f"{b.verdict})")
     return c, b
 
 
 def _disp(img, space):
-    from raytrace.io.compare import _in_space
     import OpenImageIO as oiio
+
+    from raytrace.io.compare import _in_space
     return _in_space(np.asarray(img, np.float32)[:, :, :3], space).get_pixels(oiio.FLOAT)
 
 
@@ -74,12 +76,12 @@ def summary(kinds: dict) -> str:
     pixels over the fail threshold and of the worst 3x3 mean error, how many fail with config's
     limits and how many with Blender's."""
     fail, pct, hood = config.COMPARE_FAIL, config.COMPARE_FAIL_PERCENT, config.COMPARE_NEIGHBOURHOOD
-    lines = [f"Over {len({s for rows in kinds.values() for s, _ in rows})} scenes at the reference size. "
-             f"Limits (raytrace/config.py): a pixel fails over {fail:g}, an image over {pct:g}% of its "
-             f"pixels or a worst 3x3 mean error over {hood:g}. A pair that must pass should be far "
-             f"below both limits, one that must fail above at least one.", "",
-             f"| pair | must | pixels over {fail:g} (%) | worst 3x3 mean | max error | fails (of scenes) "
-             f"| fails with Blender's {BLENDER.fail:g} / {BLENDER.fail_percent:g}% |",
+    lines = [f"Over {len({s for rows in kinds.values() for s, _ in rows})} scenes at the reference "
+             f"size. Limits (raytrace/config.py): a pixel fails over {fail:g}, an image over "
+             f"{pct:g}% of its pixels or a worst 3x3 mean error over {hood:g}. A pair that must "
+             f"pass should be far below both limits, one that must fail above at least one.", "",
+             f"| pair | must | pixels over {fail:g} (%) | worst 3x3 mean | max error | fails (of "
+             f"scenes) | fails with Blender's {BLENDER.fail:g} / {BLENDER.fail_percent:g}% |",
              "|---|---|---|---|---|---|---|"]
     for kind, rows in kinds.items():
         c = [r for _, (r, _) in rows]
@@ -87,7 +89,8 @@ def summary(kinds: dict) -> str:
         p = [r.fail_fraction_percent for r in c]
         n = [r.neighbourhood_max for r in c]
         m = [r.max_error for r in c]
-        lines.append(f"| {kind} | {'pass' if kind in MUST_PASS else '(old rule)' if kind in OLD_RULE else 'fail'} | {min(p):.3g} – {max(p):.3g} | "
+        verdict = 'pass' if kind in MUST_PASS else '(old rule)' if kind in OLD_RULE else 'fail'
+        lines.append(f"| {kind} | {verdict} | {min(p):.3g} – {max(p):.3g} | "
                      f"{min(n):.2g} – {max(n):.2g} | {min(m):.2g} – {max(m):.2g} | "
                      f"{sum(not r.passed for r in c)} of {len(c)} | "
                      f"{sum(not r.passed for r in b)} of {len(b)} |")
@@ -95,7 +98,8 @@ def summary(kinds: dict) -> str:
 
 
 def measure(scenes) -> dict:
-    """Print every scene's pairs; return {kind: [(scene name, (Comparison, Blender's Comparison))]}."""
+    """Print every scene's pairs; return {kind: [(scene name, (Comparison, Blender's
+    Comparison))]}."""
     kinds: dict = {}
 
     def keep(kind, name, comparison):
@@ -131,7 +135,8 @@ def measure(scenes) -> dict:
                     continue
                 image = render_reference(changed, threads=2)
                 keep(name, path.stem, row(name, half, image))
-                keep(f"{name}, PNG reference", path.stem, row(f"{name}, PNG ref", png_ref, stored_as(png, image)))
+                keep(f"{name}, PNG reference", path.stem,
+                     row(f"{name}, PNG ref", png_ref, stored_as(png, image)))
     return kinds
 
 

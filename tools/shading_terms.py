@@ -28,18 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
+from raytrace.framing import scene_from_dict
 from raytrace.io.atomic import atomic_output
 from raytrace.io.images import write_image
 from raytrace.pipeline.render import render
-from raytrace.framing import scene_from_dict
-from raytrace.testing.scenes import (TERMS_AMBIENT, TERMS_DIFFUSE, TERMS_EXPONENT, TERMS_SPECULAR,
-                                     shading_term_scenes)
+from raytrace.testing.scenes import (
+    TERMS_AMBIENT,
+    TERMS_DIFFUSE,
+    TERMS_EXPONENT,
+    TERMS_SPECULAR,
+    shading_term_scenes,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
 LEGEND = (f"Utah teapot, smooth normals\none directional light from the right,\nshadow rays on\n"
-          f"c_r = {TERMS_DIFFUSE}\nc_a = {TERMS_AMBIENT}, c_p = {TERMS_SPECULAR}, p = {TERMS_EXPONENT}\n"
-          f"V: shadow visibility (0 or 1)\nGooch: the paper's defaults,\nsilhouette 0.2\n"
+          f"c_r = {TERMS_DIFFUSE}\nc_a = {TERMS_AMBIENT}, c_p = {TERMS_SPECULAR}, p = "
+          f"{TERMS_EXPONENT}\nV: shadow visibility (0 or 1)\nGooch: the paper's "
+          "defaults,\nsilhouette 0.2\n"
           f"made by tools/shading_terms.py")
 
 
@@ -51,7 +57,8 @@ def panels(width: int, height: int, samples: int) -> list[tuple[str, str, np.nda
 def sum_error(rendered) -> float:
     """Largest |sum - (ambient + Lambert + Blinn-Phong)| over the image (linear values)."""
     by = {label: image for label, _, image in rendered}
-    return float(np.abs(by["sum"] - (by["ambient"] + by["Lambert"] + by["Blinn-Phong highlight"])).max())
+    return float(np.abs(by["sum"] - (by["ambient"] + by["Lambert"]
+                                     + by["Blinn-Phong highlight"])).max())
 
 
 def figure(rendered, columns: int = 4, label_height: int = 40):
@@ -61,7 +68,9 @@ def figure(rendered, columns: int = 4, label_height: int = 40):
     h, w = rendered[0][2].shape[:2]
     rows = -(-len(rendered) // columns)
     gap = 6
-    sheet = Image.new("RGB", (columns * w + (columns - 1) * gap, rows * (h + label_height) + (rows - 1) * gap),
+    sheet = Image.new("RGB",
+                      (columns * w + (columns - 1) * gap,
+                       rows * (h + label_height) + (rows - 1) * gap),
                       (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
     title, formula_font = ImageFont.load_default(size=15), ImageFont.load_default(size=12)
@@ -77,7 +86,8 @@ def figure(rendered, columns: int = 4, label_height: int = 40):
         if len(rendered) % columns:              # the legend in the first free cell
             i = len(rendered)
             x, y = (i % columns) * (w + gap), (i // columns) * (h + label_height + gap)
-            draw.multiline_text((x + 8, y + 8), LEGEND, fill=(40, 40, 40), font=formula_font, spacing=5)
+            draw.multiline_text((x + 8, y + 8), LEGEND, fill=(40, 40, 40), font=formula_font,
+                                spacing=5)
     return sheet
 
 

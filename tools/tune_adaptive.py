@@ -22,21 +22,22 @@ times the chosen rule). Writes the dated report docs/benchmarks/<date>-tune-adap
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from raytrace.testing import benchmarks
 from raytrace import config
 from raytrace.analytic import truth_render
+from raytrace.framing import load_scene, scene_from_dict
 from raytrace.io.compare import compare_images
+from raytrace.pipeline.adaptive import sample_counts, second_difference
 from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-from raytrace.pipeline.adaptive import sample_counts, second_difference
-from raytrace.framing import load_scene, scene_from_dict
+from raytrace.testing import benchmarks
 from raytrace.testing.scenes import showcase_like
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -85,8 +86,10 @@ def measure() -> int:
         if kind == "truth":
             ref = truth_render(scene, threads=THREADS)
         else:
-            ref = render(scene.with_image(samples=256), options=options, prepared=prep).astype(np.float64)
-        images = {n: render(scene.with_image(samples=n), options=options, prepared=prep) for n in COUNTS}
+            ref = render(scene.with_image(samples=256), options=options,
+                         prepared=prep).astype(np.float64)
+        images = {n: render(scene.with_image(samples=n), options=options,
+                            prepared=prep) for n in COUNTS}
         se = {n: ((images[n] - ref) ** 2).sum(axis=-1) for n in COUNTS}
         d = second_difference(images[1])
         budget = se[16].sum()
@@ -94,12 +97,14 @@ def measure() -> int:
         print(f"\n== {name} (reference: {kind}; {time.perf_counter() - t0:.0f} s)")
         print("  contrast   pixels  share of centre SE   mean SE per pixel at " +
               " ".join(f"{n:>8d}" for n in COUNTS))
-        for lo, hi in zip(BINS, BINS[1:]):
+        for lo, hi in itertools.pairwise(BINS):
             m = (d * 255 >= lo) & (d * 255 < hi)
             if m.any():
-                print(f"  {lo:3d}-{hi:3d}  {m.mean():8.4f}  {se[1][m].sum() / se[1].sum():18.3f}   " + " " * 21 +
+                print(f"  {lo:3d}-{hi:3d}  {m.mean():8.4f}  {se[1][m].sum() / se[1].sum():18.3f}   "
+                      + " " * 21 +
                       " ".join(f"{se[n][m].mean():8.1e}" for n in COUNTS))
-        print(f"  {'rule':22s} {'N at uniform 16 RMSE':>20s} {'refine rays':>12s}   at N=16: {'RMSE':>6s} {'FLIP':>6s} {'rays':>6s}")
+        print(f"  {'rule':22s} {'N at uniform 16 RMSE':>20s} {'refine rays':>12s}   at N=16: "
+              f"{'RMSE':>6s} {'FLIP':>6s} {'rays':>6s}")
         for label, kw in rules:
             reach = None
             for n in range(4, 65):
@@ -114,8 +119,10 @@ def measure() -> int:
             got = f"{reach[0]:>20d} {reach[1]:12.3f}" if reach else f"{'not reached':>20s} {'':12s}"
             print(f"  {label:22s} {got}   at N=16: {rmse:6.3f} {flip:6.3f} {rays:6.3f}", flush=True)
     print(f"\ndefaults: threshold {config.ADAPTIVE_CONTRAST * 255:.0f}/255, full "
-          f"{config.ADAPTIVE_FULL_CONTRAST * 255:.0f}/255, exponent {config.ADAPTIVE_EXPONENT}, min side "
-          f"{config.ADAPTIVE_MIN_SIDE}, grow {config.ADAPTIVE_GROW}; total {time.perf_counter() - t0:.0f} s")
+          f"{config.ADAPTIVE_FULL_CONTRAST * 255:.0f}/255, exponent {config.ADAPTIVE_EXPONENT}, "
+          "min side "
+          f"{config.ADAPTIVE_MIN_SIDE}, grow {config.ADAPTIVE_GROW}; total "
+          f"{time.perf_counter() - t0:.0f} s")
     return 0
 
 

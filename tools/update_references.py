@@ -6,7 +6,8 @@
 Each scene is rendered the way tests/test_regression.py renders it (raytrace.testing:
 ``config.REFERENCE_WIDTH`` wide, at most ``config.REFERENCE_MAX_SAMPLES`` samples per pixel) and
 written as half-float EXR; a reference the new render matches to within one half-float step is
-left as it is (--force rewrites it). Where a reference existed, the line printed says how far the new one
+left as it is (--force rewrites it). Where a reference existed, the line printed says how far the
+new one
 moved from it (``raytrace compare``'s figures), so an unintended change shows before it is
 committed. ``python -m pytest tests/test_regression.py --update-references`` does the same.
 """
@@ -17,10 +18,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from raytrace.io.compare import compare_images
 from raytrace.errors import SceneError
-from raytrace.io.images import read_image, write_image
 from raytrace.framing import load_scene
+from raytrace.io.compare import compare_images
+from raytrace.io.images import read_image, write_image
 from raytrace.testing import reference_scene, render_reference, within_half_float
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,7 +35,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=REFERENCES,
                         help="folder of the references (default: tests/references)")
     parser.add_argument("--force", action="store_true",
-                        help="rewrite references even where the render is within half-float rounding of them")
+                        help="rewrite references even where the render is within half-float "
+                             "rounding of them")
     args = parser.parse_args(argv)
     scenes = [Path(s) for s in args.scenes] or sorted((ROOT / "scenes").glob("*.yaml"))
     try:

@@ -9,7 +9,13 @@ from ..distributed.jobs import FORMATS, IMAGE_KEYS, load_jobs
 from ..distributed.runner import run_batch
 from ..errors import InputError
 from ..io.previews import check_video
-from .common import add_cluster_flags, add_image_flags, add_output_flags, output_settings, render_options
+from .common import (
+    add_cluster_flags,
+    add_image_flags,
+    add_output_flags,
+    output_settings,
+    render_options,
+)
 
 
 def add_command(subparsers) -> None:
@@ -42,7 +48,8 @@ def cmd_batch(args) -> int:
         if getattr(args, flag, False):
             image[flag] = True
     if getattr(args, "aov", None):
-        raise InputError("--aov is not supported by batches yet (render the scene on its own)", args.jobs)
+        raise InputError("--aov is not supported by batches yet (render the scene on its own)",
+                         args.jobs)
     written = output_settings(args)
     if args.video:
         check_video(args.video)

@@ -16,19 +16,24 @@ def add_image_flags(p: argparse.ArgumentParser):
     p.add_argument("--height", type=int, help="image height in pixels (overrides image.height)")
     p.add_argument("--samples", type=int, help="samples per pixel (overrides image.samples)")
     p.add_argument("--adaptive", action="store_true",
-                   help="adaptive supersampling: samples only where neighbours differ, graded by the "
-                        "contrast (about --samples at a medium edge, up to 4x on strong ones; sets "
+                   help="adaptive supersampling: samples only where neighbours differ, graded by "
+                        "the contrast (about --samples at a medium edge, up to 4x on strong ones; "
+                        "sets "
                         "image.adaptive)")
     p.add_argument("--aov", metavar="NAMES",
-                   help="auxiliary passes as named EXR channels, comma-separated: depth, normal, albedo, "
-                        "object_id, primitive_id, shadow, diffuse, specular, or all (sets image.aovs)")
+                   help="auxiliary passes as named EXR channels, comma-separated: depth, normal, "
+                        "albedo, "
+                        "object_id, primitive_id, shadow, diffuse, specular, or all (sets "
+                        "image.aovs)")
     p.add_argument("--alpha", action="store_true",
-                   help="write an alpha channel; the background becomes transparent (sets image.alpha)")
+                   help="write an alpha channel; the background becomes transparent (sets "
+                        "image.alpha)")
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: every core)")
     p.add_argument("--no-terminator-fix", action="store_true",
                    help="turn off Hanika's shadow-terminator offset on smooth meshes")
     p.add_argument("--no-cache", action="store_true",
-                   help="build every mesh from its file, without the set-up cache (read or written)")
+                   help="build every mesh from its file, without the set-up cache (read or "
+                        "written)")
 
 
 def add_output_flags(p: argparse.ArgumentParser):
@@ -45,7 +50,8 @@ def output_settings(args) -> OutputSettings:
     """The OutputSettings of the flags of ``add_output_flags``, validated."""
     exposure = getattr(args, "exposure", 0.0)
     if not math.isfinite(exposure) or abs(exposure) > 64:
-        raise InputError("--exposure must be a finite number of stops (at most ±64)", getattr(args, "scene", ""))
+        raise InputError("--exposure must be a finite number of stops (at most ±64)",
+                         getattr(args, "scene", ""))
     return OutputSettings(args.float, args.bit_depth, exposure, getattr(args, "display", "srgb"))
 
 

@@ -10,28 +10,35 @@ from ..io.compare import Tolerance, compare_images, read_pair, write_heat_map
 def add_command(subparsers) -> None:
     p = subparsers.add_parser(
         "compare", help="compare an image with a reference (exit 0 pass, 1 fail, 2 bad input)",
-        description="Compare TEST with REFERENCE (EXR, PNG or any format OpenImageIO reads) and print "
-                    "mean/RMS/max error, PSNR, the pixels over the thresholds and the FLIP score. "
+        description="Compare TEST with REFERENCE (EXR, PNG or any format OpenImageIO reads) and "
+                    "print mean/RMS/max error, PSNR, the pixels over the thresholds and the FLIP "
+                    "score. "
                     "Exit status: 0 pass, 1 fail, 2 bad input.")
     p.add_argument("reference", help="the reference image")
     p.add_argument("test", help="the image to check")
     p.add_argument("--fail", type=float, default=config.COMPARE_FAIL,
-                   help=f"a pixel fails when a channel differs by more than this (default {config.COMPARE_FAIL})")
+                   help="a pixel fails when a channel differs by more than this (default "
+                        f"{config.COMPARE_FAIL})")
     p.add_argument("--failpercent", type=float, default=config.COMPARE_FAIL_PERCENT,
                    help=f"the comparison fails when more than this %% of pixels fail "
                         f"(default {config.COMPARE_FAIL_PERCENT})")
     p.add_argument("--warn", type=float, default=config.COMPARE_WARN,
-                   help=f"a pixel warns when a channel differs by more than this (default {config.COMPARE_WARN})")
+                   help="a pixel warns when a channel differs by more than this (default "
+                        f"{config.COMPARE_WARN})")
     p.add_argument("--warnpercent", type=float, default=config.COMPARE_WARN_PERCENT,
-                   help=f"warn when more than this %% of pixels warn (default {config.COMPARE_WARN_PERCENT})")
+                   help="warn when more than this %% of pixels warn (default "
+                        f"{config.COMPARE_WARN_PERCENT})")
     p.add_argument("--neighbourhood", type=float, default=config.COMPARE_NEIGHBOURHOOD,
-                   help="fail when the mean error over some 3x3 pixels exceeds this (OSPRay's test; "
+                   help="fail when the mean error over some 3x3 pixels exceeds this (OSPRay's "
+                        "test; "
                         f"default {config.COMPARE_NEIGHBOURHOOD}, inf: not used)")
     p.add_argument("--linear", action="store_true",
                    help="compare linear values (default: clamped, sRGB-encoded display values)")
-    p.add_argument("--diff", metavar="IMAGE", help="write a heat map of the differences (.png or .exr)")
+    p.add_argument("--diff", metavar="IMAGE",
+                   help="write a heat map of the differences (.png or .exr)")
     p.add_argument("--report", metavar="HTML",
-                   help="write a page with reference, test and heat map side by side, the figures and a "
+                   help="write a page with reference, test and heat map side by side, the figures "
+                        "and a "
                         "wipe between the images (one self-contained .html file)")
     p.set_defaults(func=cmd_compare)
 

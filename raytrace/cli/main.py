@@ -1,4 +1,5 @@
-"""The ``raytrace`` command: the parser, its sub-commands (one module each in this package), logging. Bad input: one line on stderr naming the file and key, exit 2."""
+"""The ``raytrace`` command: the parser, its sub-commands (one module each in this package),
+logging. Bad input: one line on stderr naming the file and key, exit 2."""
 
 from __future__ import annotations
 
@@ -23,12 +24,16 @@ COMMAND_MODULES: list[str] = ["raytrace.cli.render", "raytrace.cli.info", "raytr
 # listed here is imported for every command; tests/test_startup.py checks that these match.
 COMMAND_HELP: dict[str, tuple[str, str]] = {
     "raytrace.cli.render": ("render", "render a YAML scene to an EXR or PNG"),
-    "raytrace.cli.info": ("info", "describe a scene (objects, triangles, bounds, lights, materials, "
+    "raytrace.cli.info": ("info",
+                          "describe a scene (objects, triangles, bounds, lights, materials, "
                               "render plan) without rendering"),
-    "raytrace.cli.turntable": ("turntable", "render a ring of views around the scene (frames, a contact "
+    "raytrace.cli.turntable": ("turntable",
+                               "render a ring of views around the scene (frames, a contact "
                                         "sheet and a GIF)"),
-    "raytrace.cli.compare": ("compare", "compare an image with a reference (exit 0 pass, 1 fail, 2 bad input)"),
-    "raytrace.cli.batch": ("batch", "render a list of scenes and turntables, in-process or on a Dask cluster"),
+    "raytrace.cli.compare": ("compare", "compare an image with a reference "
+                                        "(exit 0 pass, 1 fail, 2 bad input)"),
+    "raytrace.cli.batch": ("batch", "render a list of scenes and turntables, "
+                                    "in-process or on a Dask cluster"),
 }
 
 
@@ -36,11 +41,13 @@ def main(argv: list[str] | None = None) -> int:
     from .. import __version__
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = argparse.ArgumentParser(prog="raytrace", description="Embree-backed ray tracer for classic surface shading.")
+    parser = argparse.ArgumentParser(prog="raytrace",
+                                     description="Embree-backed ray tracer for classic surface "
+                                                 "shading.")
     parser.add_argument("--version", action="version", version=f"raytrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    chosen = next((a for a in argv if not a.startswith("-")), None)   # top-level flags take no value
+    chosen = next((a for a in argv if not a.startswith("-")), None)  # top-level flags take no value
     for module in COMMAND_MODULES:
         name, help_text = COMMAND_HELP.get(module, (None, None))
         if name is not None and name != chosen:

@@ -6,8 +6,14 @@ import logging
 import time
 
 from ..errors import InputError
-from .common import (add_image_flags, add_output_flags, describe_camera, output_settings, render_options,
-                     scene_with_overrides)
+from .common import (
+    add_image_flags,
+    add_output_flags,
+    describe_camera,
+    output_settings,
+    render_options,
+    scene_with_overrides,
+)
 
 log = logging.getLogger("raytrace")
 
@@ -18,7 +24,8 @@ def add_command(subparsers) -> None:
     r.add_argument("-o", "--output", required=True, help="output image (.exr linear, .png sRGB)")
     add_image_flags(r)
     add_output_flags(r)
-    r.add_argument("--stats", action="store_true", help="print the render plan, rays cast and time per stage")
+    r.add_argument("--stats", action="store_true",
+                   help="print the render plan, rays cast and time per stage")
     r.set_defaults(func=cmd_render)
 
 
@@ -34,7 +41,8 @@ def cmd_render(args) -> int:
     scene = scene_with_overrides(args)
     if scene.image.aovs and not out.lower().endswith(".exr") and not args.aov:
         # AOVs listed in the scene file: a PNG preview of the same scene still works
-        log.warning("%s: image.aovs not written: only an .exr output has named channels", args.scene)
+        log.warning("%s: image.aovs not written: only an .exr output has named channels",
+                    args.scene)
         scene = scene.with_image(aovs=())
     channels = _channel_settings(scene, out)
     preload(scene)   # the compiled kernel loads on the other core during set-up
@@ -50,7 +58,8 @@ def cmd_render(args) -> int:
         log.warning("%s: nothing in view: no ray of the camera hit an object (%s)", args.scene,
                     describe_camera(scene.camera))
     if args.stats:
-        print(format_stats(prepared, stats, {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))
+        print(format_stats(prepared, stats,
+                           {"setup": t1 - t0, "render": t2 - t1, "write": t3 - t2}))
     return 0
 
 
@@ -62,7 +71,8 @@ def _channel_settings(scene, out: str) -> dict:
     if layout is None:
         return {}
     if layout.aovs and not out.lower().endswith(".exr"):
-        raise InputError("AOVs are written as named EXR channels: use an .exr output", out, "image.aovs")
+        raise InputError("AOVs are written as named EXR channels: use an .exr output", out,
+                         "image.aovs")
     if out.lower().endswith(".hdr"):
         raise InputError("an .hdr file has no alpha channel: use .exr or .png", out, "image.alpha")
     return {"channels": list(layout.names), "float_channels": layout.float_channels}
@@ -76,10 +86,12 @@ def format_stats(prepared, stats, wall) -> str:
         f"plan: {prepared.plan.describe()}",
         f"ray path: {getattr(stats, 'path', '') or prepared.accel.description}",
         "rays: " + ", ".join(f"{k} {v:,}" for k, v in stats.rays.items()),
-        "work: " + ", ".join(f"{k.replace('_', ' ')} {v:,}" for k, v in getattr(stats, "work", {}).items()),
+        "work: " + ", ".join(f"{k.replace('_', ' ')} {v:,}"
+                             for k, v in getattr(stats, "work", {}).items()),
         "set-up (s): " + ", ".join(f"{k} {v:.3f}" for k, v in prepared.setup_seconds.items()),
         _cache_line(),
-        "stages (CPU seconds, summed over threads): " + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
+        "stages (CPU seconds, summed over threads): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in stats.seconds.items()),
         "wall (s): " + ", ".join(f"{k} {v:.3f}" for k, v in wall.items()),
     ]
     return "\n".join(lines)

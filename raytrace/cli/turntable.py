@@ -11,8 +11,15 @@ from ..errors import InputError
 from ..io.previews import VIDEO_FILES
 from ..turntables.folder import FORMATS, TurntableInterrupted, write_turntable
 from ..turntables.orbit import SECTION, orbit_scene, settings_from_scene
-from .common import (add_cluster_flags, add_image_flags, add_output_flags, describe_camera,
-                     output_settings, render_options, scene_with_overrides)
+from .common import (
+    add_cluster_flags,
+    add_image_flags,
+    add_output_flags,
+    describe_camera,
+    output_settings,
+    render_options,
+    scene_with_overrides,
+)
 
 log = logging.getLogger("raytrace")
 
@@ -26,15 +33,21 @@ def add_command(subparsers) -> None:
                    f"default {config.DEFAULT_TURNTABLE_FRAMES})")
     p.add_argument("--degrees", type=float, help="total orbit in degrees (turntable.degrees; "
                    f"default {config.DEFAULT_TURNTABLE_DEGREES:g})")
-    p.add_argument("--start-angle", type=float, help="angle of frame 0 in degrees (turntable.start_angle; default 0)")
+    p.add_argument("--start-angle", type=float,
+                   help="angle of frame 0 in degrees (turntable.start_angle; default 0)")
     p.add_argument("--light-follows", action=argparse.BooleanOptionalAction, default=None,
                    help="turn the lights with the camera (a headlight) instead of keeping them "
                         "fixed in the world (turntable.light_follows)")
-    p.add_argument("--fps", type=float, help=f"GIF and video frame rate (turntable.fps; default {config.DEFAULT_TURNTABLE_FPS:g})")
-    p.add_argument("--format", choices=FORMATS, default="png", help="frame files: png (sRGB) or exr (linear)")
+    p.add_argument("--fps", type=float,
+                   help="GIF and video frame rate (turntable.fps; default "
+                        f"{config.DEFAULT_TURNTABLE_FPS:g})")
+    p.add_argument("--format", choices=FORMATS, default="png",
+                   help="frame files: png (sRGB) or exr (linear)")
     p.add_argument("--video", choices=tuple(VIDEO_FILES),
-                   help="also write turntable.mp4 (H.264) or turntable.webm (VP9) of the frames, at --fps")
-    p.add_argument("--resume", action="store_true", help="skip frames already written in the output folder")
+                   help="also write turntable.mp4 (H.264) or turntable.webm (VP9) of the frames, "
+                        "at --fps")
+    p.add_argument("--resume", action="store_true",
+                   help="skip frames already written in the output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     add_cluster_flags(p)
     add_image_flags(p)
@@ -74,9 +87,9 @@ def cmd_turntable(args) -> int:
         return 130
     if run.empty:
         first = orbit_scene(scene, settings.angle(run.empty[0]), settings.light_follows).camera
-        log.warning("%s: nothing in view in %d of the %d frames rendered: no ray of the camera hit an "
-                    "object (frame %d: %s)", args.scene, len(run.empty), len(run.rendered), run.empty[0],
-                    describe_camera(first))
+        log.warning("%s: nothing in view in %d of the %d frames rendered: no ray of the camera hit "
+                    "an object (frame %d: %s)", args.scene, len(run.empty), len(run.rendered),
+                    run.empty[0], describe_camera(first))
     if not args.quiet:
         per = run.render_seconds / len(run.rendered) if run.rendered else 0.0
         print(f"turntable: {len(run.rendered)} frames rendered, {len(run.skipped)} already there "

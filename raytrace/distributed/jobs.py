@@ -31,7 +31,8 @@ class Job:
     index: int
     scene: str                                  # absolute path of the scene file
     turntable: Mapping[str, Any] | None = None
-    image: Mapping[str, int] = field(default_factory=dict)   # overrides of image.width/height/samples
+    # overrides of image.width/height/samples
+    image: Mapping[str, int] = field(default_factory=dict)
     format: str | None = None                   # None: the batch's default
     key: str = ""                               # "jobs[3]", for error messages
 
@@ -83,7 +84,8 @@ def _job(r: Reader, item, index: int, base_dir: Path) -> Job:
     elif tt is not False:
         r.fail(f"{key}.turntable", f"expected true, false or a mapping, got {kind_of(tt)}")
     img = r.mapping(d.get("image"), f"{key}.image", IMAGE_KEYS)
-    image = {k: r.number(v, f"{key}.image.{k}", positive=True, integer=True) for k, v in img.items()}
+    image = {k: r.number(v, f"{key}.image.{k}", positive=True,
+                         integer=True) for k, v in img.items()}
     fmt = None
     if "format" in d:
         fmt = r.choice(d["format"], f"{key}.format", FORMATS)

@@ -79,7 +79,8 @@ class BatchResult:
         return {"seconds": round(self.seconds, 3), "frames": self.frames,
                 "jobs": [{"index": j.index, "scene": j.scene, "folder": j.folder,
                           "status": "done" if j.ok else "failed", "error": j.error,
-                          "frames": j.frames, **({"angles": j.angles} if j.angles is not None else {})}
+                          "frames": j.frames,
+                          **({"angles": j.angles} if j.angles is not None else {})}
                          for j in self.jobs]}
 
 
@@ -102,7 +103,8 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
         overrides = {**job.image, **(image or {})}
         if image and ("width" in image or "height" in image):
             # the command line's size replaces the job's (one flag alone: the scene's aspect)
-            overrides = {k: v for k, v in overrides.items() if k not in IMAGE_KEYS[:2] or k in image}
+            overrides = {k: v for k, v in overrides.items() if k not in IMAGE_KEYS[:2] or k
+                         in image}
         try:
             scene = load_scene(job.scene)
             if overrides:
@@ -118,7 +120,8 @@ def plan(jobs: list[Job], out_dir: str | Path, *, fmt: str = "png",
                 res.video = tt.pop("video", None) or video
                 settings = settings_from_scene(scene, **tt)
                 res.angles, res.fps = settings.angles(), settings.fps
-                paths = [folder / frame_name(i, settings.frames, ext) for i in range(settings.frames)]
+                paths = [folder / frame_name(i, settings.frames, ext)
+                         for i in range(settings.frames)]
         except InputError as exc:
             res.error = str(exc)
             continue
@@ -166,7 +169,8 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError("output must be a folder", str(out))
-    results, tasks = plan(jobs, out, fmt=fmt, image=image, options=_cluster_options(options, client),
+    results, tasks = plan(jobs, out, fmt=fmt, image=image,
+                          options=_cluster_options(options, client),
                           output=output, gather=gather and client is not None, video=video)
     t0 = time.perf_counter()
     batch = BatchResult(results)
@@ -194,7 +198,8 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
             r.error = f"{r.expected - len(r.frames)} of {r.expected} frames missing"
         if r.ok and r.angles is not None:
             try:
-                write_previews(Path(r.folder), [Path(f).name for f in r.frames], r.fps, video=r.video)
+                write_previews(Path(r.folder), [Path(f).name for f in r.frames], r.fps,
+                               video=r.video)
             except InputError as exc:
                 r.error = str(exc)
     batch.seconds = time.perf_counter() - t0
@@ -206,7 +211,8 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, client=None, fmt: str = "
 
 
 def render_frames_on_cluster(client, scene: Scene, settings: TurntableSettings,
-                             paths: Mapping[int, str | Path], *, options: RenderOptions | None = None,
+                             paths: Mapping[int, str | Path], *,
+                             options: RenderOptions | None = None,
                              output: OutputSettings = OutputSettings(), gather: bool = False,
                              done: list[int] | None = None, bar=None) -> list[int]:
     """Render turntable frames ``paths`` (index -> output file) of ``scene`` on the cluster of
@@ -217,7 +223,8 @@ def render_frames_on_cluster(client, scene: Scene, settings: TurntableSettings,
         return done
     out = Path(next(iter(paths.values()))).parent
     options = _cluster_options(options, client)
-    tasks = [FrameTask(0, i, scene, settings, options, str(p), output, gather) for i, p in paths.items()]
+    tasks = [FrameTask(0, i, scene, settings, options, str(p), output, gather)
+             for i, p in paths.items()]
     errors: list[str] = []
 
     def collect(result: FrameResult) -> bool:
@@ -311,9 +318,9 @@ def _run_on_cluster(tasks: list[FrameTask], collect: Callable[[FrameResult], boo
     futures = client.map(render_frame_task, tasks, pure=False,
                          key=[f"raytrace-frame-{t.job}-{t.frame}-{run}" for t in tasks])
     by_job: dict[int, list] = {}
-    for f, t in zip(futures, tasks):
+    for f, t in zip(futures, tasks, strict=True):
         by_job.setdefault(t.job, []).append(f)
-    task_of = {f.key: t for f, t in zip(futures, tasks)}
+    task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
     failed: set[int] = set()
     try:
         for future in as_completed(futures):

@@ -115,7 +115,8 @@ def scene_key(scene: Scene) -> str:
 
             try:
                 # the files it names (MTL, textures) and those beside it with its name
-                files = sorted({*mesh_inputs(mesh), *mesh.parent.glob(f"{_glob_escape(mesh.stem)}.*")})
+                files = sorted({*mesh_inputs(mesh),
+                                *mesh.parent.glob(f"{_glob_escape(mesh.stem)}.*")})
             except OSError:
                 files = [mesh]
             for f in files:
@@ -200,8 +201,10 @@ def _check_marker(task: FrameTask) -> int:
                 raise ValueError("another run's marker")
             _MARKERS_SEEN.add(task.marker)
     except (OSError, ValueError):
-        raise ClusterError(f"the output folder is not visible on worker {socket.gethostname()}: put it "
-                         "on storage shared with the workers, or pass --gather", str(path.parent)) from None
+        raise ClusterError(f"the output folder is not visible on worker {socket.gethostname()}: "
+                           "put it "
+                         "on storage shared with the workers, or pass --gather",
+                           str(path.parent)) from None
     return st.st_mtime_ns
 
 

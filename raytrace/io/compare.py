@@ -36,7 +36,6 @@ from .. import config
 from ..errors import InputError
 from .images import buffer, read_image, to_display, write_image
 
-
 SPACES = ("display", "linear")
 
 
@@ -58,7 +57,8 @@ class Tolerance:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
         if not self.neighbourhood >= 0:
-            raise ValueError(f"neighbourhood must be >= 0 (inf: not used), got {self.neighbourhood}")
+            raise ValueError("neighbourhood must be >= 0 (inf: not used), "
+                             f"got {self.neighbourhood}")
         if self.space not in SPACES:
             raise ValueError(f"space must be one of {', '.join(SPACES)}, got {self.space!r}")
 
@@ -104,7 +104,8 @@ class Comparison:
 
     @property
     def passed(self) -> bool:
-        return self.nonfinite_pixels == 0 and not self.too_many_pixels and not self.too_strong_somewhere
+        return (self.nonfinite_pixels == 0 and not self.too_many_pixels
+                and not self.too_strong_somewhere)
 
     @property
     def warned(self) -> bool:
@@ -119,30 +120,35 @@ class Comparison:
         t = self.tolerance
         nonfinite = f", {self.nonfinite_pixels} non-finite pixels" if self.nonfinite_pixels else ""
         return (f"{self.verdict}: {self.fail_pixels} of {self.pixels} pixels "
-                f"({self.fail_fraction_percent:.2f}%, limit {t.fail_percent:g}%) differ by more than "
-                f"{t.fail:g}; worst 3x3 mean error {self.neighbourhood_max:.3g} (limit {t.neighbourhood:g}) "
-                f"around (x={self.neighbourhood_at[0]}, y={self.neighbourhood_at[1]}){nonfinite}; "
-                f"mean error {self.mean_error:.3g}, max {self.max_error:.3g} "
-                f"at (x={self.max_at[0]}, y={self.max_at[1]}, {self.max_at[2]}), "
+                f"({self.fail_fraction_percent:.2f}%, limit {t.fail_percent:g}%) differ by more "
+                f"than {t.fail:g}; worst 3x3 mean error {self.neighbourhood_max:.3g} (limit "
+                f"{t.neighbourhood:g}) around (x={self.neighbourhood_at[0]}, "
+                f"y={self.neighbourhood_at[1]}){nonfinite}; mean error {self.mean_error:.3g}, max "
+                f"{self.max_error:.3g} at (x={self.max_at[0]}, y={self.max_at[1]}, "
+                f"{self.max_at[2]}), "
                 f"PSNR {self.psnr:.1f} dB, FLIP {self.flip:.4f} ({t.space} values)")
 
     def report(self) -> str:
         """Several lines, for the command line."""
         t = self.tolerance
         lines = [
-            f"size: {self.width}x{self.height} ({self.pixels} pixels), compared in {t.space} values",
-            f"mean error {self.mean_error:.6g}   RMS {self.rms_error:.6g}   max {self.max_error:.6g} "
-            f"at (x={self.max_at[0]}, y={self.max_at[1]}, {self.max_at[2]})   PSNR {self.psnr:.2f} dB",
+            f"size: {self.width}x{self.height} ({self.pixels} pixels), "
+            f"compared in {t.space} values",
+            f"mean error {self.mean_error:.6g}   RMS {self.rms_error:.6g}   max "
+            f"{self.max_error:.6g} at (x={self.max_at[0]}, y={self.max_at[1]}, {self.max_at[2]})   "
+            f"PSNR {self.psnr:.2f} dB",
             f"pixels over fail {t.fail:g}: {self.fail_pixels} ({self.fail_fraction_percent:.3f}%, "
             f"limit {t.fail_percent:g}%)",
             f"pixels over warn {t.warn:g}: {self.warn_pixels} ({self.warn_fraction_percent:.3f}%, "
             f"limit {t.warn_percent:g}%)",
-            f"worst 3x3 mean error: {self.neighbourhood_max:.6g} around (x={self.neighbourhood_at[0]}, "
-            f"y={self.neighbourhood_at[1]}) (limit {t.neighbourhood:g})",
+            f"worst 3x3 mean error: {self.neighbourhood_max:.6g} around "
+            f"(x={self.neighbourhood_at[0]}, y={self.neighbourhood_at[1]}) (limit "
+            f"{t.neighbourhood:g})",
             f"FLIP mean: {self.flip:.6f}",
         ]
         if self.nonfinite_pixels:
-            lines.append(f"non-finite pixels (NaN or inf in one image only): {self.nonfinite_pixels}")
+            lines.append("non-finite pixels (NaN or inf in one image only): "
+                         f"{self.nonfinite_pixels}")
         lines.append(self.verdict)
         return "\n".join(lines)
 
@@ -177,7 +183,8 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
     )
 
 
-def compare_files(reference: str | Path, test: str | Path, tolerance: Tolerance | None = None) -> Comparison:
+def compare_files(reference: str | Path, test: str | Path,
+                  tolerance: Tolerance | None = None) -> Comparison:
     """Compare two image files (EXR, PNG, anything OpenImageIO reads). Missing or unreadable
     files and size mismatches raise InputError naming the file."""
     ref, tst = read_pair(reference, test)
@@ -193,7 +200,8 @@ def read_pair(reference: str | Path, test: str | Path) -> tuple[np.ndarray, np.n
         return ref, tst.result()
 
 
-def heat_map(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | None = None) -> np.ndarray:
+def heat_map(reference: np.ndarray, test: np.ndarray,
+             tolerance: Tolerance | None = None) -> np.ndarray:
     """(H, W, 3) linear image of where the images differ: the largest channel difference per
     pixel (in the tolerance's space) through the magma colour map, scaled so that black is
     equal and full brightness (pale yellow) is the fail threshold or more. Non-finite pixels
@@ -206,7 +214,8 @@ def heat_map(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance | Non
     error = np.abs(a - b).max(axis=2) / scale
     bad = ~(np.isfinite(ref).all(axis=2) & np.isfinite(tst).all(axis=2))
     error[bad] = 1.0
-    mapped = oiio.ImageBufAlgo.color_map(buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0, "magma")
+    mapped = oiio.ImageBufAlgo.color_map(buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0,
+                                         "magma")
     if mapped.has_error:
         raise RuntimeError(f"OpenImageIO color_map failed: {mapped.geterror()}")
     # OpenImageIO's maps are linear values (its magma at 1.0 is matplotlib's sRGB (0.987, 0.991,
@@ -231,7 +240,8 @@ def _prepare(reference, test, names):
                          f"{tst.shape[1]}x{tst.shape[0]}", names[1])
     ref, tst = ref[:, :, :3], tst[:, :, :3]
     if ref.shape[2] != tst.shape[2]:
-        raise InputError(f"channel mismatch: {ref.shape[2]} ({names[0]}) vs {tst.shape[2]}", names[1])
+        raise InputError(f"channel mismatch: {ref.shape[2]} ({names[0]}) vs {tst.shape[2]}",
+                         names[1])
     fin_r, fin_t = np.isfinite(ref).all(axis=2), np.isfinite(tst).all(axis=2)
     nonfinite = int((fin_r != fin_t).sum())
     ref = np.where(np.isfinite(ref), ref, 0.0).astype(np.float32)
@@ -271,7 +281,8 @@ def _flip_mean(ref: np.ndarray, tst: np.ndarray, space: str, encoded=None) -> fl
         a, b = buffer(np.maximum(ref, 0.0), None), buffer(np.maximum(tst, 0.0), None)
         hdr = 1
     else:
-        a, b = to_display(buffer(np.clip(ref, 0.0, 1.0), None)), to_display(buffer(np.clip(tst, 0.0, 1.0), None))
+        a, b = (to_display(buffer(np.clip(ref, 0.0, 1.0), None)),
+                to_display(buffer(np.clip(tst, 0.0, 1.0), None)))
         hdr = 0
     flip = oiio.ImageBufAlgo.FLIP_diff(a, b, hdr=hdr)
     if flip.has_error:

@@ -73,9 +73,11 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
                        for plane in (pixels[..., k] for k in np.flatnonzero(halves))
                        if plane.max() > config.HALF_MAX or plane.min() < -config.HALF_MAX)
             if over:
-                log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float to keep them",
+                log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float "
+                            "to keep them",
                             path, over, config.HALF_MAX)
-                pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX), pixels)
+                pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX),
+                                  pixels)
             if float_channels:
                 fmt = [oiio.HALF if half else oiio.FLOAT for half in halves]
         buf = buffer(pixels, channels)
@@ -107,7 +109,8 @@ def to_display(buf: "oiio.ImageBuf", display: str = "srgb") -> "oiio.ImageBuf":
     elif display in _OCIO_VIEWS:
         out = oiio.ImageBufAlgo.ociodisplay(buf, *_OCIO_VIEWS[display], LINEAR)
     else:
-        raise InputError(f"unknown display transform {display!r} (expected one of {', '.join(DISPLAYS)})")
+        raise InputError(f"unknown display transform {display!r} (expected one of "
+                         f"{', '.join(DISPLAYS)})")
     if out.has_error:
         raise RuntimeError(f"OpenImageIO colour conversion failed: {out.geterror()}")
     return out

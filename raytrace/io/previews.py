@@ -14,7 +14,6 @@ from ..errors import InputError, OutputError
 from .atomic import atomic_output
 from .images import buffer, to_display
 
-
 VIDEO_FILES = {"mp4": "turntable.mp4", "webm": "turntable.webm"}
 
 
@@ -27,7 +26,8 @@ _ENCODERS = {"mp4": ("libx264", {"crf": str(config.VIDEO_H264_CRF), "preset": "m
 def check_video(video: str) -> None:
     """InputError unless ``video`` is a known kind and PyAV can write it."""
     if video not in VIDEO_FILES:
-        raise InputError(f"unknown video format '{video}' (expected {' or '.join(VIDEO_FILES)})", "", "video")
+        raise InputError(f"unknown video format '{video}' (expected {' or '.join(VIDEO_FILES)})",
+                         "", "video")
     _av()
 
 
@@ -80,11 +80,13 @@ def write_video(path: str | Path, frames: list[Path], fps: float, video: str) ->
             stream.width, stream.height, stream.pix_fmt = ew, eh, "yuv420p"
             stream.options = options
             cc = stream.codec_context
-            cc.colorspace, cc.color_primaries, cc.color_trc, cc.color_range = 1, 1, 13, 1  # BT.709, sRGB, tv
+            # BT.709, sRGB, tv
+            cc.colorspace, cc.color_primaries, cc.color_trc, cc.color_range = 1, 1, 13, 1
             for k, name in enumerate(frames):
                 rgb = first if k == 0 else display_pixels(Path(name))
                 if rgb.shape[:2] != (h, w):
-                    raise InputError(f"frame is {rgb.shape[1]}x{rgb.shape[0]}, not {w}x{h} like the first",
+                    raise InputError(f"frame is {rgb.shape[1]}x{rgb.shape[0]}, not {w}x{h} like "
+                                     "the first",
                                      str(name))
                 if (ew, eh) != (w, h):
                     rgb = np.pad(rgb, ((0, eh - h), (0, ew - w), (0, 0)), mode="edge")
@@ -125,7 +127,8 @@ def contact_sheet(frames: list[np.ndarray], gap_color=config.TURNTABLE_SHEET_GAP
     oiio.ImageBufAlgo.fill(sheet, tuple(float(c) for c in gap_color))
     for k, f in enumerate(frames):
         r, c = divmod(k, cols)
-        if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0, _rgb_buffer(f)):
+        if not oiio.ImageBufAlgo.paste(sheet, gap + c * (w + gap), gap + r * (h + gap), 0, 0,
+                                       _rgb_buffer(f)):
             raise RuntimeError(f"OpenImageIO paste failed: {sheet.geterror()}")
     return np.asarray(sheet.get_pixels(oiio.FLOAT), dtype=np.float32)
 

@@ -87,13 +87,17 @@ def _figures(c: Comparison) -> list[tuple[str, str, float, str, bool | None]]:
     mx, my, mc = c.max_at
     rows = [
         ("fail_pixels", f"pixels over {t.fail:g}", c.fail_pixels,
-         f"{c.fail_pixels} of {c.pixels} ({c.fail_fraction_percent:.3g}%; limit {t.fail_percent:g}%)",
+         f"{c.fail_pixels} of {c.pixels} ({c.fail_fraction_percent:.3g}%; limit "
+         f"{t.fail_percent:g}%)",
          c.too_many_pixels),
         ("neighbourhood_max", "worst 3×3 mean error", c.neighbourhood_max,
-         f"{c.neighbourhood_max:.3g} around (x={nx}, y={ny}) (limit {t.neighbourhood:g})", c.too_strong_somewhere),
+         f"{c.neighbourhood_max:.3g} around (x={nx}, y={ny}) (limit {t.neighbourhood:g})",
+         c.too_strong_somewhere),
         ("flip", "FLIP (mean)", c.flip, f"{c.flip:.4f}", None),
-        ("max_error", "max error", c.max_error, f"{c.max_error:.3g} at (x={mx}, y={my}, {mc})", None),
-        ("mean_error", "mean error", c.mean_error, f"{c.mean_error:.3g} (RMS {c.rms_error:.3g})", None),
+        ("max_error", "max error", c.max_error, f"{c.max_error:.3g} at (x={mx}, y={my}, {mc})",
+         None),
+        ("mean_error", "mean error", c.mean_error, f"{c.mean_error:.3g} (RMS {c.rms_error:.3g})",
+         None),
         ("psnr", "PSNR", c.psnr, "inf" if math.isinf(c.psnr) else f"{c.psnr:.1f} dB", None),
     ]
     if c.nonfinite_pixels:
@@ -111,17 +115,20 @@ def _section(index: int, f: Failure, page: Path) -> str:
     captions = {
         "reference": f"reference<br><code>{e(f.reference)}</code>",
         "render": "render" + (f"<br><code>{e(f.render)}</code>" if f.render else ""),
-        "diff": f"heat map: black equal, pale yellow ≥ {c.tolerance.fail:g} ({e(c.tolerance.space)} values); "
-                "cyan box: the worst 3×3 mean error",
+        "diff": f"heat map: black equal, pale yellow ≥ {c.tolerance.fail:g} "
+                f"({e(c.tolerance.space)} values); cyan box: the worst 3×3 mean error",
     }
     # the worst 3x3 neighbourhood, outlined on the heat map
     sx, sy = w / c.width, h / c.height
     nx, ny = c.neighbourhood_at
-    marker = (f'<div class="marker" title="worst 3×3 mean error" style="left:{(nx - 1) * sx - 2:.1f}px;'
+    marker = ('<div class="marker" title="worst 3×3 mean error" '
+              f'style="left:{(nx - 1) * sx - 2:.1f}px;'
               f'top:{(ny - 1) * sy - 2:.1f}px;width:{3 * sx:.1f}px;height:{3 * sy:.1f}px"></div>')
     figures = "".join(
-        f'<figure class="{k}"><div class="frame"><img data-role="{k}" src="{src[k]}" {size} alt="{k}">'
-        f'{marker if k == "diff" else ""}</div><figcaption>{captions[k]}</figcaption></figure>' for k in IMAGES)
+        f'<figure class="{k}"><div class="frame"><img data-role="{k}" src="{src[k]}" {size} '
+        f'alt="{k}">'
+        f'{marker if k == "diff" else ""}</div><figcaption>{captions[k]}</figcaption></figure>'
+        for k in IMAGES)
     wipe = (f'<figure class="flick"><div class="wipe" style="width:{w}px;height:{h}px">'
             f'<img class="under" src="{src["reference"]}" {size} alt="reference (wipe)">'
             f'<img class="over" src="{src["render"]}" {size} alt="render (wipe)" '
@@ -131,7 +138,8 @@ def _section(index: int, f: Failure, page: Path) -> str:
             f'<span class="showing">both</span></figcaption></figure>')
     rows = "".join(
         f'<tr data-figure="{key}" data-value="{value!r}"{" class=over" if over else ""}>'
-        f"<th>{e(label)}</th><td>{e(text)}</td></tr>" for key, label, value, text, over in _figures(c))
+        f"<th>{e(label)}</th><td>{e(text)}</td></tr>"
+        for key, label, value, text, over in _figures(c))
     command = (f'<p>If the change is intended, accept the render as the reference:</p>'
                f'<pre class="command">{e(f.update_command)}</pre>') if f.update_command else ""
     return (f'<section class="failure" id="failure-{index}" data-test-id="{e(f.test_id)}">'
@@ -145,7 +153,8 @@ body { font: 14px/1.4 system-ui, sans-serif; margin: 16px; color: #111; backgrou
 h1 { font-size: 20px; } h2 { font-size: 16px; font-family: monospace; margin: 8px 0 4px; }
 section { border-top: 1px solid #bbb; padding: 4px 0 16px; }
 .row { display: flex; gap: 12px; align-items: flex-start; }
-figure { margin: 0; } figcaption { font-size: 12px; color: #444; max-width: 320px; overflow-wrap: anywhere; }
+figure { margin: 0; }
+figcaption { font-size: 12px; color: #444; max-width: 320px; overflow-wrap: anywhere; }
 img { display: block; image-rendering: pixelated; background: #000; }
 .wipe { position: relative; } .wipe img { position: absolute; left: 0; top: 0; }
 .frame { position: relative; overflow: hidden; }
@@ -166,7 +175,8 @@ _SCRIPT = """
     function set(v) {
       range.value = v;
       over.style.clipPath = 'inset(0 ' + (100 - v) + '% 0 0)';
-      label.textContent = v >= 100 ? 'showing the render' : v <= 0 ? 'showing the reference' : 'both';
+      label.textContent = v >= 100 ? 'showing the render'
+                        : v <= 0 ? 'showing the reference' : 'both';
     }
     range.addEventListener('input', function () { set(Number(range.value)); });
     button.addEventListener('click', function () { set(Number(range.value) >= 100 ? 0 : 100); });
@@ -180,7 +190,8 @@ def page(failures: Sequence[Failure], path: str | Path, title: str) -> str:
     """The HTML text of the page that will live at ``path`` (file links are relative to it)."""
     path = Path(path)
     e = html.escape
-    nav = "".join(f'<li><a href="#failure-{i}">{e(f.test_id)}</a></li>' for i, f in enumerate(failures))
+    nav = "".join(f'<li><a href="#failure-{i}">{e(f.test_id)}</a></li>'
+                  for i, f in enumerate(failures))
     body = "".join(_section(i, f, path) for i, f in enumerate(failures))
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f"<title>raytrace: {e(title)}</title><style>{_STYLE}</style></head><body>\n"
@@ -200,8 +211,8 @@ def pair_report(path: str | Path, reference: str, test: str, comparison: Compari
 
     same_format = Path(reference).suffix.lower() == Path(test).suffix.lower()
     failure = Failure(
-        test_id=f"{test} against {reference}", comparison=comparison, reference=reference, render=test,
-        images={"reference": ref_pixels, "render": test_pixels,
+        test_id=f"{test} against {reference}", comparison=comparison, reference=reference,
+        render=test, images={"reference": ref_pixels, "render": test_pixels,
                 "diff": heat_map(ref_pixels, test_pixels, comparison.tolerance)},
         update_command=(f"cp {shlex.quote(test)} {shlex.quote(reference)}" if same_format else ""))
     verdict = "images match" if comparison.passed else "images differ"

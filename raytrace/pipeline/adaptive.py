@@ -109,7 +109,8 @@ def second_difference_reference(image: np.ndarray) -> np.ndarray:
     d = np.empty((h, w), dtype=np.float32)
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         for c in range(3):
-            np.add(pad[c, 1 - dy:1 - dy + h, 1 - dx:1 - dx + w], pad[c, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w], out=d)
+            np.add(pad[c, 1 - dy:1 - dy + h, 1 - dx:1 - dx + w],
+                   pad[c, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w], out=d)
             d -= twice[c]
             np.abs(d, out=d)
             np.maximum(out, d, out=out)
@@ -168,10 +169,13 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     refined = np.flatnonzero(counts.reshape(-1) > 1)
     order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]   # by count, then index
     values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
-    groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts, list(starts[1:]) + [len(order)])]
+    groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts,
+                                                      list(starts[1:]) + [len(order)], strict=True)]
     if groups:
         flat = image.reshape(width * height, -1)
-        for (pixels, _), colour in zip(groups, _render_groups(prepared, frame, groups, options, stats)):
+        for (pixels, _), colour in zip(groups,
+                                       _render_groups(prepared, frame, groups, options, stats),
+                                       strict=True):
             flat[pixels] = colour
     return image, counts
 
@@ -182,13 +186,15 @@ def _render_groups(prepared, frame, groups, options, stats):
     channels = channel_count(prepared.scene)
     outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
     workers = options.threads or os.cpu_count() or 1
-    tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays, workers)
+    tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays,
+                        workers)
 
     def run(tile):
         g, start, end, samples = tile
         tile_stats = type(stats)()
         # render_tile replaces any non-finite value by 0 (no NaN or Inf reaches an image)
-        outs[g][start:end] = render_tile(prepared, frame, groups[g][0][start:end], samples, options, tile_stats)
+        outs[g][start:end] = render_tile(prepared, frame, groups[g][0][start:end], samples, options,
+                                         tile_stats)
         return tile_stats
 
     for r in run_tiles(run, tiles, workers):

@@ -36,7 +36,8 @@ import numpy as np
 
 # In the order OpenEXR stores the channels (sorted by name, R G B A Z first, as OpenImageIO
 # reads them back), so the file lists them as the layout does.
-AOV_NAMES = ("depth", "normal", "albedo", "diffuse", "object_id", "primitive_id", "shadow", "specular")
+AOV_NAMES = ("depth", "normal", "albedo", "diffuse", "object_id", "primitive_id", "shadow",
+             "specular")
 
 _CHANNELS = {
     "depth": ("Z",),
@@ -136,7 +137,8 @@ def attach(layout: Layout, prepared, color, hits, hit, surf, parts) -> np.ndarra
     return out
 
 
-def film(values: np.ndarray, n_pixels: int, samples: int, offsets: np.ndarray, layout: Layout) -> np.ndarray:
+def film(values: np.ndarray, n_pixels: int, samples: int, offsets: np.ndarray,
+         layout: Layout) -> np.ndarray:
     """(P, C) pixels from (P * samples, C) samples: the box filter, and for the id channels the
     sample nearest the pixel centre. ``offsets`` (P * samples, 2) are the samples' positions."""
     if samples == 1:

@@ -43,11 +43,13 @@ def pipeline_description(prepared: Prepared, options: RenderOptions) -> str:
 class FusedCall:
     """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
 
-    def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int, options: RenderOptions):
+    def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int,
+                 options: RenderOptions):
         from ..camera import stratification
         from ..textures import no_colors, pixel_spread
 
-        scene, accel, geo, table, plan = prepared.scene, prepared.accel, prepared.geometry, prepared.table, prepared.plan
+        scene, accel, geo, table, plan = (prepared.scene, prepared.accel, prepared.geometry,
+                                          prepared.table, prepared.plan)
         kinds = {"directional": 0, "point": 1, "spot": 2}
         n = len(scene.lights)
         kind = np.zeros(n, np.int64)
@@ -58,29 +60,34 @@ class FusedCall:
             kind[k] = kinds[light.type]
             if light.type == "directional":
                 # rounded as the per-stage path rounds them (directional_rows)
-                l, c = directional_rows(tuple(light.direction), tuple(light.color), light.intensity, np.dtype(F32))
+                l, c = directional_rows(tuple(light.direction), tuple(light.color),  # noqa: E741 (light vector)
+                                        light.intensity, np.dtype(F32))
                 vec[k], color[k] = l[0], c[0]
             else:
                 vec[k] = np.subtract(light.position, geo.origin)
                 pos32[k] = vec[k].astype(F32)
                 color[k] = np.asarray(light.color, np.float64) * light.intensity
                 if light.type == "spot":
-                    axis[k] = np.asarray(light.direction, np.float64) / np.linalg.norm(light.direction)
-                    cosines[k] = (np.cos(np.radians(light.outer_angle)), np.cos(np.radians(light.inner_angle)))
+                    axis[k] = (np.asarray(light.direction, np.float64)
+                               / np.linalg.norm(light.direction))
+                    cosines[k] = (np.cos(np.radians(light.outer_angle)),
+                                  np.cos(np.radians(light.inner_angle)))
             shadow[k] = k in plan.shadow_lights
         smooth = geo.smooth if geo.corner_normals is not None else np.zeros_like(geo.smooth)
-        corner = geo.corner_normals if geo.corner_normals is not None else np.zeros((1, 3, 3), np.float32)
+        corner = (geo.corner_normals if geo.corner_normals is not None
+                  else np.zeros((1, 3, 3), np.float32))
         cols, rows = stratification(samples)
         background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
                         frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
         self.rest = (geo.records, corner, geo.prim_offset, smooth, geo.face_material,
-                     bool(options.terminator_fix), config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
+                     bool(options.terminator_fix), config.SHADOW_OFFSET_RELATIVE,
+                     config.SHADOW_OFFSET_ABSOLUTE,
                      table.diffuse, table.specular, table.exponent, table.phong, table.two_sided,
                      table.has_specular, np.asarray(scene.ambient, np.float64), background,
-                     bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow, pos32,
-                     F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
+                     bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow,
+                     pos32, F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
                      pixel_spread(scene.camera.fov, frame.height, samples),
                      *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
 
@@ -98,12 +105,15 @@ class FusedCall:
         tile.render_tile(*self.arguments(pixels, dest, out, counters, cycles))
         cpu = time.thread_time() - t
         stats = RenderStats()
-        stats.rays["primary"], stats.rays["shadow"] = int(counters[tile.PRIMARY]), int(counters[tile.SHADOW])
-        stats.work.update(hits=int(counters[tile.HITS]), interpolated_normals=int(counters[tile.INTERPOLATED]),
+        stats.rays["primary"], stats.rays["shadow"] = (int(counters[tile.PRIMARY]),
+                                                       int(counters[tile.SHADOW]))
+        stats.work.update(hits=int(counters[tile.HITS]),
+                          interpolated_normals=int(counters[tile.INTERPOLATED]),
                           light_evaluations=int(counters[tile.LIGHT_EVALUATIONS]),
                           highlights=int(counters[tile.HIGHLIGHTS]))
         total = int(cycles.sum())
-        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0 for name, c in zip(tile.STAGES, cycles)}
+        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0
+                         for name, c in zip(tile.STAGES, cycles, strict=True)}
         report_non_finite(int(counters[tile.NON_FINITE]))   # tile.py replaced them by 0
         return stats
 
@@ -112,8 +122,8 @@ def fused_placeholder_args() -> tuple:
     """tile.render_tile's arguments for no pixels at all, each of the type FusedCall.arguments
     gives (tests/test_preload.py checks them against real scenes'): a call with them loads the
     kernel (from Numba's cache, or compiles it) and renders nothing."""
-    from . import tile
     from ..textures import no_colors
+    from . import tile
 
     f32, f64, i32, i64, b = np.float32, np.float64, np.int32, np.int64, np.bool_
     z = np.zeros
@@ -121,8 +131,9 @@ def fused_placeholder_args() -> tuple:
     pixels = z(0, i64)
     samples = (1, 1, 1, int(config.SAMPLE_SEED), 1, 1, z(3, f64), z(3, f64), z(3, f64), z(3, f32))
     rest = (z((1, 7), f32), z((1, 3, 3), f32), z(1, i64), z(1, b), z(1, i32), True, 0.0, 0.0,
-            z((1, 3), f32), z((1, 3), f32), z(1, f32), z(1, b), z(1, b), z(1, b), z(3, f64), z(3, f32),
-            True, True, z(1, i64), z((1, 3), f64), z((1, 3), f64), z((1, 3), f64), z((1, 2), f64), z(1, b),
+            z((1, 3), f32), z((1, 3), f32), z(1, f32), z(1, b), z(1, b), z(1, b), z(3, f64),
+            z(3, f32), True, True, z(1, i64), z((1, 3), f64), z((1, 3), f64), z((1, 3), f64),
+            z((1, 2), f64), z(1, b),
             z((1, 3), f32), F32(1.0), False, 0.0, *no_colors(1).kernel_args())
     return (*head, pixels, pixels, *samples, *rest, z((0, 3), f32), z(tile.N_COUNTERS, i64),
             z(len(tile.STAGES), i64))

@@ -7,7 +7,6 @@ ray. Bounds are world-space axis-aligned boxes after transforms.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 
@@ -29,7 +28,8 @@ def scene_info(prepared) -> dict:
             "normals": "smooth" if geo.smooth[i] else "flat",
             "materials": [prepared.materials[m].name for m in mats],
             "color": color_source(obj, geo, i, [prepared.materials[m] for m in mats]),
-            **({"faces_per_material": np.bincount(geo.face_material[first:first + n])[mats].tolist()}
+            **({"faces_per_material":
+                np.bincount(geo.face_material[first:first + n])[mats].tolist()}
                if len(mats) > 1 else {}),
             "bounds": [pts.min(axis=0).tolist(), pts.max(axis=0).tolist()],
         })
@@ -77,7 +77,8 @@ def color_source(obj, geo, i: int, materials) -> str:
 
 
 def _ray_path(prepared) -> str:
-    """The ray engine and pipeline a default render of the scene runs (render.pipeline_description)."""
+    """The ray engine and pipeline a default render of the scene runs
+    (render.pipeline_description)."""
     from .fused import pipeline_description
     from .options import RenderOptions
 
@@ -130,7 +131,8 @@ def format_info(info: dict) -> str:
     for o in info["objects"]:
         what = o.get("mesh", o["shape"])
         lines.append(f"  {o['key']}: {what}, {o['triangles']:,} triangles, {o['normals']} normals, "
-                     f"material {', '.join(o['materials'])}, colour from {o['color']}, bounds {vec(o['bounds'][0])} to {vec(o['bounds'][1])}")
+                     f"material {', '.join(o['materials'])}, colour from {o['color']}, bounds "
+                     f"{vec(o['bounds'][0])} to {vec(o['bounds'][1])}")
     lines.append(f"lights: {len(info['lights'])}")
     for i, light in enumerate(info["lights"]):
         parts = [light["type"]]
@@ -145,12 +147,14 @@ def format_info(info: dict) -> str:
         lines.append(f"  lights[{i}]: " + ", ".join(parts))
     lines.append(f"materials: {len(info['materials'])}")
     for m in info["materials"]:
-        rest = ", ".join(f"{k} {vec(v) if isinstance(v, list) else v}" for k, v in m.items() if k != "name")
+        rest = ", ".join(f"{k} {vec(v) if isinstance(v, list) else v}" for k, v in m.items() if k
+                         != "name")
         lines.append(f"  {m['name']}: {rest}")
     img, plan = info["image"], info["plan"]
     lines.append(f"image: {img['width']}x{img['height']}, {img['samples']} samples per pixel, "
                  f"channels {' '.join(img['channels'])}")
     lines.append(f"plan: {plan['summary']}")
     lines.append(f"ray path: {plan['ray_path']}")
-    lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} shadow")
+    lines.append(f"rays: {plan['primary_rays']:,} primary, at most {plan['shadow_rays_at_most']:,} "
+                 "shadow")
     return "\n".join(lines)

@@ -54,5 +54,5 @@ class RenderStats:
 class RenderOptions:
     threads: int | None = None          # None: every core
     terminator_fix: bool = True         # Hanika's shadow-terminator offset on smooth meshes
-    dtype: type = np.float32            # per-hit arrays (positions, normals, light sums): float32/64
+    dtype: type = np.float32  # per-hit arrays (positions, normals, light sums): float32/64
     tile_rays: int = config.TILE_RAYS

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..accel import Accelerator, build as build_accelerator
+from ..accel import Accelerator
+from ..accel import build as build_accelerator
 from ..geometry import build_meshes
 from ..scene.model import Material, Scene
 from ..surface import PackedGeometry

@@ -70,7 +70,8 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
             pixels = order[tile[0]:tile[1]]
             return call(pixels, pixels, image)
 
-        for r in run_tiles(run_fused, [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)],
+        for r in run_tiles(run_fused,
+                           [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)],
                            workers):
             total.add(r)
         return image.reshape(height, width, channels)

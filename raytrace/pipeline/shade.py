@@ -61,7 +61,8 @@ def render_tile(prepared: Prepared, frame: CameraFrame, pixels: np.ndarray, samp
         hits = prepared.accel.intersect(eye_rows(tuple(eye.tolist()), len(directions)), directions)
         stats.rays["primary"] += len(directions)
 
-    layout = layout_of(prepared.scene) if (prepared.scene.image.aovs or prepared.scene.image.alpha) else None
+    layout = layout_of(prepared.scene) if (prepared.scene.image.aovs
+                                           or prepared.scene.image.alpha) else None
     if options.dtype != F32:
         directions = frame.directions(pixels, offsets, options.dtype, samples)
     color = shade_rays(prepared, hits, directions, options, stats, layout, (frame, samples))
@@ -83,7 +84,8 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     hits; with an AOV ``layout`` (aov.py), (N, C) with the AOV channels of each ray. ``view``
     (CameraFrame, samples per pixel): the rays' footprint, for texture lookups."""
     # with alpha the background is transparent black (premultiplied colour)
-    background = np.asarray((0, 0, 0) if prepared.scene.image.alpha else prepared.scene.image.background, F32)
+    background = np.asarray((0, 0, 0) if prepared.scene.image.alpha
+                            else prepared.scene.image.background, F32)
     color = np.empty((len(directions), 3), F32)
     hit = np.flatnonzero(hits.geom >= 0)       # nothing is computed for misses
     if len(hit) == 0:
@@ -96,14 +98,16 @@ def shade_rays(prepared: Prepared, hits: Hits, directions, options: RenderOption
     stats.work["interpolated_normals"] += surf.interpolated
 
     parts = None if layout is None else {}
-    c_r = hit_albedo(prepared, hits, directions, hit, surf, view) if prepared.per_hit_color else None
+    c_r = (hit_albedo(prepared, hits, directions, hit, surf, view) if prepared.per_hit_color
+           else None)
     with stats.stage("shade"):
         shade(prepared, surf, hits, hit, background, color, stats, parts, c_r)
     if prepared.plan.gooch:
         with_gooch(prepared, surf, hit, color)
     if layout is None:
         return color
-    return attach(layout, prepared, color, Hits(*(a[hit] for a in (hits.geom, hits.prim, hits.u, hits.v, hits.t))),
+    return attach(layout, prepared, color,
+                  Hits(*(a[hit] for a in (hits.geom, hits.prim, hits.u, hits.v, hits.t))),
                   hit, surf, parts)
 
 
@@ -120,7 +124,8 @@ def hit_albedo(prepared: Prepared, hits: Hits, directions, rows, surf: SurfaceIn
     geo = prepared.geometry
     albedo_rows(prepared.table.diffuse, geo.prim_offset, hits.geom, hits.prim, hits.u, hits.v,
                 directions, rows, surf.material, surf.p, surf.ng, float(eye[0]), float(eye[1]),
-                float(eye[2]), pixel_spread(fov, frame.height, samples), *prepared.colors.kernel_args(), out)
+                float(eye[2]), pixel_spread(fov, frame.height, samples),
+                *prepared.colors.kernel_args(), out)
     return out
 
 
@@ -153,7 +158,7 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
         ray_rows = np.empty(rays[0], np.intp)
         for k, light in enumerate(scene.lights):
             light = in_frame(prepared, light)
-            l, c_l = incidence(light, surf.p, dtype)
+            l, c_l = incidence(light, surf.p, dtype)  # noqa: E741 (light vector)
             n_rays = kernels.facing(surf.ns, surf.ng, surf.lifted, surf.offset, l, surf.material,
                                     table.two_sided, k in plan.shadow_lights, cos, flip, origins,
                                     dirs, ray_rows)
@@ -163,12 +168,14 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
                 with stats.stage("shadow"):
                     max_d = None
                     if light.type != "directional":
-                        max_d = (np.linalg.norm(np.asarray(light.position, F32) - origins[:n_rays], axis=1)
+                        max_d = (np.linalg.norm(np.asarray(light.position, F32) - origins[:n_rays],
+                                                axis=1)
                                  * F32(config.SHADOW_DISTANCE_SHRINK))
                     # one direction for all when it is the same for all (a directional light, no
                     # two-sided flips): Embree then reads 12 bytes instead of a row per ray
                     same = len(l) == 1 and not (plan.two_sided and flip.any())
-                    blocked = prepared.accel.occluded(origins[:n_rays], l if same else dirs[:n_rays], max_d)
+                    blocked = prepared.accel.occluded(origins[:n_rays],
+                                                      l if same else dirs[:n_rays], max_d)
                     stats.rays["shadow"] += n_rays
                     visible[ray_rows[:n_rays][blocked]] = False
             if parts is not None:
@@ -182,7 +189,8 @@ def shade(prepared: Prepared, surf: SurfaceInteraction, hits: Hits, rows: np.nda
     if c_r is not None:   # the hits again, with their own c_r
         from ..texture_kernels import combine_colored
 
-        combine_colored(geom, rows, surf.material, c_r, table.specular, np.asarray(scene.ambient, np.float64),
+        combine_colored(geom, rows, surf.material, c_r, table.specular,
+                        np.asarray(scene.ambient, np.float64),
                         irradiance, highlight, plan.specular, color)
     if parts is not None:
         if c_r is None:
@@ -208,7 +216,8 @@ def with_gooch(prepared: Prepared, surf: SurfaceInteraction, rows: np.ndarray, c
     mat = surf.material[g]
     n, e = surf.ns[g].astype(np.float64), surf.e[g].astype(np.float64)
     if prepared.scene.lights:
-        l, _ = incidence(in_frame(prepared, prepared.scene.lights[0]), surf.p[g], np.float64)
+        key = in_frame(prepared, prepared.scene.lights[0])
+        l, _ = incidence(key, surf.p[g], np.float64)  # noqa: E741 (light vector)
         n_dot_l = dot(n, l)
     else:
         n_dot_l = dot(n, e)

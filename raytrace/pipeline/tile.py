@@ -99,8 +99,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
                 light_pos32, shrink, per_hit, spread,
-                has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture, tex_first,
-                tex_levels, level_offset, level_width, level_height, texels, mip,
+                has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
+                tex_first, tex_levels, level_offset, level_width, level_height, texels, mip,
                 out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
     ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
@@ -131,14 +131,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     geom, prim = np.empty(w, np.int32), np.empty(w, np.int32)
     u, v = np.empty(w, np.float32), np.empty(w, np.float32)
     hit_rows = np.empty(w, np.int64)
-    p, ng, ns = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    p, ng, ns = (np.empty((w, 3), np.float32), np.empty((w, 3), np.float32),
+                 np.empty((w, 3), np.float32))
     e, lifted = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     offset, material = np.empty(w, np.float32), np.empty(w, np.int32)
     cos, flip, visible = np.empty(w, np.float32), np.empty(w, np.bool_), np.empty(w, np.bool_)
     origins, dirs = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     ray_rows = np.empty(w, np.intp)
     shadow_tfar = np.empty(w, np.float32)
-    l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    l = np.empty((w, 3), np.float32)  # noqa: E741 (light vector)
+    c_l = np.empty((w, 3), np.float32)  # noqa: E741 (light vector)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
@@ -192,14 +194,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         if nh > 0:
             # whole packet arrays and counts, never slices: a slice per packet costs reference
             # counts (atomic operations) that were a third of this kernel's time
-            counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
+            counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object,
+                                              face_material,
                                               geom, prim, u, v, d, hit_rows, lift, rel, absolute,
                                               p, ng, ns, e, lifted, offset, material, nh)
             if per_hit:
-                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p, ng,
-                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
-                            has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
-                            tex_first, tex_levels, level_offset, level_width, level_height, texels, mip, c_r)
+                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p,
+                            ng, np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
+                            has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian,
+                            material_texture, tex_first, tex_levels, level_offset, level_width,
+                            level_height, texels, mip, c_r)
             t1 = cycles()
             stage_cycles[2] += t1 - t0
             t0 = t1
@@ -215,13 +219,14 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     kr, kg, kb = light_color[k, 0], light_color[k, 1], light_color[k, 2]
                     co, ci = light_cos[k, 0], light_cos[k, 1]
                     for i in range(nh):
-                        lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
+                        lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb,
+                                                          co, ci,
                                                           np.float64(p[i, 0]), np.float64(p[i, 1]),
                                                           np.float64(p[i, 2]))
                         l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
                         c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
-                    n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided, light_shadow[k],
-                                      cos, flip, origins, dirs, ray_rows, nh)
+                    n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided,
+                                      light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
                     for i in range(nh):
                         visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
@@ -237,7 +242,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                 qz = light_pos32[k, 2] - origins[q, 2]
                                 tfar = np.float32(math.sqrt(qx * qx + qy * qy + qz * qz)) * shrink
                             shadow_tfar[q] = tfar
-                        e4.fill_shadow_packet(spacket, fspacket, w, n_shadow, origins, dirs, shadow_tfar)
+                        e4.fill_shadow_packet(spacket, fspacket, w, n_shadow, origins, dirs,
+                                              shadow_tfar)
                         e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
                         for q in range(n_shadow):
                             if fspacket[e4.TFAR * w + q] == -np.inf:
@@ -246,11 +252,13 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         t1 = cycles()
                         stage_cycles[4] += t1 - t0
                         t0 = t1
-                    counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material, has_specular,
+                    counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material,
+                                                       has_specular,
                                                        exponent, phong, irradiance, highlight, nh)
-        combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance, highlight,
-                with_specular, background, color, m, nh)
-        if per_hit:   # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
+        combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance,
+                highlight, with_specular, background, color, m, nh)
+        # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
+        if per_hit:
             combine_colored(geom, hit_rows, material, c_r, specular, ambient, irradiance, highlight,
                             with_specular, color, nh)
         t1 = cycles()

@@ -80,7 +80,8 @@ def group_tiles(groups, tile_rays: int, workers: int) -> list[tuple[int, int, in
     thread over all groups, none under config.MIN_TILE_RAYS (unless its group is smaller)."""
     rays = sum(n * samples for n, samples in groups)
     if workers > 1:
-        tile_rays = min(tile_rays, max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
+        tile_rays = min(tile_rays,
+                        max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
     tiles = []
     for g, (n, samples) in enumerate(groups):
         per_tile = max(1, tile_rays // samples)

@@ -12,10 +12,25 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from .. import config
-from .model import (AOV_NAMES, Camera, Framing, ImageSettings, Light, Material, Object, Scene, Transform,
-                    Vec3, cross, default_view, framed_camera, framing_of, norm, unit)
+from .model import (
+    AOV_NAMES,
+    Camera,
+    Framing,
+    ImageSettings,
+    Light,
+    Material,
+    Object,
+    Scene,
+    Transform,
+    Vec3,
+    cross,
+    default_view,
+    framed_camera,
+    framing_of,
+    norm,
+    unit,
+)
 from .validate import Reader, kind_of, read_yaml
-
 
 # Top-level sections that other modules read from Scene.extra (validated there).
 EXTRA_SECTIONS = ("turntable",)
@@ -46,7 +61,8 @@ _MESH_MAGIC = {b"ply": "ply", b"glTF": "glb"}
 
 def is_mesh_file(path: str | Path) -> bool:
     """Whether ``path`` names a mesh rather than a YAML scene: by its extension (``.yaml`` and
-    ``.yml`` are scenes; MESH_EXTENSIONS, trimesh's mesh formats, are meshes), else by its first bytes
+    ``.yml`` are scenes; MESH_EXTENSIONS, trimesh's mesh formats, are meshes), else by its first
+    bytes
     (PLY's ``ply``, GLB's ``glTF``)."""
     suffix = Path(path).suffix.lower().lstrip(".")
     if suffix in ("yaml", "yml"):
@@ -80,9 +96,10 @@ def mesh_scene(path: str | Path, view: Vec3 | None = None, *, measure: Measure) 
     lowest = float((vertices @ unit(up)).min())
     centre, r = framing.centre, framing.radius
     level = lowest - config.MESH_SCENE_GROUND_GAP * r
-    along = sum(c * u for c, u in zip(centre, unit(up)))
+    along = sum(c * u for c, u in zip(centre, unit(up), strict=True))
     ground = Object(shape="plane", material="ground", key="objects[1]",
-                    center=tuple(c + (level - along) * u for c, u in zip(centre, unit(up))),
+                    center=tuple(c + (level - along) * u for c, u in zip(centre, unit(up),
+                                                                         strict=True)),
                     normal=tuple(unit(up)), size=(config.MESH_SCENE_GROUND_SIZE * r,) * 3)
     # the lights in the camera's frame: right, up, back (toward the camera)
     back = unit(tuple(-v for v in view))
@@ -91,7 +108,8 @@ def mesh_scene(path: str | Path, view: Vec3 | None = None, *, measure: Measure) 
 
     def light(spec, shadows):
         (a, b, c), intensity = spec
-        toward = unit(tuple(a * x + b * y + c * z for x, y, z in zip(right, cam_up, back)))
+        toward = unit(tuple(a * x + b * y + c * z for x, y, z in zip(right, cam_up, back,
+                                                                     strict=True)))
         return Light(type="directional", direction=tuple(-t for t in toward), intensity=intensity,
                      shadows=shadows)
 
@@ -99,7 +117,8 @@ def mesh_scene(path: str | Path, view: Vec3 | None = None, *, measure: Measure) 
     camera = framed_camera(framing, up, config.MESH_SCENE_FOV_DEGREES, image.width, image.height)
     materials = {"ground": Material(name="ground", diffuse=config.MESH_SCENE_GROUND_DIFFUSE)}
     return Scene(camera, image, config.MESH_SCENE_AMBIENT,
-                 (light(config.MESH_SCENE_KEY_LIGHT, True), light(config.MESH_SCENE_FILL_LIGHT, False)),
+                 (light(config.MESH_SCENE_KEY_LIGHT, True),
+                  light(config.MESH_SCENE_FILL_LIGHT, False)),
                  materials, (mesh, ground), file)
 
 
@@ -130,23 +149,28 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".", *,
         if "view" in cam:
             r.fail("camera.view", "only for a camera placed automatically (without a position)")
         if "look_at" not in cam:
-            r.fail("camera.look_at", "missing (or leave out camera.position too, to frame the objects)")
+            r.fail("camera.look_at",
+                   "missing (or leave out camera.position too, to frame the objects)")
         position = r.vec3(cam["position"], "camera.position")
         look_at = r.vec3(cam["look_at"], "camera.look_at")
         if position == look_at:
             r.fail("camera.look_at", "must differ from camera.position")
-        view = [a - b for a, b in zip(look_at, position)]
+        view = [a - b for a, b in zip(look_at, position, strict=True)]
         view_key = "camera.up"
     if norm(cross(view, up)) <= 1e-12 * norm(view) * norm(up):
         r.fail(view_key, "must not be parallel to the view direction" if view_key == "camera.up"
                else "must not be parallel to camera.up")
 
-    img = r.mapping(top.get("image"), "image", ("width", "height", "samples", "background", "adaptive",
+    img = r.mapping(top.get("image"), "image",
+                    ("width", "height", "samples", "background", "adaptive",
                                                 "aovs", "alpha"))
     image = ImageSettings(
-        width=r.number(img.get("width", config.DEFAULT_WIDTH), "image.width", positive=True, integer=True),
-        height=r.number(img.get("height", config.DEFAULT_HEIGHT), "image.height", positive=True, integer=True),
-        samples=r.number(img.get("samples", config.DEFAULT_SAMPLES), "image.samples", positive=True, integer=True),
+        width=r.number(img.get("width", config.DEFAULT_WIDTH), "image.width", positive=True,
+                       integer=True),
+        height=r.number(img.get("height", config.DEFAULT_HEIGHT), "image.height", positive=True,
+                        integer=True),
+        samples=r.number(img.get("samples", config.DEFAULT_SAMPLES), "image.samples", positive=True,
+                         integer=True),
         background=r.color(img.get("background", config.DEFAULT_BACKGROUND), "image.background"),
         adaptive=r.boolean(img.get("adaptive", False), "image.adaptive"),
         aovs=_aovs(r, img.get("aovs", []), "image.aovs"),
@@ -175,7 +199,8 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".", *,
         r.fail("objects", "missing")
     if not isinstance(raw_objs, list) or not raw_objs:
         r.fail("objects", "expected a non-empty list")
-    objects = tuple(_object(r, o, f"objects[{i}]", materials, base_dir) for i, o in enumerate(raw_objs))
+    objects = tuple(_object(r, o, f"objects[{i}]", materials, base_dir)
+                    for i, o in enumerate(raw_objs))
 
     if framed:
         if measure is None:
@@ -213,7 +238,8 @@ def _light(r: Reader, item, key) -> Light:
     d = r.mapping(item, key, ("type", "direction", "position", "color", "intensity", "shadows",
                               "inner_angle", "outer_angle"))
     kind = r.choice(d.get("type", "directional"), f"{key}.type", ("directional", "point", "spot"))
-    needs = {"directional": ("direction",), "point": ("position",), "spot": ("position", "direction")}[kind]
+    needs = {"directional": ("direction",), "point": ("position",),
+             "spot": ("position", "direction")}[kind]
     for k in needs:
         if k not in d:
             r.fail(f"{key}.{k}", f"missing (a {kind} light needs it)")
@@ -223,7 +249,8 @@ def _light(r: Reader, item, key) -> Light:
     if "position" in d:
         kw["position"] = r.vec3(d["position"], f"{key}.position")
     if kind == "spot":
-        outer = r.number(d.get("outer_angle", config.DEFAULT_SPOT_OUTER_DEGREES), f"{key}.outer_angle", positive=True)
+        outer = r.number(d.get("outer_angle", config.DEFAULT_SPOT_OUTER_DEGREES),
+                         f"{key}.outer_angle", positive=True)
         inner = r.number(d.get("inner_angle", min(config.DEFAULT_SPOT_INNER_DEGREES, outer)),
                          f"{key}.inner_angle", nonneg=True)
         if outer >= 180.0:
@@ -232,7 +259,8 @@ def _light(r: Reader, item, key) -> Light:
             r.fail(f"{key}.inner_angle", "must not exceed outer_angle")
         kw.update(inner_angle=inner, outer_angle=outer)
     elif "inner_angle" in d or "outer_angle" in d:
-        r.fail(f"{key}.{'inner_angle' if 'inner_angle' in d else 'outer_angle'}", "only spot lights have cone angles")
+        r.fail(f"{key}.{'inner_angle' if 'inner_angle' in d else 'outer_angle'}",
+               "only spot lights have cone angles")
     return Light(
         type=kind,
         color=r.color(d.get("color", config.DEFAULT_LIGHT_COLOR), f"{key}.color"),
@@ -273,8 +301,10 @@ def _material(r: Reader, item, key, name, base_dir: Path = Path(".")) -> Materia
         name=name,
         diffuse=r.color(d.get("diffuse", config.DEFAULT_DIFFUSE), f"{key}.diffuse"),
         specular=r.color(d.get("specular", 0.0), f"{key}.specular"),
-        exponent=r.number(d.get("exponent", config.DEFAULT_EXPONENT), f"{key}.exponent", nonneg=True),
-        highlight=r.choice(d.get("highlight", "blinn-phong"), f"{key}.highlight", ("blinn-phong", "phong")),
+        exponent=r.number(d.get("exponent", config.DEFAULT_EXPONENT), f"{key}.exponent",
+                          nonneg=True),
+        highlight=r.choice(d.get("highlight", "blinn-phong"), f"{key}.highlight",
+                           ("blinn-phong", "phong")),
         two_sided=r.boolean(d.get("two_sided", False), f"{key}.two_sided"),
         diffuse_texture=_texture_path(r, d, key, base_dir),
     )
@@ -316,7 +346,8 @@ def _object(r: Reader, item, key, materials, base_dir: Path) -> Object:
     if "mesh" in item:
         d = r.mapping(item, key, ("mesh",) + _COMMON_OBJECT_KEYS)
         rel = r.text(d["mesh"], f"{key}.mesh")
-        kw = {"shape": "mesh", "mesh": str((base_dir / rel).resolve()) if not Path(rel).is_absolute() else rel}
+        kw = {"shape": "mesh",
+              "mesh": str((base_dir / rel).resolve()) if not Path(rel).is_absolute() else rel}
     elif "shape" in item:
         shape = r.choice(item["shape"], f"{key}.shape", tuple(_SHAPE_KEYS))
         d = r.mapping(item, key, ("shape",) + _SHAPE_KEYS[shape] + _COMMON_OBJECT_KEYS)
@@ -355,7 +386,8 @@ def _object(r: Reader, item, key, materials, base_dir: Path) -> Object:
     kw["material"] = mat
     if "transform" in d:
         kw["transform"] = _transform(r, d["transform"], f"{key}.transform")
-    kw["normals"] = r.choice(d.get("normals", "auto"), f"{key}.normals", ("auto", "smooth", "flat", "file"))
+    kw["normals"] = r.choice(d.get("normals", "auto"), f"{key}.normals",
+                             ("auto", "smooth", "flat", "file"))
     kw["normal_weighting"] = r.choice(d.get("normal_weighting", "angle"), f"{key}.normal_weighting",
                                       ("angle", "area", "uniform"))
     if d.get("crease_angle") is not None:

@@ -18,7 +18,8 @@ Vec3 = tuple[float, float, float]
 # The auxiliary passes a scene may ask for (``image.aovs``; pipeline/aov.py renders them), in the
 # order OpenEXR stores the channels (sorted by name, R G B A Z first, as OpenImageIO reads them
 # back), so the file lists them as the layout does.
-AOV_NAMES = ("depth", "normal", "albedo", "diffuse", "object_id", "primitive_id", "shadow", "specular")
+AOV_NAMES = ("depth", "normal", "albedo", "diffuse", "object_id", "primitive_id", "shadow",
+             "specular")
 
 
 @dataclass(frozen=True)
@@ -195,7 +196,7 @@ def framed_camera(framing: Framing, up: Vec3, fov: float, width: int, height: in
     """The camera of ``framing`` for an image of ``width`` x ``height`` (frame_distance)."""
     d = frame_distance(framing.radius, fov, width, height, framing.margin)
     n = norm(framing.view)
-    position = tuple(c - d * v / n for c, v in zip(framing.centre, framing.view))
+    position = tuple(c - d * v / n for c, v in zip(framing.centre, framing.view, strict=True))
     return Camera(position, tuple(framing.centre), tuple(up), fov, framing)
 
 
@@ -206,15 +207,16 @@ def default_view(up: Vec3 = config.DEFAULT_UP) -> Vec3:
     convention), -y for z-up; in general the first of +z, -y, +x not along ``up``."""
     u = [x / norm(up) for x in up]
     for axis in ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)):
-        along = sum(a * b for a, b in zip(axis, u))
-        front = [a - along * b for a, b in zip(axis, u)]
+        along = sum(a * b for a, b in zip(axis, u, strict=True))
+        front = [a - along * b for a, b in zip(axis, u, strict=True)]
         if norm(front) > 0.5:
             break
     front = [x / norm(front) for x in front]
     right = cross(u, front)               # the viewer's right, looking at the front face
-    az, el = math.radians(config.FRAMING_AZIMUTH_DEGREES), math.radians(config.FRAMING_ELEVATION_DEGREES)
+    az, el = (math.radians(config.FRAMING_AZIMUTH_DEGREES),
+              math.radians(config.FRAMING_ELEVATION_DEGREES))
     toward_camera = [math.cos(el) * (math.cos(az) * f + math.sin(az) * r) + math.sin(el) * w
-                     for f, r, w in zip(front, right, u)]
+                     for f, r, w in zip(front, right, u, strict=True)]
     return tuple(-x for x in toward_camera)
 
 
@@ -222,7 +224,8 @@ def framing_of(points, view: Vec3, centre: Vec3 | None = None) -> Framing:
     """The Framing of point sets ``points`` ((n, 3) arrays) seen along ``view`` (frame_objects)."""
     lo = [min(float(p[:, k].min()) for p in points) for k in range(3)]
     hi = [max(float(p[:, k].max()) for p in points) for k in range(3)]
-    c = tuple(0.5 * (a + b) for a, b in zip(lo, hi)) if centre is None else tuple(centre)
+    c = (tuple(0.5 * (a + b) for a, b in zip(lo, hi, strict=True)) if centre is None
+         else tuple(centre))
     radius = max(float(max(((p - c) ** 2).sum(axis=1).max() for p in points)) ** 0.5, 0.0)
     if not radius > 0.0:
         radius = 1.0          # a single point: any distance shows it

@@ -14,10 +14,18 @@ are imported only by those who use them.
 """
 
 from .perturb import PERTURBATIONS, perturbation, perturbations, rotate_light
-from .reference import (HALF_STEP, REFERENCE_FORMATS, ReferenceMissing, assert_image_matches, safe_file_name,
-                        stored_as, within_half_float)
+from .reference import (
+                        HALF_STEP,
+                        REFERENCE_FORMATS,
+                        ReferenceMissing,
+                        assert_image_matches,
+                        safe_file_name,
+                        stored_as,
+                        within_half_float,
+)
 from .suite import reference_scene, render_reference
 
-__all__ = ["HALF_STEP", "PERTURBATIONS", "REFERENCE_FORMATS", "ReferenceMissing", "assert_image_matches",
+__all__ = ["HALF_STEP", "PERTURBATIONS", "REFERENCE_FORMATS", "ReferenceMissing",
+           "assert_image_matches",
            "perturbation", "perturbations", "reference_scene", "render_reference", "rotate_light",
            "safe_file_name", "stored_as", "within_half_float"]

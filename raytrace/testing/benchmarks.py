@@ -36,7 +36,8 @@ REPORTS = ROOT / "docs" / "benchmarks"
 def add_report_option(parser, name: str) -> None:
     """``--report PATH`` (default: today's docs/benchmarks/ report) and ``--no-report``."""
     parser.add_argument("--report", metavar="PATH", default=None,
-                        help=f"where to write the dated report (default docs/benchmarks/<date>-{name}.md)")
+                        help="where to write the dated report (default "
+                             f"docs/benchmarks/<date>-{name}.md)")
     parser.add_argument("--no-report", action="store_true", help="print only; write no report")
 
 
@@ -103,8 +104,8 @@ class Report:
     def text(self, output: str) -> str:
         seconds = time.time() - self.started
         head = (f"# {self.title}, {time.strftime('%Y-%m-%d', time.gmtime(self.started))}\n\n"
-                f"Written by the tool itself (raytrace/testing/benchmarks.py); nothing here is edited by hand.\n\n"
-                f"- commit: `{self.commit}`\n"
+                "Written by the tool itself (raytrace/testing/benchmarks.py); nothing here is "
+                f"edited by hand.\n\n- commit: `{self.commit}`\n"
                 f"- command: `{self.command}`\n"
                 f"- started: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(self.started))}, "
                 f"took {seconds:.0f} s\n"

@@ -28,10 +28,12 @@ def rotate_light(light, degrees: float, pivot=(0.0, 0.0, 0.0)):
         axis = np.cross(d, [0.0, 1.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
             axis = np.cross(d, [1.0, 0.0, 0.0])
-        changes["direction"] = tuple(float(x) for x in _rodrigues(d, axis / np.linalg.norm(axis), a))
+        changes["direction"] = tuple(float(x) for x in _rodrigues(d, axis / np.linalg.norm(axis),
+                                                                  a))
     if light.type in ("point", "spot"):
         rel = np.asarray(light.position, dtype=np.float64) - pivot
-        changes["position"] = tuple(float(x) for x in _rodrigues(rel, np.array([0.0, 1.0, 0.0]), a) + pivot)
+        changes["position"] = tuple(float(x) for x in _rodrigues(rel, np.array([0.0, 1.0, 0.0]),
+                                                                 a) + pivot)
     return replace(light, **changes)
 
 

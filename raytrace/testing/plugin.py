@@ -35,7 +35,8 @@ def pytest_addoption(parser):
     group.addoption("--update-references", action="store_true", default=False,
                     help="write reference images from the current renders instead of comparing")
     parser.addini(FAILURES_INI, f"folder for failed renders, heat maps and {REPORT_NAME} "
-                  f"(default {DEFAULT_FAILURES}, relative to the rootdir)", default=DEFAULT_FAILURES)
+                  f"(default {DEFAULT_FAILURES}, relative to the rootdir)",
+                  default=DEFAULT_FAILURES)
 
 
 def failures_folder(config_) -> Path:
@@ -63,7 +64,8 @@ def pytest_sessionfinish(session):
         from ..io.report import write_report
 
         write_report(failures_folder(session.config) / REPORT_NAME, failures,
-                     title=f"{len(failures)} failed image comparison{'s' if len(failures) > 1 else ''}")
+                     title=f"{len(failures)} failed image "
+                           f"comparison{'s' if len(failures) > 1 else ''}")
 
 
 def pytest_terminal_summary(terminalreporter, config):
@@ -71,14 +73,17 @@ def pytest_terminal_summary(terminalreporter, config):
     if updates:
         written = sorted({str(p) for p, w in updates if w})
         kept = len({str(p) for p, w in updates if not w} - set(written))
-        terminalreporter.write_line(f"raytrace: --update-references wrote {len(written)} reference(s), "
+        terminalreporter.write_line(f"raytrace: --update-references wrote {len(written)} "
+                                    "reference(s), "
                                     f"left {kept} as they were (they hold the render already)")
         for path in written:
             terminalreporter.write_line(f"  {path}")
     failures = _failures_list(config)
     if failures:
-        terminalreporter.write_line(f"raytrace: {len(failures)} image comparison(s) failed; reference, render "
-                                    f"and heat map side by side: {failures_folder(config) / REPORT_NAME}")
+        terminalreporter.write_line(f"raytrace: {len(failures)} image comparison(s) failed; "
+                                    "reference, render "
+                                    "and heat map side by side: "
+                                    f"{failures_folder(config) / REPORT_NAME}")
 
 
 def update_command(test_id: str) -> str:

@@ -54,26 +54,30 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
     describing it. Returns the Comparison.
     """
     __tracebackhide__ = True
-    from ..io.compare import Tolerance, compare_images, heat_map
     from ..errors import InputError
+    from ..io.compare import Tolerance, compare_images, heat_map
     from ..io.images import read_image, write_image
 
     reference = Path(reference)
     name = name or reference.stem
     tolerance = tolerance or Tolerance()
     if reference.suffix.lower() not in REFERENCE_FORMATS:
-        raise ValueError(f"{name}: reference {reference} must be one of {', '.join(REFERENCE_FORMATS)}")
-    image = read_image(render) if isinstance(render, (str, Path)) else np.asarray(render, dtype=np.float32)
+        raise ValueError(f"{name}: reference {reference} must be one of "
+                         f"{', '.join(REFERENCE_FORMATS)}")
+    image = (read_image(render) if isinstance(render, (str, Path))
+             else np.asarray(render, dtype=np.float32))
     if update:
         stored = stored_as(reference, image)
-        written = not (reference.is_file() and _holds(reference, read_image(reference), image, stored))
+        written = not (reference.is_file() and _holds(reference, read_image(reference), image,
+                                                      stored))
         if written:
             write_image(reference, image, **_write_options(reference))
         if on_update is not None:
             on_update(reference, written)
         return None
     if not reference.is_file():
-        raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, {create_hint}")
+        raise ReferenceMissing(f"{name}: no reference image {reference}; to create it, "
+                               f"{create_hint}")
     expected = read_image(reference)
     tested = stored_as(reference, image)
     try:
@@ -89,7 +93,8 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         stem = failure_name or name
         out, diff = failures_dir / f"{stem}.exr", failures_dir / f"{stem}.diff.png"
         previews = failures_dir / f"{stem}.reference.png", failures_dir / f"{stem}.render.png"
-        # as an EXR reference stores pixels (half or float), so `raytrace compare` gives these figures
+        # as an EXR reference stores pixels (half or float), so `raytrace compare` gives these
+        # figures
         write_image(out, image, **(_write_options(reference) if reference.suffix.lower() == ".exr"
                                    else {"float32": True}))
         write_image(diff, heat_map(expected, tested, tolerance))
@@ -97,13 +102,14 @@ def assert_image_matches(render, reference: str | Path, tolerance=None, *, name:
         write_image(previews[1], image[..., :3])
         where = f"\n  render:    {out}\n  heat map:  {diff}"
         if reference.suffix.lower() == ".png" and _write_options(reference).get("bit_depth") == 8:
-            out = previews[1]        # the render as an 8-bit PNG stores it: compare gives these figures
+            out = previews[1]  # the render as an 8-bit PNG stores it: compare gives these figures
         if on_failure is not None:
             from ..io.report import Failure
 
             on_failure(Failure(test_id=name, comparison=result, reference=str(reference),
                                render=str(failures_dir / f"{stem}.exr"),
-                               images={"reference": previews[0], "render": previews[1], "diff": diff},
+                               images={"reference": previews[0], "render": previews[1],
+                                       "diff": diff},
                                update_command=_command_of(create_hint)))
     raise AssertionError(f"{name}: image differs from {reference}\n  {result.summary()}{where}\n"
                          f"  compare: raytrace compare {reference} {out if out else '<render>'}\n"
@@ -174,7 +180,8 @@ def within_half_float(stored: np.ndarray, image: np.ndarray) -> bool:
     pixels: rewriting the file would change nothing but round-off (and churn it in git)."""
     stored, image = np.asarray(stored), np.asarray(image)
     return stored.shape == image.shape and bool(np.all(
-        np.abs(stored - image) <= HALF_STEP * np.abs(image) + np.finfo(np.float16).smallest_subnormal))
+        np.abs(stored - image) <= HALF_STEP * np.abs(image)
+        + np.finfo(np.float16).smallest_subnormal))
 
 
 HALF_STEP = 2.0 ** -10       # spacing of half floats relative to the value (10-bit mantissa)

@@ -41,7 +41,8 @@ def sphere_on_plane(width: int = 160, height: int = 120, *, samples: int | None 
     def place(p):
         return (t + np.asarray(p, dtype=np.float64) * scale).tolist()
 
-    objects = [{"shape": "sphere", "center": place(center), "radius": radius * scale, **(sphere or {})}]
+    objects = [{"shape": "sphere", "center": place(center), "radius": radius * scale,
+                **(sphere or {})}]
     if plane:
         floor_object = {"shape": "plane", "center": place(floor), "size": plane_size * scale}
         if plane_normal is not None:
@@ -126,7 +127,8 @@ def shading_term_scene(width: int, height: int, samples: int, changes: dict, amb
         "ambient": ambient,
         "lights": [TERMS_LIGHT] if lit else [],
         "materials": {"glaze": material},
-        "objects": [{"mesh": str(SCENES / "meshes" / "teapot.obj"), "material": "glaze", "normals": "smooth",
+        "objects": [{"mesh": str(SCENES / "meshes" / "teapot.obj"), "material": "glaze",
+                     "normals": "smooth",
                      "transform": {"scale": 0.3, "translate": [-0.065, 0.0, 0.0]}}],
     }
 

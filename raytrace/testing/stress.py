@@ -24,8 +24,8 @@ import numpy as np
 
 from ..accel import Accelerator, Hits
 from ..camera import CameraFrame
-from ..geometry import build_meshes
 from ..framing import scene_from_dict
+from ..geometry import build_meshes
 from ..pipeline.options import RenderOptions
 from ..pipeline.render import render
 from ..surface import PackedGeometry, surface_interaction
@@ -111,13 +111,17 @@ def icosphere(subdivisions):
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
-def mesh_scene(path, normals="smooth", light=LIGHT, shadows=True, camera=((0.0, 1.5, 4.0), (0.0, 0.0, 0.0)),
+def mesh_scene(path, normals="smooth", light=LIGHT, shadows=True,
+               camera=((0.0, 1.5, 4.0), (0.0, 0.0, 0.0)),
                width=96, height=72, ambient=AMBIENT, material=None, lights=None, **obj):
     d = {"camera": {"position": list(camera[0]), "look_at": list(camera[1]), "fov": 45},
          "image": {"width": width, "height": height}, "ambient": ambient,
-         "lights": lights if lights is not None else [{"type": "directional", "direction": list(light), "shadows": shadows}],
+         "lights": lights if lights is not None else [{"type": "directional",
+                                                       "direction": list(light),
+                                                       "shadows": shadows}],
          "materials": {"m": material} if material else {},
-         "objects": [dict({"mesh": path, "normals": normals, "material": "m" if material else ""}, **obj)]}
+         "objects": [dict({"mesh": path, "normals": normals, "material": "m" if material else ""},
+                          **obj)]}
     return d
 
 
@@ -136,7 +140,8 @@ def shadow_difference(d: dict, **options) -> tuple[int, int, float]:
 def acne_convex(scale, shift, width=160, height=120, normals="auto"):
     """A lone sphere (convex; smooth normals by default, or ``normals="flat"``): pixels that
     change when shadows are turned on. Right: 0."""
-    return shadow_difference(sphere_scene(scale, shift, plane=False, width=width, height=height, normals=normals))
+    return shadow_difference(sphere_scene(scale, shift, plane=False, width=width, height=height,
+                                          normals=normals))
 
 
 def plane_pixels(d: dict):
@@ -164,8 +169,8 @@ def plane_pixels(d: dict):
     oc = o - c
     b = dirs @ oc
     miss = (b * b - (oc @ oc - (1.02 * r) ** 2)) < 0
-    l = -np.asarray(d["lights"][0]["direction"], float)
-    l /= np.linalg.norm(l)
+    l = -np.asarray(d["lights"][0]["direction"], float)  # noqa: E741 (light vector)
+    l /= np.linalg.norm(l)  # noqa: E741 (light vector)
     pc = c - p
     along = pc @ l
     dist = np.linalg.norm(pc - along[:, None] * l, axis=1)
@@ -203,9 +208,11 @@ def hit_position_error(shift, recentre=True, n=64):
     The distance off the plane is what shadow-ray offsets must cover. ``recentre=False`` traces
     in the world frame (Embree's frame origin at (0, 0, 0)) to show what recentring buys."""
     centre = np.full(3, float(shift))
-    d = {"camera": {"position": (centre + [1.0, 4.0, 3.0]).tolist(), "look_at": centre.tolist(), "fov": 60},
+    d = {"camera": {"position": (centre + [1.0, 4.0, 3.0]).tolist(), "look_at": centre.tolist(),
+                    "fov": 60},
          "image": {"width": n, "height": n},
-         "objects": [{"shape": "plane", "center": centre.tolist(), "normal": [0.3, 1.0, 0.2], "size": 10}]}
+         "objects": [{"shape": "plane", "center": centre.tolist(), "normal": [0.3, 1.0, 0.2],
+                      "size": 10}]}
     scene = scene_from_dict(d)
     meshes = build_meshes(scene)
     origin = None if recentre else np.zeros(3)
@@ -227,7 +234,8 @@ def hit_position_error(shift, recentre=True, n=64):
     centre = centre - c
 
     def errors(p):
-        return float(np.abs((p - centre) @ nrm).max()), float(np.linalg.norm(p - p_true, axis=1).max())
+        return float(np.abs((p - centre) @ nrm).max()), float(np.linalg.norm(p - p_true,
+                                                                             axis=1).max())
 
     return {"bary": errors(p_bary), "otd": errors(p_otd)}
 
@@ -242,10 +250,12 @@ def tilted_plane(scale, shift, grazing_degrees=80.0, width=160, height=120):
     centre = np.full(3, float(shift)) + scale * np.array([0.123, 0.456, 0.789])
     g = math.radians(grazing_degrees)
     to_light = math.cos(g) * n + math.sin(g) * a
-    return {"camera": {"position": (centre + scale * (3 * n + 2 * a)).tolist(), "look_at": centre.tolist(), "fov": 50},
+    return {"camera": {"position": (centre + scale * (3 * n + 2 * a)).tolist(),
+                       "look_at": centre.tolist(), "fov": 50},
             "image": {"width": width, "height": height}, "ambient": AMBIENT,
             "lights": [{"type": "directional", "direction": (-to_light).tolist()}],
-            "objects": [{"shape": "plane", "center": centre.tolist(), "normal": n.tolist(), "size": 20 * scale}]}
+            "objects": [{"shape": "plane", "center": centre.tolist(), "normal": n.tolist(),
+                         "size": 20 * scale}]}
 
 
 def offset_sweep(exponents=(16, 18, 20, 22, 24, 26), width=160, height=120):
@@ -270,10 +280,12 @@ def translation_invariance(shift=1e5, width=160, height=120):
     against the same scene with camera, lights and objects all moved by ``shift`` along
     (1, 1, 1). Returns (largest pixel difference, pixels differing by more than 1e-4)."""
     def scene(t):
-        d = sphere_scene(1.0, t, width=width, height=height, materials={"s": {"specular": 0.5, "exponent": 40}},
-                         sphere_material="s")
-        d["lights"] = [{"type": "point", "position": [t - 1.5, t + 3.0, t + 1.0], "intensity": 12.0},
-                       {"type": "spot", "position": [t + 2.0, t + 3.0, t + 2.0], "direction": [-1.0, -1.5, -1.0],
+        d = sphere_scene(1.0, t, width=width, height=height,
+                         materials={"s": {"specular": 0.5, "exponent": 40}}, sphere_material="s")
+        d["lights"] = [{"type": "point", "position": [t - 1.5, t + 3.0, t + 1.0],
+                        "intensity": 12.0},
+                       {"type": "spot", "position": [t + 2.0, t + 3.0, t + 2.0],
+                        "direction": [-1.0, -1.5, -1.0],
                         "intensity": 10.0, "outer_angle": 25.0, "inner_angle": 15.0}]
         return d
     a, b = img(scene(0.0)), img(scene(shift))
@@ -320,18 +332,21 @@ def eye_opposite_light():
     a = img(d)
     closed = GREY * (AMBIENT + 1.0) + 0.5
     ph_closed = np.maximum(0.0, 1.0 - 2.0 * (e @ n[0]) ** 2) ** 32.0
-    return float(np.abs(bp).max()), float(np.abs(ph - ph_closed).max()), float(np.abs(a[1, 1] - closed).max())
+    return (float(np.abs(bp).max()), float(np.abs(ph - ph_closed).max()),
+            float(np.abs(a[1, 1] - closed).max()))
 
 
 def rays_parallel_to_plane(width=97, height=73):
     """The camera in a plane's own plane (odd height: the middle row's rays run exactly along
     it), a sphere behind. An edge-on plane has no area to show. Returns (pixels that differ by
-    more than 1e-5 from the same view without the plane, which must be 0; the largest value, which must not exceed
+    more than 1e-5 from the same view without the plane, which must be 0; the largest value, which
+    must not exceed
     c_r (c_a + 1)). No shadows: the plane would rightly shade the sphere's lower half."""
     base = {"camera": {"position": [0, 0, 6], "look_at": [0, 0, 0]},
             "image": {"width": width, "height": height}, "ambient": AMBIENT,
             "lights": [{"type": "directional", "direction": [0.2, -1, -0.4], "shadows": False}],
-            "objects": [{"shape": "sphere", "center": [0, 0, -3], "radius": 1.5, "subdivisions": 3}]}
+            "objects": [{"shape": "sphere", "center": [0, 0, -3], "radius": 1.5,
+                         "subdivisions": 3}]}
     with_plane = dict(base, objects=base["objects"] + [{"shape": "plane", "size": 8}])
     a, b = img(with_plane), img(base)
     # 1e-5: the plane moves Embree's frame (accel.frame_origin), so the sphere's float32
@@ -363,9 +378,11 @@ def needle_plane(strips=20000, aspect=None, width=96, height=72):
     of the square)."""
     x = np.linspace(-0.5, 0.5, strips + 1)
     k = strips + 1
-    v = np.vstack([np.stack([x, np.zeros(k), np.full(k, -0.5)], 1), np.stack([x, np.zeros(k), np.full(k, 0.5)], 1)])
+    v = np.vstack([np.stack([x, np.zeros(k), np.full(k, -0.5)], 1),
+                   np.stack([x, np.zeros(k), np.full(k, 0.5)], 1)])
     i = np.arange(strips)
-    f = np.vstack([np.stack([i, k + i + 1, i + 1], 1), np.stack([i, k + i, k + i + 1], 1)])   # normals +y
+    # normals +y
+    f = np.vstack([np.stack([i, k + i + 1, i + 1], 1), np.stack([i, k + i, k + i + 1], 1)])
     path = write_mesh(v, f, f"needles{strips}")
     rotate = (20.0, 30.0, 10.0)
     from ..geometry import transform_matrix
@@ -400,8 +417,9 @@ def back_to_back(width=96, height=72):
     v = np.array([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]], float)
     f = np.array([[0, 2, 1], [0, 3, 2]])
     path = write_mesh(v, np.vstack([f, f[:, ::-1]]), "back_to_back")
-    l = np.array([-0.3, -1.0, -0.5])
-    d = mesh_scene(path, light=tuple(l), camera=((0.5, 3.0, 2.0), (0, 0, 0)), width=width, height=height)
+    l = np.array([-0.3, -1.0, -0.5])  # noqa: E741 (light vector)
+    d = mesh_scene(path, light=tuple(l), camera=((0.5, 3.0, 2.0), (0, 0, 0)), width=width,
+                   height=height)
     d["image"]["background"] = 0.5
     out = img(d)
     sq = np.any(out != 0.5, axis=2)
@@ -481,7 +499,8 @@ def real_open_meshes(names=("suzanne", "bunny"), width=96, height=72):
 def camera_inside(width=96, height=72):
     """The camera at the centre of a closed icosphere. A directional light outside: every pixel
     must be c_r·c_a (all in shadow). A point light at the camera: shadows must change nothing.
-    Returns (largest deviation from c_r·c_a, pixels that change with shadows for the point light)."""
+    Returns (largest deviation from c_r·c_a, pixels that change with shadows for the point
+    light)."""
     sphere = {"shape": "sphere", "radius": 2.0, "subdivisions": 3}
     d = {"camera": {"position": [0, 0, 0], "look_at": [0, 0, -1], "fov": 90},
          "image": {"width": width, "height": height}, "ambient": AMBIENT,
@@ -511,7 +530,8 @@ def exponents(width=96, height=72):
                              sphere_material="s")
             images[hl, p] = img(d)
             out[hl, p] = float(images[hl, p].max())
-    cont = {hl: float(np.abs(images[hl, 0.0] - images[hl, 1e-3]).max()) for hl in ("phong", "blinn-phong")}
+    cont = {hl: float(np.abs(images[hl, 0.0] - images[hl, 1e-3]).max())
+            for hl in ("phong", "blinn-phong")}
     return out, cont
 
 
@@ -601,7 +621,8 @@ def big_mesh(count=725, width=320, height=240):
 
     m = trimesh.creation.uv_sphere(radius=1.0, count=[count, count])
     path = write_mesh(m.vertices, m.faces, f"uv{count}")
-    d = mesh_scene(path, normals="smooth", camera=((0.0, 1.5, 4.0), (0.0, 0.0, 0.0)), width=width, height=height)
+    d = mesh_scene(path, normals="smooth", camera=((0.0, 1.5, 4.0), (0.0, 0.0, 0.0)), width=width,
+                   height=height)
     t0 = time.perf_counter()
     n, covered, _ = shadow_difference(d)
     return len(m.faces), n, (time.perf_counter() - t0) / 2
@@ -647,11 +668,13 @@ def run_cases(quick: bool, only: list[str]):
         for scale, shift in ((1e-4, 0), (1, 0), (1e4, 0), (1, 1e5)):
             for normals in ("auto", "flat"):
                 n, cov, mx = acne_convex(scale, shift, *size, normals=normals)
-                yield Row(f"acne convex sphere scale {scale:g} shift {shift:g}{' flat' if normals == 'flat' else ''}",
+                yield Row(f"acne convex sphere scale {scale:g} shift "
+                          f"{shift:g}{' flat' if normals == 'flat' else ''}",
                           f"{n} of {cov} px change with shadows (max {mx:.3g})", n == 0)
             dark, nl, lit, ns = acne_plane(scale, shift, *size)
             yield Row(f"acne plane scale {scale:g} shift {shift:g}",
-                      f"{dark} of {nl} lit px dark; {lit} of {ns} shadow px lit", dark == 0 and lit == 0 and nl > 0 and ns > 0)
+                      f"{dark} of {nl} lit px dark; {lit} of {ns} shadow px lit",
+                      dark == 0 and lit == 0 and nl > 0 and ns > 0)
 
     @case("terminator")
     def _terminator():
@@ -659,20 +682,22 @@ def run_cases(quick: bool, only: list[str]):
             for fix in (False, True):
                 n, cov, mx = terminator(s, fix, *size)
                 yield Row(f"terminator icosphere {s} fix {'on' if fix else 'off'}",
-                          f"{n} of {cov} px change with shadows (max {mx:.3g})", (n == 0) if fix else None)
+                          f"{n} of {cov} px change with shadows (max {mx:.3g})",
+                          (n == 0) if fix else None)
 
     @case("translation")
     def _translation():
         for shift in (1e3, 1e5):
             mx, n = translation_invariance(shift, *size)
-            yield Row(f"point+spot scene moved by {shift:g}", f"max |d| vs at origin {mx:.2g}; {n} px differ > 1e-4",
-                      n == 0)
+            yield Row(f"point+spot scene moved by {shift:g}",
+                      f"max |d| vs at origin {mx:.2g}; {n} px differ > 1e-4", n == 0)
 
     @case("acne offset")
     def _offset():
         for scale, shift in ((1e-4, 0), (1, 0), (1e4, 0), (1, 1e5)):
             n, cov, mx = shadow_difference(tilted_plane(scale, shift, 80.0, *size))
-            yield Row(f"acne tilted plane scale {scale:g} shift {shift:g}", f"{n} of {cov} px change with shadows", n == 0)
+            yield Row(f"acne tilted plane scale {scale:g} shift {shift:g}",
+                      f"{n} of {cov} px change with shadows", n == 0)
         sweep = offset_sweep(width=size[0], height=size[1])
         from .. import config
         chosen = -math.log2(config.SHADOW_OFFSET_RELATIVE)
@@ -687,7 +712,8 @@ def run_cases(quick: bool, only: list[str]):
             for recentre in (True, False):
                 e = hit_position_error(shift, recentre, 64 if quick else 256)
                 (bo, be), (oo, oe) = e["bary"], e["otd"]
-                yield Row(f"hit position shift {shift:g} {'centred frame' if recentre else 'world frame'}",
+                yield Row(f"hit position shift {shift:g} "
+                          f"{'centred frame' if recentre else 'world frame'}",
                           f"off plane: bary {bo:.2g}, o+td {oo:.2g}; error: {be:.2g}, {oe:.2g}",
                           (bo < oo) if recentre else None)
 
@@ -697,35 +723,43 @@ def run_cases(quick: bool, only: list[str]):
         yield Row("n.l = 0 (light in the plane)", f"max |pixel - c_r c_a| = {dev:.2g}", dev <= 1e-7)
         bp, ph, c = eye_opposite_light()
         yield Row("e + l = 0 (eye opposite the light)",
-                  f"blinn-phong {bp:g}, phong err {ph:.2g}, centre px err {c:.2g}", bp == 0 and ph <= 1e-12 and c <= 1e-6)
+                  f"blinn-phong {bp:g}, phong err {ph:.2g}, centre px err {c:.2g}",
+                  bp == 0 and ph <= 1e-12 and c <= 1e-6)
         n, mx = rays_parallel_to_plane()
-        yield Row("rays parallel to a plane (edge-on)", f"{n} px differ from no plane; max {mx:.3g}",
+        yield Row("rays parallel to a plane (edge-on)",
+                  f"{n} px differ from no plane; max {mx:.3g}",
                   n == 0 and mx <= GREY * (AMBIENT + 1) + 1e-6)
 
     @case("degenerate")
     def _degenerate():
         dev = degenerate_triangles()
-        yield Row("zero-area triangles appended", f"max px difference from clean mesh {dev:.2g}", dev == 0)
+        yield Row("zero-area triangles appended", f"max px difference from clean mesh {dev:.2g}",
+                  dev == 0)
         strips = 2000 if quick else 50000
         n, dev, cov = needle_plane(strips)
-        yield Row(f"needle triangles (aspect {2 * strips})", f"{n} px change with shadows; max err {dev:.2g} over {cov} px",
+        yield Row(f"needle triangles (aspect {2 * strips})",
+                  f"{n} px change with shadows; max err {dev:.2g} over {cov} px",
                   n == 0 and dev <= 1e-6 and cov > 0)
         dev = duplicated_vertices()
-        yield Row("duplicated vertices (triangle soup)", f"max px difference from welded {dev:.2g}", dev <= 1e-6)
+        yield Row("duplicated vertices (triangle soup)", f"max px difference from welded {dev:.2g}",
+                  dev <= 1e-6)
         dev, cov = back_to_back()
-        yield Row("back-to-back faces (zero averaged normal)", f"max err vs flat {dev:.2g} over {cov} px",
-                  dev <= 1e-6 and cov > 0)
+        yield Row("back-to-back faces (zero averaged normal)",
+                  f"max err vs flat {dev:.2g} over {cov} px", dev <= 1e-6 and cov > 0)
         unit, over, cov = non_manifold()
-        yield Row("non-manifold edge and bowtie vertex", f"max ||n_s|-1| {unit:.2g}; {over} values over bound; {cov} px",
+        yield Row("non-manifold edge and bowtie vertex",
+                  f"max ||n_s|-1| {unit:.2g}; {over} values over bound; {cov} px",
                   unit <= 1e-6 and over == 0 and cov > 0)
         n, cov = open_bowl()
-        yield Row("open mesh (bowl lit from above)", f"{n} of {cov} px change with shadows", n == 0 and cov > 0)
+        yield Row("open mesh (bowl lit from above)", f"{n} of {cov} px change with shadows",
+                  n == 0 and cov > 0)
         for name, (over, guarded, cov) in real_open_meshes().items():
             yield Row(f"open/non-manifold published mesh: {name}",
                       f"max over bound {over:.2g}; {guarded} renders hit the NaN guard; {cov} px",
                       over <= 1e-6 and guarded == 0 and cov > 0)
         dev, n = camera_inside()
-        yield Row("camera inside a closed mesh", f"outside light: max err vs c_r c_a {dev:.2g}; inside light: {n} px change",
+        yield Row("camera inside a closed mesh",
+                  f"outside light: max err vs c_r c_a {dev:.2g}; inside light: {n} px change",
                   dev <= 1e-7 and n == 0)
 
     @case("extreme")
@@ -734,21 +768,27 @@ def run_cases(quick: bool, only: list[str]):
         bound = GREY * (AMBIENT + 1) + 1.0 + 1e-6
         for hl in ("phong", "blinn-phong"):
             yield Row(f"exponents 0, 1e-3, 1e5 ({hl})",
-                      "max " + ", ".join(f"{maxima[hl, p]:.3g}" for p in (0.0, 1e-3, 1e5)) + f"; |p=0 - p=1e-3| {cont[hl]:.2g}",
-                      max(maxima[hl, p] for p in (0.0, 1e-3, 1e5)) <= bound and cont[hl] < CONTINUITY)
+                      "max " + ", ".join(f"{maxima[hl, p]:.3g}" for p in (0.0, 1e-3, 1e5))
+                      + f"; |p=0 - p=1e-3| {cont[hl]:.2g}",
+                      max(maxima[hl, p] for p in (0.0, 1e-3, 1e5)) <= bound and cont[hl]
+                      < CONTINUITY)
         zero, rel, big = colour_extremes(*size)
-        yield Row("colours 0 and 1e6", f"black max {zero:g}; c_l=1e6 vs 1e6 x c_l=1: rel err {rel:.2g}; max {big:.3g}",
+        yield Row("colours 0 and 1e6",
+                  f"black max {zero:g}; c_l=1e6 vs 1e6 x c_l=1: rel err {rel:.2g}; max {big:.3g}",
                   zero == 0 and rel <= 1e-6)
         one, mad, rel, secs = image_sizes(256 if quick else 4096, 64 if quick else 512)
         yield Row(f"1x1 and {256 if quick else 4096}^2 images",
-                  f"1x1 vs 3x3 centre {one:g}; downsampled vs supersampled: mean |d| {mad:.2g}, means {rel:.2g}; {secs:.1f} s",
+                  f"1x1 vs 3x3 centre {one:g}; downsampled vs supersampled: mean |d| {mad:.2g}, "
+                  f"means {rel:.2g}; {secs:.1f} s",
                   one == 0 and mad <= 0.01 and rel <= 0.005)
         dev, rel, n = sample_counts(64)
-        yield Row("1 and 64 samples", f"constant region: max |d| {dev:.2g} over {n} px; means differ {rel:.2g}",
+        yield Row("1 and 64 samples",
+                  f"constant region: max |d| {dev:.2g} over {n} px; means differ {rel:.2g}",
                   dev <= 1e-6 and n > 0 and rel <= 0.01)
         if not quick:
             tris, n, secs = big_mesh()
-            yield Row(f"{tris:,}-triangle mesh (convex, PLY)", f"{n} px change with shadows; {secs:.1f} s per render", n == 0)
+            yield Row(f"{tris:,}-triangle mesh (convex, PLY)",
+                      f"{n} px change with shadows; {secs:.1f} s per render", n == 0)
 
     @case("determinism")
     def _determinism():
@@ -760,7 +800,8 @@ def run_cases(quick: bool, only: list[str]):
     @case("finite")
     def _finite():
         n = nonfinite_warnings()
-        yield Row("no NaN/Inf before the last guard (all renders)", f"{n} renders had non-finite values", n == 0)
+        yield Row("no NaN/Inf before the last guard (all renders)",
+                  f"{n} renders had non-finite values", n == 0)
 
     return rows
 
@@ -770,7 +811,8 @@ def sweep(quick: bool, only: list[str]) -> tuple[int, list[Row]]:
     printing a line per case: (exit status, 1 when a case failed; the rows)."""
     logging.getLogger("raytrace").setLevel(logging.ERROR)
     logging.getLogger("trimesh").setLevel(logging.ERROR)
-    print(f"# raytrace stress sweep, {'quick' if quick else 'full'}; load: {os.getloadavg()[0]:.2f}")
+    print(f"# raytrace stress sweep, {'quick' if quick else 'full'}; "
+          f"load: {os.getloadavg()[0]:.2f}")
     print(f"{'case':<48} {'measured':<72} result")
     t0 = time.perf_counter()
     rows = run_cases(quick, only)

@@ -94,7 +94,8 @@ class LocalFrames:
 
     def __init__(self, prepared: Prepared, settings: TurntableSettings, options: RenderOptions,
                  output: OutputSettings):
-        self.prepared, self.settings, self.options, self.output = prepared, settings, options, output
+        self.prepared, self.settings, self.options, self.output = (prepared, settings, options,
+                                                                   output)
         self.empty: list[int] = []
 
     def __call__(self, todo, paths, done, bar) -> dict:
@@ -131,7 +132,8 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     render here (LocalFrames), from ``prepared`` or a preparation made now.
     """
     if fmt not in FORMATS:
-        raise InputError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "", "format")
+        raise InputError(f"unknown frame format '{fmt}' (expected {' or '.join(FORMATS)})", "",
+                         "format")
     if video is not None:
         check_video(video)
     options = options or RenderOptions()
@@ -167,7 +169,8 @@ def write_turntable(scene: Scene, out_dir: str | Path, settings: TurntableSettin
     rendered: list[int] = []
     bar = progress_bar(settings.frames, "turntable", progress, done=len(skipped))
     try:
-        previews = run_frames(todo, {i: out / names[i] for i in todo}, rendered, bar) if todo else {}
+        previews = run_frames(todo, {i: out / names[i] for i in todo}, rendered,
+                              bar) if todo else {}
     except KeyboardInterrupt:
         raise TurntableInterrupted(rendered, skipped, settings.frames) from None
     finally:
@@ -217,17 +220,20 @@ def _check_manifest(path: Path, expected: dict) -> None:
     try:
         found = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise InputError(f"cannot read the manifest of the frames to resume: {exc}", str(path)) from None
+        raise InputError(f"cannot read the manifest of the frames to resume: {exc}",
+                         str(path)) from None
     for key, value in expected.items():
         if key == "angles":
             continue  # follows from frames, degrees and start_angle, compared on their own
         if found.get(key) != value:
             if key == "inputs_sha256":
                 before = found.get(key) if isinstance(found.get(key), dict) else {}
-                changed = [f for f in sorted(set(value) | set(before)) if before.get(f) != value.get(f)]
+                changed = [f for f in sorted(set(value) | set(before)) if before.get(f)
+                           != value.get(f)]
                 what = "the scene file" if changed[0] == expected["scene"] else changed[0]
                 raise InputError(f"--resume: {what} changed since these frames were rendered; "
                                  "use another output folder, or drop --resume", str(path), key)
-            raise InputError(f"--resume: these frames were rendered with {key} = {found.get(key)!r}, "
-                             f"not {value!r}; use another output folder, or drop --resume",
+            raise InputError(f"--resume: these frames were rendered with {key} = "
+                             f"{found.get(key)!r}, not {value!r}; use another output folder, or "
+                             "drop --resume",
                              str(path), key)

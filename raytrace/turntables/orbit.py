@@ -61,7 +61,8 @@ def settings_from_scene(scene: Scene, **overrides) -> TurntableSettings:
 
     Errors name the scene file and the key path, e.g. ``turntable.frames: must be positive``.
     """
-    settings = TurntableSettings(**read_settings(Reader(scene.path), scene.extra.get(SECTION), SECTION))
+    settings = TurntableSettings(**read_settings(Reader(scene.path), scene.extra.get(SECTION),
+                                                 SECTION))
     return check_overrides(settings, scene.path, **overrides)
 
 

@@ -22,13 +22,50 @@ from numba.extending import intrinsic
 # the library, the scene and the layouts (Numba-free: a render served by the ahead-of-time
 # kernel never imports this module)
 from .embree4_scene import (  # noqa: F401  (embree4.X stays as it was)
-    ORG_X, ORG_Y, ORG_Z, TNEAR, DIR_X, DIR_Y, DIR_Z, TIME, TFAR, MASK, ID, FLAGS, NG_X, NG_Y, NG_Z,
-    U, V, PRIM_ID, GEOM_ID, INST_ID, INST_PRIM_ID, RAYHIT_FIELDS, RAY_FIELDS,
-    GEOMETRY_TYPE_TRIANGLE, BUFFER_TYPE_INDEX, BUFFER_TYPE_VERTEX, FORMAT_UINT3, FORMAT_FLOAT3,
-    SCENE_FLAG_NONE, SCENE_FLAG_ROBUST, BUILD_QUALITY, RAY_QUERY_FLAG_INCOHERENT,
-    RAY_QUERY_FLAG_COHERENT, FEATURE_FLAG_ALL, INVALID_ID, WIDTHS, _SYMBOLS, Library, load,
-    library_path, EmbreeError, Embree4Accelerator, _LIBRARY)
-
+    _LIBRARY,
+    _SYMBOLS,
+    BUFFER_TYPE_INDEX,
+    BUFFER_TYPE_VERTEX,
+    BUILD_QUALITY,
+    DIR_X,
+    DIR_Y,
+    DIR_Z,
+    FEATURE_FLAG_ALL,
+    FLAGS,
+    FORMAT_FLOAT3,
+    FORMAT_UINT3,
+    GEOM_ID,
+    GEOMETRY_TYPE_TRIANGLE,
+    ID,
+    INST_ID,
+    INST_PRIM_ID,
+    INVALID_ID,
+    MASK,
+    NG_X,
+    NG_Y,
+    NG_Z,
+    ORG_X,
+    ORG_Y,
+    ORG_Z,
+    PRIM_ID,
+    RAY_FIELDS,
+    RAY_QUERY_FLAG_COHERENT,
+    RAY_QUERY_FLAG_INCOHERENT,
+    RAYHIT_FIELDS,
+    SCENE_FLAG_NONE,
+    SCENE_FLAG_ROBUST,
+    TFAR,
+    TIME,
+    TNEAR,
+    WIDTHS,
+    Embree4Accelerator,
+    EmbreeError,
+    Library,
+    U,
+    V,
+    library_path,
+    load,
+)
 
 # --------------------------------------------------------------------------------------------
 # Calling C from compiled code
@@ -91,7 +128,8 @@ def fill_packet(packet, fpacket, width, n, eye, d):
     arrays would cost reference counts per ray."""
     ox, oy, oz = eye[0], eye[1], eye[2]
     for lane in range(n):
-        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2], np.inf)
+        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2],
+                np.inf)
 
 
 @njit(inline='always', **_JIT)
@@ -105,7 +143,8 @@ def fill_shadow_packet(packet, fpacket, width, n, origins, dirs, tfar):
 
 @njit(inline='always', **_JIT)
 def intersect_packet(fn, scene, valid, packet, args, width, n):
-    """Closest hits of the first ``n`` lanes of ``packet`` (fill_packet): rtcIntersectW at ``fn``."""
+    """Closest hits of the first ``n`` lanes of ``packet`` (fill_packet): rtcIntersectW at
+    ``fn``."""
     for lane in range(width):
         valid[lane] = -1 if lane < n else 0
         packet[GEOM_ID * width + lane] = INVALID_ID

@@ -135,13 +135,14 @@ class Embree4Accelerator:
     path = "embree4"
     description = f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET})"
 
-    def __init__(self, meshes, origin=None, library: Library | None = None, width: int | None = None,
-                 robust: bool | None = None, quality: str | None = None):
+    def __init__(self, meshes, origin=None, library: Library | None = None,
+                 width: int | None = None, robust: bool | None = None, quality: str | None = None):
         lib = library or load()
         if isinstance(lib, str):
             raise EmbreeError(lib)
         self.library = lib
-        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin, dtype=np.float64)
+        self.origin = frame_origin(meshes) if origin is None else np.asarray(origin,
+                                                                             dtype=np.float64)
         self.width = int(width or config.EMBREE_PACKET)
         self.robust = config.EMBREE_ROBUST if robust is None else bool(robust)
         self.quality = quality or config.EMBREE_BUILD_QUALITY
@@ -193,9 +194,10 @@ class Embree4Accelerator:
         n = len(d)
         geom, prim = np.empty(n, np.int32), np.empty(n, np.int32)
         u, v, t = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
-        from .embree4 import intersect_rays   # Numba's: only the per-stage pipeline queries here
+        from .embree4 import intersect_rays  # Numba's: only the per-stage pipeline queries here
 
-        intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u, v, t)
+        intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u,
+                       v, t)
         return Hits(geom, prim, u, v, t)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None,

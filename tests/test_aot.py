@@ -1,7 +1,8 @@
-"""The ahead-of-time tile kernel (raytrace/pipeline/aot.py): the same images as Numba's JIT kernel, bit
-for bit; used only for the argument types it was built for; a stale, corrupt or foreign entry
-rebuilt, never loaded; no C compiler: the JIT, said once; the first render on a machine builds
-it and says so, later ones import neither Numba nor llvmlite; and the GIL is released."""
+"""The ahead-of-time tile kernel (raytrace/pipeline/aot.py): the same images as Numba's JIT
+kernel, bit for bit; used only for the argument types it was built for; a stale, corrupt or
+foreign entry rebuilt, never loaded; no C compiler: the JIT, said once; the first render on a
+machine builds it and says so, later ones import neither Numba nor llvmlite; and the GIL is
+released."""
 
 from __future__ import annotations
 
@@ -19,6 +20,9 @@ from pathlib import Path
 import numba
 import numpy as np
 import pytest
+from conftest import ROOT, scene_files
+from test_preload import real_arguments, textured
+from test_tile import scene as tile_scene
 
 from raytrace import embree4
 from raytrace.camera import CameraFrame
@@ -28,10 +32,6 @@ from raytrace.pipeline.fused import FusedCall, fused_placeholder_args
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
-
-from conftest import ROOT, scene_files
-from test_preload import real_arguments, textured
-from test_tile import scene as tile_scene
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 
@@ -62,7 +62,9 @@ SCENES = {path.stem: path for path in scene_files()}
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_the_ahead_of_time_kernel_renders_the_jit_kernels_image_bit_for_bit(module, monkeypatch, threads, tmp_path):
+def test_the_ahead_of_time_kernel_renders_the_jit_kernels_image_bit_for_bit(
+    module, monkeypatch, threads, tmp_path
+):
     scenes = [load_scene(SCENES["showcase"]).with_size(160, 120), tile_scene(), textured(tmp_path)]
     for s in scenes:
         jit, ahead = jit_and_aot(s, monkeypatch, threads=threads)
@@ -90,7 +92,7 @@ def test_it_serves_only_the_argument_types_it_was_built_for(module, monkeypatch)
     }
     for name, (arg, value) in perturbed.items():
         i = names.index(arg)
-        changed = args[:i] + (value,) + args[i + 1:]
+        changed = args[:i] + (value,) + args[i + 1 :]
         assert numba.typeof(changed[i]) != numba.typeof(args[i]), name
         assert aot.spec(changed) != built_for, name
         assert aot.render_tile(changed) is tile.render_tile, name
@@ -100,10 +102,12 @@ def test_it_serves_only_the_argument_types_it_was_built_for(module, monkeypatch)
 
 @pytest.fixture
 def entry(module, tmp_path, monkeypatch):
-    """A copy of this machine's entry in a folder of its own (RAYTRACE_KERNEL_DIR), nothing loaded."""
+    """A copy of this machine's entry in a folder of its own (RAYTRACE_KERNEL_DIR), nothing
+    loaded."""
     source = aot.machine_dir()
-    manifest = next(p for p in sorted(source.glob("raytrace_tile_*.json"))
-                    if aot._valid(p, {}) is not None)
+    manifest = next(
+        p for p in sorted(source.glob("raytrace_tile_*.json")) if aot._valid(p, {}) is not None
+    )
     folder = tmp_path / "kernels" / aot.machine_key()
     folder.mkdir(parents=True)
     for path in source.glob(manifest.stem + ".*"):
@@ -112,7 +116,7 @@ def entry(module, tmp_path, monkeypatch):
     monkeypatch.setattr(aot, "_loaded", {})
     builds = []
 
-    def fake_build(where=None):          # a rebuild: the good entry back, counted
+    def fake_build(where=None):  # a rebuild: the good entry back, counted
         builds.append(where)
         for path in source.glob(manifest.stem + ".*"):
             shutil.copy2(path, folder / path.name)
@@ -133,9 +137,18 @@ def test_an_intact_entry_loads_without_a_build(entry):
     assert found[1] == aot.spec(fused_placeholder_args())
 
 
-@pytest.mark.parametrize("damage", ["truncated module", "one byte changed", "module missing",
-                                    "manifest not JSON", "kernel source edited", "another machine",
-                                    "another format"])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        "truncated module",
+        "one byte changed",
+        "module missing",
+        "manifest not JSON",
+        "kernel source edited",
+        "another machine",
+        "another format",
+    ],
+)
 def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeypatch):
     folder, manifest, builds = entry
     so = so_of(manifest)
@@ -149,7 +162,7 @@ def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeyp
         so.unlink()
     elif damage == "manifest not JSON":
         manifest.write_text(manifest.read_text()[:-20])
-    elif damage == "kernel source edited":     # as if tile.py had changed since the build
+    elif damage == "kernel source edited":  # as if tile.py had changed since the build
         tile_py = next(p for p in meta["sources"] if p.endswith("tile.py"))
         meta["sources"][tile_py] = "0" * 64
         manifest.write_text(json.dumps(meta))
@@ -183,10 +196,12 @@ def test_processes_starting_at_once_build_once(entry, tmp_path, capfd):
     waiting = threading.Thread(target=lambda: result.append(aot.kernel()))
     waiting.start()
     deadline = time.monotonic() + 60
-    while "waiting for another process" not in capfd.readouterr().err and time.monotonic() < deadline:
+    while (
+        "waiting for another process" not in capfd.readouterr().err and time.monotonic() < deadline
+    ):
         time.sleep(0.05)
     assert waiting.is_alive() and result == []
-    for path in files:                      # the other process's entry, complete
+    for path in files:  # the other process's entry, complete
         (aside / path.name).rename(path)
     os.close(fd)
     waiting.join(60)
@@ -203,19 +218,34 @@ def test_a_cache_folder_that_cannot_be_written_means_no_build(entry, tmp_path, m
 def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
     package = Path(aot.__file__).resolve().parent.parent
-    names = {Path(p).relative_to(package).as_posix() for p in json.loads(manifest.read_text())["sources"]}
-    assert {"pipeline/tile.py", "pipeline/tile_counters.py", "kernels.py", "texture_kernels.py", "embree4.py",
-            "embree4_scene.py", "config.py", "pipeline/aot.py"} <= names
+    names = {
+        Path(p).relative_to(package).as_posix() for p in json.loads(manifest.read_text())["sources"]
+    }
+    assert {
+        "pipeline/tile.py",
+        "pipeline/tile_counters.py",
+        "kernels.py",
+        "texture_kernels.py",
+        "embree4.py",
+        "embree4_scene.py",
+        "config.py",
+        "pipeline/aot.py",
+    } <= names
     # read from the sources: the same whatever this process has imported
-    assert {str(p.resolve()) for p in aot._kernel_sources()} == set(json.loads(manifest.read_text())["sources"])
-    # edits elsewhere keep it: the commands, turntables, batches, image files, the per-stage pipeline
+    assert {str(p.resolve()) for p in aot._kernel_sources()} == set(
+        json.loads(manifest.read_text())["sources"]
+    )
+    # edits elsewhere keep it: commands, turntables, batches, image files, the per-stage pipeline
     assert not [n for n in names if n.startswith(("cli/", "turntables/", "distributed/", "io/"))]
     assert not names & {"pipeline/render.py", "pipeline/shade.py", "geometry.py"}
 
 
-def test_an_interpreter_that_cannot_be_started_again_builds_in_process(tmp_path, monkeypatch, capfd):
+def test_an_interpreter_that_cannot_be_started_again_builds_in_process(
+    tmp_path, monkeypatch, capfd
+):
     """Where sys.executable cannot be run as a program (a sandbox), the build runs in the
     render's process; its failure is said and remembered the same way."""
+
     def no_exec(*args, **kwargs):
         raise PermissionError(13, "Permission denied", sys.executable)
 
@@ -230,24 +260,32 @@ def test_an_interpreter_that_cannot_be_started_again_builds_in_process(tmp_path,
 
     monkeypatch.setattr(aot, "_build_here", fails)
     assert not aot.build(tmp_path)
-    assert "failed (no working C compiler (cc: not found)); using Numba's JIT kernels" in capfd.readouterr().err
+    assert (
+        "failed (no working C compiler (cc: not found)); using Numba's JIT kernels"
+        in capfd.readouterr().err
+    )
     assert aot._failed(tmp_path)
 
 
-def test_without_a_c_compiler_the_render_uses_the_jit_and_says_so_once(tmp_path, monkeypatch, capfd):
+def test_without_a_c_compiler_the_render_uses_the_jit_and_says_so_once(
+    tmp_path, monkeypatch, capfd
+):
     monkeypatch.setenv("RAYTRACE_KERNEL_DIR", str(tmp_path / "kernels"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setattr(aot, "_loaded", {})
     s = tile_scene()
     monkeypatch.setenv("RAYTRACE_AOT", "0")
-    render(s)                       # the JIT kernel loaded (or compiled) before listening
+    render(s)  # the JIT kernel loaded (or compiled) before listening
     monkeypatch.delenv("RAYTRACE_AOT")
     capfd.readouterr()
     stats = RenderStats()
     image = render(s, stats=stats)
     err = capfd.readouterr().err
-    assert re.fullmatch(r"raytrace: building the render kernels for this machine \(once\) \.\.\. failed "
-                        r"\(no working C compiler \(.*no-such-cc.*\)\); using Numba's JIT kernels\n", err), err
+    assert re.fullmatch(
+        r"raytrace: building the render kernels for this machine \(once\) \.\.\. failed "
+        r"\(no working C compiler \(.*no-such-cc.*\)\); using Numba's JIT kernels\n",
+        err,
+    ), err
     assert stats.path.endswith("(Numba JIT kernel)")
     monkeypatch.setenv("RAYTRACE_AOT", "0")
     assert np.array_equal(image, render(s))
@@ -265,26 +303,50 @@ def test_the_first_render_on_a_machine_builds_it_and_later_ones_import_no_numba(
     JIT kernel's, byte for byte; a later process imports neither Numba nor llvmlite."""
     scene = str(ROOT / "scenes" / "showcase.yaml")
     env = {**os.environ, "RAYTRACE_KERNEL_DIR": str(tmp_path / "kernels")}
-    probe = ("import sys; from raytrace.cli.main import main; code = main(sys.argv[1:]); "
-             "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'embreex') if m in sys.modules)); "
-             "sys.exit(code)")
+    probe = (
+        "import sys; from raytrace.cli.main import main; code = main(sys.argv[1:]); "
+        "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'embreex') if m in sys.modules)); "
+        "sys.exit(code)"
+    )
 
     def run(out, **extra):
-        p = subprocess.run([sys.executable, "-c", probe, "render", scene, "-o", str(tmp_path / out),
-                            "--width", "96", "--height", "72"], capture_output=True, text=True,
-                           env={**env, **extra}, cwd=tmp_path, timeout=900)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                probe,
+                "render",
+                scene,
+                "-o",
+                str(tmp_path / out),
+                "--width",
+                "96",
+                "--height",
+                "72",
+            ],
+            capture_output=True,
+            text=True,
+            env={**env, **extra},
+            cwd=tmp_path,
+            timeout=900,
+        )
         assert p.returncode == 0, p.stderr[-2000:]
         return p.stderr, p.stdout.strip().splitlines()[-1]
 
     first, _ = run("first.png")
-    assert re.fullmatch(r"raytrace: building the render kernels for this machine \(once\) \.\.\. "
-                        r"done in \d+\.\d s\n", first), first
+    assert re.fullmatch(
+        r"raytrace: building the render kernels for this machine \(once\) \.\.\. "
+        r"done in \d+\.\d s\n",
+        first,
+    ), first
     second, modules = run("second.png")
     assert second == "" and modules == "[]"
     _, jit_modules = run("jit.png", RAYTRACE_AOT="0")
     assert "numba" in jit_modules
     jit = (tmp_path / "jit.png").read_bytes()
-    assert (tmp_path / "first.png").read_bytes() == jit and (tmp_path / "second.png").read_bytes() == jit
+    assert (tmp_path / "first.png").read_bytes() == jit and (
+        tmp_path / "second.png"
+    ).read_bytes() == jit
     assert len(list((tmp_path / "kernels").glob("*/raytrace_tile_*.json"))) == 1
 
 
@@ -299,8 +361,13 @@ def test_the_kernel_releases_the_gil(module):
     n = s.image.width * s.image.height
     pixels = np.arange(n, dtype=np.int64)
     out = np.empty((n, 3), np.float32)
-    args = call.arguments(pixels, pixels, out, np.zeros(tile.N_COUNTERS, np.int64),
-                          np.zeros(len(tile.STAGES), np.int64))
+    args = call.arguments(
+        pixels,
+        pixels,
+        out,
+        np.zeros(tile.N_COUNTERS, np.int64),
+        np.zeros(len(tile.STAGES), np.int64),
+    )
     assert aot.render_tile(args) is function
     ticks, span, running = [], [], threading.Event()
 

@@ -20,7 +20,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "raytrace"
 # The layers, lowest first; a module may import its own layer and those before it.
 LAYERS = ("scene", "stages", "pipeline", "turntables", "distributed", "cli")
 # Modules of the package's top level that are stages (scene/ → here → pipeline/).
-STAGES = {"geometry", "file_materials", "mesh_cache", "framing", "accel", "embree4", "embree4_scene", "camera",
+STAGES = {"geometry", "file_materials", "mesh_cache", "framing", "accel", "embree4",
+          "embree4_scene", "camera",
           "surface", "lights", "shading", "analytic", "textures", "texture_kernels", "kernels"}
 # Usable from anywhere: they import only each other.
 BASE = {"io", "errors", "config"}
@@ -71,7 +72,8 @@ def module_name(path: Path, root: Path) -> str:
     return ".".join(parts)
 
 
-def imports_of(module: str, source: str, is_package: bool, known: set[str]) -> list[tuple[int, str]]:
+def imports_of(module: str, source: str, is_package: bool,
+               known: set[str]) -> list[tuple[int, str]]:
     """(line, dotted module) of every import in ``source``, at any depth (lazy ones too), of the
     package's own modules; ``from . import x`` counts as the module ``x`` when there is one."""
     package = module if is_package else module.rpartition(".")[0]
@@ -127,18 +129,21 @@ def test_the_checker_reads_real_imports_lazy_ones_included(tree):
         source, is_package = tree[module]
         return {m for _, m in imports_of(module, source, is_package, set(tree))}
 
-    assert {"raytrace.pipeline.prepare", "raytrace.pipeline.fused", "raytrace.camera"} <= edges("raytrace.pipeline.render")
-    assert "raytrace.pipeline.aot" in edges("raytrace.pipeline.fused")           # lazy: from . import aot
-    assert "raytrace.pipeline.tile" in edges("raytrace.pipeline.aot")            # lazy: from . import tile
-    assert "raytrace.pipeline.warmup" in edges("raytrace.cli.render")             # lazy, in cmd_render
-    assert "raytrace.config" in edges("raytrace.scene.model")                     # from .. import config
+    assert ({"raytrace.pipeline.prepare", "raytrace.pipeline.fused", "raytrace.camera"}
+            <= edges("raytrace.pipeline.render"))
+    assert "raytrace.pipeline.aot" in edges("raytrace.pipeline.fused")  # lazy: from . import aot
+    assert "raytrace.pipeline.tile" in edges("raytrace.pipeline.aot")  # lazy: from . import tile
+    assert "raytrace.pipeline.warmup" in edges("raytrace.cli.render")  # lazy, in cmd_render
+    assert "raytrace.config" in edges("raytrace.scene.model")  # from .. import config
 
 
 @pytest.mark.parametrize("module, source, wrong", [
     # a scene module reaching into a stage, lazily (what scene.py did with geometry)
-    ("raytrace.scene.load", "def f():\n    from ..geometry import build_for_framing\n", "raytrace.geometry"),
+    ("raytrace.scene.load", "def f():\n    from ..geometry import build_for_framing\n",
+     "raytrace.geometry"),
     # a stage importing the pipeline
-    ("raytrace.camera", "from .pipeline.options import RenderOptions\n", "raytrace.pipeline.options"),
+    ("raytrace.camera", "from .pipeline.options import RenderOptions\n",
+     "raytrace.pipeline.options"),
     # the pipeline importing turntables, and turntables importing the cluster code
     ("raytrace.pipeline.render", "from ..turntables import orbit\n", "raytrace.turntables.orbit"),
     ("raytrace.turntables.folder", "def f():\n    from ..distributed.runner import run_batch\n",
@@ -150,7 +155,7 @@ def test_the_checker_reads_real_imports_lazy_ones_included(tree):
     # the library importing the test helpers
     ("raytrace.geometry", "from .testing import reference_scene\n", "raytrace.testing"),
     # the test helpers importing the CLI
-    ("raytrace.testing", "from .cli.main import main\n", "raytrace.cli.main"),
+    ("raytrace.testing.stress", "from ..cli.main import main\n", "raytrace.cli.main"),
 ])
 def test_the_checker_flags_a_planted_wrong_way_import(tree, module, source, wrong):
     planted = dict(tree)
@@ -165,7 +170,7 @@ def test_the_checker_lets_the_right_way_pass(tree):
     for module, source in [("raytrace.cli.render", "from ..distributed import runner\n"),
                            ("raytrace.distributed.tasks", "from ..scene.model import Scene\n"),
                            ("raytrace.scene.model", "from ..io.images import write_image\n"),
-                           ("raytrace.testing", "from .distributed import runner\n")]:
+                           ("raytrace.testing.stress", "from ..distributed import runner\n")]:
         old, is_package = planted[module]
         planted[module] = (old + "\n" + source, is_package)
     assert violations(planted) == []

@@ -9,7 +9,8 @@ with empty scene caches (in this process and on the workers), so each includes t
 set-up as a real batch does. The three ways run interleaved, repeat by repeat, so load from
 other processes falls on all of them alike; medians are printed with the load average.
 Cluster start-up is timed on its own: it is paid once per `--workers` run, not per batch.
-Writes the dated report docs/benchmarks/<date>-batch.md (tools/bench_report.py; --no-report: don't).
+Writes the dated report docs/benchmarks/<date>-batch.md (raytrace/testing/benchmarks.py;
+--no-report: don't).
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from raytrace.distributed import cluster as dask_cluster
+from raytrace.distributed import jobs as batch_jobs
+from raytrace.distributed import runner
+from raytrace.pipeline.options import RenderOptions
+from raytrace.testing import benchmarks
 
-import bench_report  # noqa: E402
-from raytrace.distributed import cluster as dask_cluster, jobs as batch_jobs, runner  # noqa: E402
-from raytrace.pipeline.options import RenderOptions  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _clear_cache():
@@ -45,9 +47,9 @@ def main() -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2)
-    bench_report.add_report_option(ap, "batch")
+    benchmarks.add_report_option(ap, "batch")
     args = ap.parse_args()
-    with bench_report.recording("batch", "Batches on a local Dask cluster", args.report,
+    with benchmarks.recording("batch", "Batches on a local Dask cluster", args.report,
                                 enabled=not args.no_report):
         return measure(args)
 
@@ -70,12 +72,14 @@ def measure(args) -> int:
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
     t0 = time.perf_counter()
-    fast_malloc = dask_cluster._fast_malloc_on_workers()   # as `raytrace batch --workers N` starts them
+    # as `raytrace batch --workers N` starts them
+    fast_malloc = dask_cluster._fast_malloc_on_workers()
     fast_malloc.__enter__()
     cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
     client = Client(cluster)
-    client.run(lambda: bool(__import__("raytrace.distributed.tasks")))   # workers import the renderer once
+    # workers import the renderer once
+    client.run(lambda: bool(__import__("raytrace.distributed.tasks")))
     startup = time.perf_counter() - t0
 
     ways = {

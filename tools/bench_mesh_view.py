@@ -30,9 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from raytrace.testing import benchmarks
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tools"))
-import bench_report  # noqa: E402
 
 F3D_SCRIPT = """
 import sys, f3d
@@ -60,18 +60,26 @@ def timed(cmd, env=None) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--mesh", nargs="*", help="mesh files (default: the bunny and the bunny subdivided)")
-    bench_report.add_report_option(ap, "mesh-view")
+    ap.add_argument(
+        "--mesh", nargs="*", help="mesh files (default: the bunny and the bunny subdivided)"
+    )
+    benchmarks.add_report_option(ap, "mesh-view")
     args = ap.parse_args()
     try:
         import f3d  # noqa: F401
     except ImportError:
-        raise SystemExit("needs f3d: pip install f3d")
+        raise SystemExit("needs f3d: pip install f3d") from None
     import trimesh
 
-    with tempfile.TemporaryDirectory() as tmp, bench_report.recording(
-            "mesh-view", "A mesh file to a 640x480 PNG, against f3d", args.report,
-            enabled=not args.no_report) as report:
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        benchmarks.recording(
+            "mesh-view",
+            "A mesh file to a 640x480 PNG, against f3d",
+            args.report,
+            enabled=not args.no_report,
+        ) as report,
+    ):
         tmp = Path(tmp)
         meshes = [Path(m) for m in args.mesh] if args.mesh else None
         if meshes is None:
@@ -82,19 +90,36 @@ def main() -> None:
             trimesh.Trimesh(v, f, process=False).export(dense)
             meshes = [bunny, dense]
         rows = []
-        print(f"{args.rounds} interleaved rounds per mesh, medians; load average "
-              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the start")
+        print(
+            f"{args.rounds} interleaved rounds per mesh, medians; load average "
+            f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at the start"
+        )
         # Python's default bytecode cache for both (.pyc written at the first import, as for a
         # user; f3d's come with its wheel), even where the environment turns it off
         if os.environ.pop("PYTHONDONTWRITEBYTECODE", None):
-            print("PYTHONDONTWRITEBYTECODE is set here; unset for the timed processes (Python's default)")
+            print(
+                "PYTHONDONTWRITEBYTECODE is set here; unset for the timed processes "
+                "(Python's default)"
+            )
         jit_env = {**os.environ, "RAYTRACE_AOT": "0"}
         for mesh in meshes:
             n_tri = len(trimesh.load(mesh, force="mesh", process=False).faces)
-            ours = [sys.executable, "-m", "raytrace", "render", str(mesh), "-o", str(tmp / "ours.png")]
+            ours = [
+                sys.executable,
+                "-m",
+                "raytrace",
+                "render",
+                str(mesh),
+                "-o",
+                str(tmp / "ours.png"),
+            ]
             theirs = [sys.executable, "-c", F3D_SCRIPT, str(mesh), str(tmp / "f3d.png")]
-            sides = {"raytrace": (ours, None), "f3d": (theirs, None), "raytrace, JIT kernel": (ours, jit_env)}
-            for cmd, env in sides.values():         # warm: file cache, kernels, mesh cache
+            sides = {
+                "raytrace": (ours, None),
+                "f3d": (theirs, None),
+                "raytrace, JIT kernel": (ours, jit_env),
+            }
+            for cmd, env in sides.values():  # warm: file cache, kernels, mesh cache
                 timed(cmd, env), timed(cmd, env)
             wall = {k: [] for k in sides}
             cpu = {k: [] for k in sides}
@@ -105,21 +130,46 @@ def main() -> None:
                     cpu[k].append(c)
             m = {k: statistics.median(v) for k, v in wall.items()}
             mc = {k: statistics.median(v) for k, v in cpu.items()}
-            print(f"{mesh.name} ({n_tri:,} triangles): " + "; ".join(
-                f"{k} {m[k]:.3f} s (runs {min(wall[k]):.3f}-{max(wall[k]):.3f}, CPU {mc[k]:.3f} s)" for k in sides)
-                + f": raytrace/f3d = {m['raytrace'] / m['f3d']:.2f}")
-            rows.append((mesh.name, n_tri, m["raytrace"], m["f3d"], m["raytrace, JIT kernel"], mc["raytrace"],
-                         mc["f3d"]))
-            stats = subprocess.run(ours + ["--stats"], capture_output=True, text=True).stdout.splitlines()
-            print("  where raytrace's time goes (one more run, --stats): "
-                  + "; ".join(line for line in stats if line.startswith(("ray path", "set-up", "wall"))))
+            print(
+                f"{mesh.name} ({n_tri:,} triangles): "
+                + "; ".join(
+                    f"{k} {m[k]:.3f} s (runs {min(wall[k]):.3f}-{max(wall[k]):.3f}, "
+                    f"CPU {mc[k]:.3f} s)"
+                    for k in sides
+                )
+                + f": raytrace/f3d = {m['raytrace'] / m['f3d']:.2f}"
+            )
+            rows.append(
+                (
+                    mesh.name,
+                    n_tri,
+                    m["raytrace"],
+                    m["f3d"],
+                    m["raytrace, JIT kernel"],
+                    mc["raytrace"],
+                    mc["f3d"],
+                )
+            )
+            stats = subprocess.run(
+                ours + ["--stats"], capture_output=True, text=True
+            ).stdout.splitlines()
+            print(
+                "  where raytrace's time goes (one more run, --stats): "
+                + "; ".join(
+                    line for line in stats if line.startswith(("ray path", "set-up", "wall"))
+                )
+            )
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
-        table = ["| mesh | triangles | raytrace (s) | f3d (s) | raytrace / f3d | no slower? "
-                 "| raytrace, JIT kernel (s) | CPU raytrace / f3d (s) |",
-                 "|---|---|---|---|---|---|---|---|"]
-        table += [f"| {n} | {t:,} | {a:.3f} | {b:.3f} | {a / b:.2f} | {'yes' if a <= b else 'no'} | {j:.3f} "
-                  f"| {ca:.3f} / {cb:.3f} |"
-                  for n, t, a, b, j, ca, cb in rows]
+        table = [
+            "| mesh | triangles | raytrace (s) | f3d (s) | raytrace / f3d | no slower? "
+            "| raytrace, JIT kernel (s) | CPU raytrace / f3d (s) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        table += [
+            f"| {n} | {t:,} | {a:.3f} | {b:.3f} | {a / b:.2f} | {'yes' if a <= b else 'no'} "
+            f"| {j:.3f} | {ca:.3f} / {cb:.3f} |"
+            for n, t, a, b, j, ca, cb in rows
+        ]
         report.add_section("Summary (medians, whole process, warm caches)", "\n".join(table))
 
 

@@ -73,9 +73,11 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
                        for plane in (pixels[..., k] for k in np.flatnonzero(halves))
                        if plane.max() > config.HALF_MAX or plane.min() < -config.HALF_MAX)
             if over:
-                log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float to keep them",
+                log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float "
+                            "to keep them",
                             path, over, config.HALF_MAX)
-                pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX), pixels)
+                pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX),
+                                  pixels)
             if float_channels:
                 fmt = [oiio.HALF if half else oiio.FLOAT for half in halves]
         buf = buffer(pixels, channels)
@@ -96,7 +98,7 @@ def warm_writer(path: str | Path, display: str = config.DEFAULT_DISPLAY) -> None
     makes its colour processor for ``display`` (kept for the process). warmup.preload calls it
     on a background thread while the scene is set up; what is written is unchanged."""
     if Path(path).suffix.lower() == ".png" and display in DISPLAYS:
-        to_display(_buffer(np.zeros((1, 1, 3), np.float32), None), display)
+        to_display(buffer(np.zeros((1, 1, 3), np.float32), None), display)
 
 
 # Display transforms for PNG, through OpenImageIO's built-in OCIO config. "srgb": the sRGB
@@ -115,7 +117,8 @@ def to_display(buf: "oiio.ImageBuf", display: str = "srgb") -> "oiio.ImageBuf":
     elif display in _OCIO_VIEWS:
         out = oiio.ImageBufAlgo.ociodisplay(buf, *_OCIO_VIEWS[display], LINEAR)
     else:
-        raise InputError(f"unknown display transform {display!r} (expected one of {', '.join(DISPLAYS)})")
+        raise InputError(f"unknown display transform {display!r} (expected one of "
+                         f"{', '.join(DISPLAYS)})")
     if out.has_error:
         raise RuntimeError(f"OpenImageIO colour conversion failed: {out.geterror()}")
     return out

@@ -121,7 +121,8 @@ def spec(args) -> tuple:
     for a in args:
         if hasattr(a, "dtype") and hasattr(a, "ndim") and hasattr(a, "flags"):
             f = a.flags
-            out.append(("array", a.dtype.str, a.ndim, bool(f.c_contiguous), bool(f.writeable), bool(f.aligned)))
+            out.append(("array", a.dtype.str, a.ndim, bool(f.c_contiguous), bool(f.writeable),
+                        bool(f.aligned)))
         else:
             out.append((type(a).__name__,))
     return tuple(out)
@@ -141,7 +142,8 @@ def _load(folder: Path):
         if entry is None:
             continue
         try:
-            loader = importlib.machinery.ExtensionFileLoader(entry["module"], str(folder / entry["file"]))
+            loader = importlib.machinery.ExtensionFileLoader(entry["module"],
+                                                             str(folder / entry["file"]))
             module_spec = importlib.util.spec_from_loader(entry["module"], loader)
             module = importlib.util.module_from_spec(module_spec)
             loader.exec_module(module)
@@ -188,8 +190,9 @@ def machine_key() -> str:
     if _machine is None:
         import numpy
 
-        parts = [str(FORMAT), sys.version, importlib.machinery.EXTENSION_SUFFIXES[0], numpy.__version__,
-                 _package_file("numba", "_version.py"), _package_file("llvmlite", "_version.py"), _cpu()]
+        parts = [str(FORMAT), sys.version, importlib.machinery.EXTENSION_SUFFIXES[0],
+                 numpy.__version__, _package_file("numba", "_version.py"),
+                 _package_file("llvmlite", "_version.py"), _cpu()]
         _machine = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
     return _machine
 
@@ -261,7 +264,8 @@ def build(folder: Path | None = None) -> bool:
         with contextlib.suppress(OSError):
             from ..io.atomic import write_text
 
-            write_text(folder / "failed.json", json.dumps({"machine": machine_key(), "reason": why}) + "\n")
+            failure = {"machine": machine_key(), "reason": why}
+            write_text(folder / "failed.json", json.dumps(failure) + "\n")
     return ok
 
 
@@ -279,13 +283,14 @@ def _build_lock(folder: Path):
     try:
         try:
             import fcntl
-        except ImportError:                  # not POSIX: builds may run side by side (entries stay whole)
+        except ImportError:  # not POSIX: builds may then run side by side (entries stay whole)
             fcntl = None
         if fcntl is not None:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                sys.stderr.write("raytrace: waiting for another process building the render kernels\n")
+                sys.stderr.write("raytrace: waiting for another process building the render "
+                                 "kernels\n")
                 sys.stderr.flush()
                 fcntl.flock(fd, fcntl.LOCK_EX)
         yield True
@@ -338,7 +343,8 @@ def _build_here(folder: Path) -> None:
     from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
-    digest = hashlib.sha256(json.dumps([machine_key(), sorted(sources.items())]).encode()).hexdigest()[:16]
+    named = json.dumps([machine_key(), sorted(sources.items())]).encode()
+    digest = hashlib.sha256(named).hexdigest()[:16]
     module_name = f"{_NAME}_{digest}"
     folder.mkdir(parents=True, exist_ok=True)
     work = folder / f".build-{os.getpid()}-{secrets.token_hex(4)}"
@@ -347,13 +353,15 @@ def _build_here(folder: Path) -> None:
         filename = _compile(tile.render_tile, args, module_name, work)
         # the new module must load and run (no pixels) before it is published
         loader = importlib.machinery.ExtensionFileLoader(module_name, str(work / filename))
-        module = importlib.util.module_from_spec(importlib.util.spec_from_loader(module_name, loader))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_loader(module_name,
+                                                                                 loader))
         loader.exec_module(module)
         module.render_tile(*args)
         final = folder / filename
         os.replace(work / filename, final)
-        entry = {"format": FORMAT, "machine": machine_key(), "module": module_name, "file": filename,
-                 "blake2b": _digest(final), "spec": [list(x) for x in spec(args)], "sources": sources,
+        entry = {"format": FORMAT, "machine": machine_key(), "module": module_name,
+                 "file": filename, "blake2b": _digest(final),
+                 "spec": [list(x) for x in spec(args)], "sources": sources,
                  "numpy": np.__version__, "built": time.strftime("%Y-%m-%d %H:%M:%S")}
         from ..io.atomic import write_text
 
@@ -387,7 +395,8 @@ def _kernel_sources(name: str = "raytrace.pipeline.tile") -> set[Path]:
         package = module if path.name == "__init__.py" else module.rpartition(".")[0]
         for node in ast.walk(ast.parse(path.read_bytes())):
             if isinstance(node, ast.ImportFrom):
-                base = package.split(".")[:len(package.split(".")) - node.level + 1] if node.level else []
+                parts = package.split(".")
+                base = parts[:len(parts) - node.level + 1] if node.level else []
                 target = ".".join(base + ([node.module] if node.module else []))
                 todo += [target] + [f"{target}.{a.name}" for a in node.names]
             elif isinstance(node, ast.Import):
@@ -401,7 +410,7 @@ def _check_compiler() -> None:
     LLVM, when the system's C compiler cannot build a trivial file."""
     import tempfile
 
-    from numba.pycc import platform   # distutils' compiler as pycc configures it
+    from numba.pycc import platform  # distutils' compiler as pycc configures it
 
     compiler = platform.new_compiler()
     platform.customize_compiler(compiler)
@@ -453,8 +462,16 @@ def _compile(dispatcher, args, module_name: str, work: Path) -> str:
 
 
 def _evict(folder: Path, keep: int) -> None:
-    """Remove all but the ``keep`` newest entries (and stray build folders of dead builds)."""
-    entries = sorted((p for p in folder.glob(f"{_NAME}_*.json")), key=lambda p: p.stat().st_mtime, reverse=True)
+    """Remove all but the ``keep`` newest entries, and the work folders of builds killed over
+    config.AOT_BUILD_TIMEOUT_S ago."""
+    import shutil
+
+    for work in folder.glob(".build-*"):
+        with contextlib.suppress(OSError):
+            if time.time() - work.stat().st_mtime > config.AOT_BUILD_TIMEOUT_S:
+                shutil.rmtree(work, ignore_errors=True)
+    entries = sorted(folder.glob(f"{_NAME}_*.json"), key=lambda p: p.stat().st_mtime,
+                     reverse=True)
     for manifest in entries[keep:]:
         for path in folder.glob(manifest.stem + ".*"):
             with contextlib.suppress(OSError):

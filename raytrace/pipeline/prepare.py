@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..accel import Accelerator, build as build_accelerator
+from ..accel import Accelerator
+from ..accel import build as build_accelerator
 from ..geometry import build_meshes
 from ..scene.model import Material, Scene
 from ..surface import PackedGeometry
@@ -106,7 +107,8 @@ def prepare(scene: Scene) -> Prepared:
     colors = color_table(materials, meshes, geometry, scene.path)   # reads the textures
     t4 = time.perf_counter()
     # bincount, not np.unique: that imports numpy.ma (10-25 ms of a render's start-up)
-    used = {materials[i] for i in np.flatnonzero(np.bincount(geometry.face_material, minlength=len(materials)))}
+    counts = np.bincount(geometry.face_material, minlength=len(materials))
+    used = {materials[i] for i in np.flatnonzero(counts)}
     # Gooch tones replace the textbook model's colour and need no shadow rays: a scene of Gooch
     # materials only runs no light loop at all.
     lit = bool(scene.lights) and any(m.model != "gooch" for m in used)

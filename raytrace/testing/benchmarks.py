@@ -1,6 +1,8 @@
 """Dated reports under docs/benchmarks/: what a measuring tool printed, with where it ran.
 
-    with bench_report.recording("thresholds", "Comparison thresholds", args.report) as report:
+    from raytrace.testing import benchmarks
+
+    with benchmarks.recording("thresholds", "Comparison thresholds", args.report) as report:
         ...                                   # everything printed here goes into the report
         report.add_section("Summary", markdown_table)
 
@@ -25,11 +27,8 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from raytrace.io.atomic import write_text  # noqa: E402
+from ..io.atomic import write_text
+from .suite import CHECKOUT as ROOT
 
 REPORTS = ROOT / "docs" / "benchmarks"
 
@@ -37,7 +36,8 @@ REPORTS = ROOT / "docs" / "benchmarks"
 def add_report_option(parser, name: str) -> None:
     """``--report PATH`` (default: today's docs/benchmarks/ report) and ``--no-report``."""
     parser.add_argument("--report", metavar="PATH", default=None,
-                        help=f"where to write the dated report (default docs/benchmarks/<date>-{name}.md)")
+                        help="where to write the dated report (default "
+                             f"docs/benchmarks/<date>-{name}.md)")
     parser.add_argument("--no-report", action="store_true", help="print only; write no report")
 
 
@@ -104,8 +104,8 @@ class Report:
     def text(self, output: str) -> str:
         seconds = time.time() - self.started
         head = (f"# {self.title}, {time.strftime('%Y-%m-%d', time.gmtime(self.started))}\n\n"
-                f"Written by the tool itself (tools/bench_report.py); nothing here is edited by hand.\n\n"
-                f"- commit: `{self.commit}`\n"
+                "Written by the tool itself (raytrace/testing/benchmarks.py); nothing here is "
+                f"edited by hand.\n\n- commit: `{self.commit}`\n"
                 f"- command: `{self.command}`\n"
                 f"- started: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(self.started))}, "
                 f"took {seconds:.0f} s\n"

@@ -51,6 +51,24 @@ def cycles(typingctx):
     return types.int64(), codegen
 
 
+@intrinsic
+def prefetch(typingctx, address):
+    """Start loading the cache line at ``address`` (an integer) for reading (llvm.prefetch,
+    kept in all cache levels); no effect on results."""
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i32 = ir.IntType(32)
+        ptr = builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+        fnty = ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        builder.call(fn, [ptr, i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(address), codegen
+
+
 @njit(inline='always', **_JIT)
 def light_at(kind, vx, vy, vz, ax, ay, az, cr, cg, cb, cos_outer, cos_inner, px, py, pz):
     """(l, c_l) of one light at point (px, py, pz) (lights.light_incidence, in Embree's frame):
@@ -128,6 +146,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     sargs[1] = e4.FEATURE_FLAG_ALL
 
     d = np.empty((w, 3), np.float32)
+    lane_pixel, lane_sample = np.empty(w, np.int64), np.empty(w, np.int64)
+    ray_x, ray_y, ray_z = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
     geom, prim = np.empty(w, np.int32), np.empty(w, np.int32)
     u, v = np.empty(w, np.float32), np.empty(w, np.float32)
     hit_rows = np.empty(w, np.int64)
@@ -152,20 +172,29 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     cfx, cfy, cfz = forward[0], forward[1], forward[2]
     cux, cuy, cuz = cam_u[0], cam_u[1], cam_u[2]
     cvx, cvy, cvz = cam_v[0], cam_v[1], cam_v[2]
+    records_at, records_row = records.ctypes.data, records.strides[0]
+    corner_at, corner_row = corner.ctypes.data, corner.strides[0]
+    material_at = face_material.ctypes.data
     t0 = cycles()
     pix, sample = 0, 0                  # the pixel and sample of the packet's first ray
     for start in range(0, n_rays, w):
         m = min(w, n_rays - start)
         first_pix, first_sample = pix, sample
         for lane in range(m):
-            ox, oy = sample_offset(pixels[pix], sample, samples, cols, rows, seed)
-            dx, dy, dz = direction(pixels[pix], ox, oy, img_width, img_height, cfx, cfy, cfz,
-                                   cux, cuy, cuz, cvx, cvy, cvz)
-            d[lane, 0], d[lane, 1], d[lane, 2] = dx, dy, dz
+            lane_pixel[lane], lane_sample[lane] = pixels[pix], sample
             sample += 1
             if sample == samples:
                 sample = 0
                 pix += 1
+        # the rays themselves in a loop of independent lanes, which LLVM vectorises (its
+        # divisions and square roots, one lane after another, were most of this stage)
+        for lane in range(m):
+            ox, oy = sample_offset(lane_pixel[lane], lane_sample[lane], samples, cols, rows, seed)
+            dx, dy, dz = direction(lane_pixel[lane], ox, oy, img_width, img_height, cfx, cfy, cfz,
+                                   cux, cuy, cuz, cvx, cvy, cvz)
+            ray_x[lane], ray_y[lane], ray_z[lane] = dx, dy, dz
+        for lane in range(m):
+            d[lane, 0], d[lane, 1], d[lane, 2] = ray_x[lane], ray_y[lane], ray_z[lane]
         e4.fill_packet(packet, fpacket, w, m, eye, d)
         t1 = cycles()
         stage_cycles[0] += t1 - t0
@@ -175,7 +204,17 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             g = packet[e4.GEOM_ID * w + lane]
             geom[lane] = g
             if g != e4.INVALID_ID:
-                prim[lane] = packet[e4.PRIM_ID * w + lane]
+                q = packet[e4.PRIM_ID * w + lane]
+                prim[lane] = q
+                # the hit triangle's rows, which kernels.surface reads next: fetched for all
+                # the packet's hits at once rather than one miss after another
+                t = prim_offset[g] + q
+                prefetch(records_at + t * records_row)
+                prefetch(records_at + t * records_row + records_row - 1)
+                if smooth_object[g]:
+                    prefetch(corner_at + t * corner_row)
+                    prefetch(corner_at + t * corner_row + corner_row - 1)
+                prefetch(material_at + t * 4)
                 u[lane] = fpacket[e4.U * w + lane]
                 v[lane] = fpacket[e4.V * w + lane]
                 hit_rows[nh] = lane

@@ -181,22 +181,39 @@ def set_ray(packet, fpacket, width, lane, ox, oy, oz, dx, dy, dz, tfar):
 
 
 @njit(inline='always', **_JIT)
-def fill_packet(packet, fpacket, width, n, eye, d):
-    """Rays from the point ``eye`` (3,) along ``d[lane]`` ((width, 3) float32) into the first
-    ``n`` lanes of an RTCRayHitW (tfar = inf). One call per packet: a call per ray taking
-    arrays would cost reference counts per ray."""
-    ox, oy, oz = eye[0], eye[1], eye[2]
-    for lane in range(n):
-        set_ray(packet, fpacket, width, lane, ox, oy, oz, d[lane, 0], d[lane, 1], d[lane, 2], np.inf)
+def init_packet(packet, fpacket, width, ox, oy, oz):
+    """The fields of every lane of an RTCRayW (or the rays of an RTCRayHitW) that stay the same
+    from one query to the next: origin (ox, oy, oz), tnear 0, time 0, every mask bit,
+    id = lane, no flags. Embree writes only tfar and the hit, so a packet set up once per tile
+    needs only fill_packet / fill_shadow_packet per query."""
+    for lane in range(width):
+        set_ray(packet, fpacket, width, lane, ox, oy, oz, 0.0, 0.0, 0.0, np.inf)
 
 
 @njit(inline='always', **_JIT)
-def fill_shadow_packet(packet, fpacket, width, n, origins, dirs, tfar):
+def fill_packet(fpacket, width, n, dx, dy, dz):
+    """Directions ``(dx[lane], dy[lane], dz[lane])`` (width,) float32 and tfar = inf into the
+    first ``n`` lanes of an RTCRayHitW set up by init_packet (its origin for every ray).
+    Contiguous fields from contiguous arrays: the loop is vectorised."""
+    for lane in range(n):
+        fpacket[DIR_X * width + lane] = dx[lane]
+        fpacket[DIR_Y * width + lane] = dy[lane]
+        fpacket[DIR_Z * width + lane] = dz[lane]
+        fpacket[TFAR * width + lane] = np.inf
+
+
+@njit(inline='always', **_JIT)
+def fill_shadow_packet(fpacket, width, n, origins, dirs, tfar):
     """Rays ``origins[q]`` + t ``dirs[q]``, t < ``tfar[q]`` (float32) into the first ``n``
-    lanes of an RTCRayW."""
+    lanes of an RTCRayW set up by init_packet."""
     for q in range(n):
-        set_ray(packet, fpacket, width, q, origins[q, 0], origins[q, 1], origins[q, 2],
-                dirs[q, 0], dirs[q, 1], dirs[q, 2], tfar[q])
+        fpacket[ORG_X * width + q] = origins[q, 0]
+        fpacket[ORG_Y * width + q] = origins[q, 1]
+        fpacket[ORG_Z * width + q] = origins[q, 2]
+        fpacket[DIR_X * width + q] = dirs[q, 0]
+        fpacket[DIR_Y * width + q] = dirs[q, 1]
+        fpacket[DIR_Z * width + q] = dirs[q, 2]
+        fpacket[TFAR * width + q] = tfar[q]
 
 
 @njit(inline='always', **_JIT)

@@ -140,8 +140,10 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     fpacket = packet.view(np.float32)
     args[0] = e4.RAY_QUERY_FLAG_COHERENT
     args[1] = e4.FEATURE_FLAG_ALL
+    e4.init_packet(packet, fpacket, w, eye[0], eye[1], eye[2])
     svalid, spacket, sargs = e4.packet_buffer(w)
     fspacket = spacket.view(np.float32)
+    e4.init_packet(spacket, fspacket, w, 0.0, 0.0, 0.0)
     sargs[0] = e4.RAY_QUERY_FLAG_COHERENT
     sargs[1] = e4.FEATURE_FLAG_ALL
 
@@ -159,6 +161,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     ray_rows = np.empty(w, np.intp)
     shadow_tfar = np.empty(w, np.float32)
     l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    l1, c1 = np.empty((1, 3), np.float32), np.empty((1, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
@@ -195,7 +198,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             ray_x[lane], ray_y[lane], ray_z[lane] = dx, dy, dz
         for lane in range(m):
             d[lane, 0], d[lane, 1], d[lane, 2] = ray_x[lane], ray_y[lane], ray_z[lane]
-        e4.fill_packet(packet, fpacket, w, m, eye, d)
+        e4.fill_packet(fpacket, w, m, ray_x, ray_y, ray_z)
         t1 = cycles()
         stage_cycles[0] += t1 - t0
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
@@ -253,14 +256,23 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     ax, ay, az = light_axis[k, 0], light_axis[k, 1], light_axis[k, 2]
                     kr, kg, kb = light_color[k, 0], light_color[k, 1], light_color[k, 2]
                     co, ci = light_cos[k, 0], light_cos[k, 1]
-                    for i in range(nh):
-                        lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
-                                                          np.float64(p[i, 0]), np.float64(p[i, 1]),
-                                                          np.float64(p[i, 2]))
-                        l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
-                        c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
-                    n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided, light_shadow[k],
-                                      cos, flip, origins, dirs, ray_rows, nh)
+                    directional = kind == DIRECTIONAL
+                    if directional:
+                        # one (l, c_l) row for every hit, as render.directional_rows gives the
+                        # per-stage path: the kernels broadcast it
+                        l1[0, 0], l1[0, 1], l1[0, 2] = vx, vy, vz
+                        c1[0, 0], c1[0, 1], c1[0, 2] = kr, kg, kb
+                        n_shadow = facing(ns, ng, lifted, offset, l1, material, two_sided, light_shadow[k],
+                                          cos, flip, origins, dirs, ray_rows, nh)
+                    else:
+                        for i in range(nh):
+                            lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
+                                                              np.float64(p[i, 0]), np.float64(p[i, 1]),
+                                                              np.float64(p[i, 2]))
+                            l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
+                            c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
+                        n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided, light_shadow[k],
+                                          cos, flip, origins, dirs, ray_rows, nh)
                     for i in range(nh):
                         visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
@@ -276,7 +288,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                 qz = light_pos32[k, 2] - origins[q, 2]
                                 tfar = np.float32(math.sqrt(qx * qx + qy * qy + qz * qz)) * shrink
                             shadow_tfar[q] = tfar
-                        e4.fill_shadow_packet(spacket, fspacket, w, n_shadow, origins, dirs, shadow_tfar)
+                        e4.fill_shadow_packet(fspacket, w, n_shadow, origins, dirs, shadow_tfar)
                         e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
                         for q in range(n_shadow):
                             if fspacket[e4.TFAR * w + q] == -np.inf:
@@ -285,8 +297,14 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         t1 = cycles()
                         stage_cycles[4] += t1 - t0
                         t0 = t1
-                    counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material, has_specular,
-                                                       exponent, phong, irradiance, highlight, nh)
+                    if directional:
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l1, c1, ns, e, material,
+                                                           has_specular, exponent, phong, irradiance,
+                                                           highlight, nh)
+                    else:
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material,
+                                                           has_specular, exponent, phong, irradiance,
+                                                           highlight, nh)
         combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance, highlight,
                 with_specular, background, color, m, nh)
         if per_hit:   # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%

@@ -48,9 +48,10 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     count = rows.shape[0] if n < 0 else n
     interpolated = 0
     for i in range(count):
-        j = rows[i]
-        g = geom[j]
-        t = prim_offset[g] + prim[j]
+        # unsigned indices: Numba adds no negative-index wrap-around to the loads they index
+        j = np.uint64(rows[i])
+        g = np.uint64(geom[j])
+        t = np.uint64(prim_offset[g] + prim[j])
         material[i] = face_material[t]
         b1 = np.float64(u[j])
         b2 = np.float64(v[j])

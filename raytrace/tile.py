@@ -51,22 +51,29 @@ def cycles(typingctx):
     return types.int64(), codegen
 
 
-@intrinsic
-def prefetch(typingctx, address):
-    """Start loading the cache line at ``address`` (an integer) for reading (llvm.prefetch,
-    kept in all cache levels); no effect on results."""
-    if not isinstance(address, types.Integer):
-        return None
+def _prefetch(rw):
+    def prefetch(typingctx, address):
+        if not isinstance(address, types.Integer):
+            return None
 
-    def codegen(context, builder, signature, args):
-        i32 = ir.IntType(32)
-        ptr = builder.inttoptr(args[0], ir.IntType(8).as_pointer())
-        fnty = ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        builder.call(fn, [ptr, i32(0), i32(3), i32(1)])
-        return context.get_dummy_value()
+        def codegen(context, builder, signature, args):
+            i32 = ir.IntType(32)
+            ptr = builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+            fnty = ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+            builder.call(fn, [ptr, i32(rw), i32(3), i32(1)])
+            return context.get_dummy_value()
 
-    return types.void(address), codegen
+        return types.void(address), codegen
+
+    return prefetch
+
+
+prefetch = intrinsic(_prefetch(0))
+prefetch.__doc__ = """Start loading the cache line at ``address`` (an integer) for reading (llvm.prefetch,
+kept in all cache levels); no effect on results."""
+prefetch_write = intrinsic(_prefetch(1))
+prefetch_write.__doc__ = """As ``prefetch``, for a line about to be written."""
 
 
 @njit(inline='always', **_JIT)
@@ -178,6 +185,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     records_at, records_row = records.ctypes.data, records.strides[0]
     corner_at, corner_row = corner.ctypes.data, corner.strides[0]
     material_at = face_material.ctypes.data
+    out_at, out_row = out.ctypes.data, out.strides[0]
     t0 = cycles()
     pix, sample = 0, 0                  # the pixel and sample of the packet's first ray
     for start in range(0, n_rays, w):
@@ -185,6 +193,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         first_pix, first_sample = pix, sample
         for lane in range(m):
             lane_pixel[lane], lane_sample[lane] = pixels[pix], sample
+            if sample == 0:     # the film's row of this pixel, written once the packet is shaded
+                prefetch_write(out_at + dest[pix] * out_row)
             sample += 1
             if sample == samples:
                 sample = 0

@@ -13,8 +13,8 @@ The film sums each pixel's samples in float64 (kernels.box_filter's order).
 
 Used for float32 renders of the textbook model (no AOVs or alpha, no Gooch materials) on the
 Embree 4 path (render.fused_reason); those stay on render.py's per-stage path.
-Stage times: the cycle counter is read between stages and the tile's CPU time is split by it
-(``STAGES``).
+Stage times: on every TIMED_EVERY-th packet the cycle counter is read between stages, and the
+tile's CPU time is split in the ratios of these counts (``STAGES``).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ STAGES = ("rays", "intersect", "surface", "shade", "shadow", "film")
 # counters[...] of render_tile
 PRIMARY, SHADOW, HITS, INTERPOLATED, LIGHT_EVALUATIONS, HIGHLIGHTS, NON_FINITE = range(7)
 N_COUNTERS = 7
+TIMED_EVERY = 8         # packets per reading of the cycle counter (stage times)
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
 
 
@@ -74,6 +75,17 @@ prefetch.__doc__ = """Start loading the cache line at ``address`` (an integer) f
 kept in all cache levels); no effect on results."""
 prefetch_write = intrinsic(_prefetch(1))
 prefetch_write.__doc__ = """As ``prefetch``, for a line about to be written."""
+
+
+@njit(inline='always', **_JIT)
+def _lap(timed, stage_cycles, stage, t0):
+    """Add the cycles since ``t0`` to ``stage_cycles[stage]`` and return the counter, on a
+    timed packet; else ``t0`` unchanged."""
+    if not timed:
+        return t0
+    t = cycles()
+    stage_cycles[stage] += t - t0
+    return t
 
 
 @njit(inline='always', **_JIT)
@@ -186,10 +198,15 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     corner_at, corner_row = corner.ctypes.data, corner.strides[0]
     material_at = face_material.ctypes.data
     out_at, out_row = out.ctypes.data, out.strides[0]
-    t0 = cycles()
+    t0 = 0
     pix, sample = 0, 0                  # the pixel and sample of the packet's first ray
     for start in range(0, n_rays, w):
         m = min(w, n_rays - start)
+        # the cycle counter is read on one packet in TIMED_EVERY: a read costs tens of cycles,
+        # and the stage times are the tile's CPU time split in these ratios, which a sample gives
+        timed = start % (TIMED_EVERY * w) == 0
+        if timed:
+            t0 = cycles()
         first_pix, first_sample = pix, sample
         for lane in range(m):
             lane_pixel[lane], lane_sample[lane] = pixels[pix], sample
@@ -209,8 +226,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         for lane in range(m):
             d[lane, 0], d[lane, 1], d[lane, 2] = ray_x[lane], ray_y[lane], ray_z[lane]
         e4.fill_packet(fpacket, w, m, ray_x, ray_y, ray_z)
-        t1 = cycles()
-        stage_cycles[0] += t1 - t0
+        t1 = _lap(timed, stage_cycles, 0, t0)
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
         nh = 0
         for lane in range(m):
@@ -238,9 +254,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 v[lane] = 0.0
         counters[PRIMARY] += m
         counters[HITS] += nh
-        t2 = cycles()
-        stage_cycles[1] += t2 - t1
-        t0 = t2
+        t0 = _lap(timed, stage_cycles, 1, t1)
         if nh > 0:
             # whole packet arrays and counts, never slices: a slice per packet costs reference
             # counts (atomic operations) that were a third of this kernel's time
@@ -252,9 +266,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                             np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
                             has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
                             tex_first, tex_levels, level_offset, level_width, level_height, texels, mip, c_r)
-            t1 = cycles()
-            stage_cycles[2] += t1 - t0
-            t0 = t1
+            t0 = _lap(timed, stage_cycles, 2, t0)
             for i in range(nh):
                 for a in range(3):
                     irradiance[i, a] = 0.0
@@ -287,9 +299,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
                     if n_shadow > 0:
-                        t1 = cycles()
-                        stage_cycles[3] += t1 - t0
-                        t0 = t1
+                        t0 = _lap(timed, stage_cycles, 3, t0)
                         for q in range(n_shadow):
                             tfar = np.float32(np.inf)
                             if kind != DIRECTIONAL:
@@ -304,9 +314,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                             if fspacket[e4.TFAR * w + q] == -np.inf:
                                 visible[ray_rows[q]] = False
                         counters[SHADOW] += n_shadow
-                        t1 = cycles()
-                        stage_cycles[4] += t1 - t0
-                        t0 = t1
+                        t0 = _lap(timed, stage_cycles, 4, t0)
                     if directional:
                         counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l1, c1, ns, e, material,
                                                            has_specular, exponent, phong, irradiance,
@@ -320,8 +328,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         if per_hit:   # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
             combine_colored(geom, hit_rows, material, c_r, specular, ambient, irradiance, highlight,
                             with_specular, color, nh)
-        t1 = cycles()
-        stage_cycles[3] += t1 - t0
+        t1 = _lap(timed, stage_cycles, 3, t0)
         # the film: a pixel's samples are consecutive rays, summed in float64 in order
         # (kernels.box_filter), the pixel written when its last sample is in
         i, k = first_pix, first_sample
@@ -335,6 +342,5 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
                 k = 0
                 i += 1
-        t0 = cycles()
-        stage_cycles[5] += t0 - t1
+        _lap(timed, stage_cycles, 5, t1)
     counters[NON_FINITE] += bad

@@ -84,6 +84,17 @@ def test_compiled_tiles_match_the_per_stage_pipeline(name, monkeypatch):
     assert set(fast_stats.seconds) == {"rays", "intersect", "surface", "shade", "shadow", "film"}
 
 
+def test_stage_times_sample_every_stage(monkeypatch):
+    # the cycle counter is read on one packet in tile.TIMED_EVERY: every stage still gets time
+    # on a scene whose rays hit, shade and cast shadows (tiles of a few packets and of many)
+    for tile_rays in (config.FUSED_TILE_RAYS, 64):
+        monkeypatch.setattr(config, "FUSED_TILE_RAYS", tile_rays)
+        stats = RenderStats()
+        render(scene(), stats=stats, threads=1)
+        assert stats.rays["shadow"] > 0
+        assert all(t > 0 for t in stats.seconds.values()), stats.seconds
+
+
 def test_same_image_for_any_thread_count_and_tile_size(monkeypatch):
     s = scene()
     prepared = prepare(s)

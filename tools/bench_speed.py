@@ -11,7 +11,9 @@ on a ground plane, lit by a sun that casts shadows, rendered at 640x480 / 1 spp 
 casting the very rays our render casts, and Mitsuba 3 ``llvm_ad_rgb``; figures are medians over
 the rounds, so a change of machine load hits every side alike. Ours and the code before run in
 two worker processes of the same form (scene prepared once, render timed inside the worker);
-bare Embree and Mitsuba in this process. Every figure is printed against its target.
+bare Embree and Mitsuba in this process. Every figure is printed against its target, and a
+loop of pure arithmetic on 1 and 2 threads, in the same rounds, says how much of the 2 cores the
+machine left us.
 """
 
 from __future__ import annotations
@@ -201,6 +203,23 @@ def floor_fn(engine, tiles, threads: int):
     return lambda: run_tiles(cast, tiles, threads)
 
 
+def spin_fn(threads: int):
+    """A fixed amount of pure arithmetic split into 8 pieces on ``threads`` threads of the
+    render's pool: how much of the 2 cores the machine left us, beside the render's own
+    2-thread figures (2.0x between 1 and 2 threads when both cores are free)."""
+    from numba import njit
+
+    @njit(nogil=True)
+    def spin(n):
+        x = 0.0
+        for i in range(n):
+            x = x * 0.999999 + i
+        return x
+
+    spin(10)
+    return lambda: run_tiles(lambda n: spin(n), [500_000] * 8, threads)
+
+
 def engine_settings(prepared, scene, repeats: int) -> list[str]:
     """The Embree 4 settings (config.EMBREE_*) measured on the render's own rays, one thread:
     packet width 4/8/16, the robust flag, build quality, and the coherent flag, interleaved."""
@@ -356,7 +375,8 @@ def main():
         fns = {("ours", 1): lambda: ours.render(1), ("ours", 2): lambda: ours.render(2),
                ("before", 1): lambda: old.render(1), ("before", 2): lambda: old.render(2),
                ("embree", 1): floor_fn(prepared.accel, tiles[1], 1),
-               ("embree", 2): floor_fn(prepared.accel, tiles[2], 2)}
+               ("embree", 2): floor_fn(prepared.accel, tiles[2], 2),
+               ("spin", 1): spin_fn(1), ("spin", 2): spin_fn(2)}
         mitsuba = None if args.no_mitsuba else mitsuba_fn(scene, work)
         if callable(mitsuba):
             fns[("mitsuba", 2)] = mitsuba
@@ -404,7 +424,8 @@ def main():
         lines.append(f"  2 threads vs 1: ours {scaling:.2f}x (target >= {TARGETS['scaling']}: "
                      f"{verdict(scaling >= TARGETS['scaling'])}), before "
                      f"{m[('before', 1)][0] / m[('before', 2)][0]:.2f}x, bare Embree "
-                     f"{m[('embree', 1)][0] / m[('embree', 2)][0]:.2f}x")
+                     f"{m[('embree', 1)][0] / m[('embree', 2)][0]:.2f}x; pure arithmetic "
+                     f"{m[('spin', 1)][0] / m[('spin', 2)][0]:.2f}x (the cores the machine left us)")
         if ("mitsuba", 2) in m:
             mt = m[("mitsuba", 2)]
             q = m[("ours", 2)][0] / mt[0]

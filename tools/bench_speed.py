@@ -394,9 +394,12 @@ def main():
         m = {k: median(v) for k, v in samples_of.items()}
         ours.close()
         old.close()
-        stats = RenderStats()
+        stats, shares = RenderStats(), RenderStats()
         render(scene, options=RenderOptions(threads=2), prepared=prepared, stats=stats)
-        rows.append((name, m, diff, mitsuba, stats))
+        # the stage shares summed over renders: on a loaded machine one render's are noise
+        for _ in range(4):
+            render(scene, options=RenderOptions(threads=2), prepared=prepared, stats=shares)
+        rows.append((name, m, diff, mitsuba, stats, shares))
 
     stamp = datetime.date.today().isoformat()
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
@@ -404,7 +407,7 @@ def main():
     dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
                            capture_output=True, text=True).stdout.strip()
     load_end = os.getloadavg()
-    for name, m, diff, mitsuba, stats in rows:
+    for name, m, diff, mitsuba, stats, shares in rows:
         samples = int(name.split("/")[1].split()[0])
         lines.append(f"\n== {name}, {stats.work['hits']:,} hits, rays {stats.rays['primary']:,} primary + "
                      f"{stats.rays['shadow']:,} shadow")
@@ -434,9 +437,9 @@ def main():
                          f"(target <= {target}: {verdict(q <= target)})")
         else:
             lines.append(f"  Mitsuba 3 llvm_ad_rgb: not run ({mitsuba or 'disabled'})")
-        total = sum(stats.seconds.values())
-        lines.append("  stage shares (CPU, 2 threads): " + ", ".join(
-            f"{k} {100 * v / total:.0f}%" for k, v in stats.seconds.items()))
+        total = sum(shares.seconds.values())
+        lines.append("  stage shares (CPU, 2 threads, 4 renders): " + ", ".join(
+            f"{k} {100 * v / total:.0f}%" for k, v in shares.seconds.items()))
     if args.engine:
         yaml = bench_scene(args.mesh, work, *CONFIGS[0])
         scene = load_scene(yaml)

@@ -149,7 +149,7 @@ def test_the_checker_reads_real_imports_lazy_ones_included(tree):
     # the library importing the test helpers
     ("raytrace.geometry", "from .testing import reference_scene\n", "raytrace.testing"),
     # the test helpers importing the CLI
-    ("raytrace.testing", "from .cli.main import main\n", "raytrace.cli.main"),
+    ("raytrace.testing.stress", "from ..cli.main import main\n", "raytrace.cli.main"),
 ])
 def test_the_checker_flags_a_planted_wrong_way_import(tree, module, source, wrong):
     planted = dict(tree)
@@ -164,7 +164,7 @@ def test_the_checker_lets_the_right_way_pass(tree):
     for module, source in [("raytrace.cli.render", "from ..distributed import runner\n"),
                            ("raytrace.distributed.tasks", "from ..scene.model import Scene\n"),
                            ("raytrace.scene.model", "from ..io.images import write_image\n"),
-                           ("raytrace.testing", "from .distributed import runner\n")]:
+                           ("raytrace.testing.stress", "from ..distributed import runner\n")]:
         old, is_package = planted[module]
         planted[module] = (old + "\n" + source, is_package)
     assert violations(planted) == []

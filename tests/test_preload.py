@@ -20,8 +20,9 @@ from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
 from raytrace.camera import CameraFrame
 from raytrace.framing import load_scene, scene_from_dict
+from raytrace.testing.suite import CHECKOUT as ROOT
+from raytrace.testing.suite import scene_files
 
-from conftest import ROOT, scene_files
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 

@@ -32,16 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from raytrace.pipeline.options import RenderOptions, RenderStats  # noqa: E402
+from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.tiles import block_order, fused_pixels_per_tile
-from raytrace.pipeline.prepare import prepare  # noqa: E402
+from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
 from raytrace.pipeline.shade import render_tile
 from raytrace.pipeline.tiles import run_tiles
-from raytrace.framing import load_scene  # noqa: E402
+from raytrace.framing import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
 
 DEFAULT_MESH = ROOT / "scenes" / "meshes" / "bunny.obj"
 BEFORE = "b768978"
@@ -51,7 +50,6 @@ TARGETS = {"before": 0.6, "mitsuba": {1: 1.0, 16: 1.25}, "scaling": 1.5}
 WORKER = r"""
 import sys, time
 repo, yaml, out = sys.argv[1], sys.argv[2], sys.argv[3]
-sys.path.insert(0, repo)
 import numpy as np
 import raytrace
 assert raytrace.__file__.startswith(repo), raytrace.__file__
@@ -72,10 +70,11 @@ for line in sys.stdin:
 
 
 class Worker:
-    """A process rendering one scene with the raytrace package found in ``repo``."""
+    """A process rendering one scene with the raytrace package found in ``repo`` (first on
+    its PYTHONPATH, ahead of the installed one)."""
 
     def __init__(self, repo: Path, yaml: Path, image: Path):
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env = dict(os.environ, PYTHONPATH=str(repo))
         self.proc = subprocess.Popen([sys.executable, "-c", WORKER, str(repo), str(yaml), str(image)],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
                                      cwd=repo)

@@ -7,7 +7,7 @@ Prints, as medians over --repeats (the two ways interleaved so load drifts hit b
 shared set-up, the turntable's total, the N single renders' total, and how the difference
 compares with the (N - 1) set-ups the turntable saves. Timings on a shared machine are
 noisy: read the ratios, and the load average printed with them. Writes the dated report
-docs/benchmarks/<date>-turntable.md (tools/bench_report.py; --no-report: don't).
+docs/benchmarks/<date>-turntable.md (raytrace/testing/benchmarks.py; --no-report: don't).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-import bench_report
+from raytrace.testing import benchmarks
 import raytrace
 from raytrace.pipeline.options import RenderOptions
 from raytrace.pipeline.prepare import prepare
@@ -62,9 +62,9 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=int, default=1)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--repeats", type=int, default=3)
-    bench_report.add_report_option(p, "turntable")
+    benchmarks.add_report_option(p, "turntable")
     args = p.parse_args(argv)
-    with bench_report.recording("turntable", "Turntable set-up sharing", args.report,
+    with benchmarks.recording("turntable", "Turntable set-up sharing", args.report,
                                 enabled=not args.no_report):
         return measure(args)
 

@@ -1,6 +1,6 @@
 """Where a render's CPU time goes, by function: Embree, the compiled tile and its kernels, Python.
 
-    python tools/profile_tile.py                      # bench_speed's 640x480 / 1 spp scene, 1 thread
+    python tools/profile_tile.py            # bench_speed's 640x480 / 1 spp scene, 1 thread
     python tools/profile_tile.py --size 200 150 16 --threads 2
 
 Runs ``perf record`` (Linux perf; without hardware counters, as in most VMs, it samples the CPU
@@ -55,7 +55,8 @@ print("END", "%.6f" % time.monotonic(), flush=True)
 
 
 def readable(symbol: str) -> str:
-    """A Numba symbol's module.function (``_ZN8raytrace4tile11render_tileB...`` -> tile.render_tile)."""
+    """A Numba symbol's module.function (``_ZN8raytrace8pipeline4tile11render_tileB...`` ->
+    pipeline.tile.render_tile)."""
     if not symbol.startswith("_ZN"):
         return symbol
     parts, rest = [], symbol[3:]
@@ -81,14 +82,17 @@ def main():
     yaml = bench_scene(args.mesh, work, *args.size)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(work / "numba"))
     data = work / "perf.data"
-    run = subprocess.run(["perf", "record", "-q", "-k", "CLOCK_MONOTONIC", "-F", "4000", "-o", str(data), "--",
-                          sys.executable, "-c", WORKER, str(ROOT), str(yaml), str(args.threads), str(args.renders)],
-                         capture_output=True, text=True, env=env, check=False)
-    marks = dict(line.split() for line in run.stdout.splitlines() if line.startswith(("START", "END")))
+    command = ["perf", "record", "-q", "-k", "CLOCK_MONOTONIC", "-F", "4000", "-o", str(data), "--",
+               sys.executable, "-c", WORKER, str(ROOT), str(yaml), str(args.threads),
+               str(args.renders)]
+    run = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
+    marks = dict(line.split() for line in run.stdout.splitlines()
+                 if line.startswith(("START", "END")))
     if run.returncode or "END" not in marks:
         sys.exit(f"perf record failed: {run.stderr.strip().splitlines()[-1:] or run.returncode}")
     window = f"{marks['START']},{marks['END']}"
-    script = subprocess.run(["perf", "script", "-i", str(data), "--time", window, "-F", "ip,sym,dso"],
+    fields = ["-F", "ip,sym,dso"]
+    script = subprocess.run(["perf", "script", "-i", str(data), "--time", window, *fields],
                             capture_output=True, text=True, check=False).stdout
     by_dso, by_fn = {}, {}
     for line in script.splitlines():
@@ -104,8 +108,8 @@ def main():
             by_fn[name] = by_fn.get(name, 0) + 1
     total = sum(by_dso.values())
     w, h, spp = args.size
-    print(f"{w}x{h} / {spp} spp, {args.threads} thread(s), {args.renders} renders, {total} samples; "
-          f"load average {os.getloadavg()[0]:.2f}")
+    print(f"{w}x{h} / {spp} spp, {args.threads} thread(s), {args.renders} renders, "
+          f"{total} samples; load average {os.getloadavg()[0]:.2f}")
     for name, n in sorted(by_dso.items(), key=lambda x: -x[1]):
         if n >= 0.005 * total:
             print(f"  {100 * n / total:5.1f}%  {name}")

@@ -71,8 +71,8 @@ def _prefetch(rw):
 
 
 prefetch = intrinsic(_prefetch(0))
-prefetch.__doc__ = """Start loading the cache line at ``address`` (an integer) for reading (llvm.prefetch,
-kept in all cache levels); no effect on results."""
+prefetch.__doc__ = """Start loading the cache line at ``address`` (an integer) for reading
+(llvm.prefetch, kept in all cache levels); no effect on results."""
 prefetch_write = intrinsic(_prefetch(1))
 prefetch_write.__doc__ = """As ``prefetch``, for a line about to be written."""
 
@@ -136,8 +136,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
                 light_pos32, shrink, per_hit, spread,
-                has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture, tex_first,
-                tex_levels, level_offset, level_width, level_height, texels, mip,
+                has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
+                tex_first, tex_levels, level_offset, level_width, level_height, texels, mip,
                 out, counters, stage_cycles):
     """Render the pixels ``pixels`` (P,) (flattened indices) at ``samples`` each into
     ``out[dest[i]]`` (rows of (n, 3) float32): box-filtered colour, non-finite values as 0.
@@ -172,14 +172,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     geom, prim = np.empty(w, np.int32), np.empty(w, np.int32)
     u, v = np.empty(w, np.float32), np.empty(w, np.float32)
     hit_rows = np.empty(w, np.int64)
-    p, ng, ns = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    p, ng, ns = (np.empty((w, 3), np.float32), np.empty((w, 3), np.float32),
+                 np.empty((w, 3), np.float32))
     e, lifted = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     offset, material = np.empty(w, np.float32), np.empty(w, np.int32)
     cos, flip, visible = np.empty(w, np.float32), np.empty(w, np.bool_), np.empty(w, np.bool_)
     origins, dirs = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     ray_rows = np.empty(w, np.intp)
     shadow_tfar = np.empty(w, np.float32)
-    l, c_l = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
+    l = np.empty((w, 3), np.float32)  # noqa: E741 (light vector)
+    c_l = np.empty((w, 3), np.float32)
     l1, c1 = np.empty((1, 3), np.float32), np.empty((1, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
@@ -258,14 +260,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         if nh > 0:
             # whole packet arrays and counts, never slices: a slice per packet costs reference
             # counts (atomic operations) that were a third of this kernel's time
-            counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object, face_material,
-                                              geom, prim, u, v, d, hit_rows, lift, rel, absolute,
-                                              p, ng, ns, e, lifted, offset, material, nh)
+            counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object,
+                                              face_material, geom, prim, u, v, d, hit_rows, lift,
+                                              rel, absolute, p, ng, ns, e, lifted, offset,
+                                              material, nh)
             if per_hit:
-                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p, ng,
-                            np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
-                            has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian, material_texture,
-                            tex_first, tex_levels, level_offset, level_width, level_height, texels, mip, c_r)
+                albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p,
+                            ng, np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
+                            has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian,
+                            material_texture, tex_first, tex_levels, level_offset, level_width,
+                            level_height, texels, mip, c_r)
             t0 = _lap(timed, stage_cycles, 2, t0)
             for i in range(nh):
                 for a in range(3):
@@ -284,17 +288,17 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         # per-stage path: the kernels broadcast it
                         l1[0, 0], l1[0, 1], l1[0, 2] = vx, vy, vz
                         c1[0, 0], c1[0, 1], c1[0, 2] = kr, kg, kb
-                        n_shadow = facing(ns, ng, lifted, offset, l1, material, two_sided, light_shadow[k],
-                                          cos, flip, origins, dirs, ray_rows, nh)
+                        n_shadow = facing(ns, ng, lifted, offset, l1, material, two_sided,
+                                          light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
                     else:
                         for i in range(nh):
-                            lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
-                                                              np.float64(p[i, 0]), np.float64(p[i, 1]),
-                                                              np.float64(p[i, 2]))
+                            lx, ly, lz, cr, cg, cb = light_at(
+                                kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
+                                np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2]))
                             l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
                             c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
-                        n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided, light_shadow[k],
-                                          cos, flip, origins, dirs, ray_rows, nh)
+                        n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided,
+                                          light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
                     for i in range(nh):
                         visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
@@ -316,16 +320,17 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         counters[SHADOW] += n_shadow
                         t0 = _lap(timed, stage_cycles, 4, t0)
                     if directional:
-                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l1, c1, ns, e, material,
-                                                           has_specular, exponent, phong, irradiance,
-                                                           highlight, nh)
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l1, c1, ns, e,
+                                                           material, has_specular, exponent,
+                                                           phong, irradiance, highlight, nh)
                     else:
-                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material,
-                                                           has_specular, exponent, phong, irradiance,
-                                                           highlight, nh)
-        combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance, highlight,
-                with_specular, background, color, m, nh)
-        if per_hit:   # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e,
+                                                           material, has_specular, exponent,
+                                                           phong, irradiance, highlight, nh)
+        combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance,
+                highlight, with_specular, background, color, m, nh)
+        # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
+        if per_hit:
             combine_colored(geom, hit_rows, material, c_r, specular, ambient, irradiance, highlight,
                             with_specular, color, nh)
         t1 = _lap(timed, stage_cycles, 3, t0)

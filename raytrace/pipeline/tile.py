@@ -13,8 +13,8 @@ The film sums each pixel's samples in float64 (kernels.box_filter's order).
 
 Used for float32 renders of the textbook model (no AOVs or alpha, no Gooch materials) on the
 Embree 4 path (render.fused_reason); those stay on render.py's per-stage path.
-Stage times: the cycle counter is read between stages and the tile's CPU time is split by it
-(``STAGES``).
+Stage times: on every TIMED_EVERY-th packet the cycle counter is read between stages, and the
+tile's CPU time is split in the ratios of these counts (``STAGES``).
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ from .tile_counters import (  # noqa: F401  (tile.X)
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 
+TIMED_EVERY = 8         # packets per reading of the cycle counter (stage times)
 DIRECTIONAL, POINT, SPOT = 0, 1, 2
 
 
@@ -56,6 +57,42 @@ def cycles(typingctx):
         return builder.call(fn, [])
 
     return types.int64(), codegen
+
+
+def _prefetch(rw):
+    def prefetch(typingctx, address):
+        if not isinstance(address, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            i32 = ir.IntType(32)
+            ptr = builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+            fnty = ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+            builder.call(fn, [ptr, i32(rw), i32(3), i32(1)])
+            return context.get_dummy_value()
+
+        return types.void(address), codegen
+
+    return prefetch
+
+
+prefetch = intrinsic(_prefetch(0))
+prefetch.__doc__ = """Start loading the cache line at ``address`` (an integer) for reading
+(llvm.prefetch, kept in all cache levels); no effect on results."""
+prefetch_write = intrinsic(_prefetch(1))
+prefetch_write.__doc__ = """As ``prefetch``, for a line about to be written."""
+
+
+@njit(inline='always', **_JIT)
+def _lap(timed, stage_cycles, stage, t0):
+    """Add the cycles since ``t0`` to ``stage_cycles[stage]`` and return the counter, on a
+    timed packet; else ``t0`` unchanged."""
+    if not timed:
+        return t0
+    t = cycles()
+    stage_cycles[stage] += t - t0
+    return t
 
 
 @njit(inline='always', **_JIT)
@@ -129,12 +166,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     fpacket = packet.view(np.float32)
     args[0] = e4.RAY_QUERY_FLAG_COHERENT
     args[1] = e4.FEATURE_FLAG_ALL
+    e4.init_packet(packet, fpacket, w, eye[0], eye[1], eye[2])
     svalid, spacket, sargs = e4.packet_buffer(w)
     fspacket = spacket.view(np.float32)
+    e4.init_packet(spacket, fspacket, w, 0.0, 0.0, 0.0)
     sargs[0] = e4.RAY_QUERY_FLAG_COHERENT
     sargs[1] = e4.FEATURE_FLAG_ALL
 
     d = np.empty((w, 3), np.float32)
+    lane_pixel, lane_sample = np.empty(w, np.int64), np.empty(w, np.int64)
+    ray_x, ray_y, ray_z = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
     geom, prim = np.empty(w, np.int32), np.empty(w, np.int32)
     u, v = np.empty(w, np.float32), np.empty(w, np.float32)
     hit_rows = np.empty(w, np.int64)
@@ -147,7 +188,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     ray_rows = np.empty(w, np.intp)
     shadow_tfar = np.empty(w, np.float32)
     l = np.empty((w, 3), np.float32)  # noqa: E741 (light vector)
-    c_l = np.empty((w, 3), np.float32)  # noqa: E741 (light vector)
+    c_l = np.empty((w, 3), np.float32)
+    l1, c1 = np.empty((1, 3), np.float32), np.empty((1, 3), np.float32)
     irradiance, highlight = np.empty((w, 3), np.float32), np.empty((w, 3), np.float32)
     color = np.empty((w, 3), np.float32)
     c_r = np.empty((w if per_hit else 1, 3), np.float32)
@@ -161,30 +203,56 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     cfx, cfy, cfz = forward[0], forward[1], forward[2]
     cux, cuy, cuz = cam_u[0], cam_u[1], cam_u[2]
     cvx, cvy, cvz = cam_v[0], cam_v[1], cam_v[2]
-    t0 = cycles()
+    records_at, records_row = records.ctypes.data, records.strides[0]
+    corner_at, corner_row = corner.ctypes.data, corner.strides[0]
+    material_at = face_material.ctypes.data
+    out_at, out_row = out.ctypes.data, out.strides[0]
+    t0 = 0
     pix, sample = 0, 0                  # the pixel and sample of the packet's first ray
     for start in range(0, n_rays, w):
         m = min(w, n_rays - start)
+        # the cycle counter is read on one packet in TIMED_EVERY: a read costs tens of cycles,
+        # and the stage times are the tile's CPU time split in these ratios, which a sample gives
+        timed = start % (TIMED_EVERY * w) == 0
+        if timed:
+            t0 = cycles()
         first_pix, first_sample = pix, sample
         for lane in range(m):
-            ox, oy = sample_offset(pixels[pix], sample, samples, cols, rows, seed)
-            dx, dy, dz = direction(pixels[pix], ox, oy, img_width, img_height, cfx, cfy, cfz,
-                                   cux, cuy, cuz, cvx, cvy, cvz)
-            d[lane, 0], d[lane, 1], d[lane, 2] = dx, dy, dz
+            lane_pixel[lane], lane_sample[lane] = pixels[pix], sample
+            if sample == 0:     # the film's row of this pixel, written once the packet is shaded
+                prefetch_write(out_at + dest[pix] * out_row)
             sample += 1
             if sample == samples:
                 sample = 0
                 pix += 1
-        e4.fill_packet(packet, fpacket, w, m, eye, d)
-        t1 = cycles()
-        stage_cycles[0] += t1 - t0
+        # the rays themselves in a loop of independent lanes, which LLVM vectorises (its
+        # divisions and square roots, one lane after another, were most of this stage)
+        for lane in range(m):
+            ox, oy = sample_offset(lane_pixel[lane], lane_sample[lane], samples, cols, rows, seed)
+            dx, dy, dz = direction(lane_pixel[lane], ox, oy, img_width, img_height, cfx, cfy, cfz,
+                                   cux, cuy, cuz, cvx, cvy, cvz)
+            ray_x[lane], ray_y[lane], ray_z[lane] = dx, dy, dz
+        for lane in range(m):
+            d[lane, 0], d[lane, 1], d[lane, 2] = ray_x[lane], ray_y[lane], ray_z[lane]
+        e4.fill_packet(fpacket, w, m, ray_x, ray_y, ray_z)
+        t1 = _lap(timed, stage_cycles, 0, t0)
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
         nh = 0
         for lane in range(m):
             g = packet[e4.GEOM_ID * w + lane]
             geom[lane] = g
             if g != e4.INVALID_ID:
-                prim[lane] = packet[e4.PRIM_ID * w + lane]
+                q = packet[e4.PRIM_ID * w + lane]
+                prim[lane] = q
+                # the hit triangle's rows, which kernels.surface reads next: fetched for all
+                # the packet's hits at once rather than one miss after another
+                t = prim_offset[g] + q
+                prefetch(records_at + t * records_row)
+                prefetch(records_at + t * records_row + records_row - 1)
+                if smooth_object[g]:
+                    prefetch(corner_at + t * corner_row)
+                    prefetch(corner_at + t * corner_row + corner_row - 1)
+                prefetch(material_at + t * 4)
                 u[lane] = fpacket[e4.U * w + lane]
                 v[lane] = fpacket[e4.V * w + lane]
                 hit_rows[nh] = lane
@@ -195,25 +263,21 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 v[lane] = 0.0
         counters[PRIMARY] += m
         counters[HITS] += nh
-        t2 = cycles()
-        stage_cycles[1] += t2 - t1
-        t0 = t2
+        t0 = _lap(timed, stage_cycles, 1, t1)
         if nh > 0:
             # whole packet arrays and counts, never slices: a slice per packet costs reference
             # counts (atomic operations) that were a third of this kernel's time
             counters[INTERPOLATED] += surface(records, corner, prim_offset, smooth_object,
-                                              face_material,
-                                              geom, prim, u, v, d, hit_rows, lift, rel, absolute,
-                                              p, ng, ns, e, lifted, offset, material, nh)
+                                              face_material, geom, prim, u, v, d, hit_rows, lift,
+                                              rel, absolute, p, ng, ns, e, lifted, offset,
+                                              material, nh)
             if per_hit:
                 albedo_rows(diffuse, prim_offset, geom, prim, u, v, d, hit_rows[:nh], material, p,
                             ng, np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2]), spread,
                             has_colors, corner_colors, has_uvs, corner_uvs, uv_jacobian,
                             material_texture, tex_first, tex_levels, level_offset, level_width,
                             level_height, texels, mip, c_r)
-            t1 = cycles()
-            stage_cycles[2] += t1 - t0
-            t0 = t1
+            t0 = _lap(timed, stage_cycles, 2, t0)
             for i in range(nh):
                 for a in range(3):
                     irradiance[i, a] = 0.0
@@ -225,22 +289,28 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     ax, ay, az = light_axis[k, 0], light_axis[k, 1], light_axis[k, 2]
                     kr, kg, kb = light_color[k, 0], light_color[k, 1], light_color[k, 2]
                     co, ci = light_cos[k, 0], light_cos[k, 1]
-                    for i in range(nh):
-                        lx, ly, lz, cr, cg, cb = light_at(kind, vx, vy, vz, ax, ay, az, kr, kg, kb,
-                                                          co, ci,
-                                                          np.float64(p[i, 0]), np.float64(p[i, 1]),
-                                                          np.float64(p[i, 2]))
-                        l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
-                        c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
-                    n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided,
-                                      light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
+                    directional = kind == DIRECTIONAL
+                    if directional:
+                        # one (l, c_l) row for every hit, as render.directional_rows gives the
+                        # per-stage path: the kernels broadcast it
+                        l1[0, 0], l1[0, 1], l1[0, 2] = vx, vy, vz
+                        c1[0, 0], c1[0, 1], c1[0, 2] = kr, kg, kb
+                        n_shadow = facing(ns, ng, lifted, offset, l1, material, two_sided,
+                                          light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
+                    else:
+                        for i in range(nh):
+                            lx, ly, lz, cr, cg, cb = light_at(
+                                kind, vx, vy, vz, ax, ay, az, kr, kg, kb, co, ci,
+                                np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2]))
+                            l[i, 0], l[i, 1], l[i, 2] = lx, ly, lz
+                            c_l[i, 0], c_l[i, 1], c_l[i, 2] = cr, cg, cb
+                        n_shadow = facing(ns, ng, lifted, offset, l, material, two_sided,
+                                          light_shadow[k], cos, flip, origins, dirs, ray_rows, nh)
                     for i in range(nh):
                         visible[i] = cos[i] > 0
                     counters[LIGHT_EVALUATIONS] += nh
                     if n_shadow > 0:
-                        t1 = cycles()
-                        stage_cycles[3] += t1 - t0
-                        t0 = t1
+                        t0 = _lap(timed, stage_cycles, 3, t0)
                         for q in range(n_shadow):
                             tfar = np.float32(np.inf)
                             if kind != DIRECTIONAL:
@@ -249,27 +319,28 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                 qz = light_pos32[k, 2] - origins[q, 2]
                                 tfar = np.float32(math.sqrt(qx * qx + qy * qy + qz * qz)) * shrink
                             shadow_tfar[q] = tfar
-                        e4.fill_shadow_packet(spacket, fspacket, w, n_shadow, origins, dirs,
-                                              shadow_tfar)
+                        e4.fill_shadow_packet(fspacket, w, n_shadow, origins, dirs, shadow_tfar)
                         e4.occluded_packet(occluded_fn, scene, svalid, spacket, sargs, w, n_shadow)
                         for q in range(n_shadow):
                             if fspacket[e4.TFAR * w + q] == -np.inf:
                                 visible[ray_rows[q]] = False
                         counters[SHADOW] += n_shadow
-                        t1 = cycles()
-                        stage_cycles[4] += t1 - t0
-                        t0 = t1
-                    counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e, material,
-                                                       has_specular,
-                                                       exponent, phong, irradiance, highlight, nh)
+                        t0 = _lap(timed, stage_cycles, 4, t0)
+                    if directional:
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l1, c1, ns, e,
+                                                           material, has_specular, exponent,
+                                                           phong, irradiance, highlight, nh)
+                    else:
+                        counters[HIGHLIGHTS] += accumulate(visible, cos, flip, l, c_l, ns, e,
+                                                           material, has_specular, exponent,
+                                                           phong, irradiance, highlight, nh)
         combine(geom, prim, u, v, hit_rows, material, diffuse, specular, ambient, irradiance,
                 highlight, with_specular, background, color, m, nh)
         # the hits again with their own c_r: a branch around combine cost plain scenes 3-5%
         if per_hit:
             combine_colored(geom, hit_rows, material, c_r, specular, ambient, irradiance, highlight,
                             with_specular, color, nh)
-        t1 = cycles()
-        stage_cycles[3] += t1 - t0
+        t1 = _lap(timed, stage_cycles, 3, t0)
         # the film: a pixel's samples are consecutive rays, summed in float64 in order
         # (kernels.box_filter), the pixel written when its last sample is in
         i, k = first_pix, first_sample
@@ -283,6 +354,5 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
                 k = 0
                 i += 1
-        t0 = cycles()
-        stage_cycles[5] += t0 - t1
+        _lap(timed, stage_cycles, 5, t1)
     counters[NON_FINITE] += bad

@@ -20,7 +20,6 @@ from pathlib import Path
 import numba
 import numpy as np
 import pytest
-from conftest import ROOT, scene_files
 from test_preload import real_arguments, textured
 from test_tile import scene as tile_scene
 
@@ -32,6 +31,8 @@ from raytrace.pipeline.fused import FusedCall, fused_placeholder_args
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
+from raytrace.testing.suite import CHECKOUT as ROOT
+from raytrace.testing.suite import scene_files
 
 pytestmark = pytest.mark.skipif(isinstance(embree4.load(), str), reason="no Embree 4 C API here")
 

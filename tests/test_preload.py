@@ -78,7 +78,7 @@ from raytrace.cli.main import main
 main(["render", "scenes/showcase.yaml", "-o", sys.argv[1]])
 print(json.dumps(sorted(str(s) for s in tile.render_tile.signatures)))
 """
-NO_PRELOAD = "import raytrace.pipeline.warmup as w; w.preload = lambda scene, *args: None"
+NO_PRELOAD = "import raytrace.pipeline.warmup as w; w.preload = lambda scene: None"
 
 
 def test_the_preload_adds_no_specialisation(tmp_path):

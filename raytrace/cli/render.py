@@ -45,8 +45,7 @@ def cmd_render(args) -> int:
                     args.scene)
         scene = scene.with_image(aovs=())
     channels = _channel_settings(scene, out)
-    # the compiled kernel and the image writer load on the other core during set-up
-    preload(scene, out, getattr(args, "display", "srgb"))
+    preload(scene)   # the compiled kernel loads on the other core during set-up
     t0 = time.perf_counter()
     prepared = prepare(scene)
     t1 = time.perf_counter()

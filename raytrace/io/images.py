@@ -93,14 +93,6 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
     _atomic_write(buf, path, fmt)
 
 
-def warm_writer(path: str | Path, display: str = config.DEFAULT_DISPLAY) -> None:
-    """Do now, on one pixel, what ``write_image(path, ...)`` does first: for a PNG, OpenImageIO
-    makes its colour processor for ``display`` (kept for the process). warmup.preload calls it
-    on a background thread while the scene is set up; what is written is unchanged."""
-    if Path(path).suffix.lower() == ".png" and display in DISPLAYS:
-        to_display(buffer(np.zeros((1, 1, 3), np.float32), None), display)
-
-
 # Display transforms for PNG, through OpenImageIO's built-in OCIO config. "srgb": the sRGB
 # transfer function, values above 1 clip (the plain encoding of a linear image). "aces": the
 # config's "ACES 2.0 - SDR 100 nits (Rec.709)" view of its "sRGB - Display", a filmic tone

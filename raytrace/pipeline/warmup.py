@@ -140,13 +140,13 @@ def _isatty() -> bool:
         return False
 
 
-def preload(scene, output: str | None = None, display: str = "srgb") -> threading.Thread | None:
+def preload(scene) -> threading.Thread | None:
     """Start loading what a render of ``scene`` about to be set up will need, on a background
-    thread: the Embree library, the tile kernel (render.preload_fused_kernel: the ahead-of-time
-    module, or Numba's cache load and first-dispatch set-up) and, for an ``output`` file, the
-    image writer (OpenImageIO's import; for a PNG, its ``display`` transform made once). They
-    then run beside the scene's set-up instead of after it; what holds the GIL gains only
-    against the set-up's GIL-free parts (file reads, Embree's build, NumPy). Only for a scene
+    thread: the Embree library and the tile kernel (fused.preload_fused_kernel: the
+    ahead-of-time module, or Numba's cache load and first-dispatch set-up). They then run beside
+    the scene's set-up instead of after it; what holds the GIL gains only against the set-up's
+    GIL-free parts (file reads, Embree's build, NumPy). Nothing of OpenImageIO runs here: a
+    process leaving (bad input) while a thread is inside its C++ aborts. Only for a scene
     that will run the tile kernel (``runs_tile_kernel``), so that no other render loads or
     compiles a kernel it does not use; returns the thread, or None."""
     if not runs_tile_kernel(scene):
@@ -160,12 +160,6 @@ def preload(scene, output: str | None = None, display: str = "srgb") -> threadin
                 preload_fused_kernel()
         except Exception:   # the render itself then loads (or fails) as it would have
             pass
-        if output is not None:
-            try:
-                from ..io.images import warm_writer
-                warm_writer(output, display)
-            except Exception:   # the write then does it (or reports it)
-                pass
 
     thread = threading.Thread(target=run, name="raytrace-preload", daemon=True)
     thread.start()

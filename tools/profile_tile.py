@@ -2,6 +2,7 @@
 
     python tools/profile_tile.py            # bench_speed's 640x480 / 1 spp scene, 1 thread
     python tools/profile_tile.py --size 200 150 16 --threads 2
+    python tools/profile_tile.py --report docs/benchmarks/2026-12-17-profile.md
 
 Runs ``perf record`` (Linux perf; without hardware counters, as in most VMs, it samples the CPU
 clock) on a worker process that renders bench_speed's scene (tools/bench_speed.py: the bunny on
@@ -15,6 +16,7 @@ busy machine inflates alike for every function; the split is what this tool is f
 from __future__ import annotations
 
 import argparse
+import datetime
 import os
 import subprocess
 import sys
@@ -74,7 +76,9 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--renders", type=int, default=30)
     ap.add_argument("--mesh", type=Path, default=ROOT / "scenes" / "meshes" / "bunny.obj")
+    ap.add_argument("--report", type=Path, help="write the shares as a Markdown report here")
     args = ap.parse_args()
+    load = os.getloadavg()
     sys.path.insert(0, str(ROOT / "tools"))
     from bench_speed import bench_scene
 
@@ -108,16 +112,27 @@ def main():
             by_fn[name] = by_fn.get(name, 0) + 1
     total = sum(by_dso.values())
     w, h, spp = args.size
-    print(f"{w}x{h} / {spp} spp, {args.threads} thread(s), {args.renders} renders, "
-          f"{total} samples; load average {os.getloadavg()[0]:.2f}")
+    lines = [f"{w}x{h} / {spp} spp, {args.threads} thread(s), {args.renders} renders, "
+             f"{total} samples; load average {load[0]:.2f} at start, "
+             f"{os.getloadavg()[0]:.2f} at end"]
     for name, n in sorted(by_dso.items(), key=lambda x: -x[1]):
         if n >= 0.005 * total:
-            print(f"  {100 * n / total:5.1f}%  {name}")
-    print("compiled functions:")
+            lines.append(f"  {100 * n / total:5.1f}%  {name}")
+    lines.append("compiled functions:")
     for name, n in sorted(by_fn.items(), key=lambda x: -x[1]):
         if n >= 0.005 * total:
-            print(f"  {100 * n / total:5.1f}%  {name}")
-
+            lines.append(f"  {100 * n / total:5.1f}%  {name}")
+    print("\n".join(lines))
+    if args.report:
+        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                                capture_output=True, text=True, check=False).stdout.strip()
+        command = "python tools/profile_tile.py " + " ".join(
+            a if not a.startswith("/") else f"<{Path(a).name}>" for a in sys.argv[1:])
+        header = [f"# Profile, {datetime.date.today().isoformat()}", "",
+                  f"Commit `{commit}`; command: `{command}`; {os.cpu_count()} cores. Shares of "
+                  "CPU-clock samples (perf record) while the renders ran.", "", "```"]
+        args.report.write_text("\n".join(header + lines + ["```", ""]))
+        print(f"wrote {args.report}")
 
 if __name__ == "__main__":
     main()

@@ -146,6 +146,7 @@ def test_an_intact_entry_loads_without_a_build(entry):
         "module missing",
         "manifest not JSON",
         "kernel source edited",
+        "a source of another checkout",
         "another machine",
         "another format",
     ],
@@ -166,6 +167,12 @@ def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeyp
     elif damage == "kernel source edited":  # as if tile.py had changed since the build
         tile_py = next(p for p in meta["sources"] if p.endswith("tile.py"))
         meta["sources"][tile_py] = "0" * 64
+        manifest.write_text(json.dumps(meta))
+    elif damage == "a source of another checkout":  # identical bytes, but not this package's file
+        other = folder.parent / "other-checkout" / "pipeline" / "tile.py"
+        other.parent.mkdir(parents=True)
+        shutil.copy2(aot.PACKAGE / "pipeline" / "tile.py", other)
+        meta["sources"][str(other)] = meta["sources"].pop("pipeline/tile.py")
         manifest.write_text(json.dumps(meta))
     elif damage == "another machine":
         meta["machine"] = "0" * 16
@@ -218,10 +225,7 @@ def test_a_cache_folder_that_cannot_be_written_means_no_build(entry, tmp_path, m
 
 def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
-    package = Path(aot.__file__).resolve().parent.parent
-    names = {
-        Path(p).relative_to(package).as_posix() for p in json.loads(manifest.read_text())["sources"]
-    }
+    names = set(json.loads(manifest.read_text())["sources"])
     assert {
         "pipeline/tile.py",
         "pipeline/tile_counters.py",
@@ -233,9 +237,7 @@ def test_the_sources_listed_are_the_kernels_own(entry):
         "pipeline/aot.py",
     } <= names
     # read from the sources: the same whatever this process has imported
-    assert {str(p.resolve()) for p in aot._kernel_sources()} == set(
-        json.loads(manifest.read_text())["sources"]
-    )
+    assert {aot._source_name(p) for p in aot._kernel_sources()} == names
     # edits elsewhere keep it: commands, turntables, batches, image files, the per-stage pipeline
     assert not [n for n in names if n.startswith(("cli/", "turntables/", "distributed/", "io/"))]
     assert not names & {"pipeline/render.py", "pipeline/shade.py", "geometry.py"}

@@ -50,10 +50,11 @@ from pathlib import Path
 
 from .. import config
 
-FORMAT = 1
+FORMAT = 2                  # 2: sources named relative to the package, not by absolute path
 PREFIX = "raytrace: building the render kernels for this machine (once)"
 _NAME = "raytrace_tile"
 
+PACKAGE = Path(__file__).resolve().parent.parent   # the raytrace package's folder
 _lock = threading.Lock()
 _loaded: dict = {}          # folder -> (function, spec) or None (unavailable); one try per process
 
@@ -161,10 +162,12 @@ def _valid(manifest: Path, digests: dict):
             return None
         if _digest(manifest.parent / entry["file"]) != entry["blake2b"]:
             return None
-        for path, digest in entry["sources"].items():
-            if path not in digests:
-                digests[path] = _digest(Path(path))
-            if digests[path] != digest:
+        for name, digest in entry["sources"].items():
+            if Path(name).is_absolute() or ".." in Path(name).parts:
+                return None
+            if name not in digests:   # this process's package's file, not the builder's checkout's
+                digests[name] = _digest(PACKAGE / name)
+            if digests[name] != digest:
                 return None
         return entry
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
@@ -339,7 +342,7 @@ def _build_here(folder: Path) -> None:
     _check_compiler()
     from . import tile
 
-    sources = {str(p.resolve()): _digest(p) for p in sorted(_kernel_sources(tile.__name__))}
+    sources = {_source_name(p): _digest(p) for p in sorted(_kernel_sources(tile.__name__))}
     from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
@@ -369,6 +372,12 @@ def _build_here(folder: Path) -> None:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     _evict(folder, keep=config.AOT_KEEP)
+
+
+def _source_name(path: Path) -> str:
+    """A source file's name in a manifest: its path inside the package (``pipeline/tile.py``), so
+    an entry built from another checkout or install is checked against this one's files."""
+    return path.resolve().relative_to(PACKAGE).as_posix()
 
 
 def _kernel_sources(name: str = "raytrace.pipeline.tile") -> set[Path]:

@@ -6,7 +6,6 @@ materials and in an OBJ's MTL, through a rewritten copy), the normal mode switch
 
 from __future__ import annotations
 
-import math
 import tempfile
 from dataclasses import replace
 from pathlib import Path
@@ -14,13 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import config
+from ..turntables.orbit import rotation
 
 
 def rotate_light(light, degrees: float, pivot=(0.0, 0.0, 0.0)):
     """The light turned by ``degrees``: a directional (or spot) light's direction tilts about
     the axis perpendicular to it and to y (it rises or sinks); a point or spot light's position
     turns about the vertical axis through ``pivot``."""
-    a = math.radians(degrees)
     changes = {}
     if light.type in ("directional", "spot"):
         d = np.asarray(light.direction, dtype=np.float64)
@@ -28,17 +27,12 @@ def rotate_light(light, degrees: float, pivot=(0.0, 0.0, 0.0)):
         axis = np.cross(d, [0.0, 1.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
             axis = np.cross(d, [1.0, 0.0, 0.0])
-        changes["direction"] = tuple(float(x) for x in _rodrigues(d, axis / np.linalg.norm(axis),
-                                                                  a))
+        changes["direction"] = tuple(float(x) for x in rotation(axis, degrees) @ d)
     if light.type in ("point", "spot"):
         rel = np.asarray(light.position, dtype=np.float64) - pivot
-        changes["position"] = tuple(float(x) for x in _rodrigues(rel, np.array([0.0, 1.0, 0.0]),
-                                                                 a) + pivot)
+        changes["position"] = tuple(float(x) for x in rotation((0.0, 1.0, 0.0), degrees) @ rel
+                                    + pivot)
     return replace(light, **changes)
-
-
-def _rodrigues(v, k, a):
-    return v * math.cos(a) + np.cross(k, v) * math.sin(a) + k * (k @ v) * (1 - math.cos(a))
 
 
 def _key_light(scene) -> int:

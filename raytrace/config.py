@@ -101,6 +101,8 @@ COMPARE_FAIL_PERCENT = 0.2          # an image at 0.2% of pixels: below the smal
 COMPARE_NEIGHBOURHOOD = 1e-3        # worst 3x3 mean error (OSPRay's): changes to a few pixels
 COMPARE_WARN = 0.001                # warn (exit 0) at this, 6x the half-float error,
 COMPARE_WARN_PERCENT = 0.1          # on more than 0.1% of pixels: too small to see, not noise
+# FLIP's observer: a 0.7 m wide 4K screen seen from 0.7 m, 67.02 pixels per degree (its default)
+FLIP_PPD = 0.7 * (3840 / 0.7) * 3.141592653589793 / 180
 REFERENCE_WIDTH = 160               # references small: the suite renders them in seconds
 REFERENCE_MAX_SAMPLES = 4           # the scene's samples per pixel, capped, for the same reason
 PERTURB_LIGHT_DEGREES = 2.0         # a real change the suite must catch: the key light turned

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .. import config
 from ..errors import InputError
-from ..io.compare import Tolerance, compare_images, read_pair, write_heat_map
+from ..io.compare import Tolerance, compare_stored, read_pair_stored, write_heat_map
 
 
 def add_command(subparsers) -> None:
@@ -53,10 +53,12 @@ def cmd_compare(args) -> int:
         raise InputError("the heat map must end in .png or .exr (or .tif)", args.diff)
     if args.report and not args.report.lower().endswith((".html", ".htm")):
         raise InputError("the report must end in .html", args.report)
-    ref, tst = read_pair(args.reference, args.test)
-    result = compare_images(ref, tst, tolerance, names=(args.reference, args.test))
+    stored = read_pair_stored(args.reference, args.test)
+    result = compare_stored(*stored, tolerance)
     print(f"reference: {args.reference}\ntest:      {args.test}")
     print(result.report())
+    if args.diff or args.report:
+        ref, tst = (image.linear() for image in stored)
     if args.diff:
         write_heat_map(args.diff, ref, tst, tolerance)
         print(f"heat map:  {args.diff}")

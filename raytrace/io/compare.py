@@ -2,11 +2,17 @@
 where they differ (the ``raytrace compare`` command is raytrace/cli/compare.py; ``--report``,
 the HTML page of io/report.py for the pair).
 
-Built on OpenImageIO: ``ImageBufAlgo.compare`` for the error statistics and the per-pixel
-fail/warn counts, ``ImageBufAlgo.FLIP_diff`` for NVIDIA's perceptual FLIP score (its mean agrees
-with NVIDIA's reference implementation, the ``flip-evaluator`` package, to 0.1% in
-tests/test_compare.py; per pixel the two differed by at most 7e-5 on a sphere render), and
-``color_map`` for the heat map.
+The figures are NumPy's: the error statistics and fail/warn counts from the per-channel
+absolute differences (as OpenImageIO's ``ImageBufAlgo.compare`` defines them), the 3x3
+neighbourhood by summed slices, and NVIDIA's perceptual FLIP score from io/flip.py (its map
+checked per pixel against NVIDIA's reference implementation, the ``flip-evaluator`` package, in
+tests/test_flip.py); HDR FLIP of linear values is OpenImageIO's ``FLIP_diff``, and the heat map
+OpenImageIO's ``color_map``. They agree with the OpenImageIO figures of the code before to the
+tolerances of tests/test_compare.py (display values to 2e-5, its colour conversion's error).
+
+Reading 8-bit PNGs (``compare_files``, the command): their display values are their codes / 255
+exactly, so the figures are computed from those, and the linear values (for FLIP, the heat map
+and the report) decoded from them only where needed.
 
 Space: by default both images are compared as they are seen, *display-encoded*: linear values
 clamped to [0, 1] and sRGB-encoded (what a PNG of the render holds), so one threshold means
@@ -25,7 +31,6 @@ infinite in one image only, or when the mean error over some 3x3 neighbourhood e
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +39,10 @@ import OpenImageIO as oiio
 
 from .. import config
 from ..errors import InputError
-from .images import buffer, read_image, to_display, write_image
+from . import srgb
+from .flip import flip_rows
+from .images import StoredImage, buffer, read_stored, write_image
+from .parallel import Background
 
 SPACES = ("display", "linear")
 
@@ -159,45 +167,129 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
     or channel counts differ."""
     tolerance = tolerance or Tolerance()
     ref, tst, nonfinite = _prepare(reference, test, names)
-    a, b = _in_space(ref, tolerance.space), _in_space(tst, tolerance.space)
-    # FLIP (most of the time) on a thread of its own while the other figures are computed:
-    # OpenImageIO releases the GIL. Display-encoded RGB buffers are its inputs too (the same
-    # clip and encoding): made once.
-    encoded = (a, b) if tolerance.space == "display" and ref.shape[2] == 3 else None
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        flip = pool.submit(_flip_mean, ref, tst, tolerance.space, encoded)
-        # (CompareResults.error is set whenever a pixel fails; the sizes were checked above)
-        r = oiio.ImageBufAlgo.compare(b, a, tolerance.fail, tolerance.warn)
-        neighbourhood = _neighbourhood(a, b)
-        flip_mean = flip.result()
-    h, w = ref.shape[:2]
-    channels = ("R", "G", "B")[: ref.shape[2]] if ref.shape[2] <= 3 else ()
-    channel = channels[r.maxc] if 0 <= r.maxc < len(channels) else str(r.maxc)
-    return Comparison(
-        width=w, height=h,
-        mean_error=float(r.meanerror), rms_error=float(r.rms_error), max_error=float(r.maxerror),
-        max_at=(int(r.maxx), int(r.maxy), channel),
-        psnr=float(r.PSNR) if r.maxerror > 0 else math.inf,
-        fail_pixels=int(r.nfail), warn_pixels=int(r.nwarn), nonfinite_pixels=nonfinite,
-        **neighbourhood, flip=flip_mean, tolerance=tolerance,
-    )
+
+    def rows(img):
+        if tolerance.space == "linear":
+            return lambda y0, y1, out: np.copyto(out, img[y0:y1])
+        return lambda y0, y1, out: srgb.encode(np.clip(img[y0:y1], 0.0, 1.0, out=out), out=out)
+
+    def flip():
+        if ref.shape[2] != 3:
+            return math.nan
+        if tolerance.space == "linear":
+            return _hdr_flip_mean(ref, tst)
+        return _flip_mean(*((img.shape[:2], lambda y0, y1, out, img=img: np.clip(
+            img[y0:y1].transpose(2, 0, 1), 0.0, 1.0, out=out)) for img in (ref, tst)))
+
+    return _comparison(ref.shape, rows(ref), rows(tst), nonfinite, tolerance, flip)
 
 
 def compare_files(reference: str | Path, test: str | Path,
                   tolerance: Tolerance | None = None) -> Comparison:
     """Compare two image files (EXR, PNG, anything OpenImageIO reads). Missing or unreadable
     files and size mismatches raise InputError naming the file."""
-    ref, tst = read_pair(reference, test)
-    return compare_images(ref, tst, tolerance, names=(str(reference), str(test)))
+    ref, tst = read_pair_stored(reference, test)
+    return compare_stored(ref, tst, tolerance)
+
+
+def compare_stored(reference: StoredImage, test: StoredImage,
+                   tolerance: Tolerance | None = None) -> Comparison:
+    """``compare_images`` of two files as read (images.read_stored). Two integer sRGB files
+    compared in display values are compared as their codes / (2^bits - 1), with no decoding
+    and re-encoding (FLIP decodes them itself); anything else through their linear values."""
+    tolerance = tolerance or Tolerance()
+    names = (reference.path, test.path)
+    if tolerance.space != "display" or reference.codes is None or test.codes is None:
+        return compare_images(reference.linear(), test.linear(), tolerance, names=names)
+    _check_shapes(reference.shape, test.shape, names)
+    h, w, c = reference.shape
+    c = min(c, 3)
+
+    def rows(image):
+        scale = np.float32(2 ** image.bits - 1)
+        return lambda y0, y1, out: np.divide(image.codes[y0:y1, :, :3], scale, out=out)
+
+    def flip():
+        if c != 3:
+            return math.nan
+        return _flip_mean(((h, w), reference.linear_rows), ((h, w), test.linear_rows))
+
+    return _comparison((h, w, c), rows(reference), rows(test), 0, tolerance, flip)
 
 
 def read_pair(reference: str | Path, test: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """``read_image`` of both files, the test image on a thread of its own (OpenImageIO's
+    """``read_image`` of both files (linear values)."""
+    ref, tst = read_pair_stored(reference, test)
+    return ref.linear(), tst.linear()
+
+
+def read_pair_stored(reference: str | Path,
+                     test: str | Path) -> tuple[StoredImage, StoredImage]:
+    """``read_stored`` of both files, the test image on a thread of its own (OpenImageIO's
     decoding releases the GIL); a bad reference is reported first, as when read in turn."""
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        tst = pool.submit(read_image, test)
-        ref = read_image(reference)
-        return ref, tst.result()
+    tst = Background(read_stored, test)
+    try:
+        ref = read_stored(reference)
+    except BaseException:
+        tst.join()
+        raise
+    return ref, tst.result()
+
+
+# rows per piece of the statistics: their (rows, W, C) float32 buffers stay in the core's cache
+# and few pages are new (on a fresh process each new 4 KB page costs ~5 us here)
+_PIECE_PIXELS = 16384
+
+
+def _comparison(shape: tuple[int, int, int], rows_a, rows_b, nonfinite: int,
+                tolerance: Tolerance, flip) -> Comparison:
+    """The figures of two (H, W, C) images of values in the tolerance's space, as
+    ImageBufAlgo.compare defines them: mean, RMS and largest absolute channel difference, a
+    pixel failing (warning) when its largest channel difference exceeds the threshold; and
+    ``flip()``, the mean FLIP, unless the images are equal. ``rows_a(y0, y1, out)`` writes rows
+    [y0, y1) of the first image's values into a (y1 - y0, W, C) float32 ``out``."""
+    h, w, c = shape
+    rows = max(1, _PIECE_PIXELS // w)
+    a, b = np.empty((rows, w, c), np.float32), np.empty((rows, w, c), np.float32)
+    worst = np.empty((rows, w), np.float32)
+    mean = np.empty((h, w), np.float32)              # each pixel's mean channel difference
+    total = squares = 0.0
+    max_error, max_index = -1.0, 0
+    fail = warn = 0
+    fail_at, warn_at = np.float32(tolerance.fail), np.float32(tolerance.warn)
+    for y0 in range(0, h, rows):
+        n = min(rows, h - y0)
+        an, bn, wn = a[:n], b[:n], worst[:n]
+        rows_a(y0, y0 + n, an)
+        rows_b(y0, y0 + n, bn)
+        diff = np.subtract(an, bn, out=an)
+        np.abs(diff, out=diff)
+        flat = diff.reshape(-1)
+        at = int(np.argmax(flat))               # the first largest, in (y, x, channel) order
+        if flat[at] > max_error:
+            max_error, max_index = float(flat[at]), y0 * w * c + at
+        total += float(flat.sum(dtype=np.float32))      # pairwise within the piece
+        squares += float(np.square(flat, out=bn.reshape(-1)).sum(dtype=np.float32))
+        np.copyto(wn, diff[:, :, 0])
+        mn = mean[y0:y0 + n]
+        np.copyto(mn, diff[:, :, 0])
+        for k in range(1, c):
+            np.maximum(wn, diff[:, :, k], out=wn)
+            mn += diff[:, :, k]
+        fail += int(np.count_nonzero(wn > fail_at))
+        warn += int(np.count_nonzero(wn > warn_at))
+    mean *= np.float32(1.0 / c)
+    y, x, ch = np.unravel_index(max_index, shape)
+    mse = squares / (h * w * c)
+    channels = ("R", "G", "B")[:c] if c <= 3 else ()
+    return Comparison(
+        width=w, height=h,
+        mean_error=total / (h * w * c), rms_error=math.sqrt(mse), max_error=max_error,
+        max_at=(int(x), int(y), channels[ch] if ch < len(channels) else str(ch)),
+        psnr=10.0 * math.log10(1.0 / mse) if max_error > 0 else math.inf,
+        fail_pixels=fail, warn_pixels=warn, nonfinite_pixels=nonfinite,
+        **_neighbourhood(mean), flip=flip() if max_error > 0 else 0.0, tolerance=tolerance,
+    )
 
 
 def heat_map(reference: np.ndarray, test: np.ndarray,
@@ -208,11 +300,11 @@ def heat_map(reference: np.ndarray, test: np.ndarray,
     are full brightness."""
     tolerance = tolerance or Tolerance()
     ref, tst, _ = _prepare(reference, test, ("reference", "test"))
-    a = _in_space(ref, tolerance.space).get_pixels(oiio.FLOAT)
-    b = _in_space(tst, tolerance.space).get_pixels(oiio.FLOAT)
+    a, b = _display(ref, tolerance.space), _display(tst, tolerance.space)
     scale = tolerance.fail if tolerance.fail > 0 else 1.0
     error = np.abs(a - b).max(axis=2) / scale
-    bad = ~(np.isfinite(ref).all(axis=2) & np.isfinite(tst).all(axis=2))
+    bad = ~(np.isfinite(np.asarray(reference)[:, :, :3]).all(axis=2)
+            & np.isfinite(np.asarray(test)[:, :, :3]).all(axis=2))
     error[bad] = 1.0
     mapped = oiio.ImageBufAlgo.color_map(buffer(np.clip(error, 0.0, 1.0)[:, :, None], None), 0,
                                          "magma")
@@ -228,63 +320,83 @@ def write_heat_map(path: str | Path, reference: np.ndarray, test: np.ndarray,
     write_image(path, heat_map(reference, test, tolerance))
 
 
+def _check_shapes(ref_shape, tst_shape, names) -> None:
+    for shape, name in ((ref_shape, names[0]), (tst_shape, names[1])):
+        if len(shape) != 3 or min(shape) < 1:
+            raise InputError(f"expected an (H, W, C) image, got shape {shape}", name)
+    if ref_shape[:2] != tst_shape[:2]:
+        raise InputError(f"size mismatch: {ref_shape[1]}x{ref_shape[0]} ({names[0]}) vs "
+                         f"{tst_shape[1]}x{tst_shape[0]}", names[1])
+    if min(ref_shape[2], 3) != min(tst_shape[2], 3):
+        raise InputError(f"channel mismatch: {min(ref_shape[2], 3)} ({names[0]}) vs "
+                         f"{min(tst_shape[2], 3)}", names[1])
+
+
 def _prepare(reference, test, names):
     """RGB float32 copies with NaN/inf zeroed, and the number of pixels non-finite in only one."""
     ref = np.asarray(reference, dtype=np.float32)
     tst = np.asarray(test, dtype=np.float32)
-    for img, name in ((ref, names[0]), (tst, names[1])):
-        if img.ndim != 3 or img.shape[2] < 1 or img.shape[0] < 1 or img.shape[1] < 1:
-            raise InputError(f"expected an (H, W, C) image, got shape {img.shape}", name)
-    if ref.shape[:2] != tst.shape[:2]:
-        raise InputError(f"size mismatch: {ref.shape[1]}x{ref.shape[0]} ({names[0]}) vs "
-                         f"{tst.shape[1]}x{tst.shape[0]}", names[1])
+    _check_shapes(ref.shape, tst.shape, names)
     ref, tst = ref[:, :, :3], tst[:, :, :3]
-    if ref.shape[2] != tst.shape[2]:
-        raise InputError(f"channel mismatch: {ref.shape[2]} ({names[0]}) vs {tst.shape[2]}",
-                         names[1])
     fin_r, fin_t = np.isfinite(ref).all(axis=2), np.isfinite(tst).all(axis=2)
     nonfinite = int((fin_r != fin_t).sum())
-    ref = np.where(np.isfinite(ref), ref, 0.0).astype(np.float32)
-    tst = np.where(np.isfinite(tst), tst, 0.0).astype(np.float32)
+    if not (fin_r.all() and fin_t.all()):
+        ref = np.where(np.isfinite(ref), ref, 0.0).astype(np.float32)
+        tst = np.where(np.isfinite(tst), tst, 0.0).astype(np.float32)
     return ref, tst, nonfinite
 
 
-def _in_space(pixels: np.ndarray, space: str) -> "oiio.ImageBuf":
+def _display(pixels: np.ndarray, space: str) -> np.ndarray:
+    """(H, W, C) float32 values in ``space``: linear as they are, or clipped to [0, 1] and
+    sRGB-encoded (all channels: the colour channels are the first three)."""
     if space == "linear":
-        return buffer(pixels, _channel_names(pixels))
-    return to_display(buffer(np.clip(pixels, 0.0, 1.0), _channel_names(pixels)))
+        return pixels
+    return srgb.encode(np.clip(pixels, 0.0, 1.0))
+
+
+def _in_space(pixels: np.ndarray, space: str) -> "oiio.ImageBuf":
+    """``_display`` as an OpenImageIO buffer (tools/measure_thresholds.py)."""
+    return buffer(np.ascontiguousarray(_display(pixels, space)), _channel_names(pixels))
 
 
 def _channel_names(pixels):
     return ["R", "G", "B"][: pixels.shape[2]] if pixels.shape[2] != 3 else None
 
 
-def _neighbourhood(a: "oiio.ImageBuf", b: "oiio.ImageBuf") -> dict:
-    """OSPRay's regression figure: the channel-mean absolute error averaged over each pixel's
-    3x3 neighbourhood (at the border the edge pixels repeat), its largest value and where."""
-    diff = oiio.ImageBufAlgo.absdiff(a, b)
-    mean = oiio.ImageBufAlgo.channel_sum(diff, tuple([1.0 / diff.nchannels] * diff.nchannels))
-    box = oiio.ImageBufAlgo.convolve(mean, oiio.ImageBufAlgo.make_kernel("box", 3, 3))
-    values = box.get_pixels(oiio.FLOAT)[:, :, 0]
-    y, x = np.unravel_index(int(np.argmax(values)), values.shape)
-    return {"neighbourhood_max": float(values[y, x]), "neighbourhood_at": (int(x), int(y))}
+def _neighbourhood(mean: np.ndarray) -> dict:
+    """OSPRay's regression figure: the (H, W) channel-mean absolute error averaged over each
+    pixel's 3x3 neighbourhood (at the border the edge pixels repeat), its largest value and
+    where (the first, in row order): sums of three rows, then of three columns, in pieces."""
+    h, w = mean.shape
+    rows = max(1, _PIECE_PIXELS // w)
+    vert = np.empty((rows, w + 2), np.float32)
+    box = np.empty((rows, w), np.float32)
+    best, best_at = -1.0, (0, 0)
+    for y0 in range(0, h, rows):
+        n = min(rows, h - y0)
+        ys = np.arange(y0, y0 + n)
+        v = vert[:n]
+        inner = v[:, 1:-1]
+        np.add(mean[y0:y0 + n], mean[np.maximum(ys - 1, 0)], out=inner)
+        inner += mean[np.minimum(ys + 1, h - 1)]
+        v[:, 0], v[:, -1] = inner[:, 0], inner[:, -1]
+        bn = np.add(v[:, :-2], v[:, 1:-1], out=box[:n])
+        bn += v[:, 2:]
+        at = int(np.argmax(bn))
+        if bn.flat[at] > best:
+            best, best_at = float(bn.flat[at]), (at % w, y0 + at // w)
+    return {"neighbourhood_max": best / 9.0, "neighbourhood_at": best_at}
 
 
-def _flip_mean(ref: np.ndarray, tst: np.ndarray, space: str, encoded=None) -> float:
-    """Mean FLIP error: LDR FLIP of the display images, or HDR FLIP of linear ones.
-    ``encoded``: the display-encoded (reference, test) buffers of ``_in_space``, if at hand."""
-    if ref.shape[2] != 3:
-        return math.nan
-    if encoded is not None:
-        (a, b), hdr = encoded, 0
-    elif space == "linear":
-        a, b = buffer(np.maximum(ref, 0.0), None), buffer(np.maximum(tst, 0.0), None)
-        hdr = 1
-    else:
-        a, b = (to_display(buffer(np.clip(ref, 0.0, 1.0), None)),
-                to_display(buffer(np.clip(tst, 0.0, 1.0), None)))
-        hdr = 0
-    flip = oiio.ImageBufAlgo.FLIP_diff(a, b, hdr=hdr)
+def _flip_mean(ref, tst) -> float:
+    """Mean LDR FLIP of two linear images in [0, 1] (``flip_rows``'s arguments)."""
+    return float(np.mean(flip_rows(ref, tst), dtype=np.float64))
+
+
+def _hdr_flip_mean(ref: np.ndarray, tst: np.ndarray) -> float:
+    """Mean HDR FLIP of two (H, W, 3) linear images (OpenImageIO's FLIP_diff)."""
+    a, b = buffer(np.maximum(ref, 0.0), None), buffer(np.maximum(tst, 0.0), None)
+    flip = oiio.ImageBufAlgo.FLIP_diff(a, b, hdr=1)
     if flip.has_error:
         raise RuntimeError(f"OpenImageIO FLIP_diff failed: {flip.geterror()}")
-    return float(np.mean(flip.get_pixels(oiio.FLOAT)[:, :, 0]))
+    return float(np.mean(flip.get_pixels(oiio.FLOAT)[:, :, 0], dtype=np.float64))

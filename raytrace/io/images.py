@@ -17,6 +17,7 @@ import OpenImageIO as oiio
 
 from .. import config
 from ..errors import InputError, OutputError
+from . import srgb
 from .atomic import atomic_output
 
 log = logging.getLogger("raytrace")
@@ -116,20 +117,89 @@ def to_display(buf: "oiio.ImageBuf", display: str = "srgb") -> "oiio.ImageBuf":
     return out
 
 
+# Files that store sRGB-encoded values (decoded to linear on reading)
+SRGB_FILES = (".png", ".jpg", ".jpeg")
+
+
+@dataclass(frozen=True)
+class StoredImage:
+    """An image file's pixels as stored. ``codes``: the (H, W, C) integers (uint8 or uint16,
+    ``bits`` wide) of an sRGB-encoded 8- or 16-bit file without alpha (PNG, JPEG), else None
+    and ``pixels`` holds the (H, W, C) float32 linear values (read_image's)."""
+
+    path: str
+    codes: np.ndarray | None = None
+    bits: int = 0
+    pixels: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (self.codes if self.codes is not None else self.pixels).shape
+
+    def linear(self) -> np.ndarray:
+        """(H, W, C) float32 linear values (the codes through the exact sRGB decoding)."""
+        if self.codes is None:
+            return self.pixels
+        return srgb.decode_table(self.bits)[self.codes]
+
+    def linear_rows(self, y0: int, y1: int, out: np.ndarray) -> None:
+        """Write rows [y0, y1) of the first three channels of ``linear`` into a planar
+        (3, y1 - y0, W) float32 ``out``."""
+        if self.codes is None:
+            np.copyto(out, self.pixels[y0:y1, :, :3].transpose(2, 0, 1))
+        else:
+            np.take(srgb.decode_table(self.bits), self.codes[y0:y1, :, :3].transpose(2, 0, 1),
+                    out=out, mode="clip")
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """Read an image as (H, W, C) float32 *linear* values (PNG/JPEG are decoded from sRGB)."""
+    return read_stored(path).linear()
+
+
+def read_stored(path: str | Path) -> StoredImage:
+    """Read an image file: the integer codes of an 8- or 16-bit sRGB file without alpha (no
+    float conversion, decoded on demand through a table: 6x faster than OpenImageIO's colour
+    conversion, and exact), else its linear values as read_image gives them."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such image file", str(path))
+    srgb_file = path.suffix.lower() in SRGB_FILES
+    if srgb_file:
+        codes = _read_codes(path)
+        if codes is not None:
+            return StoredImage(str(path), codes=codes, bits=8 * codes.itemsize)
     buf = oiio.ImageBuf(str(path))
     # Read as float: colour-converting an 8-bit buffer in place would store the linear values
     # in 8 bits too (1/255 steps in the darks: 11% error at sRGB level 36).
     buf.read(0, 0, True, oiio.FLOAT)
     if buf.has_error:
         raise InputError(f"cannot read image: {buf.geterror().splitlines()[0]}", str(path))
-    if path.suffix.lower() in (".png", ".jpg", ".jpeg"):
+    if srgb_file:
         buf = oiio.ImageBufAlgo.colorconvert(buf, SRGB, LINEAR)
-    return np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)
+    return StoredImage(str(path), pixels=np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32))
+
+
+def _read_codes(path: Path) -> np.ndarray | None:
+    """The (H, W, C) uint8 or uint16 pixels of an 8- or 16-bit file without alpha, as stored;
+    None for anything else (or an error: read_stored's float path reports it)."""
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()             # (cleared: the float path reads the file again)
+        return None
+    try:
+        spec = inp.spec()
+        fmt = {oiio.UINT8: oiio.UINT8, oiio.UINT16: oiio.UINT16}.get(spec.format.basetype)
+        if fmt is None or spec.alpha_channel >= 0 or spec.deep:
+            return None
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
+        if pixels is None or inp.has_error:
+            inp.geterror()
+            return None
+        pixels = np.asarray(pixels)
+        return pixels if pixels.ndim == 3 else pixels.reshape(spec.height, spec.width, -1)
+    finally:
+        inp.close()
 
 
 def buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":

@@ -1,0 +1,404 @@
+"""NVIDIA's FLIP for LDR images, in NumPy: a per-pixel perceptual difference in [0, 1].
+
+Andersson, Nilsson, Akenine-Möller, Oskarsson, Åström and Fairchild, "FLIP: A Difference
+Evaluator for Alternating Images", Proc. ACM Comput. Graph. Interact. Tech. 3(2), 2020, with
+the separable filters of NVIDIA's reference code (github.com/NVlabs/flip, ``flip-evaluator``;
+its ``misc/separatedConvolutions.pdf``), which tests/test_flip.py checks this against.
+
+Inputs: two (H, W, 3) images of display values (sRGB-encoded, clamped to [0, 1]), or of linear
+values in [0, 1] (``linear=True``); the observer sees ``ppd`` pixels per degree of visual angle
+(``config.FLIP_PPD``: a 0.7 m wide 4K screen from 0.7 m, the reference's default). Output: the
+(H, W) float32 error map. Every step works in float32, as the reference does.
+
+Colour pipeline, per image:
+  1. linear RGB -> XYZ (D65) -> YCxCz: Y = 116 y/y_n - 16, Cx = 500 (x/x_n - y/y_n),
+     Cz = 200 (y/y_n - z/z_n), an opponent space in which the eye's contrast sensitivity is
+     separable by channel;
+  2. each channel filtered with its contrast-sensitivity function, a sum of Gaussians
+     S(x) = sum_i a_i sqrt(pi / b_i) exp(-pi^2 |x|^2 / b_i) (x in degrees; achromatic
+     a = 1, b = 0.0047; red-green a = 1, b = 0.0053; blue-yellow a = (34.1, 13.5),
+     b = (0.04, 0.025)), normalised to sum 1, radius ceil(3 sqrt(b_max / (2 pi^2)) ppd) pixels,
+     edges replicated; one Gaussian is separable, the blue-yellow sum is two separable passes;
+  3. back to linear RGB, clamped to [0, 1], -> CIELab, Hunt-adjusted: a' = 0.01 L a,
+     b' = 0.01 L b.
+Colour difference: HyAB, dE = |L1 - L2| + ||(a'1, b'1) - (a'2, b'2)||, then dE^0.7, mapped to
+[0, 1] so that p_c c_max goes to p_t (p_c = 0.4, p_t = 0.95; c_max = the HyAB^0.7 of pure green
+against pure blue): dEc = p_t dE / (p_c c_max) below, p_t + (1 - p_t)(dE - p_c c_max) /
+(c_max - p_c c_max) above.
+Feature pipeline, on the unfiltered Y / 116 + 16 / 116 in [0, 1]: edges (first derivative of a
+Gaussian, sigma = 0.5 * 0.082 deg, positive and negative weights each normalised to +-1) and
+points (second derivative), both axes; dEf = (max(| |edge1| - |edge2| |, | |point1| - |point2|
+|) / sqrt 2)^0.5. FLIP = dEc^(1 - dEf).
+
+The separable 1-D passes are matrix products with banded (Toeplitz) blocks, each small enough
+that OpenBLAS runs it on the calling thread; the images go through in bands of rows, half of
+the bands on a second thread.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+
+from .. import config
+from . import srgb
+from .parallel import Background
+
+# the reference's constants (paper, section 4)
+QC, PC, PT = 0.7, 0.4, 0.95          # colour: exponent, c_max share, its target
+QF = 0.5                             # feature exponent
+FEATURE_WIDTH = 0.082                # degrees: peak to trough of the edge detector (2 sigma)
+# contrast-sensitivity functions (a, b) per YCxCz channel; a second Gaussian only for Cz
+CSF_Y = ((1.0, 0.0047),)
+CSF_CX = ((1.0, 0.0053),)
+CSF_CZ = ((34.1, 0.04), (13.5, 0.025))
+# the reference's radius takes the largest b of its table, whose unused slots are 1e-5
+_B_MAX = 0.04
+
+# D65 white and the sRGB (linear) -> XYZ matrix of the reference (image-engineering.de)
+WHITE = np.array([0.950428545, 1.0, 1.088900371])
+RGB_TO_XYZ = np.array([[10135552 / 24577794, 8788810 / 24577794, 4435075 / 24577794],
+                       [2613072 / 12288897, 8788810 / 12288897, 887015 / 12288897],
+                       [1425312 / 73733382, 8788810 / 73733382, 70074185 / 73733382]])
+XYZ_TO_RGB = np.array([[3.241003275, -1.537398934, -0.498615861],
+                       [-0.969224334, 1.875930071, 0.041554224],
+                       [0.055639423, -0.204011202, 1.057148933]])
+# (Y, Cx, Cz) = OPP (x, y, z) / white - (16, 0, 0): the same rows make CIELab from f(x, y, z)
+_OPP = np.array([[0.0, 116.0, 0.0], [500.0, -500.0, 0.0], [0.0, 200.0, -200.0]])
+
+# OpenBLAS runs a product of m x k by k x n on the calling thread when m n k < 2 * 65536 * 4
+# (one thread per 65536 * 4, its GEMM_MULTITHREAD_THRESHOLD); larger, it wakes its threads,
+# which on a busy 2-core machine cost 100x the product (6.4 ms instead of 0.06 ms measured
+# here). The passes below are cut into products under that size; the bands run on two threads.
+_GEMM_SERIAL = 2 * 65536 * 4 - 1
+_BLOCK = 16                          # output rows or columns per banded block (fastest here)
+# Weights below this share of a kernel's peak change no float32 sum of its terms (the
+# reference adds them, to no effect): the passes leave them out.
+_NEGLIGIBLE = 2.0 ** -32
+_DELTA = 6.0 / 29.0                  # CIELab's f(t): t^(1/3) above DELTA^3, linear below
+# Output rows per band. The images are filtered a band at a time, so that the buffers are a
+# few megabytes, reused (they stay in cache, and few pages are new: on a fresh process each
+# new megabyte costs ~1 ms here, ~40 ms for whole-image buffers at 640x480), for 2 x 10 rows
+# of the first passes done twice.
+_BAND = 64
+
+
+def flip(reference: np.ndarray, test: np.ndarray, ppd: float = config.FLIP_PPD, *,
+         linear: bool = False) -> np.ndarray:
+    """The (H, W) float32 FLIP map of two (H, W, 3) images of display values (sRGB-encoded;
+    clipped to [0, 1]) or, ``linear=True``, of linear values (clipped to [0, 1])."""
+    ref, tst = np.asarray(reference, np.float32), np.asarray(test, np.float32)
+    if ref.ndim != 3 or ref.shape[2] != 3 or ref.shape != tst.shape:
+        raise ValueError(f"expected two (H, W, 3) images, got {ref.shape} and {tst.shape}")
+
+    def source(img):
+        def fill(y0, y1, out):
+            np.clip(img[y0:y1].transpose(2, 0, 1), 0.0, 1.0, out=out)
+            if not linear:
+                srgb.decode(out, out=out)
+        return img.shape[:2], fill
+
+    return flip_rows(source(ref), source(tst), ppd)
+
+
+def mean_flip(reference: np.ndarray, test: np.ndarray, ppd: float = config.FLIP_PPD, *,
+              linear: bool = False) -> float:
+    """The mean of ``flip``: the image's FLIP score."""
+    return float(np.mean(flip(reference, test, ppd, linear=linear), dtype=np.float64))
+
+
+def flip_rows(reference, test, ppd: float = config.FLIP_PPD) -> np.ndarray:
+    """The (H, W) FLIP map of two linear images in [0, 1], each given as ``((H, W), fill)``:
+    ``fill(y0, y1, out)`` writes its rows [y0, y1) into a planar (3, y1 - y0, W) float32
+    ``out`` (called for overlapping bands of rows, on two threads)."""
+    (h, w), fill_r = reference
+    if tuple(test[0]) != (h, w):
+        raise ValueError(f"image sizes differ: {(h, w)} and {tuple(test[0])}")
+    fill_t = test[1]
+    filters = _filters(float(ppd))
+    out = np.empty((h, w), np.float32)
+    starts = list(range(0, h, _BAND))
+
+    def run(part):
+        work = _Work(min(_BAND, h), w, filters)
+        for y0 in part:
+            y1 = min(h, y0 + _BAND)
+            lab_r, feat_r = _band(fill_r, y0, y1, h, w, filters, work, 0)
+            lab_t, feat_t = _band(fill_t, y0, y1, h, w, filters, work, 1)
+            _combine(lab_r, feat_r, lab_t, feat_t, filters, work, out[y0:y1])
+
+    half = (len(starts) + 1) // 2
+    if half == len(starts):
+        run(starts)
+    else:
+        other = Background(run, starts[half:])
+        run(starts[:half])
+        other.result()
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+
+class _Work:
+    """One thread's buffers for bands of up to ``rows`` output rows of width ``w``: the input
+    rows, their YCxCz padded across, a pass's rows, the feature passes' pairs of rows, and per
+    image (0, 1) the Lab and feature results; and the first passes' overlapping windows of
+    these (made once: a strided view costs ~20 us, more than the product it feeds)."""
+
+    def __init__(self, rows: int, w: int, filters: dict):
+        pad = filters["pad"]
+        n = rows + 2 * pad
+        self.rgb = np.empty((3, n, w), np.float32)
+        self.opp = np.empty((3, n, w + 2 * pad), np.float32)
+        self.across = np.empty((n, w), np.float32)
+        self.pair = np.empty((n, 2, w), np.float32)
+        self.scratch = np.empty((rows, w), np.float32)
+        self.lab = [np.empty((3, rows, w), np.float32) for _ in range(2)]
+        self.feat = [np.empty((rows, 2, w), np.float32) for _ in range(2)]
+        self.colour = np.empty((3, rows, w), np.float32)
+        self.windows = {}
+        kernels = [(c, k) for c, ks in enumerate(filters["csf"]) for k in ks]
+        kernels += [(0, k) for k in filters["features"]]
+        for c, k in kernels:
+            src = self.opp[c, :, pad - k["radius"]:]
+            self.windows["opp", c, k["radius"]] = _windows(src, _BLOCK + 2 * k["radius"], w)
+        for name, dst in (("across", self.across), ("pair0", self.pair[:, 0]),
+                          ("pair1", self.pair[:, 1])):
+            self.windows[name] = _windows(dst, _BLOCK, w)
+
+
+def _windows(x: np.ndarray, k: int, w: int):
+    """The (W // B, n, k) view of an (n, >= W) array whose block j is its columns
+    [j B, j B + k): the across pass's operands, as one batched product."""
+    b = _BLOCK
+    return as_strided(x, (w // b, x.shape[0], k), (b * x.itemsize, x.strides[0], x.itemsize))
+
+
+def _band(fill, y0: int, y1: int, h: int, w: int, filters: dict, work: _Work, slot: int):
+    """Rows [y0, y1) of one image: its (3, r, W) Hunt-adjusted Lab after the spatial filters,
+    with L + 16 for L, and its (r, 2, W) edge and point magnitudes; float32, in ``work``."""
+    p = filters["pad"]
+    r = y1 - y0
+    a, b = max(y0 - p, 0), min(y1 + p, h)            # the input rows the band needs
+    n = b - a
+    top = a - (y0 - p)                               # rows above (below) the image: repeated
+    rgb, opp = work.rgb[:, :n], work.opp[:, :n]
+    fill(a, b, rgb)
+    # linear RGB -> (Y + 16, Cx, Cz), padded across (edges replicated) for the first pass; the
+    # kernels sum to 1, so filtering Y + 16 is filtering Y, plus 16
+    np.matmul(filters["rgb_to_opp"], rgb.transpose(1, 0, 2),
+              out=opp[:, :, p:p + w].transpose(1, 0, 2))
+    opp[:, :, :p] = opp[:, :, p:p + 1]
+    opp[:, :, p + w:] = opp[:, :, p + w - 1:p + w]
+    across, scratch = work.across[:r + 2 * p], work.scratch[:r]
+
+    def first_pass(c, kernel, dst, name):
+        """The across pass of channel c's n rows into dst's rows [top, top + n), the rest of
+        its r + 2 p rows the edge rows repeated (the down pass's padding)."""
+        rk = kernel["radius"]
+        _across(opp[c], kernel, p, dst[top:top + n],
+                work.windows["opp", c, rk][:, :n], work.windows[name][:, top:top + n])
+        dst[:top] = dst[top]
+        dst[top + n:] = dst[top + n - 1]
+        return dst
+
+    # contrast-sensitivity filtering, across then down
+    lab = work.lab[slot][:, :r]
+    for c, kernels in enumerate(filters["csf"]):
+        for i, kernel in enumerate(kernels):
+            first_pass(c, kernel, across, "across")
+            if i == 0:
+                _down(across, kernel, p, lab[c])
+            else:
+                lab[c] += _down(across, kernel, p, scratch)
+    _to_hunt_lab(lab, filters, work.colour[:, :r])
+
+    # features of the unfiltered (Y + 16) / 116 (the 1/116 is in the kernels): x derivatives
+    # (across) smoothed down, y derivatives down of the smoothed across
+    g, dg, ddg = filters["features"]
+    feat, pair = work.feat[slot][:r], work.pair[:r + 2 * p]
+    first_pass(0, dg, pair[:, 0], "pair0")
+    first_pass(0, ddg, pair[:, 1], "pair1")
+    _down(pair.reshape(r + 2 * p, 2 * w), g, p, feat.reshape(r, 2 * w))      # (dx, ddx)
+    first_pass(0, g, across, "across")
+    for k, kernel in enumerate((dg, ddg)):
+        d = _down(across, kernel, p, scratch)          # dy, ddy
+        np.square(d, out=d)
+        np.square(feat[:, k], out=feat[:, k])
+        feat[:, k] += d
+    np.sqrt(feat, out=feat)
+    return lab, feat
+
+
+def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.ndarray):
+    """FLIP of a band from both images' ``_band`` results, into ``out`` (r, W)."""
+    r = out.shape[0]
+    cmax = filters["cmax"]
+    pccmax = PC * cmax
+    # colour: HyAB of the Hunt-adjusted Lab, ^q_c, redistributed to [0, 1]: below p_c c_max
+    # the line to p_t, above it the line from p_t to 1; the map is concave (the first line is
+    # the steeper), so it is the smaller of the two lines
+    d = np.subtract(lab_r, lab_t, out=work.colour[:, :r])
+    np.square(d[1:], out=d[1:])
+    de = np.add(d[1], d[2], out=d[1])
+    np.sqrt(de, out=de)
+    de += np.abs(d[0], out=d[0])
+    np.power(de, np.float32(QC), out=de)
+    low = np.multiply(de, np.float32(PT / pccmax), out=d[0])
+    de -= np.float32(pccmax)
+    de *= np.float32((1.0 - PT) / (cmax - pccmax))
+    de += np.float32(PT)
+    dec = np.minimum(low, de, out=de)
+    # features: the larger of the edge and point differences, (/sqrt 2)^q_f, q_f = 0.5
+    f = np.subtract(feat_r, feat_t, out=feat_r)
+    np.abs(f, out=f)
+    fe = np.maximum(f[:, 0], f[:, 1], out=d[2])
+    fe *= np.float32(1.0 / math.sqrt(2.0))
+    np.sqrt(fe, out=fe)
+    np.subtract(np.float32(1.0), fe, out=fe)
+    np.power(dec, fe, out=out)
+
+
+def _to_hunt_lab(ycxcz: np.ndarray, filters: dict, spare: np.ndarray) -> np.ndarray:
+    """(3, r, W) (Y + 16, Cx, Cz) -> linear RGB clamped to [0, 1] -> Hunt-adjusted CIELab,
+    as (L + 16, a', b'), in place (``spare``: a buffer of the same shape)."""
+    rgb = _product(filters["opp_to_rgb"], ycxcz, spare)
+    np.clip(rgb, 0.0, 1.0, out=rgb)
+    xyz = _product(filters["rgb_to_xyzn"], rgb, ycxcz)        # (x/x_n, y/y_n, z/z_n)
+    # f(t) = t^(1/3) above DELTA^3, t / (3 DELTA^2) + 4/29 below: without branches, the cube
+    # root of max(t, DELTA^3) plus the line's slope times min(t - DELTA^3, 0)
+    # (4/29 = 2 DELTA / 3)
+    d3 = np.float32(_DELTA ** 3)
+    f = np.maximum(xyz, d3, out=spare)
+    np.cbrt(f, out=f)
+    np.minimum(xyz, d3, out=xyz)
+    xyz -= d3
+    xyz *= np.float32(1.0 / (3.0 * _DELTA ** 2))
+    f += xyz
+    lab = _product(filters["opp"], f, ycxcz)                  # (L + 16, a, b)
+    hunt = np.multiply(lab[0], np.float32(0.01), out=f[0])    # 0.01 L
+    hunt -= np.float32(0.16)
+    lab[1:] *= hunt
+    return lab
+
+
+def _product(m: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """m @ x per pixel of a planar (3, r, W) ``x`` into ``out`` (another array), row by row
+    (a batched product: each row's is small enough to stay on this thread)."""
+    np.matmul(m, x.transpose(1, 0, 2), out=out.transpose(1, 0, 2))
+    return out
+
+
+def _across(src: np.ndarray, kernel: dict, pad: int, out: np.ndarray, src_windows,
+            out_windows) -> np.ndarray:
+    """Correlate each row of the (n, W + 2 pad) ``src`` with the kernel into (n, W) ``out``:
+    block j of the output is src's columns [j B, j B + B + 2 r) times the (B + 2 r, B) banded
+    block, one batched product over ``_windows`` of both (n <= 910 rows here: a product stays
+    on this thread), the last W mod B columns one more."""
+    w = out.shape[1]
+    r, t = kernel["radius"], kernel["across"]
+    b = _BLOCK
+    nb, tail = divmod(w, b)
+    if nb:
+        np.matmul(src_windows, t, out=out_windows)
+    if tail:
+        np.matmul(src[:, pad - r + nb * b:pad + r + w], t[:tail + 2 * r, :tail],
+                  out=out[:, nb * b:])
+    return out
+
+
+def _down(src: np.ndarray, kernel: dict, pad: int, out: np.ndarray) -> np.ndarray:
+    """Correlate each column of the (r + 2 pad, W) ``src`` with the kernel into (r, W)
+    ``out``: block j of the output is the (B, B + 2 r) banded block times src's rows
+    [j B, j B + B + 2 r), in pieces of columns small enough to stay on this thread."""
+    h, w = out.shape
+    r, t = kernel["radius"], kernel["down"]
+    b, k = _BLOCK, _BLOCK + 2 * kernel["radius"]
+    step = max(1, _GEMM_SERIAL // (k * b))
+    off = pad - r
+    for y0 in range(0, h, b):
+        n = min(b, h - y0)
+        for x0 in range(0, w, step):
+            np.matmul(t[:n, :n + 2 * r], src[off + y0:off + y0 + n + 2 * r, x0:x0 + step],
+                      out=out[y0:y0 + n, x0:x0 + step])
+    return out
+
+
+def _kernel(weights: np.ndarray) -> dict:
+    """A 1-D kernel (taps -r..r, float32) as the banded blocks of both pass directions, its
+    negligible outer taps left out."""
+    weights = np.asarray(weights, np.float32)
+    keep = np.flatnonzero(np.abs(weights) >= _NEGLIGIBLE * np.abs(weights).max())
+    r0 = (len(weights) - 1) // 2
+    r = int(max(r0 - keep[0], keep[-1] - r0))
+    weights = weights[r0 - r:r0 + r + 1]
+    b = _BLOCK
+    down = np.zeros((b, b + 2 * r), np.float32)
+    for i in range(b):
+        down[i, i:i + 2 * r + 1] = weights
+    return {"radius": r, "weights": weights, "down": down, "across": np.ascontiguousarray(down.T)}
+
+
+@lru_cache(maxsize=8)
+def _filters(ppd: float) -> dict:
+    """The kernels and colour matrices for ``ppd`` pixels per degree."""
+    radius = int(math.ceil(3.0 * math.sqrt(_B_MAX / (2.0 * math.pi ** 2)) * ppd))
+    x2 = (np.arange(-radius, radius + 1, dtype=np.float32) / np.float32(ppd)) ** 2
+
+    def gauss(a, b, root=False):
+        amp = a * math.sqrt(math.pi / b)
+        return (np.float32(math.sqrt(amp) if root else amp)
+                * np.exp(np.float32(-math.pi ** 2 / b) * x2))
+
+    csf = []
+    for table in (CSF_Y, CSF_CX, CSF_CZ):
+        if len(table) == 1:
+            g = gauss(*table[0])
+            csf.append([_kernel(g / g.sum())])
+        else:     # sum of two separable Gaussians: sqrt-amplitude factors, one norm for both
+            parts = [gauss(a, b, root=True) for a, b in table]
+            norm = np.float32(1.0) / np.sqrt(sum(p.sum() ** 2 for p in parts))
+            csf.append([_kernel(p * norm) for p in parts])
+
+    sigma = 0.5 * FEATURE_WIDTH * ppd
+    fr = int(math.ceil(3.0 * sigma))
+    x = np.arange(-fr, fr + 1, dtype=np.float32)
+    g = np.exp(-(x * x) / np.float32(2.0 * sigma * sigma))
+    dg = -x * g
+    ddg = (x * x / np.float32(sigma * sigma) - np.float32(1.0)) * g
+
+    def signed_unit(k):        # positive weights sum to 1, negative to -1
+        return np.where(k > 0, k / k[k > 0].sum(), k / -k[k < 0].sum()).astype(np.float32)
+
+    # on Y + 16: the reference's (Y + 16) / 116 is in the Gaussian, which each of the four
+    # derivatives (a derivative one way, the Gaussian the other) takes once; the derivative
+    # kernels sum to 0, so the 16 drops out
+    features = [_kernel(g / g.sum() / np.float32(116.0)), _kernel(signed_unit(dg)),
+                _kernel(signed_unit(ddg))]
+    pad = max(k["radius"] for k in features + [k for ks in csf for k in ks])
+
+    inv_white = 1.0 / WHITE
+    rgb_to_xyzn = inv_white[:, None] * RGB_TO_XYZ
+    opp_to_rgb = XYZ_TO_RGB @ (WHITE[:, None] * np.linalg.inv(_OPP))   # (Y + 16, Cx, Cz)
+    green, blue = _hunt_lab_of(np.array([0.0, 1.0, 0.0])), _hunt_lab_of(np.array([0.0, 0.0, 1.0]))
+    cmax = (abs(green[0] - blue[0]) + math.hypot(green[1] - blue[1], green[2] - blue[2])) ** QC
+    return {
+        "csf": csf, "features": features, "pad": pad,
+        "rgb_to_opp": (_OPP @ rgb_to_xyzn).astype(np.float32),
+        "opp_to_rgb": opp_to_rgb.astype(np.float32),
+        "rgb_to_xyzn": rgb_to_xyzn.astype(np.float32),
+        "opp": _OPP.astype(np.float32),
+        "cmax": np.float32(cmax),
+    }
+
+
+def _hunt_lab_of(rgb: np.ndarray) -> np.ndarray:
+    """Hunt-adjusted CIELab of one linear RGB colour (float64), for c_max."""
+    xyz = (RGB_TO_XYZ @ rgb) / WHITE
+    d = 6.0 / 29.0
+    f = np.where(xyz > d ** 3, np.cbrt(xyz), xyz / (3 * d * d) + 4.0 / 29.0)
+    lab = _OPP @ f - np.array([16.0, 0.0, 0.0])
+    return np.array([lab[0], 0.01 * lab[0] * lab[1], 0.01 * lab[0] * lab[2]])

@@ -125,14 +125,13 @@ def test_size_and_channel_mismatches_are_errors():
 
 
 def test_flip_matches_nvidia_reference_implementation():
-    """OpenImageIO's FLIP_diff against NVIDIA's own (flip-evaluator), on a render and the
-    render with its highlight exponent changed."""
+    """compare_images' FLIP (io/flip.py) against NVIDIA's own (flip-evaluator), on a render
+    and the render with its highlight exponent changed (tests/test_flip.py: per pixel)."""
     flip_evaluator = pytest.importorskip("flip_evaluator")
     from dataclasses import replace
 
     from raytrace.framing import load_scene
-    from raytrace.io.images import buffer as _buffer
-    from raytrace.io.images import to_display
+    from raytrace.io import srgb
     from raytrace.pipeline.render import render
     from raytrace.testing.suite import SCENES
 
@@ -140,10 +139,160 @@ def test_flip_matches_nvidia_reference_implementation():
     mats = {k: replace(m, exponent=m.exponent * 0.5) for k, m in scene.materials.items()}
     a, b = render(scene), render(replace(scene, materials=mats))
     ours = compare_images(a, b).flip
-    da = to_display(_buffer(np.clip(a, 0, 1), None)).get_pixels()
-    db = to_display(_buffer(np.clip(b, 0, 1), None)).get_pixels()
+    da, db = (srgb.encode(np.clip(x, 0, 1)) for x in (a, b))
     _, theirs, _ = flip_evaluator.evaluate(da, db, "LDR", applyMagma=False)
-    assert ours > 0.003 and ours == pytest.approx(theirs, rel=1e-3)
+    assert ours > 0.003 and ours == pytest.approx(theirs, rel=1e-4)
+
+
+# --------------------------------------------------------------------------------------------
+# The figures of the code before (OpenImageIO's): the same within OpenImageIO's colour
+# conversion's error. Its sRGB encoding is approximate (up to 1e-5 off the formula, measured;
+# ours within 3e-7, tests/test_flip.py), so display values, and with them the mean, RMS and
+# largest error and the 3x3 figure, move by up to 2e-5; a pixel's fail/warn verdict moves only
+# when its difference is that close to the threshold; its FLIP_diff agrees with NVIDIA's to
+# 1e-3 in the mean (the test that stood here), ours to 1e-4.
+# --------------------------------------------------------------------------------------------
+
+FIGURE_TOL = 2e-5
+
+
+def oiio_figures(ref, tst, tolerance):
+    """The figures as the code before computed them, with OpenImageIO (display space)."""
+    import OpenImageIO as oiio
+
+    from raytrace.io.images import buffer, to_display
+
+    a = to_display(buffer(np.clip(ref, 0, 1).astype(np.float32), None))
+    b = to_display(buffer(np.clip(tst, 0, 1).astype(np.float32), None))
+    r = oiio.ImageBufAlgo.compare(b, a, tolerance.fail, tolerance.warn)
+    diff = oiio.ImageBufAlgo.absdiff(a, b)
+    mean = oiio.ImageBufAlgo.channel_sum(diff, (1 / 3, 1 / 3, 1 / 3))
+    box = oiio.ImageBufAlgo.convolve(mean, oiio.ImageBufAlgo.make_kernel("box", 3, 3))
+    box = box.get_pixels(oiio.FLOAT)[:, :, 0]
+    flip = oiio.ImageBufAlgo.FLIP_diff(a, b, hdr=0).get_pixels(oiio.FLOAT)[:, :, 0].mean()
+    d = np.abs(a.get_pixels(oiio.FLOAT) - b.get_pixels(oiio.FLOAT)).max(axis=2)
+    return {"mean": r.meanerror, "rms": r.rms_error, "max": r.maxerror,
+            "max_at": (r.maxx, r.maxy, "RGB"[r.maxc]), "psnr": r.PSNR, "fail": r.nfail,
+            "warn": r.nwarn, "box": float(box.max()), "flip": float(flip),
+            "near_fail": int(np.count_nonzero(np.abs(d - tolerance.fail) <= FIGURE_TOL)),
+            "near_warn": int(np.count_nonzero(np.abs(d - tolerance.warn) <= FIGURE_TOL))}
+
+
+def assert_like_before(c, old):
+    assert c.mean_error == pytest.approx(old["mean"], abs=FIGURE_TOL)
+    assert c.rms_error == pytest.approx(old["rms"], abs=FIGURE_TOL)
+    assert c.max_error == pytest.approx(old["max"], abs=FIGURE_TOL)
+    assert c.neighbourhood_max == pytest.approx(old["box"], abs=FIGURE_TOL)
+    assert abs(c.fail_pixels - old["fail"]) <= old["near_fail"]
+    assert abs(c.warn_pixels - old["warn"]) <= old["near_warn"]
+    assert c.flip == pytest.approx(old["flip"], rel=1e-3)
+    # PSNR = 10 log10(1 / RMS^2): the RMS's tolerance, relative, times 20 / ln 10
+    assert c.psnr == pytest.approx(old["psnr"], abs=20 / math.log(10) * FIGURE_TOL / c.rms_error)
+
+
+@pytest.mark.parametrize("case", ["noise", "gradient and noise", "one changed block"])
+def test_figures_match_the_openimageio_figures_of_before(case):
+    rng = np.random.default_rng(5)
+    y, x = np.mgrid[0:60, 0:80] / np.array([60.0, 80.0])[:, None, None]
+    gradient = np.stack([x, y, 0.5 * (x + y)], axis=-1).astype(np.float32)
+    ref = {"noise": rng.uniform(0.0, 1.2, (60, 80, 3)), "gradient and noise": gradient,
+           "one changed block": gradient}[case].astype(np.float32)
+    if case == "one changed block":
+        tst = ref.copy()
+        tst[20:30, 30:50] *= 0.8
+    else:
+        tst = np.clip(ref + rng.normal(0, 0.01, ref.shape), 0, None).astype(np.float32)
+    tolerance = Tolerance()
+    c = compare_images(ref, tst, tolerance)
+    old = oiio_figures(ref, tst, tolerance)
+    assert_like_before(c, old)
+    if case == "one changed block":       # one clear largest difference: the same pixel
+        assert c.max_at == old["max_at"]
+
+
+def test_png_figures_are_the_codes_exactly_and_match_before(tmp_path):
+    """Two 8-bit PNGs: the display values are the codes / 255, so the largest error is a
+    number of 8-bit levels and the mean error the mean level difference / 255, exactly; the
+    figures of before (OpenImageIO's decoding, then encoding again) are within FIGURE_TOL."""
+    from raytrace.io.compare import compare_files
+    from raytrace.io.images import read_stored
+
+    rng = np.random.default_rng(6)
+    y, x = np.mgrid[0:48, 0:64] / np.array([48.0, 64.0])[:, None, None]
+    image = np.stack([x, y, 0.5 * (x + y)], axis=-1).astype(np.float32)
+    pa, pb = tmp_path / "a.png", tmp_path / "b.png"
+    write_image(pa, image)
+    write_image(pb, np.clip(image + rng.normal(0, 0.004, image.shape), 0, 1))
+    ka, kb = (read_stored(p).codes.astype(np.int64) for p in (pa, pb))
+    levels = np.abs(ka - kb)
+    c = compare_files(pa, pb)
+    assert c.max_error == pytest.approx(levels.max() / 255, rel=1e-7)
+    assert c.mean_error == pytest.approx(levels.mean() / 255, rel=1e-6)
+    assert c.rms_error == pytest.approx(math.sqrt((levels ** 2).mean()) / 255, rel=1e-6)
+    worst = levels.max(axis=2)
+    assert c.fail_pixels == np.count_nonzero(worst / 255 > config.COMPARE_FAIL)
+    assert c.warn_pixels == np.count_nonzero(worst / 255 > config.COMPARE_WARN)
+    assert c.max_at[:2] == np.unravel_index(np.argmax(levels), levels.shape)[1::-1]
+    old_linear = [oiio_read_linear(p) for p in (pa, pb)]
+    assert_like_before(c, oiio_figures(*old_linear, Tolerance()))
+    # the same files through their linear values (compare_images) give the same figures
+    same = compare_images(read_image(pa), read_image(pb))
+    for name in ("mean_error", "rms_error", "max_error", "neighbourhood_max", "flip"):
+        assert getattr(same, name) == pytest.approx(getattr(c, name), rel=1e-5, abs=1e-7)
+    assert (same.fail_pixels, same.warn_pixels, same.max_at) == (c.fail_pixels,
+                                                                 c.warn_pixels, c.max_at)
+
+
+def oiio_read_linear(path):
+    """read_image as it was: OpenImageIO reads the PNG as float and its colour management
+    decodes sRGB."""
+    import OpenImageIO as oiio
+
+    from raytrace.io.images import LINEAR, SRGB
+
+    buf = oiio.ImageBuf(str(path))
+    buf.read(0, 0, True, oiio.FLOAT)
+    return oiio.ImageBufAlgo.colorconvert(buf, SRGB, LINEAR).get_pixels(oiio.FLOAT)
+
+
+def test_ties_for_the_largest_difference_go_to_the_first_pixel_as_openimageio_did():
+    ref = grey(0.5, 8, 9)
+    test = ref.copy()
+    test[2, 7, 1] = test[5, 1, 0] = test[2, 7, 2] = 0.75      # three equal largest
+    c = compare_images(ref, test, Tolerance(space="linear", neighbourhood=math.inf))
+    assert c.max_at == (7, 2, "G")
+    import OpenImageIO as oiio
+
+    from raytrace.io.images import buffer
+    r = oiio.ImageBufAlgo.compare(buffer(test, None), buffer(ref, None), 0.004, 0.001)
+    assert (r.maxx, r.maxy, r.maxc) == (7, 2, 1)
+
+
+def test_png_codes_are_read_once_and_other_files_as_before(tmp_path):
+    from raytrace.io.images import read_stored
+
+    rng = np.random.default_rng(8)
+    image = rng.random((10, 12, 3)).astype(np.float32)
+    for bits in (8, 16):
+        p = tmp_path / f"x{bits}.png"
+        write_image(p, image, bit_depth=bits)
+        stored = read_stored(p)
+        assert stored.codes.dtype == (np.uint8 if bits == 8 else np.uint16)
+        assert stored.bits == bits and stored.shape == (10, 12, 3)
+        # read_image decodes the codes exactly (OpenImageIO's colour conversion, before, was
+        # within 2.5e-5 of the formula)
+        v = stored.codes / (2.0 ** bits - 1)
+        exact = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+        assert np.abs(read_image(p) - exact).max() <= 1e-7
+        assert np.abs(read_image(p) - oiio_read_linear(p)).max() <= 2.5e-5
+    # RGBA PNGs (premultiplied on reading) and EXRs: the float path, as before
+    rgba = np.concatenate([image, np.full((10, 12, 1), 0.5, np.float32)], axis=2)
+    write_image(tmp_path / "a.png", rgba, channels=["R", "G", "B", "A"])
+    write_image(tmp_path / "x.exr", image)
+    for name in ("a.png", "x.exr"):
+        stored = read_stored(tmp_path / name)
+        assert stored.codes is None and stored.pixels.dtype == np.float32
+    assert np.abs(read_image(tmp_path / "x.exr") - image).max() <= 1e-3    # half floats
 
 
 def test_heat_map_is_dark_where_equal_and_bright_at_the_fail_threshold():

@@ -1,7 +1,8 @@
 """Start-up: whole-process wall time of the everyday commands, against the targets and the code
 before the start-up work (issue #14), warm caches, medians of interleaved runs.
 
-    python tools/bench_startup.py [--before b768978] [--repeats 5] [--report PATH | --no-report]
+    python tools/bench_startup.py [--before b768978] [--repeats 5] [--only TEXT]
+                                  [--report PATH | --no-report]
 
 Each command runs as a new process, the way a user runs it: ``raytrace --help``, ``raytrace
 compare`` of two 640x480 PNGs, ``raytrace render scenes/showcase.yaml -o x.png``, ``raytrace
@@ -75,6 +76,12 @@ def main() -> int:
         "--before", default=BEFORE, help=f"the commit to compare with (default {BEFORE})"
     )
     ap.add_argument("--repeats", type=int, default=5, help="interleaved rounds (default 5)")
+    ap.add_argument(
+        "--only",
+        metavar="TEXT",
+        help="time only the commands whose name contains TEXT (e.g. compare); the render's "
+        "profiles are left out unless it is one of them",
+    )
     benchmarks.add_report_option(ap, "startup")
     args = ap.parse_args()
 
@@ -159,6 +166,9 @@ def run(args, tmp: Path, before_tree: Path, report) -> None:
     ]
     if _has_mitsuba():
         commands.append((f'python -c "{MITSUBA}"', [sys.executable, "-c", MITSUBA], None, {}))
+    render_cmd = commands[2][1]
+    if args.only:
+        commands = [c for c in commands if args.only in c[0]]
 
     def pairs():
         for n, cmd, _, extra in commands:
@@ -215,7 +225,8 @@ def run(args, tmp: Path, before_tree: Path, report) -> None:
         print(" | ".join(cells))
     report.add_section("Summary", "\n".join(table))
 
-    render_cmd = commands[2][1]
+    if not any(cmd == render_cmd for _, cmd, _, _ in commands):
+        return
     print(
         "\nWhere the render's time goes: `raytrace render scenes/showcase.yaml -o x.png --stats`, "
         "one run each:"

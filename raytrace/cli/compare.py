@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 from .. import config
 from ..errors import InputError
-from ..io.compare import Tolerance, compare_stored, read_pair_stored, write_heat_map
 
 
 def add_command(subparsers) -> None:
@@ -43,24 +45,43 @@ def add_command(subparsers) -> None:
     p.set_defaults(func=cmd_compare)
 
 
-def cmd_compare(args) -> int:
+def _compare_module():
+    """raytrace.io.compare, imported with OpenBLAS on one thread when this import loads NumPy:
+    every product of the comparison is small enough to run on its caller's thread
+    (io/flip.py), and OpenBLAS's idle threads spin for ~0.1 s of CPU after NumPy's import,
+    which on a 2-core machine is taken from FLIP's two threads (the command's CPU time 0.71 s
+    -> 0.49 s measured here). The variable is not left for child processes."""
+    set_here = "numpy" not in sys.modules and "OPENBLAS_NUM_THREADS" not in os.environ
+    if set_here:
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
     try:
-        tolerance = Tolerance(args.fail, args.failpercent, args.warn, args.warnpercent,
-                              "linear" if args.linear else "display", args.neighbourhood)
+        from ..io import compare
+    finally:
+        if set_here:
+            del os.environ["OPENBLAS_NUM_THREADS"]
+    return compare
+
+
+def cmd_compare(args) -> int:
+    compare = _compare_module()
+    try:
+        tolerance = compare.Tolerance(args.fail, args.failpercent, args.warn,
+                                      args.warnpercent, "linear" if args.linear else "display",
+                                      args.neighbourhood)
     except ValueError as exc:
         raise InputError(str(exc), "", "compare") from None
     if args.diff and not args.diff.lower().endswith((".png", ".exr", ".tif", ".tiff")):
         raise InputError("the heat map must end in .png or .exr (or .tif)", args.diff)
     if args.report and not args.report.lower().endswith((".html", ".htm")):
         raise InputError("the report must end in .html", args.report)
-    stored = read_pair_stored(args.reference, args.test)
-    result = compare_stored(*stored, tolerance)
+    stored = compare.read_pair_stored(args.reference, args.test)
+    result = compare.compare_stored(*stored, tolerance)
     print(f"reference: {args.reference}\ntest:      {args.test}")
     print(result.report())
     if args.diff or args.report:
         ref, tst = (image.linear() for image in stored)
     if args.diff:
-        write_heat_map(args.diff, ref, tst, tolerance)
+        compare.write_heat_map(args.diff, ref, tst, tolerance)
         print(f"heat map:  {args.diff}")
     if args.report:
         from ..io.report import pair_report

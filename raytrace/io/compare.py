@@ -181,7 +181,8 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
         return _flip_mean(*((img.shape[:2], lambda y0, y1, out, img=img: np.clip(
             img[y0:y1].transpose(2, 0, 1), 0.0, 1.0, out=out)) for img in (ref, tst)))
 
-    return _comparison(ref.shape, rows(ref), rows(tst), nonfinite, tolerance, flip)
+    return _comparison(ref.shape, rows(ref), rows(tst), nonfinite, tolerance, flip,
+                       equal=np.array_equal(ref, tst))
 
 
 def compare_files(reference: str | Path, test: str | Path,
@@ -214,7 +215,8 @@ def compare_stored(reference: StoredImage, test: StoredImage,
             return math.nan
         return _flip_mean(((h, w), reference.linear_rows), ((h, w), test.linear_rows))
 
-    return _comparison((h, w, c), rows(reference), rows(test), 0, tolerance, flip)
+    return _comparison((h, w, c), rows(reference), rows(test), 0, tolerance, flip,
+                       equal=np.array_equal(reference.codes, test.codes))
 
 
 def read_pair(reference: str | Path, test: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -242,13 +244,17 @@ _PIECE_PIXELS = 16384
 
 
 def _comparison(shape: tuple[int, int, int], rows_a, rows_b, nonfinite: int,
-                tolerance: Tolerance, flip) -> Comparison:
+                tolerance: Tolerance, flip, equal: bool = False) -> Comparison:
     """The figures of two (H, W, C) images of values in the tolerance's space, as
     ImageBufAlgo.compare defines them: mean, RMS and largest absolute channel difference, a
     pixel failing (warning) when its largest channel difference exceeds the threshold; and
-    ``flip()``, the mean FLIP, unless the images are equal. ``rows_a(y0, y1, out)`` writes rows
-    [y0, y1) of the first image's values into a (y1 - y0, W, C) float32 ``out``."""
+    ``flip()``, the mean FLIP, unless the images are ``equal`` (or their values in the space
+    are). ``rows_a(y0, y1, out)`` writes rows [y0, y1) of the first image's values into a
+    (y1 - y0, W, C) float32 ``out``."""
     h, w, c = shape
+    # FLIP (most of the time, on two threads of its own) while this thread does the rest; its
+    # answer is dropped when the images turn out equal
+    flip_running = None if equal else Background(flip)
     rows = max(1, _PIECE_PIXELS // w)
     a, b = np.empty((rows, w, c), np.float32), np.empty((rows, w, c), np.float32)
     worst = np.empty((rows, w), np.float32)
@@ -288,8 +294,16 @@ def _comparison(shape: tuple[int, int, int], rows_a, rows_b, nonfinite: int,
         max_at=(int(x), int(y), channels[ch] if ch < len(channels) else str(ch)),
         psnr=10.0 * math.log10(1.0 / mse) if max_error > 0 else math.inf,
         fail_pixels=fail, warn_pixels=warn, nonfinite_pixels=nonfinite,
-        **_neighbourhood(mean), flip=flip() if max_error > 0 else 0.0, tolerance=tolerance,
+        **_neighbourhood(mean), flip=_flip_of(flip_running, max_error), tolerance=tolerance,
     )
+
+
+def _flip_of(running, max_error: float) -> float:
+    """The mean FLIP being computed (``running``), or 0 for images equal in the space."""
+    if running is None:
+        return 0.0
+    flip = running.result()
+    return flip if max_error > 0 else 0.0
 
 
 def heat_map(reference: np.ndarray, test: np.ndarray,

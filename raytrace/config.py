@@ -80,6 +80,7 @@ AOT_KEEP = 4                        # entries kept per machine: checkouts or ver
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR
 DEFAULT_PNG_BIT_DEPTH = 8           # what every viewer reads
 DEFAULT_DISPLAY = "srgb"            # PNG display transform (image_io.DISPLAYS): plain sRGB
+PNG_ZLIB_LEVEL = 4                  # io/png.py: OpenImageIO's file size (+1%) in 1/4 its time
 
 # --- Turntables and textures (docs/configuration.md#turntables-and-textures) -----------------
 DEFAULT_TURNTABLE_FRAMES = 36       # 10 degrees a frame: the usual product-turntable step

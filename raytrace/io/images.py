@@ -2,24 +2,43 @@
 
 ``.exr``: linear RGB, unclamped; half-float by default (values beyond ±65504 are clamped to the
 half range with a warning), 32-bit float with ``float32=True``.
-``.png``: clamped to [0, 1], sRGB-encoded by OpenImageIO's colour management, 8 or 16 bits.
+``.png``: clamped to [0, 1], display-encoded, 8 or 16 bits. The plain ``srgb`` display of grey,
+RGB or RGBA is encoded and written by png.py (NumPy and zlib: a render's PNG never imports
+OpenImageIO); ``aces`` and other channel layouts through OpenImageIO's colour management.
 Other extensions OpenImageIO writes (``.tif``, ``.hdr``, ...) are written as float, linear.
+OpenImageIO is imported at its first use (``oiio``: 0.05-0.1 s of a process's start).
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 
 from .. import config
 from ..errors import InputError, OutputError
 from .atomic import atomic_output
 
 log = logging.getLogger("raytrace")
+
+
+class _Lazy:
+    """The module ``name``, imported at the first attribute read (then it replaces this proxy in
+    this module's globals, so later reads cost nothing)."""
+
+    def __init__(self, name: str):
+        self._name = name
+
+    def __getattr__(self, attr):
+        module = importlib.import_module(self._name)
+        globals()["oiio"] = module
+        return getattr(module, attr)
+
+
+oiio = _Lazy("OpenImageIO")
 
 LINEAR = "lin_rec709"      # OCIO built-in config names: linear Rec.709 primaries (sRGB's)
 SRGB = "srgb_rec709_scene"  # sRGB transfer function, Rec.709 primaries
@@ -84,6 +103,14 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
     elif ext == ".png":
         if bit_depth not in (8, 16):
             raise InputError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
+        if display == "srgb" and bit_depth == 8 and _plain_layout(c, channels):
+            from .png import srgb_encode, to_levels, write_png
+
+            if c == 4:
+                write_png(path, _straight_srgb(pixels))
+            else:
+                write_png(path, to_levels(srgb_encode(pixels)))
+            return
         fmt = oiio.UINT8 if bit_depth == 8 else oiio.UINT16
         buf = buffer(np.clip(pixels, 0.0, None), channels)
         buf = oiio.ImageBufAlgo.clamp(to_display(buf, display), 0.0, 1.0)
@@ -91,6 +118,27 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
         fmt = oiio.FLOAT
         buf = buffer(pixels, channels)
     _atomic_write(buf, path, fmt)
+
+
+def _plain_layout(c: int, channels) -> bool:
+    """Whether png.py writes these channels: grey, RGB or RGBA (OpenImageIO's colour
+    conversion of grey+alpha is another matter, kept)."""
+    if channels is None:
+        return c in (1, 3, 4)
+    return tuple(channels) in (("Y",), ("R", "G", "B"), ("R", "G", "B", "A"))
+
+
+def _straight_srgb(pixels: np.ndarray) -> np.ndarray:
+    """8-bit levels of premultiplied (H, W, C) colour + alpha (last) as OpenImageIO wrote them:
+    the colour un-premultiplied for the transform (alpha 0 keeps it), re-multiplied, clamped to
+    [0, 1], and divided again by the clamped alpha (a PNG stores straight alpha): the sRGB of
+    ``c / a``, times ``a`` where ``a > 1``."""
+    colour, alpha = np.maximum(pixels[..., :-1], 0.0), np.maximum(pixels[..., -1:], 0.0)
+    from .png import srgb_encode, to_levels
+
+    y = srgb_encode(np.divide(colour, alpha, out=colour, where=alpha > 0))
+    np.multiply(y, alpha, out=y, where=alpha > 1)
+    return np.concatenate([to_levels(y), to_levels(np.asarray(alpha, np.float32))], axis=-1)
 
 
 # Display transforms for PNG, through OpenImageIO's built-in OCIO config. "srgb": the sRGB

@@ -1,0 +1,131 @@
+"""PNG files written with zlib and NumPy alone (no OpenImageIO): 8- or 16-bit grey, grey+alpha,
+RGB or RGBA, atomically (atomic.py); and the sRGB encoding of linear values to PNG levels.
+
+A render's 8-bit PNG costs this module about 20 ms at 640x480 where OpenImageIO's import, colour
+processor and libpng writer took about 0.25 s (docs/performance.md, start-up).
+
+The file: IHDR, the ``sRGB`` chunk with the ``gAMA`` and ``cHRM`` chunks the PNG specification
+(11.3.3.5) recommends beside it (the values libpng and OpenImageIO write: gamma 1/2.2, the
+Rec.709 primaries and D65 white), one IDAT, IEND. Every row has the Up filter (the row above
+subtracted, byte by byte), then deflate at config.PNG_ZLIB_LEVEL.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from .. import config
+from ..errors import OutputError
+from .atomic import atomic_output
+
+SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PARALLEL_BYTES = 1 << 18      # deflated on two threads from 256 KiB (a 300x300 RGB image)
+_COLOR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}      # channels -> PNG colour type (grey, grey+alpha, ...)
+# sRGB rendering intent 3 (absolute colorimetric, as OpenImageIO's files had); gAMA 45455 is
+# 1/2.2 x 100000; cHRM: white, red, green, blue chromaticities x 100000
+_SRGB_CHUNKS = (
+    (b"sRGB", bytes([3])),
+    (b"gAMA", struct.pack(">I", 45455)),
+    (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
+)
+
+# IEC 61966-2-1 sRGB, linear -> encoded: 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055
+SRGB_BREAK = 0.0031308
+SRGB_SLOPE = 12.92
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """Linear values -> sRGB-encoded float32 in [0, 1]: the IEC 61966-2-1 curve of
+    ``clamp(x, 0, 1)`` (NaN counts as 0), evaluated in float32."""
+    f32 = np.float32
+    # one new array, worked in place: each image-sized temporary costs its page faults
+    y = np.clip(np.asarray(linear, f32), f32(0.0), f32(1.0))
+    nan = np.isnan(y)
+    if nan.any():
+        y[nan] = 0.0
+    low = y <= f32(SRGB_BREAK)
+    linear_part = y[low] * f32(SRGB_SLOPE) if low.any() else None
+    np.power(y, f32(1.0 / 2.4), out=y)
+    y *= f32(1.055)
+    y -= f32(0.055)
+    if linear_part is not None:
+        y[low] = linear_part
+    return y
+
+
+def to_levels(values: np.ndarray) -> np.ndarray:
+    """Float values -> 8-bit levels, ``round(255 * clamp(v, 0, 1))`` (half up; NaN -> 0).
+    ``values`` is overwritten."""
+    v = np.clip(values, np.float32(0.0), np.float32(1.0), out=values)
+    v *= np.float32(255.0)
+    v += np.float32(0.5)
+    nan = np.isnan(v)
+    if nan.any():
+        v[nan] = 0.0
+    return v.astype(np.uint8)
+
+
+def encode_png(levels: np.ndarray, *, srgb: bool = True,
+               level: int = config.PNG_ZLIB_LEVEL) -> bytes:
+    """The PNG file of (H, W, C) ``levels`` (uint8 or uint16; C = 1 grey, 2 grey+alpha, 3 RGB,
+    4 RGBA), with the sRGB chunks when ``srgb``; ``level``: zlib's compression level."""
+    if levels.ndim == 2:
+        levels = levels[:, :, None]
+    h, w, c = levels.shape
+    if c not in _COLOR_TYPES or levels.dtype not in (np.uint8, np.uint16) or not (h and w):
+        raise ValueError(f"PNG needs (H, W, 1-4) uint8 or uint16 levels, got {levels.shape} "
+                         f"{levels.dtype}")
+    bits = 8 * levels.dtype.itemsize
+    rows = np.ascontiguousarray(levels, ">u2" if bits == 16 else np.uint8)
+    rows = rows.reshape(h, -1).view(np.uint8)          # big-endian bytes, one row each
+    raw = np.empty((h, rows.shape[1] + 1), np.uint8)
+    raw[:, 0] = 2                                      # filter type Up
+    raw[0, 1:] = rows[0]
+    np.subtract(rows[1:], rows[:-1], out=raw[1:, 1:])  # modulo 256, as the filter wants
+    chunks = [(b"IHDR", struct.pack(">IIBBBBB", w, h, bits, _COLOR_TYPES[c], 0, 0, 0))]
+    if srgb:
+        chunks += _SRGB_CHUNKS
+    chunks += [(b"IDAT", _deflate(raw, level)), (b"IEND", b"")]
+    return SIGNATURE + b"".join(struct.pack(">I", len(body)) + kind + body
+                                + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind)))
+                                for kind, body in chunks)
+
+
+def _deflate(raw: np.ndarray, level: int) -> bytes:
+    """The zlib stream (RFC 1950) of ``raw``'s bytes. A large image is deflated in two halves
+    on two threads (zlib lets go of the GIL), as pigz does: the first half's raw deflate ends
+    in a full flush (byte-aligned, no final block), the second's is the stream's end, and the
+    Adler-32 is of the whole."""
+    data = raw.reshape(-1).data
+    if raw.nbytes < _PARALLEL_BYTES:
+        return zlib.compress(data, level)
+    half = raw.shape[0] // 2 * raw.shape[1]
+    parts: list[bytes] = [b"", b""]
+
+    def first():
+        co = zlib.compressobj(level, zlib.DEFLATED, -15)
+        parts[0] = co.compress(data[:half]) + co.flush(zlib.Z_FULL_FLUSH)
+
+    thread = threading.Thread(target=first, name="raytrace-png")
+    thread.start()
+    co = zlib.compressobj(level, zlib.DEFLATED, -15)
+    parts[1] = co.compress(data[half:]) + co.flush()
+    thread.join()
+    return (b"\x78\x9c" + parts[0] + parts[1]
+            + struct.pack(">I", zlib.adler32(data)))
+
+
+def write_png(path: str | Path, levels: np.ndarray, *, srgb: bool = True) -> None:
+    """Write ``encode_png(levels)`` to ``path`` atomically (a temporary file, then renamed)."""
+    data = encode_png(levels, srgb=srgb)
+    try:
+        with atomic_output(path) as tmp:
+            with open(tmp, "wb") as f:
+                f.write(data)
+    except OSError as exc:
+        raise OutputError(f"cannot write image: {exc.strerror or exc}", str(path)) from None

@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import cache
+
 FORMAT = 2                  # 2: CRC-32 instead of SHA-256 over the entry, BLAKE2b keys
 _MAGIC = b"RTMESHC\0"
 _HEADER = struct.Struct("<8sIQQI")  # magic, format, JSON bytes, array bytes, CRC-32 of the rest
@@ -63,16 +65,13 @@ def set_enabled(enabled: bool) -> None:
 
 
 def enabled() -> bool:
-    return _enabled and os.environ.get("RAYTRACE_NO_CACHE", "") in ("", "0")
+    return _enabled and cache.enabled()
 
 
 def cache_dir() -> Path:
-    """The cache folder: RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else
+    """The cache folder (io/cache.py): RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else
     ~/.cache/raytrace."""
-    if os.environ.get("RAYTRACE_CACHE_DIR"):
-        return Path(os.environ["RAYTRACE_CACHE_DIR"]).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "raytrace"
+    return cache.cache_dir()
 
 
 def build(obj, scene_file: str, builder):

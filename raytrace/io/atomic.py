@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
 from pathlib import Path
 
 from ..errors import OutputError
@@ -42,7 +41,8 @@ def _new_temp(path: Path) -> str:
     """A new empty file beside ``path``, created with the umask's permissions (mkstemp's
     would be owner-only, and the renamed output would keep them)."""
     for _ in range(100):
-        tmp = path.parent / f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
+        # os.urandom, not secrets: that module's import (hmac, OpenSSL, random) is 10-25 ms
+        tmp = path.parent / f".{path.stem}.{os.getpid()}.{os.urandom(4).hex()}.tmp{path.suffix}"
         try:
             os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             return str(tmp)

@@ -7,7 +7,6 @@ can build: the loaders take that as ``measure(objects, scene_file) -> [(n, 3) ve
 
 from __future__ import annotations
 
-import difflib
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -30,7 +29,7 @@ from .model import (
     norm,
     unit,
 )
-from .validate import Reader, kind_of, read_yaml
+from .validate import Reader, close_matches, kind_of, read_yaml
 
 # Top-level sections that other modules read from Scene.extra (validated there).
 EXTRA_SECTIONS = ("turntable",)
@@ -380,7 +379,7 @@ def _object(r: Reader, item, key, materials, base_dir: Path) -> Object:
     if mat != "":
         mat = r.text(mat, f"{key}.material")
         if mat not in materials:
-            close = difflib.get_close_matches(mat, list(materials), n=1)
+            close = close_matches(mat, list(materials), n=1)
             hint = f" (did you mean '{close[0]}'?)" if close else ""
             r.fail(f"{key}.material", f"unknown material '{mat}'{hint}")
     kw["material"] = mat

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import difflib
 import math
 from pathlib import Path
-
-import yaml
 
 from ..errors import InputError
 from .model import Vec3
@@ -28,7 +25,7 @@ class Reader:
             self.fail(key, f"expected a mapping, got {kind_of(value)}")
         for k in value:
             if not isinstance(k, str) or k not in allowed:
-                close = difflib.get_close_matches(str(k), allowed, n=1)
+                close = close_matches(str(k), allowed, n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
                 where = f"{key}.{k}" if key else str(k)
                 self.fail(where, f"unknown key{hint}")
@@ -86,6 +83,13 @@ class Reader:
         return value
 
 
+def close_matches(word: str, options, n: int = 1) -> list[str]:
+    """difflib's close matches (imported only for a message: it is not needed otherwise)."""
+    import difflib
+
+    return difflib.get_close_matches(word, options, n=n)
+
+
 def kind_of(value) -> str:
     if value is None:
         return "nothing"
@@ -94,17 +98,32 @@ def kind_of(value) -> str:
 
 
 def read_yaml(path: str | Path):
-    """The parsed YAML document of ``path``. Raises InputError naming the file (and the line of
-    a syntax error) for a missing, unreadable or malformed file."""
+    """The parsed YAML document of ``path`` (through documents.py's cache). Raises InputError
+    naming the file (and the line of a syntax error) for a missing, unreadable or malformed
+    file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
+        # as read_text does it: UTF-8, universal newlines
+        text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
     except FileNotFoundError:
         raise InputError("no such file", str(path)) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read: {exc}", str(path)) from None
+    from . import documents
+
+    return documents.load(data, lambda: parse_yaml(text, path))
+
+
+def parse_yaml(text: str, path: str | Path = "<yaml>"):
+    """The document of YAML ``text`` (PyYAML's safe loader); InputError naming ``path`` and the
+    line of a syntax error."""
+    import yaml
+
     try:
-        return yaml.safe_load(text)
+        # libyaml's parser when PyYAML has it: 1 ms for the showcase, the pure-Python one 12-34
+        # (the same SafeConstructor and resolver make the values)
+        return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else ""

@@ -34,6 +34,7 @@ import os
 import re
 import struct
 import threading
+import time
 import zlib
 from pathlib import Path
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from .io import cache
 
-FORMAT = 2                  # 2: CRC-32 instead of SHA-256 over the entry, BLAKE2b keys
+FORMAT = 3                  # 3: the files' digest remembered by stat (files_digest)
 _MAGIC = b"RTMESHC\0"
 _HEADER = struct.Struct("<8sIQQI")  # magic, format, JSON bytes, array bytes, CRC-32 of the rest
 _ALIGN = 64
@@ -121,26 +122,84 @@ def entry_key(obj) -> str:
     h.update(json.dumps([FORMAT, _version(), _code_digest(), _encode_plain(settings)],
                         sort_keys=True).encode())
     if obj.shape == "mesh":
-        data = Path(obj.mesh).read_bytes()
-        h.update(_hash(data).digest())
-        for name, digest in sorted(referenced_files(Path(obj.mesh), data).items()):
-            h.update(f"\0{name}\0{digest}".encode())
+        h.update(files_digest(Path(settings["mesh"])).encode())
     return h.hexdigest()
 
 
-def referenced_files(path: Path, data: bytes) -> dict[str, str]:
+def files_digest(path: Path) -> str:
+    """Hex BLAKE2b-256 of a mesh file's bytes and of the files it refers to (referenced_files),
+    remembered by their stat signatures (size, modification and change times, inode, device):
+    while none of them changes, a second render reads and hashes none of them (12-15 ms for
+    the bunny's 2.4 MB). Files changed within the last RACY_SECONDS are not remembered: a
+    second change within the file system's clock granularity can keep all of the signature
+    (git's "racily clean" entries)."""
+    memo = cache_dir() / "meshes" / "stat" / f"{_hash(str(path).encode()).hexdigest()}.json"
+    remembered = _remembered(memo, path)
+    if remembered is not None:
+        return remembered
+    now = time.time_ns()
+    signatures: dict[str, list | None] = {}
+    signatures[str(path)] = _signature(path)             # before the read: a change after it
+    data = path.read_bytes()                             # makes the memo's signature stale
+    h = _hash(_hash(data).digest())
+    for name, digest in sorted(referenced_files(path, data, signatures).items()):
+        h.update(f"\0{name}\0{digest}".encode())
+    digest = h.hexdigest()
+    settled = now - int(RACY_SECONDS * 1e9)
+    if all(sig is None or max(sig[1], sig[2]) < settled for sig in signatures.values()):
+        try:
+            from .io.atomic import write_text
+
+            write_text(memo, json.dumps({"format": FORMAT, "path": str(path), "digest": digest,
+                                         "files": sorted(signatures.items())}))
+        except Exception as exc:  # noqa: BLE001 - the cache must never fail a render
+            log.debug("mesh cache: cannot write %s: %s", memo, exc)
+    return digest
+
+
+RACY_SECONDS = 2.0
+
+
+def _signature(path: Path) -> list | None:
+    """[size, mtime_ns, ctime_ns, inode, device] of ``path``, None when it does not exist."""
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    return [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev]
+
+
+def _remembered(memo: Path, path: Path) -> str | None:
+    """The digest ``memo`` holds for ``path`` when every file it lists has its signature still."""
+    try:
+        record = json.loads(memo.read_bytes())
+        if record["format"] != FORMAT or record["path"] != str(path):
+            return None
+        for name, sig in record["files"]:
+            if _signature(Path(name)) != sig:
+                return None
+        digest = record["digest"]
+        return digest if isinstance(digest, str) and len(digest) == 64 else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def referenced_files(path: Path, data: bytes,
+                     signatures: dict | None = None) -> dict[str, str]:
     """{name: BLAKE2b-256 or "missing"} of the files a mesh file refers to that change what it
-    loads: an OBJ's ``mtllib`` files and every map those name; a glTF's buffer and image URIs."""
+    loads: an OBJ's ``mtllib`` files and every map those name; a glTF's buffer and image URIs.
+    ``signatures`` gets each file's _signature, taken before it is read."""
     found: dict[str, str] = {}
+    signatures = {} if signatures is None else signatures
     suffix = path.suffix.lower()
     # (the substring test first: the line-anchored regex over a 2.4 MB OBJ took 20-50 ms)
     if suffix == ".obj" and b"mtllib" in data:
         for m in re.finditer(rb"^[ \t]*mtllib[ \t]+([^\r\n#]+)", data, re.M):
             for name in _names(m.group(1).decode("utf-8", "replace")):
                 mtl = path.parent / name
-                digest = _digest(mtl, found, name)
+                digest = _digest(mtl, found, name, signatures)
                 if digest != "missing":
-                    _mtl_maps(mtl, found, name)
+                    _mtl_maps(mtl, found, name, signatures)
     elif suffix == ".gltf":
         try:
             doc = json.loads(data)
@@ -150,11 +209,11 @@ def referenced_files(path: Path, data: bytes) -> dict[str, str]:
             uri = item.get("uri") if isinstance(item, dict) else None
             if isinstance(uri, str) and not uri.startswith("data:"):
                 from urllib.parse import unquote
-                _digest(path.parent / unquote(uri), found, uri)
+                _digest(path.parent / unquote(uri), found, uri, signatures)
     return found
 
 
-def _mtl_maps(mtl: Path, found: dict, label: str) -> None:
+def _mtl_maps(mtl: Path, found: dict, label: str, signatures: dict) -> None:
     text = mtl.read_text("utf-8", "replace")
     for line in text.splitlines():
         words = line.split("#", 1)[0].split()
@@ -162,7 +221,7 @@ def _mtl_maps(mtl: Path, found: dict, label: str) -> None:
                                 or words[0].lower() in ("bump", "disp", "decal", "refl", "norm")):
             # options (-bm 1 ...) come first; the file name is last (or the rest, with spaces)
             for name in {words[-1], " ".join(words[1:])}:
-                _digest(mtl.parent / name, found, f"{label}/{name}")
+                _digest(mtl.parent / name, found, f"{label}/{name}", signatures)
 
 
 def _names(rest: str) -> set[str]:
@@ -171,7 +230,8 @@ def _names(rest: str) -> set[str]:
     return {rest, *rest.split()} if rest else set()
 
 
-def _digest(path: Path, found: dict, label: str) -> str:
+def _digest(path: Path, found: dict, label: str, signatures: dict) -> str:
+    signatures[str(path)] = _signature(path)
     try:
         digest = _hash(path.read_bytes()).hexdigest() if path.is_file() else "missing"
     except OSError:

@@ -138,23 +138,27 @@ def test_the_command_list_matches_the_commands():
         assert exc.value.code == 0
 
 
-def test_the_first_render_on_a_machine_says_it_compiles_and_later_ones_say_nothing(tmp_path):
+def test_a_render_that_compiles_says_so_once_and_one_that_loads_says_nothing(capsys):
+    """The JIT path's notice (pipeline/warmup.py), in process: a render during which Numba
+    compiles (here a function never compiled before, as on a machine with a cold cache) prints
+    the one line; the same render again, now compiled, prints nothing. A real cold compile of
+    the kernels takes 15-30 s on this machine; the notice's end-to-end run on the default
+    (ahead-of-time) path is tests/test_aot.py's first build."""
     import re
 
-    scene = tmp_path / "s.yaml"
-    scene.write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 0]}\nimage: {width: 16, "
-                     "height: 12}\n"
-                     "lights: [{direction: [-1, -1, -1]}]\nobjects: [{shape: sphere, subdivisions: "
-                     "1}]\n")
-    # a machine never seen, on the JIT path (tests/test_aot.py: the ahead-of-time module's build)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "RAYTRACE_AOT": "0"}
+    import numba
 
-    def stderr():
-        return subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
-                               str(tmp_path / "o.png")],
-                              capture_output=True, text=True, env=env, check=True).stderr
+    from raytrace.pipeline import fused, render, warmup
 
-    first = stderr()
+    # the two entry points a render goes through carry the hook
+    assert render.render.__wrapped__ and fused.preload_fused_kernel.__wrapped__
+
+    kernel = numba.njit(cache=False)(lambda x: x * 3 + 1)   # new code: Numba must compile it
+    compiled_now = warmup.announce_compilation(lambda x: kernel(x))
+    assert compiled_now(2) == 7
+    first = capsys.readouterr().err
     assert re.fullmatch(r"raytrace: compiling the render kernels for this machine \(once\) \.\.\. "
                         r"done in \d+\.\d s\n", first), first
-    assert stderr() == ""
+    assert compiled_now(5) == 16 and capsys.readouterr().err == ""
+    # a function that compiles nothing says nothing, even on its first call
+    assert warmup.announce_compilation(lambda: 1)() == 1 and capsys.readouterr().err == ""

@@ -42,7 +42,13 @@ def module():
     """This machine's ahead-of-time module (built here the first time on a machine)."""
     found = aot.kernel()
     if found is None:
-        pytest.skip("no ahead-of-time kernel here (no working C compiler?)")
+        try:   # a machine that can build must have built it: a failed build is a failure here
+            aot._check_compiler()
+        except (SystemExit, ImportError) as exc:   # no C compiler, or no numba.pycc
+            pytest.skip(f"no ahead-of-time kernel here: {exc}")
+        why = aot.machine_dir() / "failed.json"
+        pytest.fail("a C compiler works here, yet there is no ahead-of-time kernel: "
+                    + (why.read_text() if why.is_file() else "the build wrote no entry"))
     return found
 
 
@@ -301,11 +307,13 @@ def test_without_a_c_compiler_the_render_uses_the_jit_and_says_so_once(
     assert capfd.readouterr().err == ""
 
 
-def test_the_first_render_on_a_machine_builds_it_and_later_ones_import_no_numba(tmp_path):
-    """A real build, in a kernel folder never used: the notice, then silence; the image is the
-    JIT kernel's, byte for byte; a later process imports neither Numba nor llvmlite."""
+def test_a_render_from_the_built_module_imports_no_numba_and_is_the_jits_image(module, tmp_path):
+    """A process rendering with this machine's module (built by the first render on the machine:
+    CI's Quick start, or the ``module`` fixture) prints nothing, imports neither Numba nor
+    llvmlite, and writes the JIT kernel's image byte for byte. (A build from nothing takes ~30 s:
+    the build's notice is test_an_interpreter_that_cannot_be_started_again_builds_in_process,
+    and a build that fails where a C compiler works fails ``module``.)"""
     scene = str(ROOT / "scenes" / "showcase.yaml")
-    env = {**os.environ, "RAYTRACE_KERNEL_DIR": str(tmp_path / "kernels")}
     probe = (
         "import sys; from raytrace.cli.main import main; code = main(sys.argv[1:]); "
         "print(sorted(m for m in ('numba', 'llvmlite', 'scipy', 'embreex') if m in sys.modules)); "
@@ -314,43 +322,19 @@ def test_the_first_render_on_a_machine_builds_it_and_later_ones_import_no_numba(
 
     def run(out, **extra):
         p = subprocess.run(
-            [
-                sys.executable,
-                "-c",
-                probe,
-                "render",
-                scene,
-                "-o",
-                str(tmp_path / out),
-                "--width",
-                "96",
-                "--height",
-                "72",
-            ],
-            capture_output=True,
-            text=True,
-            env={**env, **extra},
-            cwd=tmp_path,
+            [sys.executable, "-c", probe, "render", scene, "-o", str(tmp_path / out),
+             "--width", "96", "--height", "72"],
+            capture_output=True, text=True, env={**os.environ, **extra}, cwd=tmp_path,
             timeout=900,
         )
         assert p.returncode == 0, p.stderr[-2000:]
         return p.stderr, p.stdout.strip().splitlines()[-1]
 
-    first, _ = run("first.png")
-    assert re.fullmatch(
-        r"raytrace: building the render kernels for this machine \(once\) \.\.\. "
-        r"done in \d+\.\d s\n",
-        first,
-    ), first
-    second, modules = run("second.png")
-    assert second == "" and modules == "[]"
+    err, modules = run("aot.png")
+    assert err == "" and modules == "[]"
     _, jit_modules = run("jit.png", RAYTRACE_AOT="0")
     assert "numba" in jit_modules
-    jit = (tmp_path / "jit.png").read_bytes()
-    assert (tmp_path / "first.png").read_bytes() == jit and (
-        tmp_path / "second.png"
-    ).read_bytes() == jit
-    assert len(list((tmp_path / "kernels").glob("*/raytrace_tile_*.json"))) == 1
+    assert (tmp_path / "aot.png").read_bytes() == (tmp_path / "jit.png").read_bytes()
 
 
 def test_the_kernel_releases_the_gil(module):

@@ -330,6 +330,7 @@ def test_a_render_from_the_built_module_imports_no_numba_and_is_the_jits_image(m
         assert p.returncode == 0, p.stderr[-2000:]
         return p.stderr, p.stdout.strip().splitlines()[-1]
 
+    run("warm.png")   # the mesh cache: a cold one parses the mesh with trimesh (and scipy)
     err, modules = run("aot.png")
     assert err == "" and modules == "[]"
     _, jit_modules = run("jit.png", RAYTRACE_AOT="0")

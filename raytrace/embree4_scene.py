@@ -16,7 +16,6 @@ active lane; a packet must be aligned to 4W bytes (64 for W = 16).
 from __future__ import annotations
 
 import ctypes
-import glob
 import importlib.util
 import os
 from dataclasses import dataclass
@@ -73,9 +72,13 @@ def library_path() -> str | None:
     spec = importlib.util.find_spec("embreex")
     if spec is None or not spec.submodule_search_locations:
         return None
-    root = os.path.dirname(list(spec.submodule_search_locations)[0])
-    found = sorted(glob.glob(os.path.join(root, "embreex.libs", "libembree4*.so*")))
-    return found[0] if found else None
+    libs = os.path.join(os.path.dirname(list(spec.submodule_search_locations)[0]),
+                        "embreex.libs")
+    try:                            # libembree4*.so*, without glob's import (5-15 ms)
+        found = sorted(n for n in os.listdir(libs) if n.startswith("libembree4") and ".so" in n)
+    except OSError:
+        return None
+    return os.path.join(libs, found[0]) if found else None
 
 
 def load() -> Library | str:

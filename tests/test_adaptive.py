@@ -161,6 +161,18 @@ def test_second_difference_kernel_matches_the_numpy_reference():
                                    atol=8 * np.finfo(np.float32).eps)
 
 
+def test_second_difference_is_the_same_in_bands_of_rows():
+    image = np.random.default_rng(8).random((131, 17, 3)).astype(np.float32)
+    one = second_difference(image)
+    for workers in (2, 3):     # 4 and 6 bands, rows 32-33 each: each band's border rows count
+        assert np.array_equal(second_difference(image, workers).view(np.uint32),
+                              one.view(np.uint32))
+    # a step in a band's first row (65) reaches the last row of the band above it
+    step = np.zeros_like(image)
+    step[65, 8] = 1.0
+    assert second_difference(step, 2)[64, 8] == second_difference(step, 2)[66, 8] == 1.0
+
+
 def test_grown_adds_the_neighbourhood_clipped_at_the_border():
     mask = np.zeros((6, 7), bool)
     mask[2, 3] = mask[0, 0] = True

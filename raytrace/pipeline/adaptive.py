@@ -39,13 +39,14 @@ from numba import njit
 from .. import config
 from ..camera import CameraFrame
 from .aov import channel_count
+from .fused import FusedCall, fused_reason
 from .shade import render_tile
-from .tiles import group_tiles, run_tiles
+from .tiles import block_order, group_tiles, run_tiles
 
 log = logging.getLogger("raytrace")
 
 
-def second_difference(image: np.ndarray) -> np.ndarray:
+def second_difference(image: np.ndarray, workers: int = 1) -> np.ndarray:
     """(H, W) the largest ``|c_prev + c_next - 2 c|`` over the four lines through a pixel
     (horizontal, vertical, both diagonals) and the channels, on display-encoded colours (clamped
     to [0, 1] and raised to 1/2.2, close to sRGB, so dark regions count as the eye sees them).
@@ -54,21 +55,29 @@ def second_difference(image: np.ndarray) -> np.ndarray:
     the curvature where the shading bends (the centre sample's error is about 1/24 of it), and
     the full step on both sides of an edge: a straight edge crossing a pixel separates its
     centre from a neighbour's, and never from both neighbours on one line.
+
+    ``workers`` threads take bands of rows (each value depends only on its 3 x 3 neighbourhood:
+    the same result for any count).
     """
     image = np.ascontiguousarray(image[..., :3], dtype=np.float32)
     out = np.empty(image.shape[:2], dtype=np.float32)
-    _second_difference_kernel(image, out)
+    h = out.shape[0]
+    bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
+    edges = [h * b // bands for b in range(bands + 1)]
+    run_tiles(lambda band: _second_difference_kernel(image, out, *band),
+              list(zip(edges[:-1], edges[1:], strict=True)), workers)
     return out
 
 
 @njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
-def _second_difference_kernel(image, out):
-    """second_difference in one pass over the pixels (second_difference_reference's arithmetic,
-    float32, edge pixels repeated at the border)."""
+def _second_difference_kernel(image, out, y0, y1):
+    """second_difference of rows y0 <= y < y1 in one pass over the pixels
+    (second_difference_reference's arithmetic, float32, edge pixels repeated at the border)."""
     h, w = out.shape
-    v = np.empty((h, w, 3), np.float32)
+    lo, hi = max(y0 - 1, 0), min(y1 + 1, h)       # the band and the rows bordering it
+    v = np.empty((hi - lo, w, 3), np.float32)
     gamma = np.float32(1.0 / 2.2)
-    for y in range(h):
+    for y in range(lo, hi):
         for x in range(w):
             for c in range(3):
                 a = image[y, x, c]
@@ -76,16 +85,16 @@ def _second_difference_kernel(image, out):
                     a = np.float32(0)
                 elif a > 1:
                     a = np.float32(1)
-                v[y, x, c] = a ** gamma
+                v[y - lo, x, c] = a ** gamma
     two = np.float32(2)
-    for y in range(h):
-        ym, yp = max(y - 1, 0), min(y + 1, h - 1)
+    for y in range(y0, y1):
+        ym, yc, yp = max(y - 1, 0) - lo, y - lo, min(y + 1, h - 1) - lo
         for x in range(w):
             xm, xp = max(x - 1, 0), min(x + 1, w - 1)
             best = np.float32(0)
             for c in range(3):
-                twice = two * v[y, x, c]
-                for d in (v[y, xm, c] + v[y, xp, c], v[ym, x, c] + v[yp, x, c],
+                twice = two * v[yc, x, c]
+                for d in (v[yc, xm, c] + v[yc, xp, c], v[ym, x, c] + v[yp, x, c],
                           v[ym, xm, c] + v[yp, xp, c], v[ym, xp, c] + v[yp, xm, c]):
                     best = max(best, abs(d - twice))
             out[y, x] = best
@@ -161,11 +170,18 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only).
     """
     width, height = frame.width, frame.height
-    first = _render_groups(prepared, frame, [(np.arange(width * height), 1)], options, stats)[0]
-    image = first.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
+    workers = options.threads or os.cpu_count() or 1
+    # the centre pass in 4 x 4 blocks, so that a packet of 16 rays holds neighbouring pixels
+    # (rows of 16 pixels cost the first pass 1.5-1.8x the time); each pixel's colour is the same
+    # in any order
+    order = block_order(width, height)
+    image = np.empty((width * height, channel_count(prepared.scene)), np.float32)
+    image[order] = _render_groups(prepared, frame, [(order, 1)], options, stats)[0]
+    image = image.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
-    counts = sample_counts(second_difference(image[..., :3]), samples, contrast, full, grow)
+    counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
+                           grow)
     refined = np.flatnonzero(counts.reshape(-1) > 1)
     order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]   # by count, then index
     values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
@@ -189,12 +205,22 @@ def _render_groups(prepared, frame, groups, options, stats):
     tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays,
                         workers)
 
+    fused = fused_reason(prepared, options) is None
+    # the compiled path: one FusedCall per sample count (its arguments and kernel are made once)
+    calls = {samples: FusedCall(prepared, frame, samples, options)
+             for _, samples in groups} if fused else {}
+
     def run(tile):
         g, start, end, samples = tile
         tile_stats = type(stats)()
-        # render_tile replaces any non-finite value by 0 (no NaN or Inf reaches an image)
-        outs[g][start:end] = render_tile(prepared, frame, groups[g][0][start:end], samples, options,
-                                         tile_stats)
+        pixels = groups[g][0][start:end]
+        # both replace any non-finite value by 0 (no NaN or Inf reaches an image)
+        if fused:
+            tile_stats.add(calls[samples](np.ascontiguousarray(pixels, np.int64),
+                                          np.arange(start, end, dtype=np.int64), outs[g]))
+        else:
+            outs[g][start:end] = render_tile(prepared, frame, pixels, samples, options,
+                                             tile_stats)
         return tile_stats
 
     for r in run_tiles(run, tiles, workers):

@@ -44,6 +44,10 @@ class FusedCall:
     """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
 
     kernel = "no kernel run"            # which one ran (aot.describe), for --stats
+    # (the per-tile arguments' types, the kernel for them): aot.render_tile looks the kernel up
+    # from every argument's type and the kernel folder's path, a few tenths of a millisecond of
+    # Python (holding the GIL) per tile; a frame's other arguments never change
+    _resolved: tuple | None = None
 
     def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int,
                  options: RenderOptions):
@@ -105,8 +109,13 @@ class FusedCall:
         counters = np.zeros(tile.N_COUNTERS, np.int64)
         cycles = np.zeros(len(tile.STAGES), np.int64)
         args = self.arguments(pixels, dest, out, counters, cycles)
-        kernel = aot.render_tile(args)      # ahead of time when it can, else Numba's
-        self.kernel = aot.describe(kernel)
+        key = aot.spec((pixels, dest, out))
+        resolved = self._resolved
+        if resolved is None or resolved[0] != key:
+            # ahead of time when it can, else Numba's
+            resolved = self._resolved = (key, aot.render_tile(args))
+            self.kernel = aot.describe(resolved[1])
+        kernel = resolved[1]
         t = time.thread_time()
         kernel(*args)
         cpu = time.thread_time() - t

@@ -96,13 +96,25 @@ def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> n
     """The (F, 13) float32 rows of PackedGeometry.records, built in blocks to bound memory.
     Vertices are rounded as Embree's are (accel.Accelerator): float32(v - origin)."""
     out = np.empty((len(faces), _RECORD_WIDTH), dtype=np.float32)
-    origin = np.asarray(origin, dtype=np.float64)
-    block = 1 << 18
+    origin9 = np.tile(np.asarray(origin, dtype=np.float64), 3)
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    block = 1 << 15             # (B, 9) float64 temporaries that stay in the cache
     for s in range(0, len(faces), block):
-        tri = vertices[faces[s:s + block]] - origin                 # (B, 3, 3) float64
-        out[s:s + block, :9] = tri.reshape(-1, 9)
-        out[s:s + block, _NG] = face_normals[s:s + block]
-        out[s:s + block, _SCALE] = np.abs(tri).max(axis=(1, 2))
+        # np.take of whole rows: several times faster than vertices[faces] (fancy indexing
+        # with a 2-d index array)
+        tri = np.take(vertices, faces[s:s + block].reshape(-1), axis=0).reshape(-1, 9)
+        tri -= origin9
+        rows = out[s:s + block]
+        rows[:, :9] = tri
+        rows[:, _NG] = face_normals[s:s + block]
+        # the scale from the rounded coordinates: rounding to float32 is monotonic, so the
+        # largest |rounded| is the rounded largest; maxima of columns, not a reduction over
+        # rows of 9 (slow in NumPy)
+        a = np.abs(rows[:, :9])
+        scale = np.maximum(a[:, 0], a[:, 1])
+        for k in range(2, 9):
+            np.maximum(scale, a[:, k], out=scale)
+        rows[:, _SCALE] = scale
     return out
 
 

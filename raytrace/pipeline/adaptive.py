@@ -182,8 +182,11 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
         return image, np.ones((height, width), np.int32)
     counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
                            grow)
-    refined = np.flatnonzero(counts.reshape(-1) > 1)
-    order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]   # by count, then index
+    # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile holds
+    # are neighbours on an edge (in index order, the pixels after one on a row are often on the
+    # far side of the object)
+    refined = order[counts.reshape(-1)[order] > 1]
+    order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]
     values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
     groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts,
                                                       list(starts[1:]) + [len(order)], strict=True)]

@@ -323,7 +323,8 @@ def sweep_showcase(rows, width, height):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep,
                      **fixed)
-    for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 64):
+    # 30-49: where adaptive reaches uniform 16's FLIP on the bunny (issue 13's target)
+    for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 30, 36, 42, 49, 64):
         measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp",
                      scene.with_image(samples=n), prep, adaptive=True, **fixed)
     return name, scene.with_image(samples=16), prep
@@ -414,9 +415,11 @@ def equal_error(rows):
     return out
 
 
-def adaptive_flip_target(rows, name, limit=0.3):
+def adaptive_flip_target(rows, name, scene, prepared, limit=0.3):
     """The target of issue 13: adaptive sampling at uniform 16's FLIP (not only its RMSE) in at
-    most ``limit`` of uniform 16's time (times from the sweep)."""
+    most ``limit`` of uniform 16's time: the smallest adaptive count measured that reaches it,
+    timed against uniform 16 in back-to-back rounds (interleaved_ratios; the sweep's ratio,
+    from renders minutes apart, beside it)."""
     u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
               and r["samples"] == 16), None)
     ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"],
@@ -430,10 +433,12 @@ def adaptive_flip_target(rows, name, limit=0.3):
               f"(no adaptive count measured, up to {ada[-1]['samples']}, reaches FLIP "
               f"{u['flip']:.4f})")
         return
-    ratio = good["seconds"] / u["seconds"]
+    med, lo, hi = interleaved_ratios(scene, prepared, [good["samples"]])[good["samples"]]
     print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: adaptive "
-          f"{good['samples']} (FLIP {good['flip']:.4f} vs {u['flip']:.4f}) takes {ratio:.3f}x "
-          f"({'reached' if ratio <= limit else 'NOT reached'})")
+          f"{good['samples']} (FLIP {good['flip']:.4f} vs {u['flip']:.4f}) takes {med:.3f}x "
+          f"(median of 7 back-to-back rounds, {lo:.3f}-{hi:.3f}; "
+          f"{good['seconds'] / u['seconds']:.3f}x from the sweep) "
+          f"({'reached' if med <= limit else 'NOT reached'})")
 
 
 def adaptive_against_uniform(rows, name, scene, prepared):
@@ -577,7 +582,7 @@ def main(argv=None):
     for name in ["sphere"] + showcases:
         adaptive_against_uniform(rows, name, *pairs[name])
     for name in showcases:
-        adaptive_flip_target(rows, name)
+        adaptive_flip_target(rows, name, *pairs[name])
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
     write_csv(rows, args.csv)
     print(f"csv: {args.csv}")

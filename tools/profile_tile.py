@@ -84,7 +84,8 @@ def main():
 
     work = Path(tempfile.mkdtemp(prefix="raytrace-profile-"))
     yaml = bench_scene(args.mesh, work, *args.size)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(work / "numba"))
+    # the JIT kernel: the ahead-of-time module (aot.py) gives perf no function names
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(work / "numba"), RAYTRACE_AOT="0")
     data = work / "perf.data"
     command = ["perf", "record", "-q", "-k", "CLOCK_MONOTONIC", "-F", "4000", "-o", str(data), "--",
                sys.executable, "-c", WORKER, str(ROOT), str(yaml), str(args.threads),

@@ -41,8 +41,7 @@ def _new_temp(path: Path) -> str:
     """A new empty file beside ``path``, created with the umask's permissions (mkstemp's
     would be owner-only, and the renamed output would keep them)."""
     for _ in range(100):
-        # os.urandom is what secrets.token_hex reads; importing secrets costs 12 ms (hmac,
-        # hashlib) of a command's start-up
+        # os.urandom, not secrets: that module's import (hmac, OpenSSL, random) is 10-25 ms
         tmp = path.parent / f".{path.stem}.{os.getpid()}.{os.urandom(4).hex()}.tmp{path.suffix}"
         try:
             os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))

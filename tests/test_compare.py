@@ -417,3 +417,71 @@ def test_cli_bad_inputs(images, tmp_path, capsys, case):
               "bad-diff": "d.txt: the heat map must end in",
               "not-an-image": "junk.png: cannot read image"}[case]
     assert expect in err
+
+
+def _png(path, rows, width, depth, colour, kinds):
+    """A PNG by hand: ``rows`` (H, W * bytes per pixel) uint8 raw bytes, each row filtered with
+    its kind (0 None, 1 Sub, 2 Up, 4 Paeth: written as if None, for a reader to refuse)."""
+    import struct
+    import zlib
+
+    h = rows.shape[0]
+    bpp = {0: 1, 2: 3, 6: 4}[colour] * depth // 8
+    out = []
+    for y in range(h):
+        row = rows[y].astype(np.int16)
+        if kinds[y] == 1:
+            row = row - np.concatenate([np.zeros(bpp, np.int16), row[:-bpp]])
+        elif kinds[y] == 2 and y:
+            row = row - rows[y - 1]
+        out.append(bytes([kinds[y]]) + (row % 256).astype(np.uint8).tobytes())
+
+    def chunk(kind, body):
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind))))
+
+    data = (b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, h, depth, colour, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(b"".join(out))) + chunk(b"IEND", b""))
+    path.write_bytes(data)
+
+
+def test_png_reader_without_openimageio_agrees_with_it_or_declines(tmp_path):
+    import OpenImageIO as oiio
+
+    from raytrace.io.pngread import read_png_codes
+
+    rng = np.random.default_rng(9)
+
+    def oiio_codes(p, fmt=oiio.UINT8):
+        buf = oiio.ImageBuf(str(p))
+        return buf.get_pixels(fmt).reshape(buf.spec().height, buf.spec().width, -1)
+
+    # io/png.py's files (the Up filter), RGB and grey
+    for name, image in (("rgb.png", rng.random((21, 34, 3))), ("grey.png", rng.random((9, 5, 1)))):
+        write_image(tmp_path / name, image.astype(np.float32))
+        ours = read_png_codes(tmp_path / name)
+        assert ours is not None and np.array_equal(ours, oiio_codes(tmp_path / name))
+    # None, Sub and Up rows mixed; 16 bits, big-endian
+    raw8 = rng.integers(0, 256, (6, 7 * 3), dtype=np.uint8)
+    _png(tmp_path / "mixed.png", raw8, 7, 8, 2, [1, 0, 2, 1, 2, 0])
+    assert np.array_equal(read_png_codes(tmp_path / "mixed.png"), raw8.reshape(6, 7, 3))
+    assert np.array_equal(oiio_codes(tmp_path / "mixed.png"), raw8.reshape(6, 7, 3))
+    raw16 = rng.integers(0, 256, (5, 4 * 6), dtype=np.uint8)
+    _png(tmp_path / "deep.png", raw16, 4, 16, 2, [2] * 5)
+    ours = read_png_codes(tmp_path / "deep.png")
+    assert ours.dtype == np.uint16
+    assert np.array_equal(ours, oiio_codes(tmp_path / "deep.png", oiio.UINT16))
+    # declined: a Paeth row, alpha, a damaged chunk; read_stored then asks OpenImageIO
+    from raytrace.io.images import read_stored
+
+    _png(tmp_path / "paeth.png", raw8, 7, 8, 2, [2, 4, 2, 2, 2, 2])
+    _png(tmp_path / "alpha.png", rng.integers(0, 256, (3, 8), dtype=np.uint8), 2, 8, 6, [0] * 3)
+    bad = bytearray((tmp_path / "mixed.png").read_bytes())
+    bad[-20] ^= 0xFF                                   # inside IDAT: its CRC no longer holds
+    (tmp_path / "bad.png").write_bytes(bytes(bad))
+    for name in ("paeth.png", "alpha.png", "bad.png"):
+        assert read_png_codes(tmp_path / name) is None
+    stored = read_stored(tmp_path / "paeth.png")        # OpenImageIO reads what it wrote as None
+    assert stored.codes is not None and stored.codes.shape == (6, 7, 3)
+    assert read_stored(tmp_path / "alpha.png").codes is None

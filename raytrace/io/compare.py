@@ -35,13 +35,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 
 from .. import config
 from ..errors import InputError
 from . import srgb
 from .flip import flip_rows
-from .images import StoredImage, buffer, read_stored, write_image
+from .images import StoredImage, buffer, oiio, read_stored, write_image
 from .parallel import Background
 
 SPACES = ("display", "linear")

@@ -22,6 +22,7 @@ from .. import config
 from ..errors import InputError, OutputError
 from . import srgb
 from .atomic import atomic_output
+from .pngread import read_png_codes
 
 log = logging.getLogger("raytrace")
 
@@ -214,7 +215,9 @@ def read_stored(path: str | Path) -> StoredImage:
         raise InputError("no such image file", str(path))
     srgb_file = path.suffix.lower() in SRGB_FILES
     if srgb_file:
-        codes = _read_codes(path)
+        codes = read_png_codes(path) if path.suffix.lower() == ".png" else None
+        if codes is None:
+            codes = _read_codes(path)
         if codes is not None:
             return StoredImage(str(path), codes=codes, bits=8 * codes.itemsize)
     buf = oiio.ImageBuf(str(path))

@@ -238,6 +238,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         t1 = _lap(timed, stage_cycles, 0, t0)
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, w, m)
         nh = 0
+        last_t = -1
         for lane in range(m):
             g = packet[e4.GEOM_ID * w + lane]
             geom[lane] = g
@@ -247,12 +248,14 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 # the hit triangle's rows, which kernels.surface reads next: fetched for all
                 # the packet's hits at once rather than one miss after another
                 t = prim_offset[g] + q
-                prefetch(records_at + t * records_row)
-                prefetch(records_at + t * records_row + records_row - 1)
-                if smooth_object[g]:
-                    prefetch(corner_at + t * corner_row)
-                    prefetch(corner_at + t * corner_row + corner_row - 1)
-                prefetch(material_at + t * 4)
+                if t != last_t:     # a pixel's samples mostly hit one triangle
+                    last_t = t
+                    prefetch(records_at + t * records_row)
+                    prefetch(records_at + t * records_row + records_row - 1)
+                    if smooth_object[g]:
+                        prefetch(corner_at + t * corner_row)
+                        prefetch(corner_at + t * corner_row + corner_row - 1)
+                    prefetch(material_at + t * 4)
                 u[lane] = fpacket[e4.U * w + lane]
                 v[lane] = fpacket[e4.V * w + lane]
                 hit_rows[nh] = lane

@@ -33,9 +33,9 @@ class CameraFrame:
         eye = np.asarray(camera.position, dtype=np.float64)
         forward = np.asarray(camera.look_at, dtype=np.float64) - eye
         forward /= np.linalg.norm(forward)
-        right = np.cross(forward, np.asarray(camera.up, dtype=np.float64))
+        right = _cross(forward, np.asarray(camera.up, dtype=np.float64))
         right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
+        up = _cross(right, forward)
         half_h = math.tan(math.radians(camera.fov) / 2.0)
         half_w = half_h * width / height
         return cls(eye, right * half_w, up * half_h, forward, width, height)
@@ -62,6 +62,13 @@ class CameraFrame:
         sx = (rel @ self.u) / (z * (self.u @ self.u))
         sy = (rel @ self.v) / (z * (self.v @ self.v))
         return np.stack([(sx + 1.0) * 0.5 * self.width, (1.0 - sy) * 0.5 * self.height], axis=1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two (3,) float64 vectors: np.cross's products and differences, bit for bit,
+    without its axis handling (about 60 µs a call, twice per frame)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
 
 
 def stratification(samples: int) -> tuple[int, int]:

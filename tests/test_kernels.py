@@ -111,3 +111,15 @@ def test_float64_render_differs_from_float32_by_rounding_only():
     b = render(scene, options=RenderOptions(threads=1, dtype=np.float64), prepared=prepared)
     assert not np.array_equal(a, b)           # the option is not ignored
     np.testing.assert_allclose(a, b, rtol=0, atol=2e-6)
+
+
+def test_camera_cross_is_numpys_bit_for_bit():
+    from raytrace.camera import _cross
+
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        a, b = rng.normal(size=3) * rng.uniform(1e-3, 1e3), rng.normal(size=3)
+        assert np.array_equal(_cross(a, b), np.cross(a, b))
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    assert np.array_equal(_cross(x, y), [0.0, 0.0, 1.0])
+    assert np.array_equal(_cross(y, x), [0.0, 0.0, -1.0])

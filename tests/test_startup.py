@@ -162,3 +162,20 @@ def test_a_render_that_compiles_says_so_once_and_one_that_loads_says_nothing(cap
     assert compiled_now(5) == 16 and capsys.readouterr().err == ""
     # a function that compiles nothing says nothing, even on its first call
     assert warmup.announce_compilation(lambda: 1)() == 1 and capsys.readouterr().err == ""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts threads in /proc")
+def test_a_command_loads_numpy_with_one_blas_thread_and_leaves_the_environment_alone():
+    """cli/main.py: NumPy's OpenBLAS starts no threads of its own in a command (they would spin
+    beside the render's), and the variable that says so is gone before any child process."""
+    code = (
+        "import os, sys\n"
+        "from raytrace.cli.main import main\n"
+        "try:\n    main(['compare', '--help'])\nexcept SystemExit:\n    pass\n"
+        "assert 'numpy' in sys.modules\n"
+        "print('OPENBLAS_NUM_THREADS' in os.environ, len(os.listdir('/proc/self/task')))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()[-2:]
+    assert out == ["False", "1"], out

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import sys
-
 from .. import config
 from ..errors import InputError
 
@@ -46,19 +43,10 @@ def add_command(subparsers) -> None:
 
 
 def _compare_module():
-    """raytrace.io.compare, imported with OpenBLAS on one thread when this import loads NumPy:
-    every product of the comparison is small enough to run on its caller's thread
-    (io/flip.py), and OpenBLAS's idle threads spin for ~0.1 s of CPU after NumPy's import,
-    which on a 2-core machine is taken from FLIP's two threads (the command's CPU time 0.71 s
-    -> 0.49 s measured here). The variable is not left for child processes."""
-    set_here = "numpy" not in sys.modules and "OPENBLAS_NUM_THREADS" not in os.environ
-    if set_here:
-        os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        from ..io import compare
-    finally:
-        if set_here:
-            del os.environ["OPENBLAS_NUM_THREADS"]
+    """raytrace.io.compare, imported when the command runs (``raytrace --help`` lists compare
+    without loading NumPy; cli/main.py has NumPy's OpenBLAS on one thread)."""
+    from ..io import compare
+
     return compare
 
 

@@ -4,8 +4,10 @@ logging. Bad input: one line on stderr naming the file and key, exit 2."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import os
 import sys
 
 from ..errors import InputError
@@ -48,12 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
 
     chosen = next((a for a in argv if not a.startswith("-")), None)  # top-level flags take no value
-    for module in COMMAND_MODULES:
-        name, help_text = COMMAND_HELP.get(module, (None, None))
-        if name is not None and name != chosen:
-            sub.add_parser(name, help=help_text, add_help=False)   # listed, not loaded
-        else:
-            importlib.import_module(module).add_command(sub)
+    with _one_blas_thread():
+        for module in COMMAND_MODULES:
+            name, help_text = COMMAND_HELP.get(module, (None, None))
+            if name is not None and name != chosen:
+                sub.add_parser(name, help=help_text, add_help=False)   # listed, not loaded
+            else:
+                importlib.import_module(module).add_command(sub)
+        if chosen in {name for name, _ in COMMAND_HELP.values()}:
+            import numpy  # noqa: F401 - loaded here, under _one_blas_thread, for every command
 
     args = parser.parse_args(argv)
     _setup_logging()
@@ -68,6 +73,23 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("raytrace: interrupted", file=sys.stderr)
         return 130
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """NumPy imported with OpenBLAS on one thread (unless the user chose a number): every
+    product raytrace computes is small enough to run on its caller's thread, and OpenBLAS's
+    idle threads spin for 0.1-0.2 s of CPU after NumPy's import, taken from the render's or
+    FLIP's threads on a 2-core machine (docs/performance.md, start-up). The variable is not left
+    for child processes (Dask workers, the kernel build)."""
+    set_here = "numpy" not in sys.modules and "OPENBLAS_NUM_THREADS" not in os.environ
+    if set_here:
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        if set_here:
+            del os.environ["OPENBLAS_NUM_THREADS"]
 
 
 class _OneLine(logging.Formatter):

@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import config
 from ..errors import OutputError
+from . import srgb
 from .atomic import atomic_output
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -34,28 +35,16 @@ _SRGB_CHUNKS = (
     (b"cHRM", struct.pack(">8I", 31270, 32900, 64000, 33000, 30000, 60000, 15000, 6000)),
 )
 
-# IEC 61966-2-1 sRGB, linear -> encoded: 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055
-SRGB_BREAK = 0.0031308
-SRGB_SLOPE = 12.92
-
-
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """Linear values -> sRGB-encoded float32 in [0, 1]: the IEC 61966-2-1 curve of
-    ``clamp(x, 0, 1)`` (NaN counts as 0), evaluated in float32."""
+    """Linear values -> sRGB-encoded float32 in [0, 1]: srgb.encode (IEC 61966-2-1) of
+    ``clamp(x, 0, 1)``, NaN counting as 0."""
     f32 = np.float32
     # one new array, worked in place: each image-sized temporary costs its page faults
     y = np.clip(np.asarray(linear, f32), f32(0.0), f32(1.0))
     nan = np.isnan(y)
     if nan.any():
         y[nan] = 0.0
-    low = y <= f32(SRGB_BREAK)
-    linear_part = y[low] * f32(SRGB_SLOPE) if low.any() else None
-    np.power(y, f32(1.0 / 2.4), out=y)
-    y *= f32(1.055)
-    y -= f32(0.055)
-    if linear_part is not None:
-        y[low] = linear_part
-    return y
+    return srgb.encode(y, out=y)
 
 
 def to_levels(values: np.ndarray) -> np.ndarray:

@@ -179,3 +179,22 @@ def test_a_command_loads_numpy_with_one_blas_thread_and_leaves_the_environment_a
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True).stdout.split()[-2:]
     assert out == ["False", "1"], out
+
+
+def test_the_notice_survives_a_look_up_of_numba_before_its_import():
+    """A render that first looks Numba up without importing it (aot.machine_key reads its
+    version) and then falls back to the JIT (no C compiler) still announces the compile."""
+    code = (
+        "import importlib.util, sys\n"
+        "from raytrace.pipeline import warmup\n"
+        "assert 'numba' not in sys.modules\n"
+        "warmup._listen()\n"
+        "assert importlib.util.find_spec('numba') is not None and 'numba' not in sys.modules\n"
+        "import numba\n"
+        "kernel = numba.njit(cache=False)(lambda x: x + 1)\n"
+        "assert warmup.announce_compilation(lambda: kernel(1))() == 2\n"
+    )
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stderr
+    assert err.startswith("raytrace: compiling the render kernels for this machine (once) ... "
+                          "done in "), err

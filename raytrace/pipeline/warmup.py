@@ -67,27 +67,36 @@ def _listen() -> None:
 
 class _AfterNumba:
     """A meta-path finder for the one module ``numba``: the real spec, whose loader registers
-    the listener once the package has run, and then steps aside (the module keeps the real
-    loader)."""
+    the listener once the package has run and then takes this finder out of ``sys.meta_path``
+    (the module keeps the real loader). It stays until Numba is really imported: a mere
+    ``importlib.util.find_spec("numba")`` (aot.machine_key reads Numba's version that way)
+    must not disarm it."""
+
+    _busy = False
 
     def find_spec(self, name, path=None, target=None):
-        if name != "numba":
+        if name != "numba" or self._busy:
             return None
-        import contextlib
         import importlib.util
 
-        with contextlib.suppress(ValueError):
-            sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)
+        self._busy = True              # the real finders' spec, not this finder's again
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self._busy = False
         if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
             return spec
-        real = spec.loader
+        real, finder = spec.loader, self
 
         class Loader:
             def create_module(self, spec):
                 return real.create_module(spec)
 
             def exec_module(self, module):
+                import contextlib
+
+                with contextlib.suppress(ValueError):
+                    sys.meta_path.remove(finder)
                 spec.loader = module.__loader__ = real
                 real.exec_module(module)
                 _register()

@@ -449,7 +449,7 @@ def _png(path, rows, width, depth, colour, kinds):
 def test_png_reader_without_openimageio_agrees_with_it_or_declines(tmp_path):
     import OpenImageIO as oiio
 
-    from raytrace.io.pngread import read_png_codes
+    from raytrace.io.png import read_png_codes
 
     rng = np.random.default_rng(9)
 

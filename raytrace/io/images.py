@@ -22,7 +22,7 @@ from .. import config
 from ..errors import InputError, OutputError
 from . import srgb
 from .atomic import atomic_output
-from .pngread import read_png_codes
+from .png import read_png_codes
 
 log = logging.getLogger("raytrace")
 

@@ -42,8 +42,8 @@ def surface(records, corner, prim_offset, smooth_object, face_material, geom, pr
     (``ng`` on smooth objects where they cancel, and on flat ones); ``lifted`` Hanika's point
     when ``lift`` (else p); ``offset = rel · scale + absolute`` (config.SHADOW_OFFSET_*).
     One loop, no per-hit call taking arrays (each would cost reference counts). ``n`` >= 0:
-    only the first n of ``rows`` (tile.py passes whole packet arrays: a slice per packet costs
-    reference counts too).
+    only the first n of ``rows`` (tile_kernel.py passes whole packet arrays: a slice per
+    packet costs reference counts too).
     """
     count = rows.shape[0] if n < 0 else n
     interpolated = 0

@@ -26,7 +26,7 @@ from test_tile import scene as tile_scene
 from raytrace import embree4
 from raytrace.camera import CameraFrame
 from raytrace.framing import load_scene
-from raytrace.pipeline import aot, tile
+from raytrace.pipeline import aot, tile_kernel
 from raytrace.pipeline.fused import FusedCall, fused_placeholder_args
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
@@ -86,7 +86,7 @@ def test_it_serves_only_the_argument_types_it_was_built_for(module, monkeypatch)
     assert aot.spec(args) == built_for == aot.spec(fused_placeholder_args())
     assert aot.render_tile(args) is function
     # each perturbation is a different Numba type too: the JIT kernel (which would specialise)
-    names = list(inspect.signature(tile.render_tile.py_func).parameters)
+    names = list(inspect.signature(tile_kernel.render_tile.py_func).parameters)
     read_only = np.arange(4, dtype=np.int64)
     read_only.flags.writeable = False
     perturbed = {
@@ -102,9 +102,9 @@ def test_it_serves_only_the_argument_types_it_was_built_for(module, monkeypatch)
         changed = args[:i] + (value,) + args[i + 1 :]
         assert numba.typeof(changed[i]) != numba.typeof(args[i]), name
         assert aot.spec(changed) != built_for, name
-        assert aot.render_tile(changed) is tile.render_tile, name
+        assert aot.render_tile(changed) is tile_kernel.render_tile, name
     monkeypatch.setenv("RAYTRACE_AOT", "0")
-    assert aot.render_tile(args) is tile.render_tile
+    assert aot.render_tile(args) is tile_kernel.render_tile
 
 
 @pytest.fixture
@@ -170,15 +170,15 @@ def test_a_damaged_or_stale_entry_is_rebuilt_never_loaded(entry, damage, monkeyp
         so.unlink()
     elif damage == "manifest not JSON":
         manifest.write_text(manifest.read_text()[:-20])
-    elif damage == "kernel source edited":  # as if tile.py had changed since the build
-        tile_py = next(p for p in meta["sources"] if p.endswith("tile.py"))
+    elif damage == "kernel source edited":  # as if tile_kernel.py had changed since the build
+        tile_py = next(p for p in meta["sources"] if p.endswith("tile_kernel.py"))
         meta["sources"][tile_py] = "0" * 64
         manifest.write_text(json.dumps(meta))
     elif damage == "a source of another checkout":  # identical bytes, but not this package's file
-        other = folder.parent / "other-checkout" / "pipeline" / "tile.py"
+        other = folder.parent / "other-checkout" / "pipeline" / "tile_kernel.py"
         other.parent.mkdir(parents=True)
-        shutil.copy2(aot.PACKAGE / "pipeline" / "tile.py", other)
-        meta["sources"][str(other)] = meta["sources"].pop("pipeline/tile.py")
+        shutil.copy2(aot.PACKAGE / "pipeline" / "tile_kernel.py", other)
+        meta["sources"][str(other)] = meta["sources"].pop("pipeline/tile_kernel.py")
         manifest.write_text(json.dumps(meta))
     elif damage == "another machine":
         meta["machine"] = "0" * 16
@@ -233,7 +233,7 @@ def test_the_sources_listed_are_the_kernels_own(entry):
     folder, manifest, builds = entry
     names = set(json.loads(manifest.read_text())["sources"])
     assert {
-        "pipeline/tile.py",
+        "pipeline/tile_kernel.py",
         "pipeline/tile_counters.py",
         "kernels.py",
         "texture_kernels.py",
@@ -353,8 +353,8 @@ def test_the_kernel_releases_the_gil(module):
         pixels,
         pixels,
         out,
-        np.zeros(tile.N_COUNTERS, np.int64),
-        np.zeros(len(tile.STAGES), np.int64),
+        np.zeros(tile_kernel.N_COUNTERS, np.int64),
+        np.zeros(len(tile_kernel.STAGES), np.int64),
     )
     assert aot.render_tile(args) is function
     ticks, span, running = [], [], threading.Event()

@@ -28,7 +28,8 @@ BASE = {"io", "errors", "config"}
 
 
 def layer_of(module: str) -> str:
-    """The layer of a dotted module name of the package (``raytrace.pipeline.tile`` → pipeline)."""
+    """The layer of a dotted module name of the package (``raytrace.pipeline.aot`` →
+    pipeline)."""
     parts = module.split(".")
     if parts[0] != "raytrace":
         raise ValueError(module)
@@ -132,7 +133,7 @@ def test_the_checker_reads_real_imports_lazy_ones_included(tree):
     assert ({"raytrace.pipeline.prepare", "raytrace.pipeline.fused", "raytrace.camera"}
             <= edges("raytrace.pipeline.render"))
     assert "raytrace.pipeline.aot" in edges("raytrace.pipeline.fused")  # lazy: from . import aot
-    assert "raytrace.pipeline.tile" in edges("raytrace.pipeline.aot")  # lazy: from . import tile
+    assert "raytrace.pipeline.tile_kernel" in edges("raytrace.pipeline.aot")  # lazy
     assert "raytrace.pipeline.warmup" in edges("raytrace.cli.render")  # lazy, in cmd_render
     assert "raytrace.config" in edges("raytrace.scene.model")  # from .. import config
 

@@ -72,11 +72,11 @@ def test_the_placeholder_call_has_the_argument_types_of_real_renders(which, tmp_
 # a fresh process each: the signatures a render leaves, with and without the preload first
 SIGNATURES = """
 import json, sys
-from raytrace.pipeline import tile
+from raytrace.pipeline import tile_kernel
 from raytrace.cli.main import main
 {before}
 main(["render", "scenes/showcase.yaml", "-o", sys.argv[1]])
-print(json.dumps(sorted(str(s) for s in tile.render_tile.signatures)))
+print(json.dumps(sorted(str(s) for s in tile_kernel.render_tile.signatures)))
 """
 NO_PRELOAD = "import raytrace.pipeline.warmup as w; w.preload = lambda scene: None"
 

@@ -126,7 +126,7 @@ def test_rare_features_stay_on_the_per_stage_path_and_say_so(options, aovs, reas
 
 
 def test_light_at_is_light_incidence():
-    from raytrace.pipeline.tile import DIRECTIONAL, POINT, SPOT, light_at
+    from raytrace.pipeline.tile_kernel import DIRECTIONAL, POINT, SPOT, light_at
 
     rng = np.random.default_rng(5)
     p = rng.normal(size=(300, 3))

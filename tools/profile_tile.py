@@ -30,13 +30,13 @@ import os, sys, time
 sys.path.insert(0, sys.argv[1])
 from raytrace import RenderOptions, load_scene, prepare, render
 from raytrace import embree4, kernels, texture_kernels
-from raytrace.pipeline import tile
+from raytrace.pipeline import tile_kernel
 yaml, threads, renders = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 scene = load_scene(yaml)
 prepared = prepare(scene)
 render(scene, options=RenderOptions(threads=threads), prepared=prepared)
 entries = set()
-for module in (tile, kernels, embree4, texture_kernels):
+for module in (tile_kernel, kernels, embree4, texture_kernels):
     for name in dir(module):
         for cres in getattr(getattr(module, name), "overloads", {}).values():
             for fn in cres.library._final_module.functions:
@@ -58,7 +58,7 @@ print("END", "%.6f" % time.monotonic(), flush=True)
 
 def readable(symbol: str) -> str:
     """A Numba symbol's module.function (``_ZN8raytrace8pipeline4tile11render_tileB...`` ->
-    pipeline.tile.render_tile)."""
+    pipeline.tile_kernel.render_tile)."""
     if not symbol.startswith("_ZN"):
         return symbol
     parts, rest = [], symbol[3:]

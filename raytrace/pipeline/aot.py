@@ -1,8 +1,8 @@
 """The tile kernel ahead of time: a plain extension module, so that a render need not import Numba.
 
-tile.render_tile is Numba code. Loaded through Numba, it costs a render's process a few tenths
-of a second, mostly holding the GIL: importing Numba and llvmlite, Numba's first-dispatch set-up
-(which imports scipy.linalg) and unpickling the cached machine code (docs/performance.md has
+tile_kernel.render_tile is Numba code. Loaded through Numba, it costs a render's process a few
+tenths of a second, mostly holding the GIL: importing Numba and llvmlite, Numba's first-dispatch
+set-up (which imports scipy.linalg) and unpickling the cached machine code (docs/performance.md has
 the measurement). The same function compiled ahead of time by ``numba.pycc`` is a CPython
 extension module that imports in about a millisecond and needs neither Numba nor llvmlite (only
 NumPy's C API).
@@ -79,13 +79,13 @@ def kernel_dir() -> Path:
 def render_tile(args: tuple):
     """The tile kernel for a call with ``args`` (fused.FusedCall.arguments): the ahead-of-time
     module's render_tile when it is (or can now be) built for exactly these argument types,
-    else tile.render_tile (Numba's)."""
+    else tile_kernel.render_tile (Numba's)."""
     found = kernel() if enabled() else None
     if found is not None and spec(args) == found[1]:
         return found[0]
-    from . import tile
+    from . import tile_kernel
 
-    return tile.render_tile
+    return tile_kernel.render_tile
 
 
 def describe(function) -> str:
@@ -332,17 +332,18 @@ def _isatty() -> bool:
 
 
 def _build_here(folder: Path) -> None:
-    """The build (in the subprocess): compile tile.render_tile with pycc for this machine, check
-    the module on a call on no pixels, write the entry. Raises (a one-line reason) on failure."""
+    """The build (in the subprocess): compile tile_kernel.render_tile with pycc for this machine,
+    check the module on a call on no pixels, write the entry. Raises (a one-line reason) on
+    failure."""
     import secrets
     import shutil
 
     import numpy as np
 
     _check_compiler()
-    from . import tile
+    from . import tile_kernel
 
-    sources = {_source_name(p): _digest(p) for p in sorted(_kernel_sources(tile.__name__))}
+    sources = {_source_name(p): _digest(p) for p in sorted(_kernel_sources(tile_kernel.__name__))}
     from .fused import fused_placeholder_args
 
     args = fused_placeholder_args()
@@ -353,7 +354,7 @@ def _build_here(folder: Path) -> None:
     work = folder / f".build-{os.getpid()}-{secrets.token_hex(4)}"
     work.mkdir()
     try:
-        filename = _compile(tile.render_tile, args, module_name, work)
+        filename = _compile(tile_kernel.render_tile, args, module_name, work)
         # the new module must load and run (no pixels) before it is published
         loader = importlib.machinery.ExtensionFileLoader(module_name, str(work / filename))
         module = importlib.util.module_from_spec(importlib.util.spec_from_loader(module_name,
@@ -375,12 +376,13 @@ def _build_here(folder: Path) -> None:
 
 
 def _source_name(path: Path) -> str:
-    """A source file's name in a manifest: its path inside the package (``pipeline/tile.py``), so
-    an entry built from another checkout or install is checked against this one's files."""
+    """A source file's name in a manifest: its path inside the package
+    (``pipeline/tile_kernel.py``), so an entry built from another checkout or install is checked
+    against this one's files."""
     return path.resolve().relative_to(PACKAGE).as_posix()
 
 
-def _kernel_sources(name: str = "raytrace.pipeline.tile") -> set[Path]:
+def _kernel_sources(name: str = "raytrace.pipeline.tile_kernel") -> set[Path]:
     """The files the kernel's code can come from: module ``name``'s and those of every module of
     the package it imports (at any depth, lazy imports too), transitively; and this builder's.
     Read from the sources, so the answer does not depend on what this process has loaded. An

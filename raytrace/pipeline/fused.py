@@ -1,5 +1,5 @@
-"""One compiled call per tile (tile.py) on the Embree 4 path: its arguments, made once per frame,
-and when a render takes that path rather than the per-stage pipeline (shade.py)."""
+"""One compiled call per tile (tile_kernel.py) on the Embree 4 path: its arguments, made once per
+frame, and when a render takes that path rather than the per-stage pipeline (shade.py)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ F32 = np.float32
 
 def fused_reason(prepared: Prepared, options: RenderOptions) -> str | None:
     """Why a render stays on the per-stage pipeline (render_tile), or None when it runs one
-    compiled call per tile (tile.py)."""
+    compiled call per tile (tile_kernel.py)."""
     scene = prepared.scene
     if prepared.accel.path != "embree4":
         return "embreex ray path"
@@ -41,7 +41,7 @@ def pipeline_description(prepared: Prepared, options: RenderOptions) -> str:
 
 
 class FusedCall:
-    """tile.render_tile's arguments for one frame, made once; calling it renders pixels."""
+    """tile_kernel.render_tile's arguments for one frame, made once; calling it renders pixels."""
 
     kernel = "no kernel run"            # which one ran (aot.describe), for --stats
     # (the per-tile arguments' types, the kernel for them): aot.render_tile looks the kernel up
@@ -98,7 +98,7 @@ class FusedCall:
                      *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
 
     def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
-        """tile.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
+        """tile_kernel.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
         return (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
 
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
@@ -129,14 +129,14 @@ class FusedCall:
         total = int(cycles.sum())
         stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0
                          for name, c in zip(tile.STAGES, cycles, strict=True)}
-        report_non_finite(int(counters[tile.NON_FINITE]))   # tile.py replaced them by 0
+        report_non_finite(int(counters[tile.NON_FINITE]))   # tile_kernel.py replaced them by 0
         return stats
 
 
 def fused_placeholder_args() -> tuple:
-    """tile.render_tile's arguments for no pixels at all, each of the type FusedCall.arguments
-    gives (tests/test_preload.py checks them against real scenes'): a call with them loads the
-    kernel (from Numba's cache, or compiles it) and renders nothing."""
+    """tile_kernel.render_tile's arguments for no pixels at all, each of the type
+    FusedCall.arguments gives (tests/test_preload.py checks them against real scenes'): a call with
+    them loads the kernel (from Numba's cache, or compiles it) and renders nothing."""
     from ..textures import no_colors
     from . import tile_counters as tile
 

@@ -60,7 +60,7 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
         return render_adaptive(prepared, frame, samples, options, total)[0]
 
     if fused_reason(prepared, options) is None:
-        # one compiled call per tile (tile.py), pixels in 4x4 blocks so a packet's rays are
+        # one compiled call per tile (tile_kernel.py), pixels in 4x4 blocks so a packet's rays are
         # neighbours; each tile writes its pixels straight into the image
         order = block_order(width, height)
         per_tile = fused_pixels_per_tile(n_pixels, samples, workers)

@@ -58,7 +58,7 @@ def block_order(width: int, height: int, block: int = 4) -> np.ndarray:
     grid = np.full((bh * block, bw * block), -1, np.int64)
     grid[:height, :width] = np.arange(width * height, dtype=np.int64).reshape(height, width)
     order = grid.reshape(bh, block, bw, block).transpose(0, 2, 1, 3).ravel()
-    # writeable (never written): a read-only array would compile tile.render_tile a second time
+    # writeable (never written): a read-only array would compile the tile kernel a second time
     return order[order >= 0]
 
 
@@ -106,7 +106,7 @@ def report_non_finite(count: int) -> None:
 
 def guard_finite(out: np.ndarray) -> np.ndarray:
     """``out`` with every NaN or Inf replaced by 0, reported (report_non_finite): the last
-    guard, so that no NaN or Inf ever reaches an image (tile.py does the same in the kernel)."""
+    guard, so that no NaN or Inf ever reaches an image (tile_kernel.py does the same)."""
     bad = ~np.isfinite(out)
     if bad.any():
         report_non_finite(int(bad.sum()))

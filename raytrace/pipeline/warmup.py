@@ -176,9 +176,10 @@ def preload(scene) -> threading.Thread | None:
 
 
 def runs_tile_kernel(scene) -> bool:
-    """Whether a render of ``scene`` with the command line's options will run tile.render_tile,
-    judged from the scene alone (render.fused_reason says it after set-up; a scene defining
-    Gooch materials it does not use is judged not to, and merely loses the head start)."""
+    """Whether a render of ``scene`` with the command line's options will run
+    tile_kernel.render_tile, judged from the scene alone (render.fused_reason says it after set-up;
+    a scene defining Gooch materials it does not use is judged not to, and merely loses the head
+    start)."""
     import os
 
     return not (scene.image.adaptive or scene.image.aovs or scene.image.alpha

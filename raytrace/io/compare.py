@@ -218,12 +218,6 @@ def compare_stored(reference: StoredImage, test: StoredImage,
                        equal=np.array_equal(reference.codes, test.codes))
 
 
-def read_pair(reference: str | Path, test: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """``read_image`` of both files (linear values)."""
-    ref, tst = read_pair_stored(reference, test)
-    return ref.linear(), tst.linear()
-
-
 def read_pair_stored(reference: str | Path,
                      test: str | Path) -> tuple[StoredImage, StoredImage]:
     """``read_stored`` of both files, the test image on a thread of its own (OpenImageIO's

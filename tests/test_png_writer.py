@@ -144,3 +144,28 @@ def test_a_png_render_never_imports_openimageio(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert p.stdout.strip() == "False"
     assert (read_levels(out)[0] == 188).all()        # 255 * srgb(0.5) = 187.5 -> 188
+
+
+@pytest.mark.parametrize("shape", [(480, 640, 3), (481, 333, 3), (700, 500, 1), (2, 50_000, 3),
+                                   (150, 100, 3)])
+def test_srgb_png_is_the_one_thread_file_byte_for_byte(shape):
+    """srgb_png (two threads, bands of rows, each half's Up filter and deflate) writes exactly
+    the bytes of encode_png(to_levels(srgb_encode(x))): odd heights (the halves' border row),
+    heights not a multiple of the band, grey, two rows, an image below the two-thread size;
+    NaN, infinities, negatives and values over 1 included."""
+    rng = np.random.default_rng(sum(shape))
+    x = (rng.random(shape, dtype=np.float32) * 1.3 - 0.1).astype(np.float32)
+    x[0, 0, 0], x[-1, -1, -1], x[shape[0] // 2, 0, 0] = np.nan, np.inf, -np.inf
+    data = png.srgb_png(x)
+    assert data == png.encode_png(png.to_levels(png.srgb_encode(x)))
+
+
+def test_srgb_png_border_row_is_filtered_against_the_row_above(tmp_path):
+    """The second half's first row is the Up difference from the first half's last row: rows
+    that differ only there read back as written (a filter from zero would shift that row)."""
+    h, w = 600, 400
+    x = np.full((h, w, 3), 0.2, np.float32)
+    x[h // 2 - 1] = 0.9                       # the row above the second half
+    png.write_srgb_png(tmp_path / "a.png", x)
+    codes = png.read_png_codes(tmp_path / "a.png")
+    np.testing.assert_array_equal(codes, png.to_levels(png.srgb_encode(x)))

@@ -106,12 +106,12 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
         if bit_depth not in (8, 16):
             raise InputError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
         if display == "srgb" and bit_depth == 8 and _plain_layout(c, channels):
-            from .png import srgb_encode, to_levels, write_png
+            from .png import write_png, write_srgb_png
 
             if c == 4:
                 write_png(path, _straight_srgb(pixels))
             else:
-                write_png(path, to_levels(srgb_encode(pixels)))
+                write_srgb_png(path, pixels)
             return
         fmt = oiio.UINT8 if bit_depth == 8 else oiio.UINT16
         buf = buffer(np.clip(pixels, 0.0, None), channels)

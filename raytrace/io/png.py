@@ -32,6 +32,7 @@ from .atomic import atomic_output
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PARALLEL_BYTES = 1 << 18      # deflated on two threads from 256 KiB (a 300x300 RGB image)
+_BAND_ROWS = 32                # srgb_png's rows per band: 240 KiB of float32 at 640 RGB pixels
 _COLOR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}      # channels -> PNG colour type (grey, grey+alpha, ...)
 _READ_CHANNELS = {0: 1, 2: 3}                 # colour type -> channels, of those read: grey, RGB
 # sRGB rendering intent 3 (absolute colorimetric, as OpenImageIO's files had); gAMA 45455 is
@@ -83,10 +84,15 @@ def encode_png(levels: np.ndarray, *, srgb: bool = True,
     raw[:, 0] = 2                                      # filter type Up
     raw[0, 1:] = rows[0]
     np.subtract(rows[1:], rows[:-1], out=raw[1:, 1:])  # modulo 256, as the filter wants
+    return _file(w, h, bits, c, srgb, _deflate(raw, level))
+
+
+def _file(w: int, h: int, bits: int, c: int, srgb: bool, idat: bytes) -> bytes:
+    """The PNG file: IHDR, the sRGB chunks when ``srgb``, the one IDAT ``idat``, IEND."""
     chunks = [(b"IHDR", struct.pack(">IIBBBBB", w, h, bits, _COLOR_TYPES[c], 0, 0, 0))]
     if srgb:
         chunks += _SRGB_CHUNKS
-    chunks += [(b"IDAT", _deflate(raw, level)), (b"IEND", b"")]
+    chunks += [(b"IDAT", idat), (b"IEND", b"")]
     return SIGNATURE + b"".join(struct.pack(">I", len(body)) + kind + body
                                 + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind)))
                                 for kind, body in chunks)
@@ -116,9 +122,69 @@ def _deflate(raw: np.ndarray, level: int) -> bytes:
             + struct.pack(">I", zlib.adler32(data)))
 
 
+def srgb_png(pixels: np.ndarray, level: int = config.PNG_ZLIB_LEVEL) -> bytes:
+    """``encode_png(to_levels(srgb_encode(pixels)))`` of (H, W, C) linear float32 ``pixels``
+    (C = 1 or 3), the same bytes, made on two threads: each takes the half of the rows that
+    _deflate gives it and encodes, filters and deflates them itself, in bands of _BAND_ROWS
+    rows (every step is elementwise, so a band's levels are the whole image's; band-sized
+    temporaries stay in the cache, where image-sized ones cost a page fault per 4 KiB). The
+    second half's Up filter starts from the levels of the row above it, computed again."""
+    h, w, c = pixels.shape
+    width = w * c
+    if c not in (1, 3) or h < 2 or h * (width + 1) < _PARALLEL_BYTES:
+        return encode_png(to_levels(srgb_encode(pixels)), level=level)
+    raw = np.empty((h, width + 1), np.uint8)
+    raw[:, 0] = 2                                      # filter type Up
+    mid = h // 2                                       # _deflate's split
+    parts: list[bytes] = [b"", b""]
+
+    def half(k: int, y0: int, y1: int) -> None:
+        top = max(y0 - 1, 0)                           # the row above the half, for its filter
+        levels = np.empty((y1 - top, width), np.uint8)
+        for s in range(top, y1, _BAND_ROWS):
+            e = min(s + _BAND_ROWS, y1)
+            levels[s - top:e - top] = to_levels(srgb_encode(pixels[s:e])).reshape(e - s, width)
+        rows = raw[y0:y1, 1:]
+        if y0 == 0:
+            rows[0] = levels[0]
+            np.subtract(levels[1:], levels[:-1], out=rows[1:])
+        else:
+            np.subtract(levels[1:], levels[:-1], out=rows)
+        co = zlib.compressobj(level, zlib.DEFLATED, -15)
+        parts[k] = co.compress(raw[y0:y1].reshape(-1).data) + co.flush(
+            zlib.Z_FULL_FLUSH if k == 0 else zlib.Z_FINISH)
+
+    failed: list[BaseException] = []
+
+    def first() -> None:
+        try:
+            half(0, 0, mid)
+        except BaseException as exc:  # noqa: BLE001 - raised again on the caller's thread
+            failed.append(exc)
+
+    thread = threading.Thread(target=first, name="raytrace-png")
+    thread.start()
+    try:
+        half(1, mid, h)
+    finally:
+        thread.join()
+    if failed:
+        raise failed[0]
+    idat = b"\x78\x9c" + parts[0] + parts[1] + struct.pack(">I", zlib.adler32(raw.reshape(-1).data))
+    return _file(w, h, 8, c, True, idat)
+
+
+def write_srgb_png(path: str | Path, pixels: np.ndarray) -> None:
+    """Write ``srgb_png(pixels)`` to ``path`` atomically (a temporary file, then renamed)."""
+    _write(path, srgb_png(pixels))
+
+
 def write_png(path: str | Path, levels: np.ndarray, *, srgb: bool = True) -> None:
     """Write ``encode_png(levels)`` to ``path`` atomically (a temporary file, then renamed)."""
-    data = encode_png(levels, srgb=srgb)
+    _write(path, encode_png(levels, srgb=srgb))
+
+
+def _write(path: str | Path, data: bytes) -> None:
     try:
         with atomic_output(path) as tmp:
             with open(tmp, "wb") as f:

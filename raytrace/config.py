@@ -75,6 +75,10 @@ FUSED_TILES_PER_THREAD = 8          # small images: enough tiles to balance (cho
 # running after 10 minutes is hung (a stuck compiler), and the render goes on with the JIT.
 AOT_BUILD_TIMEOUT_S = 600
 AOT_KEEP = 4                        # entries kept per machine: checkouts or versions side by side
+# glibc's malloc in a command (cli/main.py): freed memory kept for the next arrays, not handed back
+# to the kernel and faulted in again page by page (a render's PNG 45-49 -> 24-28 ms here)
+MALLOC_TRIM_THRESHOLD = 256 << 20   # bytes free at the heap's top before it is given back
+MALLOC_MMAP_THRESHOLD = 32 << 20    # arrays from this size mapped on their own (glibc's maximum)
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

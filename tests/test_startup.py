@@ -198,3 +198,32 @@ def test_the_notice_survives_a_look_up_of_numba_before_its_import():
                          check=True).stderr
     assert err.startswith("raytrace: compiling the render kernels for this machine (once) ... "
                           "done in "), err
+
+
+_FAULTS_OF_A_SECOND_ARRAY = (
+    "import resource, sys\n"
+    "import numpy as np\n"
+    "if sys.argv[1] == 'command':\n"
+    "    from raytrace.cli.main import main\n"
+    "    try:\n        main(['compare', '--help'])\n    except SystemExit:\n        pass\n"
+    "def faults():\n    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+    "np.ones(1 << 18)                         # 2 MiB, freed at once\n"
+    "f = faults(); a = np.ones(1 << 18); del a; b = np.ones(1 << 18)\n"
+    "print(faults() - f)\n"
+)
+
+
+@pytest.mark.skipif(sys.platform != "linux" or not hasattr(os, "confstr")
+                    or "glibc" not in (os.confstr("CS_GNU_LIBC_VERSION") or ""),
+                    reason="glibc's malloc")
+def test_a_command_reuses_freed_memory_instead_of_faulting_it_in_again():
+    """cli/main.py's mallopt: a 2 MiB array (512 pages; under NumPy's 4 MiB for huge pages)
+    allocated where one was just freed, twice, costs almost no page faults in a command;
+    without it (a plain process: the control showing that the count tells them apart) glibc
+    grows its heap again for the first, and the kernel zero-fills it, a fault per page."""
+    def faults(kind):
+        return int(subprocess.run([sys.executable, "-c", _FAULTS_OF_A_SECOND_ARRAY, kind],
+                                  capture_output=True, text=True, check=True).stdout.split()[-1])
+
+    assert faults("command") < 50
+    assert faults("plain") > 256

@@ -60,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         if chosen in {name for name, _ in COMMAND_HELP.values()}:
             import numpy  # noqa: F401 - loaded here, under _one_blas_thread, for every command
 
+            _keep_freed_memory()
+
     args = parser.parse_args(argv)
     _setup_logging()
     if getattr(args, "no_cache", False):
@@ -90,6 +92,31 @@ def _one_blas_thread():
     finally:
         if set_here:
             del os.environ["OPENBLAS_NUM_THREADS"]
+
+
+# mallopt's parameter numbers (glibc's malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def _keep_freed_memory() -> None:
+    """Have glibc's malloc keep the memory a command frees for its next allocations: by default
+    it gives back the heap's free top beyond twice the last freed mapping's size, and maps
+    arrays from 128 KiB on their own, so every new array of a short process (each band of the
+    PNG writer, each block of the set-up's temporaries) is zero-filled by the kernel a page
+    fault per 4 KiB (5-10 us each here) though one of its size was just freed
+    (config.MALLOC_*; docs/performance.md, start-up). Not glibc (no ``mallopt``): its
+    defaults. Never for the library: a long-running program keeps its own malloc settings."""
+    import ctypes
+
+    from .. import config
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    mallopt(_M_TRIM_THRESHOLD, config.MALLOC_TRIM_THRESHOLD)
+    mallopt(_M_MMAP_THRESHOLD, config.MALLOC_MMAP_THRESHOLD)
 
 
 class _OneLine(logging.Formatter):

@@ -51,15 +51,18 @@ def block_order(width: int, height: int, block: int = 4) -> np.ndarray:
     rays at 1 spp is then a 4x4 block of neighbouring pixels. Shared: never written.
 
     The order of the keys (y // block, x // block, y % block, x % block), made without a sort:
-    the pixel indices padded to whole blocks (padding -1), viewed as (block row, row in block,
-    block column, column in block), read block by block, padding dropped (a lexsort took
-    0.05-0.2 s of a 640x480 render's start-up)."""
+    y * width + x over a (block row, block column, row in block, column in block) grid, one
+    broadcast sum (a lexsort took 0.05-0.2 s of a 640x480 render's start-up; padding, a
+    transpose and a copy 10-20 ms of a fresh process's page faults), partial blocks' pixels
+    outside the image dropped."""
     bw, bh = -(-width // block), -(-height // block)
-    grid = np.full((bh * block, bw * block), -1, np.int64)
-    grid[:height, :width] = np.arange(width * height, dtype=np.int64).reshape(height, width)
-    order = grid.reshape(bh, block, bw, block).transpose(0, 2, 1, 3).ravel()
+    y = np.arange(bh * block, dtype=np.int64).reshape(bh, 1, block, 1)
+    x = np.arange(bw * block, dtype=np.int64).reshape(1, bw, 1, block)
     # writeable (never written): a read-only array would compile the tile kernel a second time
-    return order[order >= 0]
+    order = (y * width + x).reshape(-1)
+    if width % block or height % block:
+        order = order[((y < height) & (x < width)).reshape(-1)]
+    return order
 
 
 def pixels_per_tile(n_pixels: int, samples: int, tile_rays: int, workers: int) -> int:

@@ -76,6 +76,9 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     # JIT kernel (RAYTRACE_AOT=0, or no C compiler to build the module) imports Numba
     if aot.kernel(build_missing=False) is not None:
         assert second == set()
+        # adaptive.py compiles its contrast kernel at the first contrast it measures, so an
+        # adaptive render of 1 spp (the centre pass only) loads no Numba either
+        assert imported_by([*args, "--adaptive", "--samples", "1"], tmp_path, **env) == set()
     else:
         assert "numba" in second
     jit = imported_by(args, tmp_path, RAYTRACE_AOT="0", **env)

@@ -34,7 +34,6 @@ import math
 import os
 
 import numpy as np
-from numba import njit
 
 from .. import config
 from ..camera import CameraFrame
@@ -64,12 +63,27 @@ def second_difference(image: np.ndarray, workers: int = 1) -> np.ndarray:
     h = out.shape[0]
     bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
     edges = [h * b // bands for b in range(bands + 1)]
-    run_tiles(lambda band: _second_difference_kernel(image, out, *band),
+    kernel = _compiled()
+    run_tiles(lambda band: kernel(image, out, *band),
               list(zip(edges[:-1], edges[1:], strict=True)), workers)
     return out
 
 
-@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+_KERNEL: list = []
+
+
+def _compiled():
+    """_second_difference_kernel compiled (Numba, cached on disk), Numba imported at the first
+    contrast measured: importing this module (an adaptive render's centre pass, 1 spp) loads no
+    Numba."""
+    if not _KERNEL:
+        from numba import njit
+
+        _KERNEL.append(njit(nogil=True, cache=True, error_model="numpy",
+                            boundscheck=False)(_second_difference_kernel))
+    return _KERNEL[0]
+
+
 def _second_difference_kernel(image, out, y0, y1):
     """second_difference of rows y0 <= y < y1 in one pass over the pixels
     (second_difference_reference's arithmetic, float32, edge pixels repeated at the border)."""

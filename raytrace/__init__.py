@@ -11,6 +11,9 @@ turntables.orbit (docs/architecture.md).
 """
 
 from .errors import ClusterError, InputError, OutputError, SceneError
+from .io import dataclass_code as _dataclass_code
+
+_dataclass_code.install()   # the dataclasses' methods compiled once (io/dataclass_code.py)
 
 __version__ = "0.1.0"   # the one source: pyproject.toml reads it ([tool.setuptools.dynamic])
 

@@ -76,7 +76,7 @@ FUSED_TILES_PER_THREAD = 8          # small images: enough tiles to balance (cho
 AOT_BUILD_TIMEOUT_S = 600
 AOT_KEEP = 4                        # entries kept per machine: checkouts or versions side by side
 # glibc's malloc in a command (cli/main.py): freed memory kept for the next arrays, not handed back
-# to the kernel and faulted in again page by page (a render's PNG 45-49 -> 24-28 ms here)
+# to the kernel and faulted in again page by page (docs/configuration.md#performance)
 MALLOC_TRIM_THRESHOLD = 256 << 20   # bytes free at the heap's top before it is given back
 MALLOC_MMAP_THRESHOLD = 32 << 20    # arrays from this size mapped on their own (glibc's maximum)
 

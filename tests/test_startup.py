@@ -198,3 +198,23 @@ def test_the_notice_survives_a_look_up_of_numba_before_its_import():
                          check=True).stderr
     assert err.startswith("raytrace: compiling the render kernels for this machine (once) ... "
                           "done in "), err
+
+
+def test_the_command_line_freezes_the_collector_and_a_call_from_python_does_not(pngs):
+    """cli/main.py: run as the process's command (argv None), the collector is frozen over what
+    the imports made and on again for the command (a batch's cycles are still collected); a
+    call from Python (argv given) leaves the caller's collector alone."""
+    code = (
+        "import gc, sys\n"
+        "from raytrace.cli.main import main\n"
+        "a, b = sys.argv[1:]\n"
+        "sys.argv = ['raytrace', 'compare', a, b]\n"
+        "assert main() == 1\n"
+        "frozen = gc.get_freeze_count()\n"
+        "gc.unfreeze()\n"
+        "assert main(['compare', a, b]) == 1\n"
+        "print(frozen > 1000, gc.isenabled(), gc.get_freeze_count())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, *map(str, pngs)], capture_output=True,
+                         text=True, check=True).stdout.split()[-3:]
+    assert out == ["True", "True", "0"], out

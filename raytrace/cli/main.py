@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import importlib
 import logging
 import os
@@ -42,6 +43,11 @@ COMMAND_HELP: dict[str, tuple[str, str]] = {
 def main(argv: list[str] | None = None) -> int:
     from .. import __version__
 
+    # this process's own command line (not a call from Python): the cycle collector is off while
+    # the command's modules and NumPy are imported, and what they made is frozen before and after
+    # the command, so no collection walks it, the one at the interpreter's exit included (both
+    # took ~35 ms of CPU in a compare; docs/performance.md, start-up)
+    entry = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = argparse.ArgumentParser(prog="raytrace",
                                      description="Embree-backed ray tracer for classic surface "
@@ -50,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
 
     chosen = next((a for a in argv if not a.startswith("-")), None)  # top-level flags take no value
+    if entry:
+        gc.disable()
     with _one_blas_thread():
         for module in COMMAND_MODULES:
             name, help_text = COMMAND_HELP.get(module, (None, None))
@@ -59,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
                 importlib.import_module(module).add_command(sub)
         if chosen in {name for name, _ in COMMAND_HELP.values()}:
             import numpy  # noqa: F401 - loaded here, under _one_blas_thread, for every command
+    if entry:
+        _freeze_collector()
+        gc.enable()
 
     args = parser.parse_args(argv)
     _setup_logging()
@@ -73,6 +84,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("raytrace: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if entry:
+            _freeze_collector()
+
+
+def _freeze_collector() -> None:
+    """gc.freeze(), unless OpenImageIO is loaded: nanobind reports its instances that the
+    collector never freed as leaks at the interpreter's exit (one line each, on stderr)."""
+    if "OpenImageIO" not in sys.modules:
+        gc.freeze()
 
 
 @contextlib.contextmanager

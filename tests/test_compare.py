@@ -419,7 +419,7 @@ def test_cli_bad_inputs(images, tmp_path, capsys, case):
     assert expect in err
 
 
-def _png(path, rows, width, depth, colour, kinds):
+def _png(path, rows, width, depth, colour, kinds, height=None):
     """A PNG by hand: ``rows`` (H, W * bytes per pixel) uint8 raw bytes, each row filtered with
     its kind (0 None, 1 Sub, 2 Up, 4 Paeth: written as if None, for a reader to refuse)."""
     import struct
@@ -441,7 +441,7 @@ def _png(path, rows, width, depth, colour, kinds):
                 + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind))))
 
     data = (b"\x89PNG\r\n\x1a\n"
-            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, h, depth, colour, 0, 0, 0))
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height or h, depth, colour, 0, 0, 0))
             + chunk(b"IDAT", zlib.compress(b"".join(out))) + chunk(b"IEND", b""))
     path.write_bytes(data)
 
@@ -485,3 +485,25 @@ def test_png_reader_without_openimageio_agrees_with_it_or_declines(tmp_path):
     stored = read_stored(tmp_path / "paeth.png")        # OpenImageIO reads what it wrote as None
     assert stored.codes is not None and stored.codes.shape == (6, 7, 3)
     assert read_stored(tmp_path / "alpha.png").codes is None
+
+
+def test_png_reader_reads_many_pieces_and_declines_streams_of_the_wrong_length(tmp_path):
+    """io/png.py inflates a few rows at a time: an image of several pieces reads as
+    OpenImageIO reads it; a stream with a row less or more than the header says is declined."""
+    import OpenImageIO as oiio
+
+    from raytrace.io import png
+
+    rng = np.random.default_rng(3)
+    image = rng.random((2 * png._READ_PIECE // (1 + 90 * 3) + 5, 90, 3)).astype(np.float32)
+    write_image(tmp_path / "tall.png", image)
+    buf = oiio.ImageBuf(str(tmp_path / "tall.png"))
+    assert np.array_equal(png.read_png_codes(tmp_path / "tall.png"),
+                          buf.get_pixels(oiio.UINT8).reshape(image.shape))
+    raw = rng.integers(0, 256, (6, 7 * 3), dtype=np.uint8)
+    _png(tmp_path / "exact.png", raw, 7, 8, 2, [2] * 6, height=6)
+    _png(tmp_path / "short.png", raw, 7, 8, 2, [2] * 6, height=7)
+    _png(tmp_path / "long.png", raw, 7, 8, 2, [2] * 6, height=5)
+    assert np.array_equal(png.read_png_codes(tmp_path / "exact.png"), raw.reshape(6, 7, 3))
+    assert png.read_png_codes(tmp_path / "short.png") is None
+    assert png.read_png_codes(tmp_path / "long.png") is None

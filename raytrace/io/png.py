@@ -34,6 +34,7 @@ SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PARALLEL_BYTES = 1 << 18      # deflated on two threads from 256 KiB (a 300x300 RGB image)
 _COLOR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}      # channels -> PNG colour type (grey, grey+alpha, ...)
 _READ_CHANNELS = {0: 1, 2: 3}                 # colour type -> channels, of those read: grey, RGB
+_READ_PIECE = 1 << 16                         # inflated bytes per piece of rows read
 # sRGB rendering intent 3 (absolute colorimetric, as OpenImageIO's files had); gAMA 45455 is
 # 1/2.2 x 100000; cHRM: white, red, green, blue chromaticities x 100000
 _SRGB_CHUNKS = (
@@ -159,31 +160,44 @@ def read_png_codes(path: str | Path) -> np.ndarray | None:
             or interlace or w == 0 or h == 0):
         return None
     c = _READ_CHANNELS[colour]
-    bpp = c * depth // 8                      # bytes per pixel
-    try:
-        raw = zlib.decompress(b"".join(idat))
-    except zlib.error:
+    stride = 1 + w * c * depth // 8               # bytes per row, its filter type first
+    out = _unfiltered(b"".join(idat), h, stride, c * depth // 8)
+    if out is None:
         return None
-    if len(raw) != h * (1 + w * bpp):
-        return None
-    rows = np.frombuffer(raw, np.uint8).reshape(h, 1 + w * bpp)
-    kinds, filtered = rows[:, 0], rows[:, 1:]
-    if kinds.max() > 2:                       # Average or Paeth rows
-        return None
-    if (kinds == 2).all():                    # all Up: a running sum down the rows, mod 256
-        out = np.cumsum(filtered, axis=0, dtype=np.uint8)
-    else:
-        out = np.empty((h, w * bpp), np.uint8)
-        for y, kind in enumerate(kinds.tolist()):
-            if kind == 0:
-                out[y] = filtered[y]
-            elif kind == 1:                   # Sub: a running sum along the row, per byte
-                np.cumsum(filtered[y].reshape(w, bpp), axis=0, dtype=np.uint8,
-                          out=out[y].reshape(w, bpp))
-            elif y:
-                np.add(filtered[y], out[y - 1], out=out[y])
-            else:
-                out[y] = filtered[y]
     if depth == 16:
         return out.view(">u2").astype(np.uint16).reshape(h, w, c)
     return out.reshape(h, w, c)
+
+
+def _unfiltered(stream: bytes, h: int, stride: int, bpp: int) -> np.ndarray | None:
+    """The (h, stride - 1) bytes of the zlib ``stream`` of h filtered rows (None, Sub or Up),
+    unfiltered; None if the stream is damaged, too short or too long, or has other filters.
+    Inflated a few rows at a time, each piece unfiltered while it is in the cache (the whole
+    inflated image and a cumulative sum down it took twice as long)."""
+    out = np.empty((h, stride - 1), np.uint8)
+    inflate = zlib.decompressobj()
+    rows = max(1, _READ_PIECE // stride)
+    try:
+        for y0 in range(0, h, rows):
+            n = min(rows, h - y0)
+            piece = inflate.decompress(stream, n * stride)
+            stream = inflate.unconsumed_tail
+            if len(piece) != n * stride:
+                return None
+            filtered = np.frombuffer(piece, np.uint8).reshape(n, stride)
+            for y, kind in enumerate(filtered[:, 0].tolist(), y0):
+                row = filtered[y - y0, 1:]
+                if kind == 2 and y:                   # Up: plus the row above, mod 256
+                    np.add(row, out[y - 1], out=out[y])
+                elif kind in (0, 2):                  # None (and Up on the first row)
+                    out[y] = row
+                elif kind == 1:                       # Sub: a running sum along the row
+                    np.cumsum(row.reshape(-1, bpp), axis=0, dtype=np.uint8,
+                              out=out[y].reshape(-1, bpp))
+                else:                                 # Average or Paeth
+                    return None
+        if inflate.decompress(stream, 1) or not inflate.eof:     # more rows, or cut short
+            return None
+    except zlib.error:
+        return None
+    return out

@@ -41,6 +41,29 @@ def test_identical_images_pass_with_zero_error():
     assert c.psnr == math.inf and (c.width, c.height) == (50, 40)
 
 
+def test_flip_bands_are_shared_between_threads_bit_for_bit_and_stop_for_equal_values(
+        monkeypatch):
+    """io/flip.FlipRows: whichever thread takes a band (its own from the start, the caller's
+    after other work), the map is the whole image's as one band, bit for bit; images equal in
+    display values (they differ only above 1) get FLIP 0, its bands stopped."""
+    from raytrace.io import flip as flip_module
+
+    rng = np.random.default_rng(4)
+    h = 3 * flip_module._BAND + 7                       # four bands, the last short
+    ref, tst = (rng.random((h, 30, 3), dtype=np.float32) for _ in range(2))
+    rows = [((h, 30), lambda y0, y1, out, im=im: np.copyto(out, im[y0:y1].transpose(2, 0, 1)))
+            for im in (ref, tst)]
+    running = flip_module.FlipRows(*rows)
+    sum(range(100_000))                                 # the caller busy meanwhile
+    banded = running.result()
+    monkeypatch.setattr(flip_module, "_BAND", h)
+    assert np.array_equal(banded, flip_module.flip_rows(*rows))
+    clipped = np.where(ref > 0.9, np.float32(1.0), ref)
+    bright = np.where(ref > 0.9, np.float32(2.5), ref)            # changed only above 1
+    c = compare_images(clipped, bright)
+    assert c.max_error == 0.0 and c.flip == 0.0 and c.passed
+
+
 @pytest.mark.parametrize("count, passes", [(50, True), (51, False)])
 def test_fail_percent_counts_pixels_not_channels(count, passes):
     # 10,000 pixels, limit 0.5% = 50 pixels: each changed pixel moves all three channels

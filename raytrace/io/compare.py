@@ -39,7 +39,7 @@ import numpy as np
 from .. import config
 from ..errors import InputError
 from . import srgb
-from .flip import flip_rows
+from .flip import FlipRows
 from .images import StoredImage, buffer, oiio, read_stored, write_image
 from .parallel import Background
 
@@ -174,10 +174,10 @@ def compare_images(reference: np.ndarray, test: np.ndarray, tolerance: Tolerance
 
     def flip():
         if ref.shape[2] != 3:
-            return math.nan
+            return _NAN
         if tolerance.space == "linear":
-            return _hdr_flip_mean(ref, tst)
-        return _flip_mean(*((img.shape[:2], lambda y0, y1, out, img=img: np.clip(
+            return Background(_hdr_flip_mean, ref, tst)
+        return _MeanFlip(*((img.shape[:2], lambda y0, y1, out, img=img: np.clip(
             img[y0:y1].transpose(2, 0, 1), 0.0, 1.0, out=out)) for img in (ref, tst)))
 
     return _comparison(ref.shape, rows(ref), rows(tst), nonfinite, tolerance, flip,
@@ -211,8 +211,8 @@ def compare_stored(reference: StoredImage, test: StoredImage,
 
     def flip():
         if c != 3:
-            return math.nan
-        return _flip_mean(((h, w), reference.linear_rows), ((h, w), test.linear_rows))
+            return _NAN
+        return _MeanFlip(((h, w), reference.linear_rows), ((h, w), test.linear_rows))
 
     return _comparison((h, w, c), rows(reference), rows(test), 0, tolerance, flip,
                        equal=np.array_equal(reference.codes, test.codes))
@@ -242,12 +242,13 @@ def _comparison(shape: tuple[int, int, int], rows_a, rows_b, nonfinite: int,
     ImageBufAlgo.compare defines them: mean, RMS and largest absolute channel difference, a
     pixel failing (warning) when its largest channel difference exceeds the threshold; and
     ``flip()``, the mean FLIP, unless the images are ``equal`` (or their values in the space
-    are). ``rows_a(y0, y1, out)`` writes rows [y0, y1) of the first image's values into a
-    (y1 - y0, W, C) float32 ``out``."""
+    are); ``flip()`` starts it and returns what gives its ``result()`` (or, not wanted,
+    ``join()``s it: a Background, _MeanFlip, _NAN). ``rows_a(y0, y1, out)`` writes rows
+    [y0, y1) of the first image's values into a (y1 - y0, W, C) float32 ``out``."""
     h, w, c = shape
-    # FLIP (most of the time, on two threads of its own) while this thread does the rest; its
-    # answer is dropped when the images turn out equal
-    flip_running = None if equal else Background(flip)
+    # FLIP (most of the time) on a thread of its own while this thread does the rest, which
+    # then takes FLIP's remaining bands; stopped when the images turn out equal
+    flip_running = None if equal else flip()
     rows = max(1, _PIECE_PIXELS // w)
     a, b = np.empty((rows, w, c), np.float32), np.empty((rows, w, c), np.float32)
     worst = np.empty((rows, w), np.float32)
@@ -295,8 +296,10 @@ def _flip_of(running, max_error: float) -> float:
     """The mean FLIP being computed (``running``), or 0 for images equal in the space."""
     if running is None:
         return 0.0
-    flip = running.result()
-    return flip if max_error > 0 else 0.0
+    if max_error > 0:
+        return running.result()
+    running.join()
+    return 0.0
 
 
 def heat_map(reference: np.ndarray, test: np.ndarray,
@@ -395,9 +398,31 @@ def _neighbourhood(mean: np.ndarray) -> dict:
     return {"neighbourhood_max": best / 9.0, "neighbourhood_at": best_at}
 
 
-def _flip_mean(ref, tst) -> float:
-    """Mean LDR FLIP of two linear images in [0, 1] (``flip_rows``'s arguments)."""
-    return float(np.mean(flip_rows(ref, tst), dtype=np.float64))
+class _MeanFlip:
+    """Mean LDR FLIP of two linear images in [0, 1] (``flip_rows``'s arguments), under way."""
+
+    def __init__(self, ref, tst):
+        self._rows = FlipRows(ref, tst)
+
+    def result(self) -> float:
+        return float(np.mean(self._rows.result(), dtype=np.float64))
+
+    def join(self) -> None:
+        """Not wanted after all: stopped, no more bands taken."""
+        self._rows.stop()
+
+
+class _Nan:
+    """FLIP where it is not defined (not three channels)."""
+
+    def result(self) -> float:
+        return math.nan
+
+    def join(self) -> None:
+        pass
+
+
+_NAN = _Nan()
 
 
 def _hdr_flip_mean(ref: np.ndarray, tst: np.ndarray) -> float:

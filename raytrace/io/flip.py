@@ -31,8 +31,8 @@ points (second derivative), both axes; dEf = (max(| |edge1| - |edge2| |, | |poin
 |) / sqrt 2)^0.5. FLIP = dEc^(1 - dEf).
 
 The separable 1-D passes are matrix products with banded (Toeplitz) blocks, each small enough
-that OpenBLAS runs it on the calling thread; the images go through in bands of rows, half of
-the bands on a second thread.
+that OpenBLAS runs it on the calling thread; the images go through in bands of rows, taken in
+turn by a second thread and the caller's.
 """
 
 from __future__ import annotations
@@ -114,39 +114,65 @@ def flip_rows(reference, test, ppd: float = config.FLIP_PPD) -> np.ndarray:
     """The (H, W) FLIP map of two linear images in [0, 1], each given as ``((H, W), fill)``:
     ``fill(y0, y1, out)`` writes its rows [y0, y1) into a planar (3, y1 - y0, W) float32
     ``out`` (called for overlapping bands of rows, on two threads)."""
-    (h, w), fill_r = reference
-    if tuple(test[0]) != (h, w):
-        raise ValueError(f"image sizes differ: {(h, w)} and {tuple(test[0])}")
-    fill_t = test[1]
-    filters = _filters(float(ppd))
-    out = np.empty((h, w), np.float32)
-    starts = list(range(0, h, _BAND))
+    return FlipRows(reference, test, ppd).result()
 
-    def run(part):
-        work = _Work(min(_BAND, h), w, filters)
-        for y0 in part:
+
+class FlipRows:
+    """``flip_rows`` under way: the bands of rows are taken in turn by a thread of its own from
+    the start and by the caller's thread in ``result()``, so that the caller can do other work
+    first (compare's figures) and then share the rest, on whichever core is free."""
+
+    def __init__(self, reference, test, ppd: float = config.FLIP_PPD):
+        (h, w), self._fill_r = reference
+        if tuple(test[0]) != (h, w):
+            raise ValueError(f"image sizes differ: {(h, w)} and {tuple(test[0])}")
+        self._fill_t = test[1]
+        self._h, self._w = h, w
+        self._filters = _filters(float(ppd))
+        self.out = np.empty((h, w), np.float32)
+        self._bands = iter(range(0, h, _BAND))     # next() of it is atomic (the GIL)
+        self._stopped = False
+        self._helper = Background(self._run) if h > _BAND else None
+
+    def _run(self) -> None:
+        h, w, filters = self._h, self._w, self._filters
+        work = None
+        for y0 in self._bands:
+            if self._stopped:
+                return
+            if work is None:
+                work = _Work(min(_BAND, h), w, filters)
             y1 = min(h, y0 + _BAND)
-            lab_r, feat_r = _band(fill_r, y0, y1, h, w, filters, work, 0)
-            lab_t, feat_t = _band(fill_t, y0, y1, h, w, filters, work, 1)
-            _combine(lab_r, feat_r, lab_t, feat_t, filters, work, out[y0:y1])
+            lab_r, feat_r = _band(self._fill_r, y0, y1, h, w, filters, work, 0)
+            lab_t, feat_t = _band(self._fill_t, y0, y1, h, w, filters, work, 1)
+            _combine(lab_r, feat_r, lab_t, feat_t, filters, work, self.out[y0:y1])
 
-    half = (len(starts) + 1) // 2
-    if half == len(starts):
-        run(starts)
-    else:
-        other = Background(run, starts[half:])
-        run(starts[:half])
-        other.result()
-    return out
+    def result(self) -> np.ndarray:
+        """The (H, W) map, this thread taking the bands not yet taken."""
+        try:
+            self._run()
+        except BaseException:
+            self.stop()
+            raise
+        if self._helper is not None:
+            self._helper.result()
+        return self.out
+
+    def stop(self) -> None:
+        """No more bands: those under way are finished, and the map stays incomplete."""
+        self._stopped = True
+        if self._helper is not None:
+            self._helper.join()
 
 
 # ----------------------------------------------------------------------------------------------
 
 class _Work:
     """One thread's buffers for bands of up to ``rows`` output rows of width ``w``: the input
-    rows, their YCxCz padded across, a pass's rows, the feature passes' pairs of rows, and per
-    image (0, 1) the Lab and feature results; and the first passes' overlapping windows of
-    these (made once: a strided view costs ~20 us, more than the product it feeds)."""
+    rows (once used, the colour steps' spare rows), their YCxCz padded across, a pass's rows,
+    the feature passes' pairs of rows, and per image (0, 1) the Lab and feature results; and
+    the first passes' overlapping windows of these (made once: a strided view costs ~20 us,
+    more than the product it feeds)."""
 
     def __init__(self, rows: int, w: int, filters: dict):
         pad = filters["pad"]
@@ -158,7 +184,6 @@ class _Work:
         self.scratch = np.empty((rows, w), np.float32)
         self.lab = [np.empty((3, rows, w), np.float32) for _ in range(2)]
         self.feat = [np.empty((rows, 2, w), np.float32) for _ in range(2)]
-        self.colour = np.empty((3, rows, w), np.float32)
         self.windows = {}
         kernels = [(c, k) for c, ks in enumerate(filters["csf"]) for k in ks]
         kernels += [(0, k) for k in filters["features"]]
@@ -214,7 +239,7 @@ def _band(fill, y0: int, y1: int, h: int, w: int, filters: dict, work: _Work, sl
                 _down(across, kernel, p, lab[c])
             else:
                 lab[c] += _down(across, kernel, p, scratch)
-    _to_hunt_lab(lab, filters, work.colour[:, :r])
+    _to_hunt_lab(lab, filters, work.rgb[:, :r])        # the input rows are used up
 
     # features of the unfiltered (Y + 16) / 116 (the 1/116 is in the kernels): x derivatives
     # (across) smoothed down, y derivatives down of the smoothed across
@@ -241,7 +266,7 @@ def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.n
     # colour: HyAB of the Hunt-adjusted Lab, ^q_c, redistributed to [0, 1]: below p_c c_max
     # the line to p_t, above it the line from p_t to 1; the map is concave (the first line is
     # the steeper), so it is the smaller of the two lines
-    d = np.subtract(lab_r, lab_t, out=work.colour[:, :r])
+    d = np.subtract(lab_r, lab_t, out=work.rgb[:, :r])
     np.square(d[1:], out=d[1:])
     de = np.add(d[1], d[2], out=d[1])
     np.sqrt(de, out=de)
@@ -269,14 +294,12 @@ def _to_hunt_lab(ycxcz: np.ndarray, filters: dict, spare: np.ndarray) -> np.ndar
     np.clip(rgb, 0.0, 1.0, out=rgb)
     xyz = _product(filters["rgb_to_xyzn"], rgb, ycxcz)        # (x/x_n, y/y_n, z/z_n)
     # f(t) = t^(1/3) above DELTA^3, t / (3 DELTA^2) + 4/29 below: without branches, the cube
-    # root of max(t, DELTA^3) plus the line's slope times min(t - DELTA^3, 0)
-    # (4/29 = 2 DELTA / 3)
-    d3 = np.float32(_DELTA ** 3)
-    f = np.maximum(xyz, d3, out=spare)
-    np.cbrt(f, out=f)
-    np.minimum(xyz, d3, out=xyz)
-    xyz -= d3
+    # root of m = max(t, DELTA^3) plus the line's slope times t - m (0 above, t - DELTA^3
+    # below; 4/29 = 2 DELTA / 3)
+    f = np.maximum(xyz, np.float32(_DELTA ** 3), out=spare)
+    xyz -= f
     xyz *= np.float32(1.0 / (3.0 * _DELTA ** 2))
+    np.cbrt(f, out=f)
     f += xyz
     lab = _product(filters["opp"], f, ycxcz)                  # (L + 16, a, b)
     hunt = np.multiply(lab[0], np.float32(0.01), out=f[0])    # 0.01 L

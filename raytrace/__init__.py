@@ -10,10 +10,14 @@ modules behind them: framing (load_scene), pipeline.render, pipeline.prepare, pi
 turntables.orbit (docs/architecture.md).
 """
 
-from .errors import ClusterError, InputError, OutputError, SceneError
-from .io import dataclass_code as _dataclass_code
+import importlib as _importlib
 
-_dataclass_code.install()   # the dataclasses' methods compiled once (io/dataclass_code.py)
+from .errors import ClusterError, InputError, OutputError, SceneError
+
+# the dataclasses' methods compiled once (io/dataclass_code.py); imported by name, not by an
+# import statement, so that aot._kernel_sources (which reads those) does not count it among the
+# compiled tile kernel's sources: an edit there changes no kernel
+_importlib.import_module(".io.dataclass_code", __name__).install()
 
 __version__ = "0.1.0"   # the one source: pyproject.toml reads it ([tool.setuptools.dynamic])
 
@@ -29,9 +33,7 @@ __all__ = ["InputError", "SceneError", "OutputError", "ClusterError", "RenderOpt
 
 def __getattr__(name):
     if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name]), name)
+        value = getattr(_importlib.import_module(_LAZY[name]), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'raytrace' has no attribute {name!r}")

@@ -116,3 +116,12 @@ def test_a_file_past_its_size_keeps_the_texts_of_the_process_writing_it(fresh, m
     kept = set(dataclass_code._read())
     assert kept == dataclass_code._used and len(kept) == 6 and len(old | kept) > 8
     assert old - kept                              # the first process's own texts went
+
+
+def test_nothing_is_written_once_the_caches_are_off(fresh, monkeypatch):
+    """``--no-cache`` (mesh_cache.set_enabled(False): RAYTRACE_NO_CACHE) after the imports: the
+    texts compiled are not written."""
+    make("raytrace._probe_off")
+    monkeypatch.setenv("RAYTRACE_NO_CACHE", "1")
+    dataclass_code._save()
+    assert not dataclass_code.path().exists()

@@ -14,7 +14,8 @@ The file: ``code/dataclasses-<Python's bytecode magic>.bin`` in the cache folder
 a header (magic, CRC-32 of the rest) then ``marshal`` of the dict; a truncated, corrupt or
 foreign file is ignored and rewritten, never used; written to a temporary file and renamed
 (atomic.py); past MAX_ENTRIES texts only those of the process writing it are kept.
-``RAYTRACE_NO_CACHE`` turns it off, as it does the other caches.
+``RAYTRACE_NO_CACHE`` turns it off, as it does the other caches; ``--no-cache`` (parsed after the
+imports, which read the file) keeps it from being written.
 """
 
 from __future__ import annotations
@@ -111,7 +112,9 @@ def _save() -> None:
     """Write the table (the file's entries and this process's) atomically; any error only
     costs the next process its compiles."""
     global _new
-    if not _new:
+    from . import cache
+
+    if not _new or not cache.enabled():       # --no-cache since: nothing written
         return
     import marshal
     import zlib

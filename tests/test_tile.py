@@ -203,3 +203,19 @@ def test_a_forked_child_renders_with_its_own_thread_pool():
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["0"]
+
+
+def test_non_finite_values_are_zeroed_and_reported_once_per_frame(caplog):
+    # c_r c_l = 1e30 * 1e30 overflows float32 in the lit red channel: each such value becomes 0,
+    # and the frame's tiles (16 here, on 2 threads) report their sum in one warning
+    s = scene(lights=[{"type": "directional", "direction": [-0.4, -1, -0.3], "intensity": 1e30}],
+              materials={"shiny": {"diffuse": [1e30, 0.3, 0.2]}, "phong": {"diffuse": 0.5},
+                         "both": {"diffuse": 0.6}})
+    with caplog.at_level("WARNING", logger="raytrace"):
+        image = render(s, threads=2)
+    assert np.isfinite(image).all()
+    zeroed = int((image == 0).sum())
+    assert zeroed > 0 and (image[..., 1:] > 0).all()         # only the overflowing channel
+    messages = [r.getMessage() for r in caplog.records if "non-finite" in r.getMessage()]
+    assert messages == [f"replaced {zeroed} non-finite pixel values with 0 (please report this "
+                        "scene)"]

@@ -215,17 +215,19 @@ def _render_groups(prepared, frame, groups, options, stats):
 
     def run(tile):
         g, start, end, samples = tile
-        tile_stats = type(stats)()
         pixels = groups[g][0][start:end]
         # both replace any non-finite value by 0 (no NaN or Inf reaches an image)
         if fused:
-            tile_stats.add(calls[samples](np.ascontiguousarray(pixels, np.int64),
-                                          np.arange(start, end, dtype=np.int64), outs[g]))
-        else:
-            outs[g][start:end] = render_tile(prepared, frame, pixels, samples, options,
-                                             tile_stats)
+            calls[samples].tile(np.ascontiguousarray(pixels, np.int64),
+                                np.arange(start, end, dtype=np.int64), outs[g])
+            return None
+        tile_stats = type(stats)()
+        outs[g][start:end] = render_tile(prepared, frame, pixels, samples, options, tile_stats)
         return tile_stats
 
     for r in run_tiles(run, tiles, workers):
-        stats.add(r)
+        if r is not None:
+            stats.add(r)
+    for call in calls.values():
+        call.collect(stats)
     return outs

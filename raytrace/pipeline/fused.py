@@ -10,12 +10,16 @@ import numpy as np
 from .. import config
 from ..camera import CameraFrame
 from ..lights import directional_rows
+from . import tile_counters as _tile
 from .options import RenderOptions, RenderStats
 from .prepare import Prepared
 from .tiles import report_non_finite
 from .warmup import announce_compilation
 
 F32 = np.float32
+_N_COUNTERS, _N_STAGES = _tile.N_COUNTERS, len(_tile.STAGES)
+# NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED | NPY_ARRAY_WRITEABLE (numpy/ndarraytypes.h)
+_SPEC_FLAGS = 0x0001 | 0x0100 | 0x0400
 
 
 def fused_reason(prepared: Prepared, options: RenderOptions) -> str | None:
@@ -84,6 +88,7 @@ class FusedCall:
                   else np.zeros((1, 3, 3), np.float32))
         cols, rows = stratification(samples)
         background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
+        self._done: list = []       # (counters, cycles, CPU seconds) of each tile, for collect
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
                         frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
@@ -101,36 +106,60 @@ class FusedCall:
         """tile_kernel.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
         return (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
 
-    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
-        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
-        from . import aot
-        from . import tile_counters as tile
-
-        counters = np.zeros(tile.N_COUNTERS, np.int64)
-        cycles = np.zeros(len(tile.STAGES), np.int64)
-        args = self.arguments(pixels, dest, out, counters, cycles)
-        key = aot.spec((pixels, dest, out))
+    def tile(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> None:
+        """Render ``pixels`` into ``out[dest]``, the tile's counts kept for ``collect`` (from
+        any thread). A frame's tiles cost no more Python than the kernel call: a RenderStats
+        per tile (dictionaries, the stage split) took about as long as the call itself on
+        the 1,900-pixel tiles of a 200x150 frame."""
+        counters = np.zeros(_N_COUNTERS, np.int64)
+        cycles = np.zeros(_N_STAGES, np.int64)
+        args = (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+        key = (_array_key(pixels), _array_key(dest), _array_key(out))
         resolved = self._resolved
         if resolved is None or resolved[0] != key:
+            from . import aot
+
             # ahead of time when it can, else Numba's
             resolved = self._resolved = (key, aot.render_tile(args))
             self.kernel = aot.describe(resolved[1])
-        kernel = resolved[1]
         t = time.thread_time()
-        kernel(*args)
-        cpu = time.thread_time() - t
-        stats = RenderStats()
-        stats.rays["primary"], stats.rays["shadow"] = (int(counters[tile.PRIMARY]),
-                                                       int(counters[tile.SHADOW]))
-        stats.work.update(hits=int(counters[tile.HITS]),
-                          interpolated_normals=int(counters[tile.INTERPOLATED]),
-                          light_evaluations=int(counters[tile.LIGHT_EVALUATIONS]),
-                          highlights=int(counters[tile.HIGHLIGHTS]))
-        total = int(cycles.sum())
-        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0
-                         for name, c in zip(tile.STAGES, cycles, strict=True)}
-        report_non_finite(int(counters[tile.NON_FINITE]))   # tile_kernel.py replaced them by 0
+        resolved[1](*args)
+        self._done.append((counters, cycles, time.thread_time() - t))   # atomic under the GIL
+
+    def collect(self, stats: RenderStats) -> RenderStats:
+        """Add the rays, work and stage times of the tiles rendered since the last collect to
+        ``stats`` (each tile's CPU time split in the ratios of its stage cycles) and report
+        any non-finite values they replaced; returns ``stats``."""
+        done, self._done = self._done, []
+        if not done:
+            return stats
+        counters = np.sum([c for c, _, _ in done], axis=0)
+        cycles = np.array([y for _, y, _ in done], np.float64)
+        cpu = np.array([t for _, _, t in done])
+        totals = cycles.sum(axis=1)
+        share = np.divide(cpu, totals, out=np.zeros_like(cpu), where=totals > 0)
+        seconds = share @ cycles
+        stats.add(RenderStats(
+            rays={"primary": int(counters[_tile.PRIMARY]), "shadow": int(counters[_tile.SHADOW])},
+            work={"hits": int(counters[_tile.HITS]),
+                  "interpolated_normals": int(counters[_tile.INTERPOLATED]),
+                  "light_evaluations": int(counters[_tile.LIGHT_EVALUATIONS]),
+                  "highlights": int(counters[_tile.HIGHLIGHTS])},
+            seconds={name: float(x) for name, x in zip(_tile.STAGES, seconds, strict=True)}))
+        report_non_finite(int(counters[_tile.NON_FINITE]))   # tile_kernel.py replaced them by 0
         return stats
+
+    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
+        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats (one tile on
+        its own: a frame's tiles use ``tile`` and ``collect``)."""
+        self.tile(pixels, dest, out)
+        return self.collect(RenderStats())
+
+
+def _array_key(a: np.ndarray) -> tuple:
+    """What aot.spec tells apart in an array (dtype, ndim, C-contiguous, aligned, writeable),
+    read in three attribute look-ups (aot.spec's loop took 10 us per tile)."""
+    return a.dtype.char, a.ndim, a.flags.num & _SPEC_FLAGS
 
 
 def fused_placeholder_args() -> tuple:

@@ -68,12 +68,11 @@ def render(scene: Scene, threads: int | None = None, options: RenderOptions | No
 
         def run_fused(tile):
             pixels = order[tile[0]:tile[1]]
-            return call(pixels, pixels, image)
+            call.tile(pixels, pixels, image)
 
-        for r in run_tiles(run_fused,
-                           [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)],
-                           workers):
-            total.add(r)
+        run_tiles(run_fused,
+                  [(s, min(s + per_tile, n_pixels)) for s in range(0, n_pixels, per_tile)], workers)
+        call.collect(total)
         total.path = f"{total.path} ({call.kernel})"
         return image.reshape(height, width, channels)
 

@@ -71,6 +71,7 @@ EMBREE_ROBUST = True                # without it rays at exact edges/vertices le
 EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's rays
 FUSED_TILE_RAYS = 16384             # compiled tiles hold packet-sized arrays: sets balance only
 FUSED_TILES_PER_THREAD = 8          # small images: enough tiles to balance (chosen, not tuned)
+FUSED_MIN_TILE_RAYS = 1024          # a compiled tile costs ~40 us of Python: >= 0.2 ms of rays
 # The ahead-of-time tile kernel (pipeline/aot.py): a build takes 15-40 s here; one still
 # running after 10 minutes is hung (a stuck compiler), and the render goes on with the JIT.
 AOT_BUILD_TIMEOUT_S = 600

@@ -219,3 +219,21 @@ def test_non_finite_values_are_zeroed_and_reported_once_per_frame(caplog):
     messages = [r.getMessage() for r in caplog.records if "non-finite" in r.getMessage()]
     assert messages == [f"replaced {zeroed} non-finite pixel values with 0 (please report this "
                         "scene)"]
+
+
+def test_fused_group_tiles_cover_each_group_once_in_whole_packets(monkeypatch):
+    from raytrace.pipeline.tiles import fused_group_tiles
+
+    groups = [(30000, 1), (909, 4), (75, 9), (3, 16)]
+    tiles = fused_group_tiles(groups, workers=2)
+    for g, (n, samples) in enumerate(groups):
+        spans = sorted((s, e) for gg, s, e, k in tiles if gg == g and k == samples)
+        assert spans[0][0] == 0 and spans[-1][1] == n     # no gap or overlap below
+        assert all(a[1] == b[0] for a, b in zip(spans[:-1], spans[1:], strict=True))
+        # every tile but a group's last holds whole packets of 16 rays
+        assert all((e - s) * samples % config.EMBREE_PACKET == 0 for s, e in spans[:-1])
+    # a refining pass of 909 pixels x 4 is cut for both threads; enough tiles to balance
+    assert sum(1 for t in tiles if t[0] == 1) >= 2
+    assert len(tiles) >= 2 * config.FUSED_TILES_PER_THREAD
+    rays = [(e - s) * k for _, s, e, k in tiles]
+    assert rays == sorted(rays, reverse=True)                           # the largest first

@@ -41,7 +41,7 @@ from ..camera import CameraFrame
 from .aov import channel_count
 from .fused import FusedCall, fused_reason
 from .shade import render_tile
-from .tiles import block_order, group_tiles, run_tiles
+from .tiles import block_order, fused_group_tiles, group_tiles, run_tiles
 
 log = logging.getLogger("raytrace")
 
@@ -77,6 +77,11 @@ def _second_difference_kernel(image, out, y0, y1):
     lo, hi = max(y0 - 1, 0), min(y1 + 1, h)       # the band and the rows bordering it
     v = np.empty((hi - lo, w, 3), np.float32)
     gamma = np.float32(1.0 / 2.2)
+    # powf is most of this function (20-25 ns a call here), and most of an image repeats its
+    # left neighbour's value (background, flat surfaces under a directional light: 85% of the
+    # 200x150 diffuse scene's): the same input gives the same bits, so it is computed once
+    last_in = np.zeros(3, np.float32)
+    last_out = np.zeros(3, np.float32)      # 0 ** gamma == 0
     for y in range(lo, hi):
         for x in range(w):
             for c in range(3):
@@ -85,7 +90,10 @@ def _second_difference_kernel(image, out, y0, y1):
                     a = np.float32(0)
                 elif a > 1:
                     a = np.float32(1)
-                v[y - lo, x, c] = a ** gamma
+                if a != last_in[c]:
+                    last_in[c] = a
+                    last_out[c] = a ** gamma
+                v[y - lo, x, c] = last_out[c]
     two = np.float32(2)
     for y in range(y0, y1):
         ym, yc, yp = max(y - 1, 0) - lo, y - lo, min(y + 1, h - 1) - lo
@@ -205,10 +213,10 @@ def _render_groups(prepared, frame, groups, options, stats):
     channels = channel_count(prepared.scene)
     outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
     workers = options.threads or os.cpu_count() or 1
-    tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays,
-                        workers)
-
     fused = fused_reason(prepared, options) is None
+    sizes = [(len(pixels), samples) for pixels, samples in groups]
+    tiles = (fused_group_tiles(sizes, workers) if fused
+             else group_tiles(sizes, options.tile_rays, workers))
     # the compiled path: one FusedCall per sample count (its arguments and kernel are made once)
     calls = {samples: FusedCall(prepared, frame, samples, options)
              for _, samples in groups} if fused else {}

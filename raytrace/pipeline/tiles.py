@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor, wait
 
@@ -93,6 +94,29 @@ def group_tiles(groups, tile_rays: int, workers: int) -> list[tuple[int, int, in
     tiles = []
     for g, (n, samples) in enumerate(groups):
         per_tile = max(1, tile_rays // samples)
+        tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
+    tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
+    return tiles
+
+
+def fused_group_tiles(groups, workers: int) -> list[tuple[int, int, int, int]]:
+    """group_tiles for the compiled path: config.FUSED_TILE_RAYS rays per tile, fewer so that
+    each thread gets config.FUSED_TILES_PER_THREAD tiles over all groups, none under
+    config.FUSED_MIN_TILE_RAYS (unless its group is smaller), each a whole number of packets
+    where the group's sample count allows. An adaptive render's refining pass is a few
+    thousand rays on the edges, the dearest rays of the image: group_tiles' 4,096-ray minimum
+    left it one tile, on one thread."""
+    rays = sum(n * samples for n, samples in groups)
+    tile_rays = config.FUSED_TILE_RAYS
+    if workers > 1:
+        tile_rays = min(tile_rays, max(-(-rays // (workers * config.FUSED_TILES_PER_THREAD)),
+                                       config.FUSED_MIN_TILE_RAYS))
+    packet = config.EMBREE_PACKET
+    tiles = []
+    for g, (n, samples) in enumerate(groups):
+        step = packet // math.gcd(packet, samples)     # pixels per whole number of packets
+        per_tile = max(1, -(-tile_rays // samples))
+        per_tile = -(-per_tile // step) * step
         tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
     tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
     return tiles

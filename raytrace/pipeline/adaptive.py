@@ -183,9 +183,9 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     # (rows of 16 pixels cost the first pass 1.5-1.8x the time); each pixel's colour is the same
     # in any order
     order = block_order(width, height)
-    image = np.empty((width * height, channel_count(prepared.scene)), np.float32)
-    image[order] = _render_groups(prepared, frame, [(order, 1)], options, stats)[0]
-    image = image.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
+    flat = np.empty((width * height, channel_count(prepared.scene)), np.float32)
+    _render_groups(prepared, frame, [(order, 1)], options, stats, flat)
+    image = flat.reshape(height, width, -1)            # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
     counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
@@ -198,20 +198,15 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
     groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts,
                                                       list(starts[1:]) + [len(order)], strict=True)]
-    if groups:
-        flat = image.reshape(width * height, -1)
-        for (pixels, _), colour in zip(groups,
-                                       _render_groups(prepared, frame, groups, options, stats),
-                                       strict=True):
-            flat[pixels] = colour
+    if groups:                        # their colours replace the centre samples
+        _render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts
 
 
-def _render_groups(prepared, frame, groups, options, stats):
-    """Colours (P, C) float32 of each (pixels, samples) group, all their tiles on one thread
-    pool (a pool per group would leave a core idle at the end of each)."""
-    channels = channel_count(prepared.scene)
-    outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
+def _render_groups(prepared, frame, groups, options, stats, image):
+    """Render each (pixels, samples) group into its rows of ``image`` (W*H, C) float32 (the
+    compiled tiles write them in place), all the groups' tiles on one thread pool (a pool per
+    group would leave a core idle at the end of each)."""
     workers = options.threads or os.cpu_count() or 1
     fused = fused_reason(prepared, options) is None
     sizes = [(len(pixels), samples) for pixels, samples in groups]
@@ -223,14 +218,13 @@ def _render_groups(prepared, frame, groups, options, stats):
 
     def run(tile):
         g, start, end, samples = tile
-        pixels = groups[g][0][start:end]
+        pixels = np.ascontiguousarray(groups[g][0][start:end], np.int64)
         # both replace any non-finite value by 0 (no NaN or Inf reaches an image)
         if fused:
-            calls[samples].tile(np.ascontiguousarray(pixels, np.int64),
-                                np.arange(start, end, dtype=np.int64), outs[g])
+            calls[samples].tile(pixels, pixels, image)
             return None
         tile_stats = type(stats)()
-        outs[g][start:end] = render_tile(prepared, frame, pixels, samples, options, tile_stats)
+        image[pixels] = render_tile(prepared, frame, pixels, samples, options, tile_stats)
         return tile_stats
 
     for r in run_tiles(run, tiles, workers):
@@ -238,4 +232,3 @@ def _render_groups(prepared, frame, groups, options, stats):
             stats.add(r)
     for call in calls.values():
         call.collect(stats)
-    return outs

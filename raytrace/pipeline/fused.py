@@ -3,7 +3,9 @@ frame, and when a render takes that path rather than the per-stage pipeline (sha
 
 from __future__ import annotations
 
+import os
 import time
+import weakref
 
 import numpy as np
 
@@ -17,6 +19,12 @@ from .tiles import report_non_finite
 from .warmup import announce_compilation
 
 F32 = np.float32
+# FusedCall._resolve: {accelerator: {argument types and settings: tile kernel}}
+_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# what aot.render_tile's answer depends on besides the argument types (aot.enabled, the kernel
+# folder: aot.kernel_dir and io/cache.cache_dir)
+_AOT_ENVIRONMENT = ("RAYTRACE_AOT", "RAYTRACE_KERNEL_DIR", "RAYTRACE_CACHE_DIR",
+                    "XDG_CACHE_HOME", "HOME")
 _N_COUNTERS, _N_STAGES = _tile.N_COUNTERS, len(_tile.STAGES)
 # NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED | NPY_ARRAY_WRITEABLE (numpy/ndarraytypes.h)
 _SPEC_FLAGS = 0x0001 | 0x0100 | 0x0400
@@ -89,6 +97,7 @@ class FusedCall:
         cols, rows = stratification(samples)
         background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
         self._done: list = []       # (counters, cycles, CPU seconds) of each tile, for collect
+        self._accel = accel
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
                         frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
@@ -101,6 +110,7 @@ class FusedCall:
                      pos32, F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
                      pixel_spread(scene.camera.fov, frame.height, samples),
                      *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
+        self._types = tuple(_any_key(a) for a in (*self.head, *self.samples, *self.rest))
 
     def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
         """tile_kernel.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
@@ -117,14 +127,26 @@ class FusedCall:
         key = (_array_key(pixels), _array_key(dest), _array_key(out))
         resolved = self._resolved
         if resolved is None or resolved[0] != key:
-            from . import aot
-
-            # ahead of time when it can, else Numba's
-            resolved = self._resolved = (key, aot.render_tile(args))
-            self.kernel = aot.describe(resolved[1])
+            resolved = self._resolved = (key, self._resolve(args, key))
         t = time.thread_time()
         resolved[1](*args)
         self._done.append((counters, cycles, time.thread_time() - t))   # atomic under the GIL
+
+    def _resolve(self, args: tuple, key: tuple):
+        """aot.render_tile(args) (ahead of time when it can, else Numba's), remembered for the
+        frames of one scene: the look-up (every argument's type, the kernel folder) took
+        0.25 ms of Python per frame. Remembered per accelerator, by the argument types and
+        the settings aot.render_tile reads (so a changed RAYTRACE_AOT or kernel folder looks
+        again)."""
+        from . import aot
+
+        memo = _KERNELS.setdefault(self._accel, {})
+        full = (key, self._types, *(os.environ.get(name) for name in _AOT_ENVIRONMENT))
+        kernel = memo.get(full)
+        if kernel is None:
+            kernel = memo[full] = aot.render_tile(args)
+        self.kernel = aot.describe(kernel)
+        return kernel
 
     def collect(self, stats: RenderStats) -> RenderStats:
         """Add the rays, work and stage times of the tiles rendered since the last collect to
@@ -154,6 +176,11 @@ class FusedCall:
         its own: a frame's tiles use ``tile`` and ``collect``)."""
         self.tile(pixels, dest, out)
         return self.collect(RenderStats())
+
+
+def _any_key(a) -> tuple:
+    """_array_key of an array, the type of anything else (as aot.spec tells them apart)."""
+    return _array_key(a) if isinstance(a, np.ndarray) else (type(a),)
 
 
 def _array_key(a: np.ndarray) -> tuple:

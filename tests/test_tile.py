@@ -237,3 +237,33 @@ def test_fused_group_tiles_cover_each_group_once_in_whole_packets(monkeypatch):
     assert len(tiles) >= 2 * config.FUSED_TILES_PER_THREAD
     rays = [(e - s) * k for _, s, e, k in tiles]
     assert rays == sorted(rays, reverse=True)                           # the largest first
+
+
+def test_run_tiles_keeps_order_works_on_the_caller_and_stops_at_an_error():
+    import threading
+    import time
+
+    from raytrace.pipeline.tiles import run_tiles
+
+    ran = []
+
+    def square(t):
+        ran.append(threading.get_ident())
+        time.sleep(0.001)        # both threads get tiles
+        return t * t
+
+    assert run_tiles(square, list(range(40)), 2) == [t * t for t in range(40)]
+    assert threading.get_ident() in ran and len(set(ran)) == 2     # the caller and one helper
+
+    started = []
+
+    def fails(t):
+        started.append(t)
+        if t == 3:
+            raise ValueError("tile 3")
+        time.sleep(0.001)
+        return t
+
+    with pytest.raises(ValueError, match="tile 3"):
+        run_tiles(fails, list(range(200)), 2)
+    assert len(started) < 20          # the tiles after the error were dropped, not run

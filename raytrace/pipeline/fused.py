@@ -96,7 +96,7 @@ class FusedCall:
                   else np.zeros((1, 3, 3), np.float32))
         cols, rows = stratification(samples)
         background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
-        self._done: list = []       # (counters, cycles, CPU seconds) of each tile, for collect
+        self._done: list = []       # (counters and stage cycles, CPU seconds) of each tile
         self._accel = accel
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
@@ -121,8 +121,8 @@ class FusedCall:
         any thread). A frame's tiles cost no more Python than the kernel call: a RenderStats
         per tile (dictionaries, the stage split) took about as long as the call itself on
         the 1,900-pixel tiles of a 200x150 frame."""
-        counters = np.zeros(_N_COUNTERS, np.int64)
-        cycles = np.zeros(_N_STAGES, np.int64)
+        counts = np.zeros(_N_COUNTERS + _N_STAGES, np.int64)     # one array for collect
+        counters, cycles = counts[:_N_COUNTERS], counts[_N_COUNTERS:]
         args = (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
         key = (_array_key(pixels), _array_key(dest), _array_key(out))
         resolved = self._resolved
@@ -130,7 +130,7 @@ class FusedCall:
             resolved = self._resolved = (key, self._resolve(args, key))
         t = time.thread_time()
         resolved[1](*args)
-        self._done.append((counters, cycles, time.thread_time() - t))   # atomic under the GIL
+        self._done.append((counts, time.thread_time() - t))   # atomic under the GIL
 
     def _resolve(self, args: tuple, key: tuple):
         """aot.render_tile(args) (ahead of time when it can, else Numba's), remembered for the
@@ -155,20 +155,21 @@ class FusedCall:
         done, self._done = self._done, []
         if not done:
             return stats
-        counters = np.sum([c for c, _, _ in done], axis=0)
-        cycles = np.array([y for _, y, _ in done], np.float64)
-        cpu = np.array([t for _, _, t in done])
+        counts = np.array([c for c, _ in done])                    # (tiles, counters + stages)
+        counters = counts[:, :_N_COUNTERS].sum(axis=0).tolist()
+        cycles = counts[:, _N_COUNTERS:]
         totals = cycles.sum(axis=1)
+        cpu = np.array([t for _, t in done])
         share = np.divide(cpu, totals, out=np.zeros_like(cpu), where=totals > 0)
-        seconds = share @ cycles
+        seconds = (share @ cycles).tolist()
         stats.add(RenderStats(
-            rays={"primary": int(counters[_tile.PRIMARY]), "shadow": int(counters[_tile.SHADOW])},
-            work={"hits": int(counters[_tile.HITS]),
-                  "interpolated_normals": int(counters[_tile.INTERPOLATED]),
-                  "light_evaluations": int(counters[_tile.LIGHT_EVALUATIONS]),
-                  "highlights": int(counters[_tile.HIGHLIGHTS])},
-            seconds={name: float(x) for name, x in zip(_tile.STAGES, seconds, strict=True)}))
-        report_non_finite(int(counters[_tile.NON_FINITE]))   # tile_kernel.py replaced them by 0
+            rays={"primary": counters[_tile.PRIMARY], "shadow": counters[_tile.SHADOW]},
+            work={"hits": counters[_tile.HITS],
+                  "interpolated_normals": counters[_tile.INTERPOLATED],
+                  "light_evaluations": counters[_tile.LIGHT_EVALUATIONS],
+                  "highlights": counters[_tile.HIGHLIGHTS]},
+            seconds=dict(zip(_tile.STAGES, seconds, strict=True))))
+        report_non_finite(counters[_tile.NON_FINITE])   # tile_kernel.py replaced them by 0
         return stats
 
     def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:

@@ -10,6 +10,7 @@ bounded by the tile, not the image. Each pixel's samples depend only on the pixe
 from __future__ import annotations
 
 import functools
+import itertools
 import logging
 import math
 import os
@@ -26,23 +27,48 @@ _POOLS: dict = {}
 
 
 def run_tiles(fn, tiles, workers: int):
-    """``fn(tile)`` for every tile, in order of the results, on a persistent pool of
-    ``workers`` threads (made once per process and thread count: no start-up per render)."""
-    if workers == 1 or len(tiles) <= 1:
+    """``fn(tile)`` for every tile, the results in the tiles' order, on ``workers`` threads:
+    the calling thread and ``workers - 1`` of a persistent pool (made once per process and
+    count: no start-up per render), each taking the next tile not yet started. The caller
+    works rather than waits: handing every tile to the pool cost a 200x150 frame 0.3 ms before
+    its first tile started (the pool threads waking) and 0.2 ms after its last."""
+    n = len(tiles)
+    if workers == 1 or n <= 1:
         return [fn(t) for t in tiles]
-    key = (os.getpid(), workers)       # a forked child has none of its parent's threads
+    key = (os.getpid(), workers - 1)   # a forked child has none of its parent's threads
     pool = _POOLS.get(key)
     if pool is None:
-        pool = _POOLS[key] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="raytrace")
-    futures = [pool.submit(fn, t) for t in tiles]
+        pool = _POOLS[key] = ThreadPoolExecutor(max_workers=workers - 1,
+                                                thread_name_prefix="raytrace")
+    results = [None] * n
+    taken = itertools.count()          # next() on it is atomic: each tile is taken once
+    failed: list = []                  # (tile, exception): the first stops the others
+
+    def drain():
+        while not failed:
+            i = next(taken)
+            if i >= n:
+                return
+            try:
+                results[i] = fn(tiles[i])
+            except BaseException as exc:   # noqa: BLE001 (raised again below, by the caller)
+                failed.append((i, exc))
+                return
+
+    helpers = [pool.submit(drain) for _ in range(min(workers - 1, n - 1))]
+    # on Ctrl-C or an error, the tiles not yet started are dropped and the running ones
+    # waited for: they read the scene, which must outlive them
     try:
-        return [f.result() for f in futures]
+        drain()
+    except BaseException:
+        failed.append((-1, None))
+        raise
     finally:
-        # on Ctrl-C or an error, drop the tiles not yet started instead of finishing them, and
-        # wait for the running ones: they read the scene, which must outlive them
-        for f in futures:
-            f.cancel()
-        wait(futures)
+        wait(helpers)
+    errors = sorted((i, exc) for i, exc in failed if exc is not None)
+    if errors:
+        raise errors[0][1]
+    return results
 
 
 @functools.lru_cache(maxsize=8)

@@ -3,6 +3,7 @@ frame, and when a render takes that path rather than the per-stage pipeline (sha
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 import weakref
@@ -64,7 +65,7 @@ class FusedCall:
     def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int,
                  options: RenderOptions):
         from ..camera import stratification
-        from ..textures import no_colors, pixel_spread
+        from ..textures import pixel_spread
 
         scene, accel, geo, table, plan = (prepared.scene, prepared.accel, prepared.geometry,
                                           prepared.table, prepared.plan)
@@ -109,8 +110,11 @@ class FusedCall:
                      bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow,
                      pos32, F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
                      pixel_spread(scene.camera.fov, frame.height, samples),
-                     *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
-        self._types = tuple(_any_key(a) for a in (*self.head, *self.samples, *self.rest))
+                     *(prepared.colors.kernel_args() if prepared.colors is not None
+                       else _no_colors(len(prepared.materials))))
+        self._types = tuple((a.dtype.char, a.ndim, a.flags.num & _SPEC_FLAGS)
+                            if type(a) is np.ndarray else (type(a),)
+                            for a in (*self.head, *self.samples, *self.rest))
 
     def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
         """tile_kernel.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
@@ -179,9 +183,13 @@ class FusedCall:
         return self.collect(RenderStats())
 
 
-def _any_key(a) -> tuple:
-    """_array_key of an array, the type of anything else (as aot.spec tells them apart)."""
-    return _array_key(a) if isinstance(a, np.ndarray) else (type(a),)
+@functools.lru_cache(maxsize=16)
+def _no_colors(n_materials: int) -> tuple:
+    """textures.no_colors(n).kernel_args(), made once per count (30 us a frame): the kernel
+    only reads them."""
+    from ..textures import no_colors
+
+    return no_colors(n_materials).kernel_args()
 
 
 def _array_key(a: np.ndarray) -> tuple:

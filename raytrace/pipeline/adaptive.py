@@ -94,18 +94,27 @@ def _second_difference_kernel(image, out, y0, y1):
                     last_in[c] = a
                     last_out[c] = a ** gamma
                 v[y - lo, x, c] = last_out[c]
-    two = np.float32(2)
     for y in range(y0, y1):
         ym, yc, yp = max(y - 1, 0) - lo, y - lo, min(y + 1, h - 1) - lo
-        for x in range(w):
-            xm, xp = max(x - 1, 0), min(x + 1, w - 1)
-            best = np.float32(0)
-            for c in range(3):
-                twice = two * v[yc, x, c]
-                for d in (v[yc, xm, c] + v[yc, xp, c], v[ym, x, c] + v[yp, x, c],
-                          v[ym, xm, c] + v[yp, xp, c], v[ym, xp, c] + v[yp, xm, c]):
-                    best = max(best, abs(d - twice))
-            out[y, x] = best
+        # the interior without the border clamps, in a loop LLVM vectorises; the same float32
+        # operations in the same order for every pixel, so the same bits
+        for x in range(1, w - 1):
+            out[y, x] = _contrast(v, ym, yc, yp, x - 1, x, x + 1)
+        for x in range(0, w, max(w - 1, 1)):          # the first and last columns
+            out[y, x] = _contrast(v, ym, yc, yp, max(x - 1, 0), x, min(x + 1, w - 1))
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def _contrast(v, ym, yc, yp, xm, x, xp):
+    """The largest |a + b - 2 c| over the four lines through v[yc, x] and the channels."""
+    best = np.float32(0)
+    for c in range(3):
+        twice = np.float32(2) * v[yc, x, c]
+        best = max(best, abs((v[yc, xm, c] + v[yc, xp, c]) - twice))
+        best = max(best, abs((v[ym, x, c] + v[yp, x, c]) - twice))
+        best = max(best, abs((v[ym, xm, c] + v[yp, xp, c]) - twice))
+        best = max(best, abs((v[ym, xp, c] + v[yp, xm, c]) - twice))
+    return best
 
 
 def second_difference_reference(image: np.ndarray) -> np.ndarray:

@@ -203,3 +203,67 @@ def test_a_forked_child_renders_with_its_own_thread_pool():
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["0"]
+
+
+def test_non_finite_values_are_zeroed_and_reported_once_per_frame(caplog):
+    # c_r c_l = 1e30 * 1e30 overflows float32 in the lit red channel: each such value becomes 0,
+    # and the frame's tiles (16 here, on 2 threads) report their sum in one warning
+    s = scene(lights=[{"type": "directional", "direction": [-0.4, -1, -0.3], "intensity": 1e30}],
+              materials={"shiny": {"diffuse": [1e30, 0.3, 0.2]}, "phong": {"diffuse": 0.5},
+                         "both": {"diffuse": 0.6}})
+    with caplog.at_level("WARNING", logger="raytrace"):
+        image = render(s, threads=2)
+    assert np.isfinite(image).all()
+    zeroed = int((image == 0).sum())
+    assert zeroed > 0 and (image[..., 1:] > 0).all()         # only the overflowing channel
+    messages = [r.getMessage() for r in caplog.records if "non-finite" in r.getMessage()]
+    assert messages == [f"replaced {zeroed} non-finite pixel values with 0 (please report this "
+                        "scene)"]
+
+
+def test_fused_group_tiles_cover_each_group_once_in_whole_packets(monkeypatch):
+    from raytrace.pipeline.tiles import fused_group_tiles
+
+    groups = [(30000, 1), (909, 4), (75, 9), (3, 16)]
+    tiles = fused_group_tiles(groups, workers=2)
+    for g, (n, samples) in enumerate(groups):
+        spans = sorted((s, e) for gg, s, e, k in tiles if gg == g and k == samples)
+        assert spans[0][0] == 0 and spans[-1][1] == n     # no gap or overlap below
+        assert all(a[1] == b[0] for a, b in zip(spans[:-1], spans[1:], strict=True))
+        # every tile but a group's last holds whole packets of 16 rays
+        assert all((e - s) * samples % config.EMBREE_PACKET == 0 for s, e in spans[:-1])
+    # a refining pass of 909 pixels x 4 is cut for both threads; enough tiles to balance
+    assert sum(1 for t in tiles if t[0] == 1) >= 2
+    assert len(tiles) >= 2 * config.FUSED_TILES_PER_THREAD
+    rays = [(e - s) * k for _, s, e, k in tiles]
+    assert rays == sorted(rays, reverse=True)                           # the largest first
+
+
+def test_run_tiles_keeps_order_works_on_the_caller_and_stops_at_an_error():
+    import threading
+    import time
+
+    from raytrace.pipeline.tiles import run_tiles
+
+    ran = []
+
+    def square(t):
+        ran.append(threading.get_ident())
+        time.sleep(0.001)        # both threads get tiles
+        return t * t
+
+    assert run_tiles(square, list(range(40)), 2) == [t * t for t in range(40)]
+    assert threading.get_ident() in ran and len(set(ran)) == 2     # the caller and one helper
+
+    started = []
+
+    def fails(t):
+        started.append(t)
+        if t == 3:
+            raise ValueError("tile 3")
+        time.sleep(0.001)
+        return t
+
+    with pytest.raises(ValueError, match="tile 3"):
+        run_tiles(fails, list(range(200)), 2)
+    assert len(started) < 20          # the tiles after the error were dropped, not run

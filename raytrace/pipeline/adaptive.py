@@ -40,7 +40,7 @@ from ..camera import CameraFrame
 from .aov import channel_count
 from .fused import FusedCall, fused_reason
 from .shade import render_tile
-from .tiles import block_order, group_tiles, run_tiles
+from .tiles import block_order, fused_group_tiles, group_tiles, run_tiles
 
 log = logging.getLogger("raytrace")
 
@@ -63,27 +63,38 @@ def second_difference(image: np.ndarray, workers: int = 1) -> np.ndarray:
     h = out.shape[0]
     bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
     edges = [h * b // bands for b in range(bands + 1)]
-    kernel = _compiled()
+    kernel = _compiled()["_second_difference_kernel"]
     run_tiles(lambda band: kernel(image, out, *band),
               list(zip(edges[:-1], edges[1:], strict=True)), workers)
     return out
 
 
-_KERNEL: list = []
+_JIT: list = []          # (function name, numba.njit options), in the order defined
+_compiled_now: dict = {}
 
 
-def _compiled():
-    """_second_difference_kernel compiled (Numba, cached on disk), Numba imported at the first
-    contrast measured: importing this module (an adaptive render's centre pass, 1 spp) loads no
-    Numba."""
-    if not _KERNEL:
-        from numba import njit
-
-        _KERNEL.append(njit(nogil=True, cache=True, error_model="numpy",
-                            boundscheck=False)(_second_difference_kernel))
-    return _KERNEL[0]
+def njit(**options):
+    """numba.njit with ``options``, applied to the function at the first contrast measured
+    (``_compiled``), not at this module's import: an adaptive render's centre pass (1 spp) loads
+    no Numba. The functions stay cached on disk as before."""
+    def later(function):
+        _JIT.append((function.__name__, options))
+        return function
+    return later
 
 
+def _compiled() -> dict:
+    """{name: Numba dispatcher} of this module's ``@njit`` functions, each made once and put in
+    the module's globals (where the kernels find the functions they call)."""
+    if not _compiled_now:
+        import numba
+
+        for name, options in _JIT:
+            _compiled_now[name] = globals()[name] = numba.njit(**options)(globals()[name])
+    return _compiled_now
+
+
+@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 def _second_difference_kernel(image, out, y0, y1):
     """second_difference of rows y0 <= y < y1 in one pass over the pixels
     (second_difference_reference's arithmetic, float32, edge pixels repeated at the border)."""
@@ -91,6 +102,11 @@ def _second_difference_kernel(image, out, y0, y1):
     lo, hi = max(y0 - 1, 0), min(y1 + 1, h)       # the band and the rows bordering it
     v = np.empty((hi - lo, w, 3), np.float32)
     gamma = np.float32(1.0 / 2.2)
+    # powf is most of this function (20-25 ns a call here), and most of an image repeats its
+    # left neighbour's value (background, flat surfaces under a directional light: 85% of the
+    # 200x150 diffuse scene's): the same input gives the same bits, so it is computed once
+    last_in = np.zeros(3, np.float32)
+    last_out = np.zeros(3, np.float32)      # 0 ** gamma == 0
     for y in range(lo, hi):
         for x in range(w):
             for c in range(3):
@@ -99,19 +115,31 @@ def _second_difference_kernel(image, out, y0, y1):
                     a = np.float32(0)
                 elif a > 1:
                     a = np.float32(1)
-                v[y - lo, x, c] = a ** gamma
-    two = np.float32(2)
+                if a != last_in[c]:
+                    last_in[c] = a
+                    last_out[c] = a ** gamma
+                v[y - lo, x, c] = last_out[c]
     for y in range(y0, y1):
         ym, yc, yp = max(y - 1, 0) - lo, y - lo, min(y + 1, h - 1) - lo
-        for x in range(w):
-            xm, xp = max(x - 1, 0), min(x + 1, w - 1)
-            best = np.float32(0)
-            for c in range(3):
-                twice = two * v[yc, x, c]
-                for d in (v[yc, xm, c] + v[yc, xp, c], v[ym, x, c] + v[yp, x, c],
-                          v[ym, xm, c] + v[yp, xp, c], v[ym, xp, c] + v[yp, xm, c]):
-                    best = max(best, abs(d - twice))
-            out[y, x] = best
+        # the interior without the border clamps, in a loop LLVM vectorises; the same float32
+        # operations in the same order for every pixel, so the same bits
+        for x in range(1, w - 1):
+            out[y, x] = _contrast(v, ym, yc, yp, x - 1, x, x + 1)
+        for x in range(0, w, max(w - 1, 1)):          # the first and last columns
+            out[y, x] = _contrast(v, ym, yc, yp, max(x - 1, 0), x, min(x + 1, w - 1))
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def _contrast(v, ym, yc, yp, xm, x, xp):
+    """The largest |a + b - 2 c| over the four lines through v[yc, x] and the channels."""
+    best = np.float32(0)
+    for c in range(3):
+        twice = np.float32(2) * v[yc, x, c]
+        best = max(best, abs((v[yc, xm, c] + v[yc, xp, c]) - twice))
+        best = max(best, abs((v[ym, x, c] + v[yp, x, c]) - twice))
+        best = max(best, abs((v[ym, xm, c] + v[yp, xp, c]) - twice))
+        best = max(best, abs((v[ym, xp, c] + v[yp, xm, c]) - twice))
+    return best
 
 
 def second_difference_reference(image: np.ndarray) -> np.ndarray:
@@ -189,9 +217,9 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     # (rows of 16 pixels cost the first pass 1.5-1.8x the time); each pixel's colour is the same
     # in any order
     order = block_order(width, height)
-    image = np.empty((width * height, channel_count(prepared.scene)), np.float32)
-    image[order] = _render_groups(prepared, frame, [(order, 1)], options, stats)[0]
-    image = image.reshape(height, width, -1)           # colour, then any AOV channels (aov.py)
+    flat = np.empty((width * height, channel_count(prepared.scene)), np.float32)
+    _render_groups(prepared, frame, [(order, 1)], options, stats, flat)
+    image = flat.reshape(height, width, -1)            # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
     counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
@@ -204,42 +232,37 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
     groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts,
                                                       list(starts[1:]) + [len(order)], strict=True)]
-    if groups:
-        flat = image.reshape(width * height, -1)
-        for (pixels, _), colour in zip(groups,
-                                       _render_groups(prepared, frame, groups, options, stats),
-                                       strict=True):
-            flat[pixels] = colour
+    if groups:                        # their colours replace the centre samples
+        _render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts
 
 
-def _render_groups(prepared, frame, groups, options, stats):
-    """Colours (P, C) float32 of each (pixels, samples) group, all their tiles on one thread
-    pool (a pool per group would leave a core idle at the end of each)."""
-    channels = channel_count(prepared.scene)
-    outs = [np.empty((len(pixels), channels), dtype=np.float32) for pixels, _ in groups]
+def _render_groups(prepared, frame, groups, options, stats, image):
+    """Render each (pixels, samples) group into its rows of ``image`` (W*H, C) float32 (the
+    compiled tiles write them in place), all the groups' tiles on one thread pool (a pool per
+    group would leave a core idle at the end of each)."""
     workers = options.threads or os.cpu_count() or 1
-    tiles = group_tiles([(len(pixels), samples) for pixels, samples in groups], options.tile_rays,
-                        workers)
-
     fused = fused_reason(prepared, options) is None
+    sizes = [(len(pixels), samples) for pixels, samples in groups]
+    tiles = (fused_group_tiles(sizes, workers) if fused
+             else group_tiles(sizes, options.tile_rays, workers))
     # the compiled path: one FusedCall per sample count (its arguments and kernel are made once)
     calls = {samples: FusedCall(prepared, frame, samples, options)
              for _, samples in groups} if fused else {}
 
     def run(tile):
         g, start, end, samples = tile
-        tile_stats = type(stats)()
-        pixels = groups[g][0][start:end]
+        pixels = np.ascontiguousarray(groups[g][0][start:end], np.int64)
         # both replace any non-finite value by 0 (no NaN or Inf reaches an image)
         if fused:
-            tile_stats.add(calls[samples](np.ascontiguousarray(pixels, np.int64),
-                                          np.arange(start, end, dtype=np.int64), outs[g]))
-        else:
-            outs[g][start:end] = render_tile(prepared, frame, pixels, samples, options,
-                                             tile_stats)
+            calls[samples].tile(pixels, pixels, image)
+            return None
+        tile_stats = type(stats)()
+        image[pixels] = render_tile(prepared, frame, pixels, samples, options, tile_stats)
         return tile_stats
 
     for r in run_tiles(run, tiles, workers):
-        stats.add(r)
-    return outs
+        if r is not None:
+            stats.add(r)
+    for call in calls.values():
+        call.collect(stats)

@@ -3,19 +3,32 @@ frame, and when a render takes that path rather than the per-stage pipeline (sha
 
 from __future__ import annotations
 
+import functools
+import os
 import time
+import weakref
 
 import numpy as np
 
 from .. import config
 from ..camera import CameraFrame
 from ..lights import directional_rows
+from . import tile_counters as _tile
 from .options import RenderOptions, RenderStats
 from .prepare import Prepared
 from .tiles import report_non_finite
 from .warmup import announce_compilation
 
 F32 = np.float32
+# FusedCall._resolve: {accelerator: {argument types and settings: tile kernel}}
+_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# what aot.render_tile's answer depends on besides the argument types (aot.enabled, the kernel
+# folder: aot.kernel_dir and io/cache.cache_dir)
+_AOT_ENVIRONMENT = ("RAYTRACE_AOT", "RAYTRACE_KERNEL_DIR", "RAYTRACE_CACHE_DIR",
+                    "XDG_CACHE_HOME", "HOME")
+_N_COUNTERS, _N_STAGES = _tile.N_COUNTERS, len(_tile.STAGES)
+# NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED | NPY_ARRAY_WRITEABLE (numpy/ndarraytypes.h)
+_SPEC_FLAGS = 0x0001 | 0x0100 | 0x0400
 
 
 def fused_reason(prepared: Prepared, options: RenderOptions) -> str | None:
@@ -52,7 +65,7 @@ class FusedCall:
     def __init__(self, prepared: Prepared, frame: CameraFrame, samples: int,
                  options: RenderOptions):
         from ..camera import stratification
-        from ..textures import no_colors, pixel_spread
+        from ..textures import pixel_spread
 
         scene, accel, geo, table, plan = (prepared.scene, prepared.accel, prepared.geometry,
                                           prepared.table, prepared.plan)
@@ -84,6 +97,8 @@ class FusedCall:
                   else np.zeros((1, 3, 3), np.float32))
         cols, rows = stratification(samples)
         background = np.asarray((0, 0, 0) if scene.image.alpha else scene.image.background, F32)
+        self._done: list = []       # (counters and stage cycles, CPU seconds) of each tile
+        self._accel = accel
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
                         frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
@@ -95,42 +110,92 @@ class FusedCall:
                      bool(plan.specular), bool(plan.lit), kind, vec, axis, color, cosines, shadow,
                      pos32, F32(config.SHADOW_DISTANCE_SHRINK), prepared.per_hit_color,
                      pixel_spread(scene.camera.fov, frame.height, samples),
-                     *(prepared.colors or no_colors(len(prepared.materials))).kernel_args())
+                     *(prepared.colors.kernel_args() if prepared.colors is not None
+                       else _no_colors(len(prepared.materials))))
+        self._types = tuple((a.dtype.char, a.ndim, a.flags.num & _SPEC_FLAGS)
+                            if type(a) is np.ndarray else (type(a),)
+                            for a in (*self.head, *self.samples, *self.rest))
 
     def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
         """tile_kernel.render_tile's arguments for rendering ``pixels`` into ``out[dest]``."""
         return (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
 
-    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
-        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats."""
-        from . import aot
-        from . import tile_counters as tile
-
-        counters = np.zeros(tile.N_COUNTERS, np.int64)
-        cycles = np.zeros(len(tile.STAGES), np.int64)
-        args = self.arguments(pixels, dest, out, counters, cycles)
-        key = aot.spec((pixels, dest, out))
+    def tile(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> None:
+        """Render ``pixels`` into ``out[dest]``, the tile's counts kept for ``collect`` (from
+        any thread). A frame's tiles cost no more Python than the kernel call: a RenderStats
+        per tile (dictionaries, the stage split) took about as long as the call itself on
+        the 1,900-pixel tiles of a 200x150 frame."""
+        counts = np.zeros(_N_COUNTERS + _N_STAGES, np.int64)     # one array for collect
+        counters, cycles = counts[:_N_COUNTERS], counts[_N_COUNTERS:]
+        args = (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+        key = (_array_key(pixels), _array_key(dest), _array_key(out))
         resolved = self._resolved
         if resolved is None or resolved[0] != key:
-            # ahead of time when it can, else Numba's
-            resolved = self._resolved = (key, aot.render_tile(args))
-            self.kernel = aot.describe(resolved[1])
-        kernel = resolved[1]
+            resolved = self._resolved = (key, self._resolve(args, key))
         t = time.thread_time()
-        kernel(*args)
-        cpu = time.thread_time() - t
-        stats = RenderStats()
-        stats.rays["primary"], stats.rays["shadow"] = (int(counters[tile.PRIMARY]),
-                                                       int(counters[tile.SHADOW]))
-        stats.work.update(hits=int(counters[tile.HITS]),
-                          interpolated_normals=int(counters[tile.INTERPOLATED]),
-                          light_evaluations=int(counters[tile.LIGHT_EVALUATIONS]),
-                          highlights=int(counters[tile.HIGHLIGHTS]))
-        total = int(cycles.sum())
-        stats.seconds = {name: cpu * int(c) / total if total > 0 else 0.0
-                         for name, c in zip(tile.STAGES, cycles, strict=True)}
-        report_non_finite(int(counters[tile.NON_FINITE]))   # tile_kernel.py replaced them by 0
+        resolved[1](*args)
+        self._done.append((counts, time.thread_time() - t))   # atomic under the GIL
+
+    def _resolve(self, args: tuple, key: tuple):
+        """aot.render_tile(args) (ahead of time when it can, else Numba's), remembered for the
+        frames of one scene: the look-up (every argument's type, the kernel folder) took
+        0.25 ms of Python per frame. Remembered per accelerator, by the argument types and
+        the settings aot.render_tile reads (so a changed RAYTRACE_AOT or kernel folder looks
+        again)."""
+        from . import aot
+
+        memo = _KERNELS.setdefault(self._accel, {})
+        full = (key, self._types, *(os.environ.get(name) for name in _AOT_ENVIRONMENT))
+        kernel = memo.get(full)
+        if kernel is None:
+            kernel = memo[full] = aot.render_tile(args)
+        self.kernel = aot.describe(kernel)
+        return kernel
+
+    def collect(self, stats: RenderStats) -> RenderStats:
+        """Add the rays, work and stage times of the tiles rendered since the last collect to
+        ``stats`` (each tile's CPU time split in the ratios of its stage cycles) and report
+        any non-finite values they replaced; returns ``stats``."""
+        done, self._done = self._done, []
+        if not done:
+            return stats
+        counts = np.array([c for c, _ in done])                    # (tiles, counters + stages)
+        counters = counts[:, :_N_COUNTERS].sum(axis=0).tolist()
+        cycles = counts[:, _N_COUNTERS:]
+        totals = cycles.sum(axis=1)
+        cpu = np.array([t for _, t in done])
+        share = np.divide(cpu, totals, out=np.zeros_like(cpu), where=totals > 0)
+        seconds = (share @ cycles).tolist()
+        stats.add(RenderStats(
+            rays={"primary": counters[_tile.PRIMARY], "shadow": counters[_tile.SHADOW]},
+            work={"hits": counters[_tile.HITS],
+                  "interpolated_normals": counters[_tile.INTERPOLATED],
+                  "light_evaluations": counters[_tile.LIGHT_EVALUATIONS],
+                  "highlights": counters[_tile.HIGHLIGHTS]},
+            seconds=dict(zip(_tile.STAGES, seconds, strict=True))))
+        report_non_finite(counters[_tile.NON_FINITE])   # tile_kernel.py replaced them by 0
         return stats
+
+    def __call__(self, pixels: np.ndarray, dest: np.ndarray, out: np.ndarray) -> RenderStats:
+        """Render ``pixels`` into ``out[dest]``; returns the tile's RenderStats (one tile on
+        its own: a frame's tiles use ``tile`` and ``collect``)."""
+        self.tile(pixels, dest, out)
+        return self.collect(RenderStats())
+
+
+@functools.lru_cache(maxsize=16)
+def _no_colors(n_materials: int) -> tuple:
+    """textures.no_colors(n).kernel_args(), made once per count (30 us a frame): the kernel
+    only reads them."""
+    from ..textures import no_colors
+
+    return no_colors(n_materials).kernel_args()
+
+
+def _array_key(a: np.ndarray) -> tuple:
+    """What aot.spec tells apart in an array (dtype, ndim, C-contiguous, aligned, writeable),
+    read in three attribute look-ups (aot.spec's loop took 10 us per tile)."""
+    return a.dtype.char, a.ndim, a.flags.num & _SPEC_FLAGS
 
 
 def fused_placeholder_args() -> tuple:

@@ -3,6 +3,7 @@
     python tools/profile_tile.py            # bench_speed's 640x480 / 1 spp scene, 1 thread
     python tools/profile_tile.py --size 200 150 16 --threads 2
     python tools/profile_tile.py --report docs/benchmarks/2026-12-17-profile.md
+    python tools/profile_tile.py --diffuse --size 200 150 1   # bench_accuracy's diffuse scene
 
 Runs ``perf record`` (Linux perf; without hardware counters, as in most VMs, it samples the CPU
 clock) on a worker process that renders bench_speed's scene (tools/bench_speed.py: the bunny on
@@ -76,6 +77,9 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--renders", type=int, default=30)
     ap.add_argument("--mesh", type=Path, default=ROOT / "scenes" / "meshes" / "bunny.obj")
+    ap.add_argument("--diffuse", action="store_true",
+                    help="bench_accuracy's diffuse scene (a subdivision-6 icosphere on a "
+                         "40-wide plane, one shadowed sun) instead of the mesh")
     ap.add_argument("--report", type=Path, help="write the shares as a Markdown report here")
     args = ap.parse_args()
     load = os.getloadavg()
@@ -83,7 +87,15 @@ def main():
     from bench_speed import bench_scene
 
     work = Path(tempfile.mkdtemp(prefix="raytrace-profile-"))
-    yaml = bench_scene(args.mesh, work, *args.size)
+    if args.diffuse:
+        import yaml as pyyaml
+
+        from raytrace.testing.scenes import showcase_like
+
+        yaml = work / "diffuse.yaml"
+        yaml.write_text(pyyaml.safe_dump(showcase_like(*args.size, 6, diffuse_only=True)))
+    else:
+        yaml = bench_scene(args.mesh, work, *args.size)
     # the JIT kernel: the ahead-of-time module (aot.py) gives perf no function names
     env = dict(os.environ, NUMBA_CACHE_DIR=str(work / "numba"), RAYTRACE_AOT="0")
     data = work / "perf.data"

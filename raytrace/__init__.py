@@ -10,14 +10,7 @@ modules behind them: framing (load_scene), pipeline.render, pipeline.prepare, pi
 turntables.orbit (docs/architecture.md).
 """
 
-import importlib as _importlib
-
 from .errors import ClusterError, InputError, OutputError, SceneError
-
-# the dataclasses' methods compiled once (io/dataclass_code.py); imported by name, not by an
-# import statement, so that aot._kernel_sources (which reads those) does not count it among the
-# compiled tile kernel's sources: an edit there changes no kernel
-_importlib.import_module(".io.dataclass_code", __name__).install()
 
 __version__ = "0.1.0"   # the one source: pyproject.toml reads it ([tool.setuptools.dynamic])
 
@@ -33,7 +26,9 @@ __all__ = ["InputError", "SceneError", "OutputError", "ClusterError", "RenderOpt
 
 def __getattr__(name):
     if name in _LAZY:
-        value = getattr(_importlib.import_module(_LAZY[name]), name)
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'raytrace' has no attribute {name!r}")

@@ -34,7 +34,6 @@ import math
 import os
 
 import numpy as np
-from numba import njit
 
 from .. import config
 from ..camera import CameraFrame
@@ -64,9 +63,35 @@ def second_difference(image: np.ndarray, workers: int = 1) -> np.ndarray:
     h = out.shape[0]
     bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
     edges = [h * b // bands for b in range(bands + 1)]
-    run_tiles(lambda band: _second_difference_kernel(image, out, *band),
+    kernel = _compiled()["_second_difference_kernel"]
+    run_tiles(lambda band: kernel(image, out, *band),
               list(zip(edges[:-1], edges[1:], strict=True)), workers)
     return out
+
+
+_JIT: list = []          # (function name, numba.njit options), in the order defined
+_compiled_now: dict = {}
+
+
+def njit(**options):
+    """numba.njit with ``options``, applied to the function at the first contrast measured
+    (``_compiled``), not at this module's import: an adaptive render's centre pass (1 spp) loads
+    no Numba. The functions stay cached on disk as before."""
+    def later(function):
+        _JIT.append((function.__name__, options))
+        return function
+    return later
+
+
+def _compiled() -> dict:
+    """{name: Numba dispatcher} of this module's ``@njit`` functions, each made once and put in
+    the module's globals (where the kernels find the functions they call)."""
+    if not _compiled_now:
+        import numba
+
+        for name, options in _JIT:
+            _compiled_now[name] = globals()[name] = numba.njit(**options)(globals()[name])
+    return _compiled_now
 
 
 @njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)

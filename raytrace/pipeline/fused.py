@@ -112,8 +112,7 @@ class FusedCall:
                      pixel_spread(scene.camera.fov, frame.height, samples),
                      *(prepared.colors.kernel_args() if prepared.colors is not None
                        else _no_colors(len(prepared.materials))))
-        self._types = tuple((a.dtype.char, a.ndim, a.flags.num & _SPEC_FLAGS)
-                            if type(a) is np.ndarray else (type(a),)
+        self._types = tuple(_array_key(a) if type(a) is np.ndarray else (type(a),)
                             for a in (*self.head, *self.samples, *self.rest))
 
     def arguments(self, pixels, dest, out, counters, cycles) -> tuple:
@@ -127,7 +126,7 @@ class FusedCall:
         the 1,900-pixel tiles of a 200x150 frame."""
         counts = np.zeros(_N_COUNTERS + _N_STAGES, np.int64)     # one array for collect
         counters, cycles = counts[:_N_COUNTERS], counts[_N_COUNTERS:]
-        args = (*self.head, pixels, dest, *self.samples, *self.rest, out, counters, cycles)
+        args = self.arguments(pixels, dest, out, counters, cycles)
         key = (_array_key(pixels), _array_key(dest), _array_key(out))
         resolved = self._resolved
         if resolved is None or resolved[0] != key:

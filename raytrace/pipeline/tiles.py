@@ -111,44 +111,39 @@ def fused_pixels_per_tile(n_pixels: int, samples: int, workers: int) -> int:
     return max(16, -(-per_tile // 16) * 16)
 
 
-def group_tiles(groups, tile_rays: int, workers: int) -> list[tuple[int, int, int, int]]:
+def group_tiles(groups, tile_rays: int, workers: int, *, per_thread: int | None = None,
+                min_rays: int | None = None, packet: int = 1) -> list[tuple[int, int, int, int]]:
     """Tiles (group, start, end, samples) over groups of (pixel count, samples per pixel) (the
     passes of an adaptive render), the largest first so the last ones to finish are short. Rays
-    per tile as pixels_per_tile cuts a whole image: at least config.TILES_PER_THREAD tiles per
-    thread over all groups, none under config.MIN_TILE_RAYS (unless its group is smaller)."""
+    per tile as pixels_per_tile cuts a whole image: at least ``per_thread`` tiles per thread
+    over all groups (default config.TILES_PER_THREAD), none under ``min_rays`` (default
+    config.MIN_TILE_RAYS) unless its group is smaller. ``packet`` > 1: each tile a whole
+    number of packets of that many rays where the group's sample count allows."""
+    per_thread = config.TILES_PER_THREAD if per_thread is None else per_thread
+    min_rays = config.MIN_TILE_RAYS if min_rays is None else min_rays
     rays = sum(n * samples for n, samples in groups)
     if workers > 1:
-        tile_rays = min(tile_rays,
-                        max(-(-rays // (workers * config.TILES_PER_THREAD)), config.MIN_TILE_RAYS))
+        tile_rays = min(tile_rays, max(-(-rays // (workers * per_thread)), min_rays))
     tiles = []
     for g, (n, samples) in enumerate(groups):
-        per_tile = max(1, tile_rays // samples)
+        if packet > 1:
+            step = packet // math.gcd(packet, samples)     # pixels per whole number of packets
+            per_tile = -(-max(1, -(-tile_rays // samples)) // step) * step
+        else:
+            per_tile = max(1, tile_rays // samples)
         tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
     tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
     return tiles
 
 
 def fused_group_tiles(groups, workers: int) -> list[tuple[int, int, int, int]]:
-    """group_tiles for the compiled path: config.FUSED_TILE_RAYS rays per tile, fewer so that
-    each thread gets config.FUSED_TILES_PER_THREAD tiles over all groups, none under
-    config.FUSED_MIN_TILE_RAYS (unless its group is smaller), each a whole number of packets
-    where the group's sample count allows. An adaptive render's refining pass is a few
-    thousand rays on the edges, the dearest rays of the image: group_tiles' 4,096-ray minimum
-    left it one tile, on one thread."""
-    rays = sum(n * samples for n, samples in groups)
-    tile_rays = config.FUSED_TILE_RAYS
-    if workers > 1:
-        tile_rays = min(tile_rays, max(-(-rays // (workers * config.FUSED_TILES_PER_THREAD)),
-                                       config.FUSED_MIN_TILE_RAYS))
-    packet = config.EMBREE_PACKET
-    tiles = []
-    for g, (n, samples) in enumerate(groups):
-        step = packet // math.gcd(packet, samples)     # pixels per whole number of packets
-        per_tile = max(1, -(-tile_rays // samples))
-        per_tile = -(-per_tile // step) * step
-        tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
-    tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
-    return tiles
+    """group_tiles for the compiled path: config.FUSED_TILE_RAYS rays per tile,
+    config.FUSED_TILES_PER_THREAD per thread, none under config.FUSED_MIN_TILE_RAYS, in whole
+    packets. An adaptive render's refining pass is a few thousand rays on the edges, the
+    dearest rays of the image: group_tiles' 4,096-ray minimum left it one tile, on one thread."""
+    return group_tiles(groups, config.FUSED_TILE_RAYS, workers,
+                       per_thread=config.FUSED_TILES_PER_THREAD,
+                       min_rays=config.FUSED_MIN_TILE_RAYS, packet=config.EMBREE_PACKET)
 
 
 def report_non_finite(count: int) -> None:

@@ -99,63 +99,28 @@ def _file(w: int, h: int, bits: int, c: int, srgb: bool, idat: bytes) -> bytes:
                                 for kind, body in chunks)
 
 
-def _deflate(raw: np.ndarray, level: int) -> bytes:
-    """The zlib stream (RFC 1950) of ``raw``'s bytes. A large image is deflated in two halves
-    on two threads (zlib lets go of the GIL), as pigz does: the first half's raw deflate ends
-    in a full flush (byte-aligned, no final block), the second's is the stream's end, and the
-    Adler-32 is of the whole."""
+def _deflate(raw: np.ndarray, level: int, fill=None) -> bytes:
+    """The zlib stream (RFC 1950) of ``raw``'s bytes, (H, stride) uint8. A large image is
+    deflated in two halves of rows on two threads (zlib lets go of the GIL), as pigz does: the
+    first half's raw deflate ends in a full flush (byte-aligned, no final block), the second's
+    is the stream's end, and the Adler-32 is of the whole. ``fill(y0, y1)``, if given, first
+    writes raw's rows y0 <= y < y1, on the thread that deflates them."""
+    h = raw.shape[0]
     data = raw.reshape(-1).data
     if raw.nbytes < _PARALLEL_BYTES:
+        if fill is not None:
+            fill(0, h)
         return zlib.compress(data, level)
-    half = raw.shape[0] // 2 * raw.shape[1]
+    mid = h // 2
     parts: list[bytes] = [b"", b""]
-
-    def first():
-        co = zlib.compressobj(level, zlib.DEFLATED, -15)
-        parts[0] = co.compress(data[:half]) + co.flush(zlib.Z_FULL_FLUSH)
-
-    thread = threading.Thread(target=first, name="raytrace-png")
-    thread.start()
-    co = zlib.compressobj(level, zlib.DEFLATED, -15)
-    parts[1] = co.compress(data[half:]) + co.flush()
-    thread.join()
-    return (b"\x78\x9c" + parts[0] + parts[1]
-            + struct.pack(">I", zlib.adler32(data)))
-
-
-def srgb_png(pixels: np.ndarray, level: int = config.PNG_ZLIB_LEVEL) -> bytes:
-    """``encode_png(to_levels(srgb_encode(pixels)))`` of (H, W, C) linear float32 ``pixels``
-    (C = 1 or 3), the same bytes, made on two threads: each takes the half of the rows that
-    _deflate gives it and encodes, filters and deflates them itself, in bands of _BAND_ROWS
-    rows (every step is elementwise, so a band's levels are the whole image's; band-sized
-    temporaries stay in the cache, where image-sized ones cost a page fault per 4 KiB). The
-    second half's Up filter starts from the levels of the row above it, computed again."""
-    h, w, c = pixels.shape
-    width = w * c
-    if c not in (1, 3) or h < 2 or h * (width + 1) < _PARALLEL_BYTES:
-        return encode_png(to_levels(srgb_encode(pixels)), level=level)
-    raw = np.empty((h, width + 1), np.uint8)
-    raw[:, 0] = 2                                      # filter type Up
-    mid = h // 2                                       # _deflate's split
-    parts: list[bytes] = [b"", b""]
+    failed: list[BaseException] = []
 
     def half(k: int, y0: int, y1: int) -> None:
-        top = max(y0 - 1, 0)                           # the row above the half, for its filter
-        levels = np.empty((y1 - top, width), np.uint8)
-        for s in range(top, y1, _BAND_ROWS):
-            e = min(s + _BAND_ROWS, y1)
-            levels[s - top:e - top] = to_levels(srgb_encode(pixels[s:e])).reshape(e - s, width)
-        rows = raw[y0:y1, 1:]
-        if y0 == 0:
-            rows[0] = levels[0]
-            np.subtract(levels[1:], levels[:-1], out=rows[1:])
-        else:
-            np.subtract(levels[1:], levels[:-1], out=rows)
+        if fill is not None:
+            fill(y0, y1)
         co = zlib.compressobj(level, zlib.DEFLATED, -15)
         parts[k] = co.compress(raw[y0:y1].reshape(-1).data) + co.flush(
             zlib.Z_FULL_FLUSH if k == 0 else zlib.Z_FINISH)
-
-    failed: list[BaseException] = []
 
     def first() -> None:
         try:
@@ -171,8 +136,37 @@ def srgb_png(pixels: np.ndarray, level: int = config.PNG_ZLIB_LEVEL) -> bytes:
         thread.join()
     if failed:
         raise failed[0]
-    idat = b"\x78\x9c" + parts[0] + parts[1] + struct.pack(">I", zlib.adler32(raw.reshape(-1).data))
-    return _file(w, h, 8, c, True, idat)
+    return b"\x78\x9c" + parts[0] + parts[1] + struct.pack(">I", zlib.adler32(data))
+
+
+def srgb_png(pixels: np.ndarray, level: int = config.PNG_ZLIB_LEVEL) -> bytes:
+    """``encode_png(to_levels(srgb_encode(pixels)))`` of (H, W, C) linear float32 ``pixels``
+    (C = 1 or 3), the same bytes, made on two threads: each encodes, filters and deflates the
+    half of the rows that _deflate gives it, in bands of _BAND_ROWS rows (every step is
+    elementwise, so a band's levels are the whole image's; band-sized temporaries stay in the
+    cache, where image-sized ones cost a page fault per 4 KiB). The second half's Up filter
+    starts from the levels of the row above it, computed again."""
+    h, w, c = pixels.shape
+    width = w * c
+    if c not in (1, 3) or h < 2 or h * (width + 1) < _PARALLEL_BYTES:
+        return encode_png(to_levels(srgb_encode(pixels)), level=level)
+    raw = np.empty((h, width + 1), np.uint8)
+    raw[:, 0] = 2                                      # filter type Up
+
+    def fill(y0: int, y1: int) -> None:
+        top = max(y0 - 1, 0)                           # the row above the half, for its filter
+        levels = np.empty((y1 - top, width), np.uint8)
+        for s in range(top, y1, _BAND_ROWS):
+            e = min(s + _BAND_ROWS, y1)
+            levels[s - top:e - top] = to_levels(srgb_encode(pixels[s:e])).reshape(e - s, width)
+        rows = raw[y0:y1, 1:]
+        if y0 == 0:
+            rows[0] = levels[0]
+            np.subtract(levels[1:], levels[:-1], out=rows[1:])
+        else:
+            np.subtract(levels[1:], levels[:-1], out=rows)
+
+    return _file(w, h, 8, c, True, _deflate(raw, level, fill))
 
 
 def write_srgb_png(path: str | Path, pixels: np.ndarray) -> None:

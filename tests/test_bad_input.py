@@ -155,6 +155,29 @@ def test_an_output_that_cannot_be_written_is_an_output_error_exit_2_and_no_file(
     assert sorted(os.listdir(tmp_path)) == ["scene.yaml", "tri.obj"]
 
 
+def test_ctrl_c_just_after_the_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """Ctrl-C is raised between bytecodes: landing after os.open made the temporary file and
+    before atomic_output's try covers it, it must still leave no file behind."""
+    import os
+
+    from raytrace.io import atomic
+
+    class InterruptedClose:       # os, as atomic.py sees it: Ctrl-C arrives at os.close
+        def __getattr__(self, name):
+            return getattr(os, name)
+
+        @staticmethod
+        def close(fd):
+            os.close(fd)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(atomic, "os", InterruptedClose())
+    with pytest.raises(KeyboardInterrupt):
+        with atomic.atomic_output(tmp_path / "out.png"):
+            pass
+    assert os.listdir(tmp_path) == []
+
+
 def test_a_cluster_that_cannot_be_used_is_a_cluster_error():
     from raytrace.distributed.cluster import connect
     from raytrace.errors import ClusterError, InputError

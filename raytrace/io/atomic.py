@@ -48,4 +48,10 @@ def _new_temp(path: Path) -> str:
             return str(tmp)
         except FileExistsError:
             continue
+        except BaseException:
+            # Ctrl-C is raised between bytecodes, so it can land after the file was made and
+            # before atomic_output's cleanup covers it: the file is removed here
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
     raise OutputError("cannot create a temporary file for this output", str(path))

@@ -21,6 +21,11 @@ then JSON then the arrays: one that is truncated, corrupt, of another format or 
 key is rebuilt and rewritten, never used. Entries are written to a temporary file and renamed
 (atomic.py), so processes writing the same entry at once leave one complete entry. Any error
 of the cache itself (a read-only folder, a full disk) only costs the rebuild.
+
+The scene's packed geometry (surface.PackedGeometry: the meshes concatenated, with their
+triangle records in Embree's frame) is an entry of the same kind in ``packed/`` (``pack``),
+keyed by the entry keys of the meshes it packs and their material-table indices. Entries are
+mapped into memory, not read (``_read``).
 """
 
 from __future__ import annotations
@@ -30,11 +35,13 @@ import hashlib
 import importlib
 import json
 import logging
+import mmap
 import os
 import re
 import struct
 import threading
 import time
+import weakref
 import zlib
 from pathlib import Path
 
@@ -51,7 +58,8 @@ _UNCACHED_SHAPES = ("plane",)
 
 log = logging.getLogger("raytrace")
 
-stats = {"hits": 0, "misses": 0, "rebuilt": 0, "unwritable": 0}   # counts, for tests and --stats
+stats = {"hits": 0, "misses": 0, "rebuilt": 0, "unwritable": 0,   # counts, for tests and --stats
+         "packed hits": 0, "packed misses": 0, "packed rebuilt": 0}
 _enabled = True
 
 
@@ -77,8 +85,12 @@ def cache_dir() -> Path:
 
 def build(obj, scene_file: str, builder):
     """``builder(obj, scene_file)`` (geometry.build_object), through the cache."""
-    if not enabled() or obj.shape in _UNCACHED_SHAPES:
+    if not enabled():
         return builder(obj, scene_file)
+    if obj.shape in _UNCACHED_SHAPES:
+        mesh = builder(obj, scene_file)
+        _remember(mesh, entry_key(obj))              # its settings make it: for pack's key
+        return mesh
     if obj.shape == "mesh" and not Path(obj.mesh).is_file():
         return builder(obj, scene_file)              # the builder reports it
     try:
@@ -92,11 +104,61 @@ def build(obj, scene_file: str, builder):
         stats["hits"] += 1
         for template in messages:                    # the build's warnings, for this object
             log.warning("%s", _fill(template, scene_file, obj.key))
-        return dataclasses.replace(mesh, material=obj.material, key=obj.key)
+        return _remember(dataclasses.replace(mesh, material=obj.material, key=obj.key), key)
     stats["rebuilt" if path.exists() else "misses"] += 1
     with _Capture() as captured:
         mesh = builder(obj, scene_file)
     _write(path, key, mesh, [_template(m, scene_file, obj.key) for m in captured.messages])
+    return _remember(mesh, key)
+
+
+def pack(meshes, material_index, packer):
+    """``packer(meshes, material_index)`` (surface.PackedGeometry.from_meshes: the scene's
+    meshes concatenated, with their triangle records in Embree's frame), through the cache.
+
+    The entry's key is the meshes' own entry keys (what each mesh is made of: its file, settings
+    and the package's source, surface.py's and accel.py's included), in order, and the
+    material-table index each mesh's faces take (surface.material_indices); the frame's origin
+    follows from the meshes. Meshes this cache did not make (the cache off, a mesh built
+    elsewhere) are packed, not cached. Packing the showcase took 35-50 ms, most of it new
+    memory faulted in (docs/performance.md, start-up)."""
+    keys = [_key_of(m) for m in meshes]
+    if not (enabled() and meshes) or None in keys:
+        return packer(meshes, material_index)
+    from .surface import material_indices
+
+    key = _hash(json.dumps([FORMAT, "packed", keys,
+                            [material_indices(m, material_index) for m in meshes]]).encode())
+    key = key.hexdigest()
+    path = cache_dir() / "packed" / f"{key}.pack"
+    found = _read(path, key)
+    if found is not None:
+        stats["packed hits"] += 1
+        return found[0]
+    stats["packed rebuilt" if path.exists() else "packed misses"] += 1
+    geometry = packer(meshes, material_index)
+    _write(path, key, geometry, [])
+    return geometry
+
+
+# id(mesh) -> (a weak reference to the mesh, its entry key), for the meshes build returned
+_KEYS: dict[int, tuple] = {}
+
+
+def _key_of(mesh) -> str | None:
+    ref, key = _KEYS.get(id(mesh), (None, None))
+    return key if ref is not None and ref() is mesh else None
+
+
+def _remember(mesh, key: str):
+    """``mesh``, noted as made by the entry ``key`` (while it lives)."""
+    ident = id(mesh)
+
+    def forget(ref):
+        if _KEYS.get(ident, (None,))[0] is ref:
+            del _KEYS[ident]
+
+    _KEYS[ident] = (weakref.ref(mesh, forget), key)
     return mesh
 
 
@@ -313,15 +375,19 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
 
 
 def _read(path: Path, key: str):
-    """(mesh, message templates) of a valid entry for ``key``, else None."""
+    """(mesh, message templates) of a valid entry for ``key``, else None.
+
+    The entry is mapped, not read: its arrays are views of the page cache's pages (a private
+    mapping, copied on a write), where a read into new memory costs this short process a page
+    fault per 4 KiB on top (the showcase's bunny: 1,430 faults and 12-15 ms against 41 and
+    4-7 ms, CRC included). Entries are replaced by a rename, never rewritten in place, so a
+    mapped entry's file keeps its bytes while it is in use."""
     try:
         with open(path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            buf = bytearray(size)
-            if f.readinto(buf) != size:
-                return None
-    except OSError:
+            buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
+    except (OSError, ValueError):                    # ValueError: an empty file
         return None
+    size = len(buf)
     try:
         if size < _HEADER.size:
             raise ValueError("truncated header")

@@ -120,11 +120,19 @@ def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> n
 
 def _face_materials(mesh, material_index) -> np.ndarray:
     """(F,) int32 material-table index of each face of one mesh."""
+    indices = material_indices(mesh, material_index)
     if mesh.face_material is None:
-        return np.full(len(mesh.faces), material_index[mesh.material], np.int32)
-    table = np.array([material_index[m] for m in mesh.file_materials] + [material_index[""]],
-                     np.int32)
-    return table[mesh.face_material]          # -1 (no file material) picks the default, last
+        return np.full(len(mesh.faces), indices[0], np.int32)
+    return np.array(indices, np.int32)[mesh.face_material]   # -1 (no file material): the last
+
+
+def material_indices(mesh, material_index) -> list[int]:
+    """The material-table indices one mesh's faces take: [its material's] when it has no file
+    materials, else those of its file materials followed by the default's (face_material -1).
+    With the mesh itself, they make its rows of PackedGeometry.face_material."""
+    if mesh.face_material is None:
+        return [material_index[mesh.material]]
+    return [material_index[m] for m in mesh.file_materials] + [material_index[""]]
 
 
 @dataclass(frozen=True)

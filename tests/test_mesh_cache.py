@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from raytrace import geometry, mesh_cache
-from raytrace.framing import load_scene
+from raytrace.framing import load_scene, scene_from_dict
 from raytrace.io.images import read_image
-from raytrace.pipeline.prepare import prepare
+from raytrace.pipeline.prepare import material_table, prepare
 from raytrace.pipeline.render import render
 from raytrace.scene.model import Object, Transform
+from raytrace.surface import PackedGeometry
 
 ROOT = Path(__file__).resolve().parent.parent
 MESHES = ROOT / "scenes" / "meshes"
@@ -169,6 +170,93 @@ def test_a_changed_file_or_setting_is_a_miss(cache, tmp_path):
     assert len(entries(cache)) == 6
 
 
+def test_a_hit_maps_the_entry_and_never_writes_it(cache):
+    obj = OBJECTS["creased, area weights"]
+    plain = geometry.build_object(obj)
+    geometry.build_object_cached(obj)
+    (entry,) = entries(cache)
+    before = entry.read_bytes()
+    hit = geometry.build_object_cached(obj)
+    assert mesh_cache.stats["hits"] == 1
+    hit.vertices[0] += 1.0                                   # a private copy of the page
+    hit.corner_normals[-1] = 0.0
+    assert entry.read_bytes() == before
+    assert_same_mesh(geometry.build_object_cached(obj), plain)
+
+
+# A scene of every kind of packed object: file materials (per-face indices), named materials, a
+# plane (not cached itself), a smooth and a flat mesh
+PACKED_SCENE = {
+    "camera": {"position": [0, 1, 6], "look_at": [0, 0, 0]},
+    "materials": {"a": {"diffuse": [0.8, 0.2, 0.2]}, "b": {"diffuse": [0.2, 0.8, 0.2]}},
+    "objects": [{"mesh": str(MESHES / "house.obj")},
+                {"shape": "sphere", "subdivisions": 2, "material": "a",
+                 "transform": {"translate": [2, 0, 0]}},
+                {"mesh": str(MESHES / "suzanne.obj"), "material": "b", "normals": "flat"},
+                {"shape": "plane", "center": [0, -1, 0], "normal": [0, 1, 0], "size": 9,
+                 "material": "a"}],
+}
+
+
+def packed(scene):
+    meshes = geometry.build_meshes(scene)
+    return mesh_cache.pack(meshes, material_table(scene, meshes)[1], PackedGeometry.from_meshes)
+
+
+def plain_pack(scene):
+    meshes = [geometry.build_object(o, scene.path) for o in scene.objects]
+    return PackedGeometry.from_meshes(meshes, material_table(scene, meshes)[1])
+
+
+def test_a_packed_hit_is_the_uncached_pack_bit_for_bit(cache):
+    scene = scene_from_dict(PACKED_SCENE)
+    plain = plain_pack(scene)
+    assert plain.corner_normals is not None and len(set(plain.face_material.tolist())) >= 3
+    assert_same_mesh(packed(scene), plain)
+    assert mesh_cache.stats["packed misses"] == 1
+    assert len(list((cache / "packed").glob("*.pack"))) == 1
+    hit = packed(scene)
+    assert mesh_cache.stats["packed hits"] == 1 and mesh_cache.stats["hits"] == 3
+    assert_same_mesh(hit, plain)
+    # another material assignment of the same meshes is another entry
+    swapped = scene_from_dict({**PACKED_SCENE, "materials": {
+        "b": PACKED_SCENE["materials"]["b"], "a": PACKED_SCENE["materials"]["a"]}})
+    assert_same_mesh(packed(swapped), plain_pack(swapped))
+    assert mesh_cache.stats["packed misses"] == 2 and mesh_cache.stats["packed hits"] == 1
+    assert not np.array_equal(plain_pack(swapped).face_material, plain.face_material)
+    # meshes the cache did not make are packed, not looked up
+    meshes = [geometry.build_object(o, scene.path) for o in scene.objects]
+    assert_same_mesh(mesh_cache.pack(meshes, material_table(scene, meshes)[1],
+                                     PackedGeometry.from_meshes), plain)
+    assert mesh_cache.stats["packed hits"] == 1 and mesh_cache.stats["packed misses"] == 2
+
+
+@pytest.mark.parametrize("damage", ["flip a byte", "truncate", "another key"])
+def test_a_bad_packed_entry_is_rebuilt_never_used(cache, damage):
+    scene = scene_from_dict(PACKED_SCENE)
+    plain = plain_pack(scene)
+    packed(scene)
+    (entry,) = (cache / "packed").glob("*.pack")
+    data = bytearray(entry.read_bytes())
+    if damage == "flip a byte":
+        data[len(data) - 4000] ^= 0x04                      # inside the triangle records
+    elif damage == "truncate":
+        data = data[:len(data) // 2]
+    else:
+        one = scene_from_dict({**PACKED_SCENE, "objects": PACKED_SCENE["objects"][1:]})
+        packed(one)
+        (other,) = set((cache / "packed").glob("*.pack")) - {entry}
+        data = bytearray(other.read_bytes())
+    entry.write_bytes(bytes(data))
+    misses = mesh_cache.stats["packed misses"]
+    assert_same_mesh(packed(scene), plain)
+    assert mesh_cache.stats["packed rebuilt"] == 1 and mesh_cache.stats["packed hits"] == 0
+    assert mesh_cache.stats["packed misses"] == misses
+    assert entry.read_bytes() != bytes(data)                # rewritten, and good again:
+    assert_same_mesh(packed(scene), plain)
+    assert mesh_cache.stats["packed hits"] == 1
+
+
 def test_the_key_follows_the_textures_an_mtl_names(tmp_path):
     (tmp_path / "a.obj").write_text("mtllib a.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl m\nf 1 2 3\n")
     (tmp_path / "a.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd -bm 1 tex.png\n")
@@ -268,7 +356,8 @@ def test_the_cache_folder_and_its_controls(tmp_path, monkeypatch):
     stats = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
                             str(tmp_path / "s.png"),
                             "--stats"], check=True, env=env, capture_output=True, text=True).stdout
-    assert f"mesh cache: 1 hits, 0 misses, 0 rebuilt ({tmp_path / 'mine'})" in stats
+    assert (f"mesh cache: 1 hits, 0 misses, 0 rebuilt; packed geometry: 1 hits, 0 misses, "
+            f"0 rebuilt ({tmp_path / 'mine'})") in stats
     env["RAYTRACE_NO_CACHE"] = "1"
     shutil.rmtree(tmp_path / "mine")
     np.testing.assert_array_equal(run(), off)

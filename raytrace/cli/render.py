@@ -103,5 +103,6 @@ def _cache_line() -> str:
     if not mesh_cache.enabled():
         return "mesh cache: off"
     n = mesh_cache.stats
-    return (f"mesh cache: {n['hits']} hits, {n['misses']} misses, {n['rebuilt']} rebuilt "
-            f"({mesh_cache.cache_dir()})")
+    return (f"mesh cache: {n['hits']} hits, {n['misses']} misses, {n['rebuilt']} rebuilt; "
+            f"packed geometry: {n['packed hits']} hits, {n['packed misses']} misses, "
+            f"{n['packed rebuilt']} rebuilt ({mesh_cache.cache_dir()})")

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import mesh_cache
 from ..accel import Accelerator
 from ..accel import build as build_accelerator
 from ..geometry import build_meshes
@@ -98,7 +99,7 @@ def prepare(scene: Scene) -> Prepared:
     meshes = build_meshes(scene)
     t1 = time.perf_counter()
     materials, index = material_table(scene, meshes)
-    geometry = PackedGeometry.from_meshes(meshes, index)
+    geometry = mesh_cache.pack(meshes, index, PackedGeometry.from_meshes)
     t2 = time.perf_counter()
     accel = build_accelerator(meshes, geometry.origin)
     t3 = time.perf_counter()

@@ -237,16 +237,41 @@ def test_the_command_line_freezes_the_collector_and_a_call_from_python_does_not(
     the imports made and on again for the command (a batch's cycles are still collected); a
     call from Python (argv given) leaves the caller's collector alone."""
     code = (
-        "import gc, sys\n"
+        "import atexit, gc, sys\n"
         "from raytrace.cli.main import main\n"
         "a, b = sys.argv[1:]\n"
-        "sys.argv = ['raytrace', 'compare', a, b]\n"
-        "assert main() == 1\n"
-        "frozen = gc.get_freeze_count()\n"
-        "gc.unfreeze()\n"
         "assert main(['compare', a, b]) == 1\n"
-        "print(frozen > 1000, gc.isenabled(), gc.get_freeze_count())\n"
+        "print('python:', gc.get_freeze_count(), gc.isenabled())\n"
+        # the command line's compare ends the process (main._exit_now) once the handlers ran
+        "atexit.register(lambda: print('command:', gc.get_freeze_count() > 1000, gc.isenabled()))\n"
+        "sys.argv = ['raytrace', 'compare', a, b]\n"
+        "main()\n"
     )
-    out = subprocess.run([sys.executable, "-c", code, *map(str, pngs)], capture_output=True,
-                         text=True, check=True).stdout.split()[-3:]
-    assert out == ["True", "True", "0"], out
+    p = subprocess.run([sys.executable, "-c", code, *map(str, pngs)], capture_output=True,
+                       text=True)
+    lines = p.stdout.splitlines()
+    assert p.returncode == 1 and "python: 0 True" in lines and lines[-1] == "command: True True", p
+
+
+def test_a_command_ends_its_process_without_the_interpreters_teardown(tmp_path):
+    """cli/main.py's _exit_now: after a render (here one of bad input, exit 2) run as the
+    process's command, the exit handlers run and the streams are flushed, but the modules are
+    not torn down (an object's finaliser never runs); called from Python, main returns."""
+    code = (
+        "import atexit, sys\n"
+        "from raytrace.cli.main import main\n"
+        "class Torn:\n"
+        "    def __del__(self):\n"
+        "        print('torn down')\n"
+        "torn = Torn()\n"
+        "atexit.register(lambda: print('handler ran'))\n"
+        "print('buffered', end=' ')\n"
+        f"assert main(['render', {str(tmp_path / 'none.yaml')!r}, '-o', 'x.png']) == 2\n"
+        f"sys.argv = ['raytrace', 'render', {str(tmp_path / 'none.yaml')!r}, '-o', 'x.png']\n"
+        "main()\n"
+        "print('after main')\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 2, p
+    assert p.stdout.split() == ["buffered", "handler", "ran"], p
+    assert p.stderr.count("none.yaml") == 2, p

@@ -39,7 +39,7 @@ def add_command(subparsers) -> None:
                    help="write a page with reference, test and heat map side by side, the figures "
                         "and a "
                         "wipe between the images (one self-contained .html file)")
-    p.set_defaults(func=cmd_compare)
+    p.set_defaults(func=cmd_compare, exit_now=True)   # main._exit_now
 
 
 def _compare_module():

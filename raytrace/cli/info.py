@@ -21,4 +21,4 @@ def add_command(subparsers) -> None:
     p.add_argument("scene", help="the YAML scene file")
     add_image_flags(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=cmd_info)
+    p.set_defaults(func=cmd_info, exit_now=True)   # main._exit_now

@@ -79,16 +79,35 @@ def main(argv: list[str] | None = None) -> int:
         from .. import mesh_cache
         mesh_cache.set_enabled(False)
     try:
-        return args.func(args) or 0
+        status = args.func(args) or 0
     except InputError as exc:
         print(f"raytrace: error: {exc}", file=sys.stderr)
-        return 2
+        status = 2
     except KeyboardInterrupt:
         print("raytrace: interrupted", file=sys.stderr)
-        return 130
+        status = 130
     finally:
         if entry:
             _freeze_collector()
+    if entry and getattr(args, "exit_now", False):
+        _exit_now(status)
+    return status
+
+
+def _exit_now(status: int) -> None:
+    """End this process now that its command is done: the exit handlers run (``atexit``: the
+    ones libraries register), the standard streams are flushed, and the interpreter's teardown,
+    which frees every module and object one at a time (8-10 ms after a render here), is left to
+    the kernel, which frees the process at once (os._exit; docs/performance.md, start-up). Only
+    for commands that start no processes and leave no work running when they return (their pool
+    threads idle): ``exit_now`` in their defaults."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status)
 
 
 def _freeze_collector() -> None:

@@ -26,7 +26,7 @@ def add_command(subparsers) -> None:
     add_output_flags(r)
     r.add_argument("--stats", action="store_true",
                    help="print the render plan, rays cast and time per stage")
-    r.set_defaults(func=cmd_render)
+    r.set_defaults(func=cmd_render, exit_now=True)   # main._exit_now
 
 
 def cmd_render(args) -> int:

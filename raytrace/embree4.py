@@ -126,41 +126,23 @@ def init_packet(packet, fpacket, width, ox, oy, oz):
     """The fields of every lane of an RTCRayW (or the rays of an RTCRayHitW) that stay the same
     from one query to the next: origin (ox, oy, oz), tnear 0, time 0, every mask bit,
     id = lane, no flags. Embree writes only tfar and the hit, so a packet set up once per tile
-    needs only fill_packet / fill_shadow_packet per query."""
+    needs only the directions, tfar (and a shadow ray's origin) per query."""
     for lane in range(width):
         set_ray(packet, fpacket, width, lane, ox, oy, oz, 0.0, 0.0, 0.0, np.inf)
 
 
 @njit(inline='always', **_JIT)
-def fill_packet(fpacket, width, n, dx, dy, dz):
-    """Directions ``(dx[lane], dy[lane], dz[lane])`` (width,) float32 and tfar = inf into the
-    first ``n`` lanes of an RTCRayHitW set up by init_packet (its origin for every ray).
-    Contiguous fields from contiguous arrays: the loop is vectorised."""
-    for lane in range(n):
-        fpacket[DIR_X * width + lane] = dx[lane]
-        fpacket[DIR_Y * width + lane] = dy[lane]
-        fpacket[DIR_Z * width + lane] = dz[lane]
-        fpacket[TFAR * width + lane] = np.inf
-
-
-@njit(inline='always', **_JIT)
-def fill_shadow_packet(fpacket, width, n, origins, dirs, tfar):
-    """Rays ``origins[q]`` + t ``dirs[q]``, t < ``tfar[q]`` (float32) into the first ``n``
-    lanes of an RTCRayW set up by init_packet."""
-    for q in range(n):
-        fpacket[ORG_X * width + q] = origins[q, 0]
-        fpacket[ORG_Y * width + q] = origins[q, 1]
-        fpacket[ORG_Z * width + q] = origins[q, 2]
-        fpacket[DIR_X * width + q] = dirs[q, 0]
-        fpacket[DIR_Y * width + q] = dirs[q, 1]
-        fpacket[DIR_Z * width + q] = dirs[q, 2]
-        fpacket[TFAR * width + q] = tfar[q]
+def occluded_lanes(fn, scene, valid, packet, args):
+    """Occlusion of the lanes ``valid`` marks (-1; 0 for a lane not cast), filled by the caller
+    (the tile kernel keeps each shadow ray in its hit's lane): rtcOccludedW at ``fn``; an
+    occluded lane comes back with tfar = -inf."""
+    _call4(fn, valid.ctypes.data, scene, packet.ctypes.data, args.ctypes.data)
 
 
 @njit(inline='always', **_JIT)
 def intersect_packet(fn, scene, valid, packet, args, width, n):
-    """Closest hits of the first ``n`` lanes of ``packet`` (fill_packet): rtcIntersectW at
-    ``fn``."""
+    """Closest hits of the first ``n`` lanes of ``packet`` (directions and tfar filled):
+    rtcIntersectW at ``fn``."""
     for lane in range(width):
         valid[lane] = -1 if lane < n else 0
         packet[GEOM_ID * width + lane] = INVALID_ID

@@ -64,6 +64,22 @@ def test_import_help_version_and_compare_load_nothing_heavy(tmp_path, pngs):
     assert imported_by(["compare", "--help"], tmp_path) == set()
 
 
+def test_help_takes_the_terminals_width_without_shutil(tmp_path, pngs):
+    """cli/main.py's _Parser: argparse's own formatter imports shutil for the width (4-6 ms of
+    every command); this one reads $COLUMNS or the terminal as shutil.get_terminal_size does."""
+    code = ("import sys\nfrom raytrace.cli.main import main\nmain(sys.argv[1:])\n"
+            "print('shutil' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code, "compare", *map(str, pngs)],
+                         capture_output=True, text=True, cwd=tmp_path).stdout
+    assert out.splitlines()[-1] == "False", out
+    for columns in (60, 120):
+        text = subprocess.run([sys.executable, "-m", "raytrace", "render", "--help"],
+                              capture_output=True, text=True, check=True,
+                              env={**os.environ, "COLUMNS": str(columns)}).stdout
+        widest = max(map(len, text.splitlines()))
+        assert columns - 12 <= widest <= columns - 2, (columns, widest)
+
+
 def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     scene = str(ROOT / "scenes" / "showcase.yaml")
     args = ["render", scene, "-o", str(tmp_path / "o.png"), "--width", "32", "--height", "24"]

@@ -49,9 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     # took ~35 ms of CPU in a compare; docs/performance.md, start-up)
     entry = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = argparse.ArgumentParser(prog="raytrace",
-                                     description="Embree-backed ray tracer for classic surface "
-                                                 "shading.")
+    parser = _Parser(prog="raytrace",
+                     description="Embree-backed ray tracer for classic surface shading.")
     parser.add_argument("--version", action="version", version=f"raytrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -108,6 +107,34 @@ def _exit_now(status: int) -> None:
         with contextlib.suppress(Exception):
             stream.flush()
     os._exit(status)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser (its sub-commands' too: they are made of the parent's class) with
+    help formatted to the terminal's width found without ``shutil``: argparse's HelpFormatter
+    asks shutil.get_terminal_size, and that import (bz2, lzma, fnmatch) took 4-6 ms of every
+    command (``python -X importtime``), though only ``--help`` and errors print help."""
+
+    def __init__(self, *args, formatter_class=None, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class or _help_formatter, **kwargs)
+
+
+def _help_formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=_terminal_columns() - 2)   # argparse's margin
+
+
+def _terminal_columns() -> int:
+    """shutil.get_terminal_size().columns: $COLUMNS, else the terminal's width, else 80."""
+    try:
+        columns = int(os.environ.get("COLUMNS", ""))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns or 80
 
 
 def _freeze_collector() -> None:

@@ -23,9 +23,9 @@ key is rebuilt and rewritten, never used. Entries are written to a temporary fil
 of the cache itself (a read-only folder, a full disk) only costs the rebuild.
 
 The scene's packed geometry (surface.PackedGeometry: the meshes concatenated, with their
-triangle records in Embree's frame) is an entry of the same kind in ``packed/`` (``pack``),
-keyed by the entry keys of the meshes it packs and their material-table indices. Entries are
-mapped into memory, not read (``_read``).
+triangle records in Embree's frame) is an entry of the same kind in ``packed/`` (packed_key,
+read_packed, write_packed), keyed by the entry keys of the scene's objects and the material
+names; a hit reads no mesh entry. Entries are mapped into memory, not read (``_read``).
 """
 
 from __future__ import annotations
@@ -88,9 +88,11 @@ def build(obj, scene_file: str, builder):
     if not enabled():
         return builder(obj, scene_file)
     if obj.shape in _UNCACHED_SHAPES:
-        mesh = builder(obj, scene_file)
-        _remember(mesh, entry_key(obj))              # its settings make it: for pack's key
-        return mesh
+        with _Capture() as captured:
+            mesh = builder(obj, scene_file)
+        # its settings make it: noted for the packed geometry's entry
+        return _remember(mesh, entry_key(obj),
+                         [_template(m, scene_file, obj.key) for m in captured.messages])
     if obj.shape == "mesh" and not Path(obj.mesh).is_file():
         return builder(obj, scene_file)              # the builder reports it
     try:
@@ -104,61 +106,117 @@ def build(obj, scene_file: str, builder):
         stats["hits"] += 1
         for template in messages:                    # the build's warnings, for this object
             log.warning("%s", _fill(template, scene_file, obj.key))
-        return _remember(dataclasses.replace(mesh, material=obj.material, key=obj.key), key)
+        return _remember(dataclasses.replace(mesh, material=obj.material, key=obj.key), key,
+                         messages)
     stats["rebuilt" if path.exists() else "misses"] += 1
     with _Capture() as captured:
         mesh = builder(obj, scene_file)
-    _write(path, key, mesh, [_template(m, scene_file, obj.key) for m in captured.messages])
-    return _remember(mesh, key)
+    messages = [_template(m, scene_file, obj.key) for m in captured.messages]
+    _write(path, key, mesh, messages)
+    return _remember(mesh, key, messages)
 
 
-def pack(meshes, material_index, packer):
-    """``packer(meshes, material_index)`` (surface.PackedGeometry.from_meshes: the scene's
-    meshes concatenated, with their triangle records in Embree's frame), through the cache.
-
-    The entry's key is the meshes' own entry keys (what each mesh is made of: its file, settings
-    and the package's source, surface.py's and accel.py's included), in order, and the
-    material-table index each mesh's faces take (surface.material_indices); the frame's origin
-    follows from the meshes. Meshes this cache did not make (the cache off, a mesh built
-    elsewhere) are packed, not cached. Packing the showcase took 35-50 ms, most of it new
-    memory faulted in (docs/performance.md, start-up)."""
-    keys = [_key_of(m) for m in meshes]
-    if not (enabled() and meshes) or None in keys:
-        return packer(meshes, material_index)
-    from .surface import material_indices
-
-    key = _hash(json.dumps([FORMAT, "packed", keys,
-                            [material_indices(m, material_index) for m in meshes]]).encode())
-    key = key.hexdigest()
-    path = cache_dir() / "packed" / f"{key}.pack"
-    found = _read(path, key)
-    if found is not None:
-        stats["packed hits"] += 1
-        return found[0]
-    stats["packed rebuilt" if path.exists() else "packed misses"] += 1
-    geometry = packer(meshes, material_index)
-    _write(path, key, geometry, [])
-    return geometry
+def packed_key(scene) -> str | None:
+    """The key of the scene's packed-geometry entry: the entry keys of its objects (what each
+    mesh is made of: its file, settings and the package's source, surface.py's and accel.py's
+    included; a plane's, its settings), in order, each object's material name and the order of
+    the scene's materials (which fix the material table's indices, file materials following
+    from the keys). None without one: the cache off, a mesh file missing (the build reports
+    it)."""
+    if not enabled() or not scene.objects:
+        return None
+    keys = []
+    for obj in scene.objects:
+        if obj.shape == "mesh" and not Path(obj.mesh).is_file():
+            return None
+        try:
+            keys.append(entry_key(obj))
+        except OSError:
+            return None
+    return _hash(json.dumps([FORMAT, "packed", keys, [o.material for o in scene.objects],
+                             list(scene.materials)]).encode()).hexdigest() + ":" + ",".join(keys)
 
 
-# id(mesh) -> (a weak reference to the mesh, its entry key), for the meshes build returned
+def read_packed(scene, key: str):
+    """``(meshes, geometry)`` of the scene's valid packed-geometry entry, else None: ``geometry``
+    the surface.PackedGeometry that ``from_meshes`` made, ``meshes`` one PackedMesh per object
+    (what the rest of the set-up reads of a mesh, views of the packed arrays), so that a hit
+    reads no mesh entry at all. The build's warnings are said again, for each object."""
+    name, _, _ = key.partition(":")
+    path = cache_dir() / "packed" / f"{name}.pack"
+    found = _read(path, name)
+    try:
+        value = found[0] if found is not None else None
+        geometry, offsets = value["geometry"], value["vertex_offsets"]
+        per_object = list(zip(value["file_materials"], value["textures"], value["messages"],
+                              strict=True))
+        if len(per_object) != len(scene.objects) or len(offsets) != len(per_object) + 1:
+            raise ValueError("another scene")
+    except (TypeError, KeyError, ValueError):
+        stats["packed rebuilt" if path.exists() else "packed misses"] += 1
+        return None
+    stats["packed hits"] += 1
+    meshes = []
+    for i, (obj, (file_materials, textures, messages)) in enumerate(zip(
+            scene.objects, per_object, strict=True)):
+        for template in messages:
+            log.warning("%s", _fill(template, scene.path, obj.key))
+        v0, v1 = int(offsets[i]), int(offsets[i + 1])
+        p0 = int(geometry.prim_offset[i])
+        p1 = int(geometry.prim_offset[i + 1]) if i + 1 < len(per_object) else len(geometry.faces)
+        faces = np.empty((p1 - p0, 3), np.uint32)       # Embree's index type: not copied again
+        np.subtract(geometry.faces[p0:p1], v0, out=faces, casting="unsafe")
+        meshes.append(PackedMesh(geometry.vertices[v0:v1], faces, file_materials, textures,
+                                 obj.material, obj.key))
+    return meshes, geometry
+
+
+def write_packed(scene, key: str, meshes, geometry) -> None:
+    """Store ``geometry`` (PackedGeometry.from_meshes of ``meshes``, the meshes of ``scene``
+    that build made) as the scene's packed-geometry entry ``key`` (packed_key), with what
+    read_packed needs of each mesh. Not when a mesh is not the one its key names (built
+    without the cache, or its file changed since the key was taken)."""
+    name, _, keys = key.partition(":")
+    made = [_KEYS.get(id(m), (None, None, None)) for m in meshes]
+    if [k for ref, k, _ in made] != keys.split(",") or any(
+            ref is None or ref() is not m for (ref, _, _), m in zip(made, meshes, strict=True)):
+        return
+    value = {"geometry": geometry,
+             "vertex_offsets": np.cumsum([0] + [len(m.vertices) for m in meshes], dtype=np.int64),
+             "file_materials": tuple(tuple(m.file_materials) for m in meshes),
+             "textures": tuple(dict(getattr(m, "textures", {}) or {}) for m in meshes),
+             "messages": tuple(tuple(t) for _, _, t in made)}
+    _write(cache_dir() / "packed" / f"{name}.pack", name, value, [])
+
+
+class PackedMesh:
+    """One object of a packed-geometry hit, as the set-up after packing reads it: ``vertices``
+    (V, 3) float64 and ``faces`` (F, 3) uint32 into them (Embree's build), ``file_materials``
+    (the material table), ``textures`` (textures.color_table), ``material`` and ``key``."""
+
+    __slots__ = ("vertices", "faces", "file_materials", "textures", "material", "key")
+
+    def __init__(self, vertices, faces, file_materials, textures, material, key):
+        self.vertices, self.faces = vertices, faces
+        self.file_materials, self.textures = file_materials, textures
+        self.material, self.key = material, key
+
+
+# id(mesh) -> (a weak reference to the mesh, its entry key, its build's warning templates), for
+# the meshes build returned
 _KEYS: dict[int, tuple] = {}
 
 
-def _key_of(mesh) -> str | None:
-    ref, key = _KEYS.get(id(mesh), (None, None))
-    return key if ref is not None and ref() is mesh else None
-
-
-def _remember(mesh, key: str):
-    """``mesh``, noted as made by the entry ``key`` (while it lives)."""
+def _remember(mesh, key: str, messages=()):
+    """``mesh``, noted as made by the entry ``key`` with the warnings ``messages`` (templates),
+    while it lives."""
     ident = id(mesh)
 
     def forget(ref):
         if _KEYS.get(ident, (None,))[0] is ref:
             del _KEYS[ident]
 
-    _KEYS[ident] = (weakref.ref(mesh, forget), key)
+    _KEYS[ident] = (weakref.ref(mesh, forget), key, tuple(messages))
     return mesh
 
 

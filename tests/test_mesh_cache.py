@@ -104,8 +104,9 @@ def test_a_cached_render_is_the_uncached_render(cache):
     assert entries(cache) == []
     miss = render(scene, prepared=prepare(scene))
     hit = render(scene, prepared=prepare(scene))
-    # the plane is not cached
-    assert mesh_cache.stats["hits"] == 1 and mesh_cache.stats["misses"] == 1
+    # the plane is not cached; the hit is the scene's packed geometry, which reads no mesh
+    assert mesh_cache.stats["misses"] == 1 and mesh_cache.stats["hits"] == 0
+    assert mesh_cache.stats["packed misses"] == 1 and mesh_cache.stats["packed hits"] == 1
     np.testing.assert_array_equal(miss, uncached)
     np.testing.assert_array_equal(hit, uncached)
     assert uncached.max() > 0.3
@@ -198,63 +199,85 @@ PACKED_SCENE = {
 }
 
 
-def packed(scene):
-    meshes = geometry.build_meshes(scene)
-    return mesh_cache.pack(meshes, material_table(scene, meshes)[1], PackedGeometry.from_meshes)
-
-
 def plain_pack(scene):
     meshes = [geometry.build_object(o, scene.path) for o in scene.objects]
     return PackedGeometry.from_meshes(meshes, material_table(scene, meshes)[1])
 
 
-def test_a_packed_hit_is_the_uncached_pack_bit_for_bit(cache):
+def packed_entries(cache):
+    return sorted((cache / "packed").glob("*.pack"))
+
+
+def test_a_packed_hit_is_the_uncached_pack_bit_for_bit_and_reads_no_mesh(cache):
     scene = scene_from_dict(PACKED_SCENE)
     plain = plain_pack(scene)
     assert plain.corner_normals is not None and len(set(plain.face_material.tolist())) >= 3
-    assert_same_mesh(packed(scene), plain)
-    assert mesh_cache.stats["packed misses"] == 1
-    assert len(list((cache / "packed").glob("*.pack"))) == 1
-    hit = packed(scene)
-    assert mesh_cache.stats["packed hits"] == 1 and mesh_cache.stats["hits"] == 3
-    assert_same_mesh(hit, plain)
+    miss = prepare(scene)
+    assert_same_mesh(miss.geometry, plain)
+    assert mesh_cache.stats["packed misses"] == 1 and mesh_cache.stats["misses"] == 3
+    assert len(packed_entries(cache)) == 1
+    hit = prepare(scene)
+    assert mesh_cache.stats["packed hits"] == 1 and mesh_cache.stats["hits"] == 0
+    assert_same_mesh(hit.geometry, plain)
+    assert hit.materials == miss.materials and len(hit.materials) >= 5     # file materials too
+    origins = np.array([[0.0, 1.0, 6.0], [2.0, 3.0, 0.0]]) - hit.accel.origin
+    directions = np.array([[0.0, -1.0, -6.0], [0.0, -1.0, 0.0]])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    assert (hit.accel.intersect(origins, directions).geom >= 0).all()
+    for name in ("geom", "prim", "u", "v", "t"):
+        a = getattr(hit.accel.intersect(origins, directions), name)
+        assert same(a, getattr(miss.accel.intersect(origins, directions), name)), name
     # another material assignment of the same meshes is another entry
     swapped = scene_from_dict({**PACKED_SCENE, "materials": {
         "b": PACKED_SCENE["materials"]["b"], "a": PACKED_SCENE["materials"]["a"]}})
-    assert_same_mesh(packed(swapped), plain_pack(swapped))
+    assert_same_mesh(prepare(swapped).geometry, plain_pack(swapped))
     assert mesh_cache.stats["packed misses"] == 2 and mesh_cache.stats["packed hits"] == 1
     assert not np.array_equal(plain_pack(swapped).face_material, plain.face_material)
-    # meshes the cache did not make are packed, not looked up
-    meshes = [geometry.build_object(o, scene.path) for o in scene.objects]
-    assert_same_mesh(mesh_cache.pack(meshes, material_table(scene, meshes)[1],
-                                     PackedGeometry.from_meshes), plain)
-    assert mesh_cache.stats["packed hits"] == 1 and mesh_cache.stats["packed misses"] == 2
+    # meshes the cache did not make are never stored as the scene's
+    meshes = [geometry.build_object(o, scene.path) for o in swapped.objects]
+    key = mesh_cache.packed_key(swapped)
+    for entry in packed_entries(cache):
+        entry.unlink()
+    mesh_cache.write_packed(swapped, key, meshes, plain_pack(swapped))
+    assert packed_entries(cache) == []
 
 
 @pytest.mark.parametrize("damage", ["flip a byte", "truncate", "another key"])
 def test_a_bad_packed_entry_is_rebuilt_never_used(cache, damage):
     scene = scene_from_dict(PACKED_SCENE)
     plain = plain_pack(scene)
-    packed(scene)
-    (entry,) = (cache / "packed").glob("*.pack")
+    prepare(scene)
+    (entry,) = packed_entries(cache)
     data = bytearray(entry.read_bytes())
     if damage == "flip a byte":
-        data[len(data) - 4000] ^= 0x04                      # inside the triangle records
+        data[len(data) - 4000] ^= 0x04                      # inside the packed arrays
     elif damage == "truncate":
         data = data[:len(data) // 2]
     else:
-        one = scene_from_dict({**PACKED_SCENE, "objects": PACKED_SCENE["objects"][1:]})
-        packed(one)
-        (other,) = set((cache / "packed").glob("*.pack")) - {entry}
+        prepare(scene_from_dict({**PACKED_SCENE, "objects": PACKED_SCENE["objects"][1:]}))
+        (other,) = set(packed_entries(cache)) - {entry}
         data = bytearray(other.read_bytes())
     entry.write_bytes(bytes(data))
     misses = mesh_cache.stats["packed misses"]
-    assert_same_mesh(packed(scene), plain)
+    assert_same_mesh(prepare(scene).geometry, plain)
     assert mesh_cache.stats["packed rebuilt"] == 1 and mesh_cache.stats["packed hits"] == 0
     assert mesh_cache.stats["packed misses"] == misses
     assert entry.read_bytes() != bytes(data)                # rewritten, and good again:
-    assert_same_mesh(packed(scene), plain)
+    assert_same_mesh(prepare(scene).geometry, plain)
     assert mesh_cache.stats["packed hits"] == 1
+
+
+def test_a_packed_hit_repeats_the_build_warnings(cache, tmp_path, caplog):
+    (tmp_path / "d.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\n")
+    scene = scene_from_dict({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]},
+                             "objects": [{"shape": "sphere", "subdivisions": 1},
+                                         {"mesh": "d.obj"}]}, file="s.yaml", base_dir=tmp_path)
+    with caplog.at_level(logging.WARNING, logger="raytrace"):
+        prepare(scene)
+        prepare(scene)
+    assert mesh_cache.stats["packed hits"] == 1
+    messages = [r.getMessage() for r in caplog.records if "degenerate" in r.getMessage()]
+    assert messages == ["s.yaml: objects[1]: dropped 1 degenerate (zero-area) triangle"] * 2
 
 
 def test_the_key_follows_the_textures_an_mtl_names(tmp_path):
@@ -356,7 +379,7 @@ def test_the_cache_folder_and_its_controls(tmp_path, monkeypatch):
     stats = subprocess.run([sys.executable, "-m", "raytrace", "render", str(scene), "-o",
                             str(tmp_path / "s.png"),
                             "--stats"], check=True, env=env, capture_output=True, text=True).stdout
-    assert (f"mesh cache: 1 hits, 0 misses, 0 rebuilt; packed geometry: 1 hits, 0 misses, "
+    assert (f"mesh cache: 0 hits, 0 misses, 0 rebuilt; packed geometry: 1 hits, 0 misses, "
             f"0 rebuilt ({tmp_path / 'mine'})") in stats
     env["RAYTRACE_NO_CACHE"] = "1"
     shutil.rmtree(tmp_path / "mine")

@@ -181,6 +181,26 @@ def test_colours_uvs_and_textures_survive_the_mesh_cache(tmp_path, monkeypatch):
         assert all(np.array_equal(first.textures[k], again.textures[k]) for k in first.textures)
 
 
+def test_a_packed_hit_keeps_the_embedded_textures(tmp_path, monkeypatch):
+    # mesh_cache.read_packed: the GLB's embedded texture comes from the scene's packed entry
+    from raytrace import mesh_cache
+    from raytrace.pipeline.prepare import prepare
+    from raytrace.pipeline.render import render
+
+    monkeypatch.setenv("RAYTRACE_CACHE_DIR", str(tmp_path / "cache"))
+    mesh_cache.set_enabled(True)
+    textured_box(tmp_path)
+    scene = scene_from_dict({"camera": {"view": [0, 0, -1]}, "image": {"width": 24, "height": 16},
+                             "ambient": 0.5, "objects": [{"mesh": "t.glb"}]},
+                            file="s", base_dir=tmp_path)
+    hits = mesh_cache.stats["packed hits"]
+    miss = render(scene, prepared=prepare(scene))
+    hit_prepared = prepare(scene)
+    assert mesh_cache.stats["packed hits"] == hits + 1 and hit_prepared.colors.active
+    np.testing.assert_array_equal(render(scene, prepared=hit_prepared), miss)
+    assert len(np.unique(miss.reshape(-1, 3), axis=0)) > 20          # the texture shows
+
+
 def test_missing_textures_name_the_material_and_the_file(tmp_path):
     textured_box(tmp_path)
     (tmp_path / "material_0.png").unlink()

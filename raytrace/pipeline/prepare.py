@@ -96,10 +96,19 @@ class Prepared:
 def prepare(scene: Scene) -> Prepared:
     """Build the scene's geometry, normals and Embree scene, and its render plan."""
     t0 = time.perf_counter()
-    meshes = build_meshes(scene)
-    t1 = time.perf_counter()
-    materials, index = material_table(scene, meshes)
-    geometry = mesh_cache.pack(meshes, index, PackedGeometry.from_meshes)
+    key = mesh_cache.packed_key(scene)
+    hit = mesh_cache.read_packed(scene, key) if key else None
+    if hit is None:
+        meshes = build_meshes(scene)
+        t1 = time.perf_counter()
+        materials, index = material_table(scene, meshes)
+        geometry = PackedGeometry.from_meshes(meshes, index)
+        if key:
+            mesh_cache.write_packed(scene, key, meshes, geometry)
+    else:   # the packed geometry from the cache: no mesh is built or read (mesh_cache.PackedMesh)
+        meshes, geometry = hit
+        t1 = time.perf_counter()
+        materials, _ = material_table(scene, meshes)
     t2 = time.perf_counter()
     accel = build_accelerator(meshes, geometry.origin)
     t3 = time.perf_counter()

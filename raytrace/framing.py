@@ -6,13 +6,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .geometry import build_for_framing
 from .scene import load
 from .scene.model import Scene, Vec3
 
 
 def measure(objects, scene_file: str = "") -> list:
     """The world-space (n, 3) vertices of each of ``objects`` (scene/load.py's ``Measure``)."""
+    # imported here: a scene with a camera, set up from the packed-geometry cache, never needs
+    # the geometry module (its TriangleMesh, file materials: about 4 ms of a render's imports)
+    from .geometry import build_for_framing
+
     return [m.vertices for m in build_for_framing(objects, scene_file)]
 
 

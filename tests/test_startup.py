@@ -35,13 +35,15 @@ else:
     except SystemExit as exc:
         code = exc.code
     assert code in (0, None, 1), code
-print(json.dumps(sorted(m for m in %r if m in sys.modules)))
-""" % (HEAVY,)
+print(json.dumps(sorted(m for m in json.loads(sys.argv[2]) if m in sys.modules)))
+"""
 
 
-def imported_by(argv, tmp_path, **env) -> set[str]:
-    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv)], capture_output=True,
-                         text=True, cwd=tmp_path, env={**os.environ, **env}, check=True)
+def imported_by(argv, tmp_path, names=HEAVY, **env) -> set[str]:
+    """Which of ``names`` a fresh interpreter has imported after running ``argv``."""
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv), json.dumps(names)],
+                         capture_output=True, text=True, cwd=tmp_path, env={**os.environ, **env},
+                         check=True)
     return set(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
@@ -86,7 +88,9 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     env = {"RAYTRACE_CACHE_DIR": str(tmp_path / "cache")}
     first = imported_by(args, tmp_path, **env)
     assert "trimesh" in first and not first & {"dask", "distributed"}     # a miss parses the file
-    second = imported_by(args, tmp_path, **env)
+    # the scene's packed geometry from the cache: no mesh is read or built (no geometry module)
+    second = imported_by(args, tmp_path, names=(*HEAVY, "raytrace.geometry"), **env)
+    assert "raytrace.geometry" not in second
     assert not second & {"trimesh", "dask", "distributed"}
     # the tile kernel ahead of time (aot.py) needs neither Numba nor embreex's Python API; the
     # JIT kernel (RAYTRACE_AOT=0, or no C compiler to build the module) imports Numba

@@ -12,7 +12,6 @@ import numpy as np
 from .. import mesh_cache
 from ..accel import Accelerator
 from ..accel import build as build_accelerator
-from ..geometry import build_meshes
 from ..scene.model import Material, Scene
 from ..surface import PackedGeometry
 
@@ -99,6 +98,8 @@ def prepare(scene: Scene) -> Prepared:
     key = mesh_cache.packed_key(scene)
     hit = mesh_cache.read_packed(scene, key) if key else None
     if hit is None:
+        from ..geometry import build_meshes  # here: a hit needs no TriangleMesh
+
         meshes = build_meshes(scene)
         t1 = time.perf_counter()
         materials, index = material_table(scene, meshes)

@@ -268,6 +268,62 @@ def engine_settings(prepared, scene, repeats: int) -> list[str]:
     return out
 
 
+def tile_sweep(repeats: int) -> list[str]:
+    """config.FUSED_TILES_PER_THREAD and FUSED_MIN_TILE_RAYS on 2 threads, interleaved, in this
+    process: the renders small enough for them to matter (bench_accuracy's diffuse scene,
+    raytrace.testing.scenes.showcase_like, at 200x150: 1 spp, adaptive 2 and 4; bench_speed's
+    mesh scene at 200x150 / 1 spp). The larger renders' tiles are set by FUSED_TILE_RAYS alone."""
+    from raytrace import config
+    from raytrace.framing import scene_from_dict
+    from raytrace.testing.scenes import showcase_like
+
+    work = Path(tempfile.mkdtemp(prefix="raytrace-bench-"))
+    scenes = {}
+    for samples, adaptive in ((1, False), (2, True), (4, True)):
+        d = showcase_like(200, 150, samples, 6, diffuse_only=True)
+        d["image"]["adaptive"] = adaptive
+        scenes[f"diffuse 200x150, {'adaptive ' if adaptive else ''}{samples} spp"] = (
+            scene_from_dict(d))
+    scenes["mesh 200x150, 1 spp"] = load_scene(bench_scene(DEFAULT_MESH, work, 200, 150, 1))
+    prepared = {name: prepare(scene) for name, scene in scenes.items()}
+    current = (config.FUSED_TILES_PER_THREAD, config.FUSED_MIN_TILE_RAYS)
+    variants = [current] + [v for v in ((2, 1024), (4, 1024), (8, 1024), (16, 1024),
+                                        (4, 2048), (4, 512)) if v != current]
+
+    def run(name, variant):
+        config.FUSED_TILES_PER_THREAD, config.FUSED_MIN_TILE_RAYS = variant
+        try:
+            return timed(lambda: render(scenes[name], options=RenderOptions(threads=2),
+                                        prepared=prepared[name]))
+        finally:
+            config.FUSED_TILES_PER_THREAD, config.FUSED_MIN_TILE_RAYS = current
+
+    spin = {t: partial(timed, spin_fn(t)) for t in (1, 2)}
+    keys = [(name, v) for name in scenes for v in variants]
+    for k in keys:
+        run(*k)
+    times = {k: [] for k in keys}
+    spins = {1: [], 2: []}
+    for r in range(repeats):
+        # each round starts at another variant: the first render of a round ran slower
+        for name in scenes:
+            for v in variants[r % len(variants):] + variants[:r % len(variants)]:
+                times[(name, v)].append(run(name, v))
+        for t in (1, 2):
+            spins[t].append(spin[t]())
+    spin_ratio = median(spins[1])[0] / median(spins[2])[0]
+    out = [f"\n== Tiles of small renders (2 threads, wall ms, medians of {repeats}; "
+           f"relative to the current FUSED_TILES_PER_THREAD = {current[0]}, "
+           f"FUSED_MIN_TILE_RAYS = {current[1]}); pure arithmetic {spin_ratio:.2f}x on 2 threads"]
+    out.append("  " + " " * 34 + "".join(f"{f'{a}/thread, min {b}':>20s}" for a, b in variants))
+    for name in scenes:
+        base = median(times[(name, current)])[0]
+        out.append(f"  {name:34s}" + "".join(
+            f"{1e3 * median(times[(name, v)])[0]:8.2f} ({median(times[(name, v)])[0] / base:.2f})"
+            .rjust(20) for v in variants))
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Mitsuba 3
 # --------------------------------------------------------------------------------------------
@@ -368,16 +424,19 @@ def main():
     ap.add_argument("--engine", action="store_true",
                     help="also measure the Embree 4 settings (packet width, robust flag, build "
                          "quality, coherent flag)")
+    ap.add_argument("--tiles", action="store_true",
+                    help="only sweep the small renders' tiles (config.FUSED_TILES_PER_THREAD, "
+                         "FUSED_MIN_TILE_RAYS)")
     ap.add_argument("--report", type=Path, help="write the figures as a Markdown report here")
     args = ap.parse_args()
     load_start = os.getloadavg()
     print(f"load average {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} at start, "
           f"{os.cpu_count()} cores")
     work = Path(tempfile.mkdtemp(prefix="raytrace-bench-"))
-    before = before_tree(args.before)
+    before = None if args.tiles else before_tree(args.before)
     lines, rows = [], []
 
-    for width, height, samples in CONFIGS:
+    for width, height, samples in () if args.tiles else CONFIGS:
         yaml = bench_scene(args.mesh, work, width, height, samples)
         scene = load_scene(yaml)
         prepared = prepare(scene)
@@ -459,6 +518,9 @@ def main():
         total = sum(shares.seconds.values())
         lines.append("  stage shares (CPU, 2 threads, 4 renders): " + ", ".join(
             f"{k} {100 * v / total:.0f}%" for k, v in shares.seconds.items()))
+    if args.tiles:
+        lines += tile_sweep(args.repeats)
+        load_end = os.getloadavg()
     if args.engine:
         yaml = bench_scene(args.mesh, work, *CONFIGS[0])
         scene = load_scene(yaml)
@@ -475,10 +537,11 @@ def main():
                   f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; load "
                   f"average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end (other "
                   "processes shared the cores: only the ratios within this run mean anything).", "",
-                  f"Medians of {args.repeats} interleaved rounds. *before* = commit {args.before} "
-                  "(embreex, per-stage pipeline); *bare Embree* = the same rays cast through "
-                  "Embree 4's "
-                  "packet queries on the same threads, nothing else.", "", "```"]
+                  (f"Medians of {args.repeats} interleaved rounds, in this process." if args.tiles
+                   else f"Medians of {args.repeats} interleaved rounds. *before* = commit "
+                   f"{args.before} (embreex, per-stage pipeline); *bare Embree* = the same rays "
+                   "cast through Embree 4's packet queries on the same threads, nothing else."),
+                  "", "```"]
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text("\n".join(header + [lines[0].lstrip("\n")] + lines[1:]
                                          + ["```", ""]))

@@ -70,7 +70,7 @@ EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/1
 EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak
 EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's rays
 FUSED_TILE_RAYS = 16384             # compiled tiles hold packet-sized arrays: sets balance only
-FUSED_TILES_PER_THREAD = 8          # small images: 4 gains <= 4%, but leaves a refining pass one tile
+FUSED_TILES_PER_THREAD = 8          # small images: 4 was <=4% faster, left a refining pass 1 tile
 FUSED_MIN_TILE_RAYS = 1024          # a compiled tile costs ~40 us of Python: >= 0.2 ms of rays
 # The ahead-of-time tile kernel (pipeline/aot.py): a build takes 15-40 s here; one still
 # running after 10 minutes is hung (a stuck compiler), and the render goes on with the JIT.

@@ -48,8 +48,10 @@ def frame_origin(meshes) -> np.ndarray:
     so adding a small object, or moving one within the scene, does not move the frame and
     change every other object's rounding.
     """
-    lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
-    hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
+    # one column at a time: min(axis=0) over (V, 3) rows is a 3-wide loop per row (5 ms for the
+    # showcase's bunny, against 0.2); the extremes are the same numbers
+    lo = np.min([[m.vertices[:, k].min() for k in range(3)] for m in meshes], axis=0)
+    hi = np.max([[m.vertices[:, k].max() for k in range(3)] for m in meshes], axis=0)
     centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo))
     if not half > 0.0:
         return centre

@@ -253,3 +253,24 @@ def test_identical_run_to_run_and_across_threads():
 def test_no_render_needed_the_nan_guard():
     """Last, so it covers every render above (pytest runs a file's tests in order)."""
     assert stress.nonfinite_warnings() == 0
+
+
+def test_triangle_records_are_the_rounded_corners_and_their_scale():
+    """surface.triangle_records against its definition: each row is float32(v_i - origin) of
+    the triangle's three corners, the float32 face normal and max |coordinate| of those rounded
+    corners, bit for bit (far origins, negative and tiny coordinates, int32 and int64 faces)."""
+    from raytrace.surface import triangle_records
+
+    rng = np.random.default_rng(11)
+    cases = (((0.0, 0.0, 0.0), 1.0), ((1e5, -3.3, 7.1), 1e3), ((-2.5, 0.0, 1e-3), 1e-6))
+    for origin, spread in cases:
+        vertices = np.asarray(origin) + spread * rng.standard_normal((997, 3))
+        faces = rng.integers(0, len(vertices), (20000, 3))
+        normals = rng.standard_normal((len(faces), 3))
+        tri = (vertices[faces].reshape(-1, 9) - np.tile(origin, 3)).astype(np.float32)
+        expected = np.concatenate([tri, normals.astype(np.float32),
+                                   np.abs(tri).max(axis=1, keepdims=True)], axis=1)
+        for f in (faces, faces.astype(np.int32)):
+            got = triangle_records(vertices, f, normals, origin)
+            assert got.dtype == np.float32 and got.view(np.uint32).tobytes() == \
+                expected.view(np.uint32).tobytes()

@@ -13,6 +13,9 @@ Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spher
   ambient: the scene Mitsuba 3 renders exactly (``direct`` integrator, ``directional`` emitter of
   irradiance pi c_l on a ``diffuse`` BSDF gives c_r c_l cos theta, with shadows). Ours (uniform and
   adaptive) and Mitsuba's scalar_rgb and llvm_ad_rgb at 1-256 samples, all in this one process.
+  llvm_ad_rgb runs twice: with its own exact sphere (the comparison issue 13 set its target on)
+  and with our triangles (``--mitsuba-mesh``'s default: the same 81,920-triangle sphere and
+  vertex normals as ours, so both renderers trace equal geometry).
 - ``showcase`` (the bunny, scenes/showcase.yaml at its own 640x480 and at 240x180, where it is
   mostly edges): no closed form, so its reference is our own uniform 256-sample render of the
   same mesh: adaptive against uniform.
@@ -36,6 +39,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -273,9 +277,47 @@ def sweep_diffuse(rows, width, height, mitsuba):
     if mitsuba:
         for variant in ("scalar_rgb", "llvm_ad_rgb"):
             run_mitsuba(rows, errors, scene, variant)
+        with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
+            run_mitsuba(rows, errors, scene, "llvm_ad_rgb", mesh_dir=Path(tmp))
 
 
-def run_mitsuba(rows, errors, scene, variant):
+def write_ply(path: Path, vertices, faces, normals) -> None:
+    """A binary little-endian PLY: vertices (V, 3) and normals (V, 3) as float32, faces (F, 3)
+    as uint32 (Mitsuba's PLY loader reads vertex normals when they are there)."""
+    vert = np.empty(len(vertices), dtype=[(k, "<f4") for k in ("x", "y", "z", "nx", "ny", "nz")])
+    for i, k in enumerate("xyz"):
+        vert[k], vert["n" + k] = vertices[:, i], normals[:, i]
+    face = np.empty(len(faces), dtype=[("n", "u1"), ("v", "<u4", (3,))])
+    face["n"], face["v"] = 3, faces
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(vert)}\n"
+              + "".join(f"property float {k}\n" for k in ("x", "y", "z", "nx", "ny", "nz"))
+              + f"element face {len(face)}\nproperty list uchar uint vertex_indices\n"
+              "end_header\n")
+    path.write_bytes(header.encode() + vert.tobytes() + face.tobytes())
+
+
+def mitsuba_mesh_dict(scene, mi, samples, directory: Path):
+    """mitsuba_dict with our tessellated sphere in place of Mitsuba's exact one: the same world-
+    space triangles and the same unit vertex normals (ours are the sphere's own, ``normals:
+    file``), so that both renderers trace equal geometry."""
+    from raytrace.geometry import build_meshes
+
+    d = mitsuba_dict(scene, mi, samples)
+    ball = build_meshes(scene)[0]
+    normals = np.zeros_like(ball.vertices)
+    normals[ball.faces.reshape(-1)] = ball.corner_normals.reshape(-1, 3)
+    path = directory / "mitsuba_ball.ply"
+    write_ply(path, ball.vertices, ball.faces, normals)
+    d["ball"] = {"type": "ply", "filename": str(path), "face_normals": False,
+                 "bsdf": d["ball"]["bsdf"]}
+    return d
+
+
+def run_mitsuba(rows, errors, scene, variant, mesh_dir: Path | None = None):
+    """Mitsuba 3 at 1-256 spp; with ``mesh_dir``, on our triangle sphere (mitsuba_mesh_dict,
+    its PLY written there) and recorded as renderer "mitsuba <variant> mesh"."""
+    name = f"mitsuba {variant}" + (" mesh" if mesh_dir else "")
     try:
         import drjit as dr
         import mitsuba as mi
@@ -287,7 +329,8 @@ def run_mitsuba(rows, errors, scene, variant):
         return
     for n in (1, 4, 16, 64, 256):
         t = time.perf_counter()
-        ms = mi.load_dict(mitsuba_dict(scene, mi, n))
+        ms = mi.load_dict(mitsuba_mesh_dict(scene, mi, n, mesh_dir) if mesh_dir
+                          else mitsuba_dict(scene, mi, n))
         setup = time.perf_counter() - t
 
         def run(ms=ms, n=n):
@@ -297,11 +340,13 @@ def run_mitsuba(rows, errors, scene, variant):
         image = run()                                        # llvm: compiles the kernel
         first = time.perf_counter() - t
         seconds, image = median_time(run, first, warm=variant.startswith("llvm"))
-        row = {"scene": "diffuse", "group": "mitsuba", "label": f"mitsuba {variant} {n} spp",
-               "renderer": f"mitsuba {variant}", "pattern": "stratified", "samples": n,
+        row = {"scene": "diffuse", "group": "mitsuba", "label": f"{name} {n} spp",
+               "renderer": name, "pattern": "stratified", "samples": n,
                "seconds": seconds, "setup_seconds": setup,
                "primary_rays": scene.image.width * scene.image.height * n,
-               "subdivisions": "", "normals": "exact sphere", "weighting": "", "dtype": "float32",
+               "subdivisions": 6 if mesh_dir else "",
+               "normals": "file" if mesh_dir else "exact sphere", "weighting": "",
+               "dtype": "float32",
                "note": f"first render {first:.2f} s", **errors(image)}
         rows.append(row)
         print(f"  {'diffuse':8s} {row['label']:34s} {seconds:8.3f} s  RMSE {row['rmse']:.5f}  "
@@ -381,11 +426,11 @@ def short(r):
 
 def equal_error(rows):
     """For each error level (Mitsuba llvm's RMSE at 1-256 spp, else our uniform ones), the time
-    each renderer needs to reach it."""
+    each renderer needs to reach it; then the same at equal geometry (the levels of llvm_ad_rgb
+    on our triangle sphere, when it ran)."""
     diffuse = [r for r in rows if r["scene"] == "diffuse"]
-    by = {"raytrace": [r for r in diffuse if r["renderer"] == "raytrace"],
-          "mitsuba scalar_rgb": [r for r in diffuse if r["renderer"] == "mitsuba scalar_rgb"],
-          "mitsuba llvm_ad_rgb": [r for r in diffuse if r["renderer"] == "mitsuba llvm_ad_rgb"]}
+    names = ("raytrace", "mitsuba scalar_rgb", "mitsuba llvm_ad_rgb", "mitsuba llvm_ad_rgb mesh")
+    by = {name: [r for r in diffuse if r["renderer"] == name] for name in names}
     levels = sorted({r["rmse"] for r in by["mitsuba llvm_ad_rgb"]}, reverse=True) or \
         sorted({r["rmse"] for r in by["raytrace"] if r["group"] == "uniform"}, reverse=True)
     print("\nEqual error (diffuse scene): seconds to reach each RMSE, interpolated log-log along "
@@ -393,14 +438,14 @@ def equal_error(rows):
     print("renderer's own time/error front (the settings bracketing the level in brackets)")
     print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  {'Mitsuba scalar_rgb':>30s}  "
           f"{'Mitsuba llvm_ad_rgb':>30s}  {'llvm/ours':>9s} {'scalar/ours':>11s}")
+
+    def cell(g):
+        return f"{g[0]:7.3f} s [{g[1]}]" if g[0] is not None else "not reached"
+
     out = []
     for level in levels:
         got = {name: time_to_reach(rs, level) for name, rs in by.items()}
         o, s, llvm = got["raytrace"][0], got["mitsuba scalar_rgb"][0], got["mitsuba llvm_ad_rgb"][0]
-
-        def cell(g):
-            return f"{g[0]:7.3f} s [{g[1]}]" if g[0] is not None else "not reached"
-
         print(f"  {level:8.5f}  {cell(got['raytrace']):>36s}  "
               f"{cell(got['mitsuba scalar_rgb']):>30s}  {cell(got['mitsuba llvm_ad_rgb']):>30s}  "
               f"{(f'{llvm / o:.2f}x' if o and llvm else '-'):>9s} "
@@ -412,6 +457,17 @@ def equal_error(rows):
             print(f"  target: at RMSE {o['level']:.5f} at least as fast as llvm_ad_rgb: "
                   f"{llvm / ours:.2f}x "
                   f"({'reached' if llvm >= ours else 'NOT reached'})")
+    mesh = by["mitsuba llvm_ad_rgb mesh"]
+    if mesh:
+        print("\nEqual error at equal geometry (llvm_ad_rgb on our 81,920-triangle sphere with our "
+              "vertex normals; its own RMSE levels):")
+        print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  "
+              f"{'llvm_ad_rgb, our mesh':>30s}  {'llvm/ours':>9s}")
+        for level in sorted({r["rmse"] for r in mesh}, reverse=True):
+            got = time_to_reach(by["raytrace"], level), time_to_reach(mesh, level)
+            o, m = got[0][0], got[1][0]
+            print(f"  {level:8.5f}  {cell(got[0]):>36s}  {cell(got[1]):>30s}  "
+                  f"{(f'{m / o:.2f}x' if o and m else '-'):>9s}")
     return out
 
 
@@ -524,7 +580,9 @@ def plot(rows, path):
                lambda r: r["renderer"] == "raytrace" and r["group"] == "uniform", "s-"),
               ("raytrace adaptive", lambda r: r["group"] == "adaptive", "D-"),
               ("Mitsuba 3 scalar_rgb", lambda r: r["renderer"] == "mitsuba scalar_rgb", "o--"),
-              ("Mitsuba 3 llvm_ad_rgb", lambda r: r["renderer"] == "mitsuba llvm_ad_rgb", "^--")]
+              ("Mitsuba 3 llvm_ad_rgb", lambda r: r["renderer"] == "mitsuba llvm_ad_rgb", "^--"),
+              ("Mitsuba 3 llvm_ad_rgb, our mesh",
+               lambda r: r["renderer"] == "mitsuba llvm_ad_rgb mesh", "v:")]
     for name, pick, style in curves:
         rs = sorted([r for r in diffuse if pick(r)], key=lambda r: r["samples"])
         if rs:

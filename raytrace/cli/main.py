@@ -49,9 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     # took ~35 ms of CPU in a compare; docs/performance.md, start-up)
     entry = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = argparse.ArgumentParser(prog="raytrace",
-                                     description="Embree-backed ray tracer for classic surface "
-                                                 "shading.")
+    parser = _Parser(prog="raytrace",
+                     description="Embree-backed ray tracer for classic surface shading.")
     parser.add_argument("--version", action="version", version=f"raytrace {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -79,16 +78,63 @@ def main(argv: list[str] | None = None) -> int:
         from .. import mesh_cache
         mesh_cache.set_enabled(False)
     try:
-        return args.func(args) or 0
+        status = args.func(args) or 0
     except InputError as exc:
         print(f"raytrace: error: {exc}", file=sys.stderr)
-        return 2
+        status = 2
     except KeyboardInterrupt:
         print("raytrace: interrupted", file=sys.stderr)
-        return 130
+        status = 130
     finally:
         if entry:
             _freeze_collector()
+    if entry and getattr(args, "exit_now", False):
+        _exit_now(status)
+    return status
+
+
+def _exit_now(status: int) -> None:
+    """End this process now that its command is done: the exit handlers run (``atexit``: the
+    ones libraries register), the standard streams are flushed, and the interpreter's teardown,
+    which frees every module and object one at a time (8-10 ms after a render here), is left to
+    the kernel, which frees the process at once (os._exit; docs/performance.md, start-up). Only
+    for commands that start no processes and leave no work running when they return (their pool
+    threads idle): ``exit_now`` in their defaults."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser (its sub-commands' too: they are made of the parent's class) with
+    help formatted to the terminal's width found without ``shutil``: argparse's HelpFormatter
+    asks shutil.get_terminal_size, and that import (bz2, lzma, fnmatch) took 4-6 ms of every
+    command (``python -X importtime``), though only ``--help`` and errors print help."""
+
+    def __init__(self, *args, formatter_class=None, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class or _help_formatter, **kwargs)
+
+
+def _help_formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=_terminal_columns() - 2)   # argparse's margin
+
+
+def _terminal_columns() -> int:
+    """shutil.get_terminal_size().columns: $COLUMNS, else the terminal's width, else 80."""
+    try:
+        columns = int(os.environ.get("COLUMNS", ""))
+    except ValueError:
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns or 80
 
 
 def _freeze_collector() -> None:

@@ -26,7 +26,7 @@ def add_command(subparsers) -> None:
     add_output_flags(r)
     r.add_argument("--stats", action="store_true",
                    help="print the render plan, rays cast and time per stage")
-    r.set_defaults(func=cmd_render)
+    r.set_defaults(func=cmd_render, exit_now=True)   # main._exit_now
 
 
 def cmd_render(args) -> int:
@@ -103,5 +103,6 @@ def _cache_line() -> str:
     if not mesh_cache.enabled():
         return "mesh cache: off"
     n = mesh_cache.stats
-    return (f"mesh cache: {n['hits']} hits, {n['misses']} misses, {n['rebuilt']} rebuilt "
-            f"({mesh_cache.cache_dir()})")
+    return (f"mesh cache: {n['hits']} hits, {n['misses']} misses, {n['rebuilt']} rebuilt; "
+            f"packed geometry: {n['packed hits']} hits, {n['packed misses']} misses, "
+            f"{n['packed rebuilt']} rebuilt ({mesh_cache.cache_dir()})")

@@ -117,19 +117,27 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
     centre) at or below ``threshold``, else k * k with k = round(sqrt(samples) (d / full)^exponent)
     between min(min_side, floor(sqrt(samples))) and 2 sqrt(samples); pixels within ``grow``
     pixels of a refined one at least that minimum."""
-    d = np.asarray(contrast, np.float64)
+    d = np.asarray(contrast)
     if samples <= 1:
         return np.ones(d.shape, np.int32)
     root = math.sqrt(samples)
     k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
     k_min = max(1, min(min_side, int(math.floor(root + 1e-9))))
-    refined = d > threshold
-    k = np.ones(d.shape, np.int32)
-    k[refined] = np.clip(np.rint(root * np.power(d[refined] / full, exponent)), k_min, k_max)
+    # compared and raised in float64 (a float64 scalar widens a float32 array), on the refined
+    # pixels' flat indices: boolean masks over the whole image took 1.5 ms of 2.9 at 640x480
+    flat = d.reshape(-1)
+    refined = np.flatnonzero(flat > np.float64(threshold))
+    k = np.ones(d.size, np.int32)
+    k[refined] = np.clip(np.rint(root * np.power(flat[refined].astype(np.float64) / full,
+                                                 exponent)), k_min, k_max)
+    k = k.reshape(d.shape)
     if grow > 0 and k_min >= 2:
-        ring = grown(refined, grow) & (k < k_min)
+        mask = np.zeros(d.shape, np.bool_)
+        mask.reshape(-1)[refined] = True
+        ring = grown(mask, grow) & (k < k_min)
         k[ring] = k_min
-    return k * k
+    k *= k
+    return k
 
 
 def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
@@ -156,11 +164,12 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile holds
     # are neighbours on an edge (in index order, the pixels after one on a row are often on the
     # far side of the object)
-    refined = order[counts.reshape(-1)[order] > 1]
-    order = refined[np.argsort(counts.reshape(-1)[refined], kind="stable")]
-    values, starts = np.unique(counts.reshape(-1)[order], return_index=True)
-    groups = [(order[s:e], int(n)) for n, s, e in zip(values, starts,
-                                                      list(starts[1:]) + [len(order)], strict=True)]
+    from .contrast_kernel import refining_order
+
+    pixels, starts = refining_order(counts.reshape(-1), order)
+    starts = starts.tolist()
+    groups = [(pixels[starts[n]:starts[n + 1]], n) for n in range(len(starts) - 1)
+              if starts[n + 1] > starts[n]]
     if groups:                        # their colours replace the centre samples
         _render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts

@@ -135,6 +135,24 @@ def test_sample_counts_follow_the_contrast_rule():
     assert ring[2, 2] == 36 and ring.sum() == 36 + 8 * 9 + 16
 
 
+def test_refining_order_is_the_stable_sort_by_count():
+    from raytrace.pipeline.contrast_kernel import refining_order
+
+    rng = np.random.default_rng(5)
+    counts = rng.choice(np.array([1, 1, 1, 4, 9, 16, 64], np.int32), 37 * 23)
+    order = rng.permutation(counts.size).astype(np.int64)
+    pixels, starts = refining_order(counts, order)
+    refined = order[counts[order] > 1]
+    want = refined[np.argsort(counts[refined], kind="stable")]   # ties keep ``order``'s order
+    assert np.array_equal(pixels, want)
+    assert starts.tolist()[-1] == len(want) and starts[:2].tolist() == [0, 0]
+    for n in range(len(starts) - 1):
+        assert (counts[pixels[starts[n]:starts[n + 1]]] == n).all()
+    # a frame with nothing refined: no pixels, every run empty
+    pixels, starts = refining_order(np.ones(10, np.int32), np.arange(10, dtype=np.int64))
+    assert pixels.size == 0 and not starts.any()
+
+
 def test_second_difference_ignores_gradients_and_finds_steps():
     ramp = np.linspace(0.0, 1.0, 8) ** 2.2                   # linear in display units
     image = np.repeat(np.repeat(ramp[None, :, None], 5, axis=0), 3, axis=2).astype(np.float64)

@@ -60,24 +60,27 @@ def refining_order(counts, order):
     """(pixels, starts): the pixels of ``order`` (int64) whose ``counts`` (flat int32) exceed 1,
     by count and in ``order``'s order within a count (a stable counting sort: the same as
     np.argsort(kind="stable") of their counts), and ``starts`` (max count + 2,) int64 where
-    each count's run begins (count n: pixels[starts[n]:starts[n + 1]]). Two passes over
-    ``order``: the NumPy masks, sort and unique took 3-4 ms at 640x480."""
-    top = 1
-    for i in range(order.size):
-        top = max(top, counts[order[i]])
-    starts = np.zeros(top + 2, np.int64)
-    for i in range(order.size):
-        n = counts[order[i]]
-        if n > 1:
-            starts[n + 1] += 1
-    for n in range(1, top + 2):
-        starts[n] += starts[n - 1]
-    pixels = np.empty(starts[top + 1], np.int64)
-    fill = starts[:top + 1].copy()
+    each count's run begins (count n: pixels[starts[n]:starts[n + 1]]). One pass over
+    ``order``, the rest over the refined pixels: the NumPy masks, sort and unique took 2.7 ms
+    at 640x480."""
+    found = np.empty(order.size, np.int64)
+    m, top = 0, 1
     for i in range(order.size):
         p = order[i]
+        found[m] = p
         n = counts[p]
-        if n > 1:
-            pixels[fill[n]] = p
-            fill[n] += 1
+        m += n > 1                  # kept only when refined: no branch
+        top = max(top, n)
+    starts = np.zeros(top + 2, np.int64)
+    for i in range(m):
+        starts[counts[found[i]] + 1] += 1
+    for n in range(1, top + 2):
+        starts[n] += starts[n - 1]
+    pixels = np.empty(m, np.int64)
+    fill = starts[:top + 1].copy()
+    for i in range(m):
+        p = found[i]
+        n = counts[p]
+        pixels[fill[n]] = p
+        fill[n] += 1
     return pixels, starts

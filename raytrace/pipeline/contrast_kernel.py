@@ -8,51 +8,62 @@ from numba import njit
 
 @njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
 def second_difference_rows(image, out, y0, y1):
-    """adaptive.second_difference of rows y0 <= y < y1, written to ``out`` (H, W) float32, in one
-    pass over the pixels of ``image`` (H, W, 3) float32: second_difference_reference's
-    arithmetic in float32, edge pixels repeated at the border."""
+    """adaptive.second_difference of rows y0 <= y < y1, written to ``out`` (H, W) float32, from
+    ``image`` (H, W, 3) float32: second_difference_reference's arithmetic in float32, edge
+    pixels repeated at the border.
+
+    The display-encoded band is kept channel-major with a repeated column at each end, so that
+    the contrast is one loop over each row and channel with no border case and unit-stride
+    loads, which LLVM vectorises: pixel-major (H, W, 3) values and a clamped border per pixel
+    took 9.3 ms against 5.9 on one thread (fastest of 30) on the bunny showcase's 640x480
+    centre pass, with the same bits."""
     h, w = out.shape
     lo, hi = max(y0 - 1, 0), min(y1 + 1, h)       # the band and the rows bordering it
-    v = np.empty((hi - lo, w, 3), np.float32)
+    v = np.empty((3, hi - lo, w + 2), np.float32)
     gamma = np.float32(1.0 / 2.2)
-    # powf is most of this function (20-25 ns a call here), and most of an image repeats its
-    # left neighbour's value (background, flat surfaces under a directional light: 85% of the
-    # 200x150 diffuse scene's): the same input gives the same bits, so it is computed once
+    # powf is most of this loop (20-25 ns a call here), and most of an image repeats its left
+    # neighbour's value (background, flat surfaces under a directional light: 85% of the
+    # 200x150 diffuse scene's, 76% of the bunny's): the same input gives the same bits, so it
+    # is computed once, and a pixel equal to its left neighbour costs three comparisons
     last_in = np.zeros(3, np.float32)
     last_out = np.zeros(3, np.float32)      # 0 ** gamma == 0
     for y in range(lo, hi):
+        r = y - lo
         for x in range(w):
-            for c in range(3):
-                a = image[y, x, c]
-                if not a > 0:               # NaN, -Inf and negatives
-                    a = np.float32(0)
-                elif a > 1:
-                    a = np.float32(1)
-                if a != last_in[c]:
-                    last_in[c] = a
-                    last_out[c] = a ** gamma
-                v[y - lo, x, c] = last_out[c]
+            a0, a1, a2 = _unit(image[y, x, 0]), _unit(image[y, x, 1]), _unit(image[y, x, 2])
+            if a0 != last_in[0] or a1 != last_in[1] or a2 != last_in[2]:
+                for c, a in ((0, a0), (1, a1), (2, a2)):
+                    if a != last_in[c]:
+                        last_in[c] = a
+                        last_out[c] = a ** gamma
+            v[0, r, x + 1] = last_out[0]
+            v[1, r, x + 1] = last_out[1]
+            v[2, r, x + 1] = last_out[2]
+        for c in range(3):
+            v[c, r, 0] = v[c, r, 1]
+            v[c, r, w + 1] = v[c, r, w]
     for y in range(y0, y1):
-        ym, yc, yp = max(y - 1, 0) - lo, y - lo, min(y + 1, h - 1) - lo
-        # the interior without the border clamps, in a loop LLVM vectorises; the same float32
-        # operations in the same order for every pixel, so the same bits
-        for x in range(1, w - 1):
-            out[y, x] = _contrast(v, ym, yc, yp, x - 1, x, x + 1)
-        for x in range(0, w, max(w - 1, 1)):          # the first and last columns
-            out[y, x] = _contrast(v, ym, yc, yp, max(x - 1, 0), x, min(x + 1, w - 1))
+        above, here, below = v[:, max(y - 1, 0) - lo], v[:, y - lo], v[:, min(y + 1, h - 1) - lo]
+        row = out[y]
+        row[:] = 0
+        for c in range(3):
+            a, b, p = above[c], here[c], below[c]
+            # the same float32 operations in the same order for every pixel: the same bits
+            for x in range(w):
+                twice = b[x + 1] + b[x + 1]
+                m = abs((b[x] + b[x + 2]) - twice)
+                m = max(m, abs((a[x + 1] + p[x + 1]) - twice))
+                m = max(m, abs((a[x] + p[x + 2]) - twice))
+                m = max(m, abs((a[x + 2] + p[x]) - twice))
+                row[x] = max(row[x], m)
 
 
 @njit(inline="always", nogil=True, cache=True, error_model="numpy", boundscheck=False)
-def _contrast(v, ym, yc, yp, xm, x, xp):
-    """The largest |a + b - 2 c| over the four lines through v[yc, x] and the channels."""
-    best = np.float32(0)
-    for c in range(3):
-        twice = np.float32(2) * v[yc, x, c]
-        best = max(best, abs((v[yc, xm, c] + v[yc, xp, c]) - twice))
-        best = max(best, abs((v[ym, x, c] + v[yp, x, c]) - twice))
-        best = max(best, abs((v[ym, xm, c] + v[yp, xp, c]) - twice))
-        best = max(best, abs((v[ym, xp, c] + v[yp, xm, c]) - twice))
-    return best
+def _unit(a):
+    """``a`` clamped to [0, 1], NaN to 0."""
+    if not a > 0:                   # NaN, -Inf and negatives
+        return np.float32(0)
+    return min(a, np.float32(1))
 
 
 @njit(nogil=True, cache=True, boundscheck=False)

@@ -155,7 +155,7 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     # in any order
     order = block_order(width, height)
     flat = np.empty((width * height, channel_count(prepared.scene)), np.float32)
-    _render_groups(prepared, frame, [(order, 1)], options, stats, flat)
+    render_groups(prepared, frame, [(order, 1)], options, stats, flat)
     image = flat.reshape(height, width, -1)            # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
@@ -171,14 +171,16 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     groups = [(pixels[starts[n]:starts[n + 1]], n) for n in range(len(starts) - 1)
               if starts[n + 1] > starts[n]]
     if groups:                        # their colours replace the centre samples
-        _render_groups(prepared, frame, groups, options, stats, flat)
+        render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts
 
 
-def _render_groups(prepared, frame, groups, options, stats, image):
-    """Render each (pixels, samples) group into its rows of ``image`` (W*H, C) float32 (the
-    compiled tiles write them in place), all the groups' tiles on one thread pool (a pool per
-    group would leave a core idle at the end of each)."""
+def render_groups(prepared, frame, groups, options, stats, image):
+    """Render each (pixels (int64 flat indices), samples) group into its rows of ``image``
+    (W*H, C) float32 (the compiled tiles write them in place), all the groups' tiles on one
+    thread pool (a pool per group would leave a core idle at the end of each). Each pixel's
+    colour is that of a uniform render at its group's count (tools/tune_adaptive.py renders
+    only the pixels it needs at counts above 64 so)."""
     workers = options.threads or os.cpu_count() or 1
     fused = fused_reason(prepared, options) is None
     sizes = [(len(pixels), samples) for pixels, samples in groups]

@@ -237,6 +237,12 @@ def test_fused_group_tiles_cover_each_group_once_in_whole_packets(monkeypatch):
     assert len(tiles) >= 2 * config.FUSED_TILES_PER_THREAD
     rays = [(e - s) * k for _, s, e, k in tiles]
     assert rays == sorted(rays, reverse=True)                           # the largest first
+    # guided: a whole frame's tiles shrink towards the end, none over a quarter (2 threads) of
+    # the rays from it on (rounded up to a packet) unless at the 1,024-ray floor
+    rays = [(e - s) * k for _, s, e, k in fused_group_tiles([(307200, 1)], workers=2)]
+    assert max(rays) == config.FUSED_TILE_RAYS and rays[-1] <= config.FUSED_MIN_TILE_RAYS
+    assert all(r <= max(config.FUSED_MIN_TILE_RAYS, -(-sum(rays[i:]) // 4) + 15)
+               for i, r in enumerate(rays))
 
 
 def test_run_tiles_keeps_order_works_on_the_caller_and_stops_at_an_error():

@@ -118,20 +118,32 @@ def group_tiles(groups, tile_rays: int, workers: int, *, per_thread: int | None 
     per tile as pixels_per_tile cuts a whole image: at least ``per_thread`` tiles per thread
     over all groups (default config.TILES_PER_THREAD), none under ``min_rays`` (default
     config.MIN_TILE_RAYS) unless its group is smaller. ``packet`` > 1: each tile a whole
-    number of packets of that many rays where the group's sample count allows."""
+    number of packets of that many rays where the group's sample count allows.
+
+    With more than one worker the last tiles shrink (guided scheduling): no tile holds more
+    than 1 / (2 workers) of the rays left after it is cut, so the threads finish within about
+    a ``min_rays`` tile of each other rather than a whole tile (16,384 of an adaptive render's
+    edge rays, about 10 ms here, against 1,024)."""
     per_thread = config.TILES_PER_THREAD if per_thread is None else per_thread
     min_rays = config.MIN_TILE_RAYS if min_rays is None else min_rays
     rays = sum(n * samples for n, samples in groups)
     if workers > 1:
         tile_rays = min(tile_rays, max(-(-rays // (workers * per_thread)), min_rays))
+    left = rays
     tiles = []
     for g, (n, samples) in enumerate(groups):
-        if packet > 1:
-            step = packet // math.gcd(packet, samples)     # pixels per whole number of packets
-            per_tile = -(-max(1, -(-tile_rays // samples)) // step) * step
-        else:
-            per_tile = max(1, tile_rays // samples)
-        tiles += [(g, s, min(s + per_tile, n), samples) for s in range(0, n, per_tile)]
+        step = packet // math.gcd(packet, samples) if packet > 1 else 1  # pixels per packets
+        s = 0
+        while s < n:
+            want = tile_rays
+            if workers > 1:
+                want = min(want, max(min_rays, -(-left // (2 * workers))))
+            per_tile = (-(-max(1, -(-want // samples)) // step) * step if packet > 1
+                        else max(1, want // samples))
+            e = min(s + per_tile, n)
+            tiles.append((g, s, e, samples))
+            left -= (e - s) * samples
+            s = e
     tiles.sort(key=lambda t: -(t[2] - t[1]) * t[3])
     return tiles
 

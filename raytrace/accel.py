@@ -36,6 +36,9 @@ class Hits:
     u: np.ndarray      # (N,) float32
     v: np.ndarray      # (N,) float32
     t: np.ndarray      # (N,) float32
+    # (N, 3) float32 Embree's geometric normal, unnormalised (Embree 4 only): on an exact
+    # sphere p - c (surface.sphere_frame); None from embreex, which has no spheres
+    ng: np.ndarray | None = None
 
 
 def frame_origin(meshes) -> np.ndarray:
@@ -76,6 +79,9 @@ class Accelerator:
         self._scene = rtcore_scene.EmbreeScene()
         self._meshes = []   # embreex meshes must outlive the scene
         for mesh in meshes:
+            if getattr(mesh, "sphere", None) is not None:
+                raise ValueError("embreex has no sphere geometry: exact spheres are tessellated "
+                                 "for it (geometry.tessellated, prepare)")
             vertices = np.ascontiguousarray(mesh.vertices - self.origin, dtype=np.float32)
             faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
             self._meshes.append(_EmbreeMesh(self._scene, vertices, faces))
@@ -118,22 +124,32 @@ class Accelerator:
         return np.asarray(r) == 0
 
 
-def build(meshes, origin=None):
-    """The scene's ray engine: embree4.Embree4Accelerator (Embree 4's C API, packet queries),
-    or this module's Accelerator (embreex) when the C API is unavailable or
-    ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``,
-    ``path``."""
+def embreex_reason() -> str | None:
+    """Why build would use embreex (``RAYTRACE_RAYS=embreex``, or why the Embree 4 C API is
+    unavailable), or None when it uses Embree 4."""
     import os
 
     from . import embree4_scene as embree4
 
     if os.environ.get("RAYTRACE_RAYS", "").strip().lower() == "embreex":
-        reason = "RAYTRACE_RAYS=embreex"
-    else:
-        lib = embree4.load()
-        if not isinstance(lib, str):
-            return embree4.Embree4Accelerator(meshes, origin, lib)
-        reason = f"Embree 4 C API unavailable: {lib}"
+        return "RAYTRACE_RAYS=embreex"
+    lib = embree4.load()
+    return f"Embree 4 C API unavailable: {lib}" if isinstance(lib, str) else None
+
+
+def build(meshes, origin=None, spheres=None):
+    """The scene's ray engine: embree4.Embree4Accelerator (Embree 4's C API, packet queries),
+    or this module's Accelerator (embreex) when the C API is unavailable or
+    ``RAYTRACE_RAYS=embreex`` is set. Either has ``intersect``, ``occluded``, ``origin``,
+    ``path``. ``spheres``: {geomID: (cx, cy, cz, r)} exact spheres in the frame (Embree 4
+    only; surface.PackedGeometry.sphere_points)."""
+    from . import embree4_scene as embree4
+
+    reason = embreex_reason()
+    if reason is None:
+        return embree4.Embree4Accelerator(meshes, origin, embree4.load(), spheres=spheres)
+    if spheres:
+        raise ValueError("embreex has no sphere geometry: exact spheres are tessellated for it")
     out = Accelerator(meshes, origin)
     out.description = f"embreex (Python API, one ray at a time; {reason})"
     return out

@@ -33,8 +33,10 @@ from .embree4_scene import (  # noqa: F401  (embree4.X stays as it was)
     FEATURE_FLAG_ALL,
     FLAGS,
     FORMAT_FLOAT3,
+    FORMAT_FLOAT4,
     FORMAT_UINT3,
     GEOM_ID,
+    GEOMETRY_TYPE_SPHERE_POINT,
     GEOMETRY_TYPE_TRIANGLE,
     ID,
     INST_ID,
@@ -160,10 +162,10 @@ def occluded_packet(fn, scene, valid, packet, args, width, n):
 
 
 @njit(**_JIT)
-def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t):
+def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t, ng):
     """Closest hit of each of N rays, in packets of ``width``: origins ``org`` (N, 3) or (1, 3)
-    for all, directions ``dirs`` (N, 3) float32; fills geom, prim (-1 for a miss), u, v and t
-    (inf for a miss)."""
+    for all, directions ``dirs`` (N, 3) float32; fills geom, prim (-1 for a miss), u, v, t
+    (inf for a miss) and ``ng`` (N, 3) Embree's unnormalised geometric normal (0 for a miss)."""
     valid, packet, args = packet_buffer(width)
     fpacket = packet.view(np.float32)
     args[0] = RAY_QUERY_FLAG_COHERENT if coherent else RAY_QUERY_FLAG_INCOHERENT
@@ -187,11 +189,15 @@ def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t):
                 u[j] = 0.0
                 v[j] = 0.0
                 t[j] = np.inf
+                ng[j, 0], ng[j, 1], ng[j, 2] = 0.0, 0.0, 0.0
             else:
                 prim[j] = packet[PRIM_ID * width + lane]
                 u[j] = fpacket[U * width + lane]
                 v[j] = fpacket[V * width + lane]
                 t[j] = fpacket[TFAR * width + lane]
+                ng[j, 0] = fpacket[NG_X * width + lane]
+                ng[j, 1] = fpacket[NG_Y * width + lane]
+                ng[j, 2] = fpacket[NG_Z * width + lane]
 
 
 @njit(**_JIT)

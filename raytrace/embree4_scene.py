@@ -3,7 +3,10 @@ the scene's meshes, with the packet layouts the compiled queries (embree4.py) us
 
 The library is the one embreex ships (``embreex.libs/libembree4-*.so.4``); the scene is one
 triangle geometry per object, geomID = the object's index, vertices shared with Embree as float32
-``v - origin`` in the frame of accel.frame_origin. A render whose tile kernel comes ahead of time
+``v - origin`` in the frame of accel.frame_origin; an exact sphere is one point of a sphere
+geometry (RTC_GEOMETRY_TYPE_SPHERE_POINT, float32 x, y, z, r: rtcore_geometry.h), whose hits
+have u = v = 0 and Ng = p - c unnormalised (kernels/geometry/sphere_intersector.h; a ray from
+inside hits the far side, so two-sided spheres work). A render whose tile kernel comes ahead of time
 (aot.py) builds its scene here and never imports Numba; embree4.py holds the Numba kernels that
 call the queries, and re-exports these names.
 
@@ -32,9 +35,9 @@ RAYHIT_FIELDS = 24          # 21 used by the library; spare room, never read
 RAY_FIELDS = 12
 
 # Header constants (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h, rtcore_scene.h).
-GEOMETRY_TYPE_TRIANGLE = 0
+GEOMETRY_TYPE_TRIANGLE, GEOMETRY_TYPE_SPHERE_POINT = 0, 50
 BUFFER_TYPE_INDEX, BUFFER_TYPE_VERTEX = 0, 1
-FORMAT_UINT3, FORMAT_FLOAT3 = 0x5003, 0x9003
+FORMAT_UINT3, FORMAT_FLOAT3, FORMAT_FLOAT4 = 0x5003, 0x9003, 0x9004
 SCENE_FLAG_NONE, SCENE_FLAG_ROBUST = 0, 1 << 2
 BUILD_QUALITY = {"low": 0, "medium": 1, "high": 2}
 RAY_QUERY_FLAG_INCOHERENT, RAY_QUERY_FLAG_COHERENT = 0, 1 << 16
@@ -133,13 +136,16 @@ class Embree4Accelerator:
     (``intersect``, ``occluded``, ``origin``) and the handles compiled code calls with
     (``scene_ptr``, ``intersect_fn``, ``occluded_fn``, ``width``).
 
-    ``robust``/``quality`` default to config.EMBREE_ROBUST / config.EMBREE_BUILD_QUALITY."""
+    ``robust``/``quality`` default to config.EMBREE_ROBUST / config.EMBREE_BUILD_QUALITY;
+    ``spheres`` {geomID: (cx, cy, cz, r) in the frame} are exact spheres, traced by Embree's
+    sphere geometry in place of those objects' meshes (surface.PackedGeometry.sphere_points)."""
 
     path = "embree4"
     description = f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET})"
 
     def __init__(self, meshes, origin=None, library: Library | None = None,
-                 width: int | None = None, robust: bool | None = None, quality: str | None = None):
+                 width: int | None = None, robust: bool | None = None, quality: str | None = None,
+                 spheres: dict | None = None):
         lib = library or load()
         if isinstance(lib, str):
             raise EmbreeError(lib)
@@ -157,7 +163,23 @@ class Embree4Accelerator:
             raise EmbreeError("rtcNewDevice failed")
         self._scene = c.rtcNewScene(self._device)
         self._buffers = []          # shared with Embree: must outlive the scene
+        spheres = spheres or {}
+        if any(getattr(m, "sphere", None) is not None and i not in spheres
+               for i, m in enumerate(meshes)):
+            raise EmbreeError("an exact sphere's mesh without its sphere (spheres=)")
         for i, mesh in enumerate(meshes):
+            if i in spheres:
+                # one spare point, as for vertices (16 bytes past the last one's start)
+                point = np.zeros((2, 4), np.float32)
+                point[0] = spheres[i]
+                geom = c.rtcNewGeometry(self._device, GEOMETRY_TYPE_SPHERE_POINT)
+                c.rtcSetSharedGeometryBuffer(geom, BUFFER_TYPE_VERTEX, 0, FORMAT_FLOAT4,
+                                             point.ctypes.data, 0, 16, 1)
+                c.rtcCommitGeometry(geom)
+                c.rtcAttachGeometryByID(self._scene, geom, i)
+                c.rtcReleaseGeometry(geom)
+                self._buffers.append(point)
+                continue
             if len(mesh.faces) == 0:
                 continue
             # one spare row: Embree may read 16 bytes from the start of the last vertex
@@ -197,11 +219,12 @@ class Embree4Accelerator:
         n = len(d)
         geom, prim = np.empty(n, np.int32), np.empty(n, np.int32)
         u, v, t = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
+        ng = np.empty((n, 3), np.float32)
         from .embree4 import intersect_rays  # Numba's: only the per-stage pipeline queries here
 
         intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u,
-                       v, t)
-        return Hits(geom, prim, u, v, t)
+                       v, t, ng)
+        return Hits(geom, prim, u, v, t, ng)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None,
                  coherent: bool = True) -> np.ndarray:

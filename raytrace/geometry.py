@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +55,12 @@ class TriangleMesh:
     # Images embedded in the file (glTF/GLB) that file_materials name as diffuse_texture
     # "<mesh path>#<n>": (H, W, 3) uint8 sRGB-encoded texels, top row first.
     textures: dict = field(default_factory=dict)
+    # An exact sphere (``exact: true``): its world-space (cx, cy, cz, r). Its vertices are then
+    # the six points c ± r along the axes (its bounding box, and the framing's radius) and its
+    # one face a placeholder whose row of the packed geometry holds the sphere
+    # (surface.PackedGeometry); only Embree 4's sphere geometry traces it (prepare tessellates
+    # it for embreex: ``tessellated``).
+    sphere: tuple | None = None
 
     @property
     def smooth(self) -> bool:
@@ -105,7 +111,30 @@ def _handoff_key(obj: Object, scene_file: str):
     return (obj, scene_file, stat)
 
 
+def tessellated(obj: Object) -> Object:
+    """``obj``, an exact sphere made an icosphere of config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS
+    (for the embreex ray path, which has no sphere geometry); any other object unchanged."""
+    if not obj.exact:
+        return obj
+    return replace(obj, exact=False, subdivisions=config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS)
+
+
+def _exact_sphere(obj: Object) -> TriangleMesh:
+    """The TriangleMesh of an exact sphere (TriangleMesh.sphere): the transform's uniform scale
+    (the loader rejects others) scales the radius, its matrix moves the centre."""
+    matrix = transform_matrix(obj.transform)
+    centre = matrix[:3, :3] @ np.asarray(obj.center, np.float64) + matrix[:3, 3]
+    radius = float(obj.radius) * abs(float(obj.transform.scale[0]))
+    axes = np.concatenate([np.eye(3), -np.eye(3)])
+    vertices = centre + radius * axes
+    return TriangleMesh(vertices, np.array([[0, 1, 2]], np.int32),
+                        _face_normals(vertices, np.array([[0, 1, 2]])), None, obj.material,
+                        obj.key, sphere=(*(float(c) for c in centre), radius))
+
+
 def build_object(obj: Object, scene_file: str = "") -> TriangleMesh:
+    if obj.shape == "sphere" and obj.exact:
+        return _exact_sphere(obj)
     file_normals = None
     face_material, file_materials = None, ()
     corner_colors, color_source, corner_uvs, textures = None, "", None, {}

@@ -11,6 +11,12 @@ the very triangle Embree hit; in the centred frame float32 keeps the precision a
 the origin wherever it sits in the world. Both normals are unit and face the viewer: they are
 flipped when the ray hits the back of a face.
 
+An exact sphere (geometry.TriangleMesh.sphere, Embree's sphere geometry) has one row: its
+centre in the frame, its radius and its scale (PackedGeometry.sphere marks it). Its hit point is
+Embree's geometric normal (p - c, unnormalised) scaled to the radius, ``p = c + r Ng/|Ng|``, so
+it lies on the sphere to round-off (``o + t·d`` would carry the error of t), and both normals
+are ``(p - c)/r`` (sphere_frame); it is never lifted (no facets).
+
 Shadow rays leave from Hanika's lifted point (Hanika, "Hacking the Shadow Terminator", Ray
 Tracing Gems II, ch. 4) on smooth objects: p projected onto each vertex's tangent plane where p
 lies below it, the projections interpolated with the barycentrics,
@@ -58,6 +64,9 @@ class PackedGeometry:
     corner_colors: np.ndarray | None = None    # (F, 3, 3) float32 linear
     corner_uvs: np.ndarray | None = None       # (F, 3, 2) float32
     color_sources: tuple = ()                  # per object: geometry.TriangleMesh.color_source
+    # (n_objects,) bool: an exact sphere, whose one row of ``records`` is (cx, cy, cz, r) in
+    # Embree's frame, zeros, and its scale max(|c - origin|_inf) + r; None: no exact sphere
+    sphere: np.ndarray | None = None
 
     @classmethod
     def from_meshes(cls, meshes, material_index, origin=None) -> "PackedGeometry":
@@ -86,10 +95,54 @@ class PackedGeometry:
         if any(m.corner_uvs is not None for m in meshes):
             uvs = np.concatenate([np.zeros((len(m.faces), 3, 2), np.float32)
                                   if m.corner_uvs is None else m.corner_uvs for m in meshes])
+        records = triangle_records(vertices, faces, face_normals, origin)
+        spheres = [getattr(m, "sphere", None) for m in meshes]
+        sphere = None
+        if any(x is not None for x in spheres):
+            sphere = np.array([x is not None for x in spheres])
+            for i in np.flatnonzero(sphere):
+                records[prim_offset[i]] = sphere_record(spheres[i], origin)
         return cls(vertices, faces, face_normals, corner, prim_offset, smooth,
                    np.concatenate([_face_materials(m, material_index) for m in meshes]),
-                   triangle_records(vertices, faces, face_normals, origin), origin,
-                   colors, uvs, tuple(m.color_source for m in meshes))
+                   records, origin, colors, uvs, tuple(m.color_source for m in meshes), sphere)
+
+    def sphere_points(self) -> dict:
+        """{geomID: (4,) float32 (cx, cy, cz, r) in Embree's frame} of the exact spheres: what
+        Embree's sphere geometry is given (the very numbers the surface stage reads)."""
+        if self.sphere is None:
+            return {}
+        return {int(i): np.array(self.records[self.prim_offset[i], :4], np.float32)
+                for i in np.flatnonzero(self.sphere)}
+
+
+def sphere_record(sphere, origin) -> np.ndarray:
+    """The (13,) float32 row of an exact sphere (cx, cy, cz, r) (world space) in the frame of
+    ``origin``: float32(c - origin), float32(r), zeros, the offset scale max|c - origin|_inf + r
+    (|P - origin|_inf of any point of the sphere is at most that)."""
+    row = np.zeros(_RECORD_WIDTH, np.float32)
+    c = np.subtract(sphere[:3], np.asarray(origin, np.float64), dtype=np.float64)
+    row[:3] = c
+    row[3] = sphere[3]
+    row[_SCALE] = np.abs(c).max() + float(sphere[3])
+    return row
+
+
+def sphere_frame(records, ng, directions):
+    """(p, n) float64 (M, 3) of M hits on exact spheres: ``records`` their (M, 13) rows,
+    ``ng`` Embree's (M, 3) float32 geometric normals (p - c, unnormalised), ``directions`` the
+    rays' (M, 3). p = c + (r/|Ng|) Ng, n = (p - c)/r turned toward the viewer (-d); in the
+    operations and types of tile_kernel._sphere_lanes, so both pipelines give the same bits."""
+    c = records[:, :3].astype(np.float64)
+    r = records[:, 3].astype(np.float64)
+    g = ng.astype(np.float64)
+    length = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1] + g[:, 2] * g[:, 2])
+    k = np.where(length > 0.0, r / np.where(length > 0.0, length, 1.0), 0.0)
+    p = c + k[:, None] * g
+    n = (p - c) / r[:, None]
+    e = -directions
+    e = e.astype(np.float64)
+    facing = n[:, 0] * e[:, 0] + n[:, 1] * e[:, 1] + n[:, 2] * e[:, 2]
+    return p, np.where((facing < 0.0)[:, None], -n, n)
 
 
 def triangle_records(vertices, faces, face_normals, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -174,6 +227,13 @@ def surface_interaction(geo: PackedGeometry, hits: Hits, directions: np.ndarray,
         hits.u, hits.v, np.ascontiguousarray(directions), rows, bool(terminator_fix),
         config.SHADOW_OFFSET_RELATIVE, config.SHADOW_OFFSET_ABSOLUTE,
         p, ng, ns, e, lifted, offset, material)
+    if geo.sphere is not None and hits.ng is not None:
+        on = np.flatnonzero(geo.sphere[hits.geom[rows]])
+        if len(on):
+            at = rows[on]
+            q, n = sphere_frame(geo.records[geo.prim_offset[hits.geom[at]] + hits.prim[at]],
+                                hits.ng[at], np.asarray(directions)[at])
+            p[on], lifted[on], ng[on], ns[on] = q, q, n, n
     return SurfaceInteraction(p, ng, ns, e, material, offset, lifted, interpolated)
 
 

@@ -72,6 +72,9 @@ CASES = [
      "objects: expected a non-empty list"),
     ("bad-light-type", BASE.replace("type: directional", "type: area"), {},
      "lights[0].type: expected one of"),
+    ("exact-not-bool", BASE.replace("{mesh: tri.obj, material: red}",
+                                    "{shape: sphere, exact: 1, material: red}"), {},
+     "objects[0].exact: expected true or false"),
 ]
 
 

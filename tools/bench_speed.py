@@ -189,7 +189,8 @@ def cast_calls(engine, calls, coherent: bool):
             embree4.intersect_rays(engine.intersect_fn, engine.scene_ptr, engine.width, coherent, o,
                                    d, np.empty(n, np.int32), np.empty(n, np.int32),
                                    np.empty(n, np.float32),
-                                   np.empty(n, np.float32), np.empty(n, np.float32))
+                                   np.empty(n, np.float32), np.empty(n, np.float32),
+                                   np.empty((n, 3), np.float32))
         else:
             t = np.full(1, np.inf, np.float32) if tfar is None else tfar
             embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o,

@@ -14,18 +14,22 @@ def scene_info(prepared) -> dict:
     """A plain-data summary (JSON-serialisable) of a prepared scene."""
     scene, geo = prepared.scene, prepared.geometry
     counts = np.diff(np.append(geo.prim_offset, len(geo.faces)))
+    exact = geo.sphere if geo.sphere is not None else np.zeros(len(counts), bool)
     objects = []
     for i, obj in enumerate(scene.objects):
         first, n = int(geo.prim_offset[i]), int(counts[i])
         faces = geo.faces[first:first + n]
-        pts = geo.vertices[np.unique(faces)]
+        # an exact sphere's vertices are its six extreme points (geometry.TriangleMesh.sphere)
+        pts = (geo.vertices[np.unique(faces)] if not exact[i] else
+               geo.vertices[faces[0, 0]:faces[0, 0] + 6])
         mats = np.unique(geo.face_material[first:first + n]).tolist()
         objects.append({
             "key": obj.key,
             "shape": obj.shape,
             **({"mesh": obj.mesh} if obj.shape == "mesh" else {}),
-            "triangles": n,
-            "normals": "smooth" if geo.smooth[i] else "flat",
+            **({"exact": True} if exact[i] else {}),
+            "triangles": 0 if exact[i] else n,
+            "normals": "exact (p - c)/r" if exact[i] else "smooth" if geo.smooth[i] else "flat",
             "materials": [prepared.materials[m].name for m in mats],
             "color": color_source(obj, geo, i, [prepared.materials[m] for m in mats]),
             **({"faces_per_material":
@@ -40,7 +44,7 @@ def scene_info(prepared) -> dict:
     return {
         "scene": scene.path,
         "objects": objects,
-        "triangles": int(len(geo.faces)),
+        "triangles": int(len(geo.faces) - exact.sum()),
         "bounds": [geo.vertices.min(axis=0).tolist(), geo.vertices.max(axis=0).tolist()],
         "lights": [_light(light) for light in scene.lights],
         "materials": [_material(m) for m in prepared.materials if m.name in used],
@@ -129,7 +133,7 @@ def format_info(info: dict) -> str:
              f"objects: {len(info['objects'])}, triangles: {info['triangles']:,}, "
              f"bounds: {vec(info['bounds'][0])} to {vec(info['bounds'][1])}"]
     for o in info["objects"]:
-        what = o.get("mesh", o["shape"])
+        what = o.get("mesh", o["shape"]) + (" (exact)" if o.get("exact") else "")
         lines.append(f"  {o['key']}: {what}, {o['triangles']:,} triangles, {o['normals']} normals, "
                      f"material {', '.join(o['materials'])}, colour from {o['color']}, bounds "
                      f"{vec(o['bounds'][0])} to {vec(o['bounds'][1])}")

@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import mesh_cache
-from ..accel import Accelerator
+from .. import config, mesh_cache
+from ..accel import Accelerator, embreex_reason
 from ..accel import build as build_accelerator
 from ..scene.model import Material, Scene
 from ..surface import PackedGeometry
@@ -93,25 +93,40 @@ class Prepared:
 
 
 def prepare(scene: Scene) -> Prepared:
-    """Build the scene's geometry, normals and Embree scene, and its render plan."""
+    """Build the scene's geometry, normals and Embree scene, and its render plan.
+
+    Exact spheres are Embree 4's sphere geometry, traced by both pipelines; on the embreex ray
+    path (no sphere geometry) they are built as icospheres of
+    config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS (geometry.tessellated), and the ray path's
+    description says so."""
     t0 = time.perf_counter()
-    key = mesh_cache.packed_key(scene)
-    hit = mesh_cache.read_packed(scene, key) if key else None
+    built = scene
+    tessellate = (any(o.exact for o in scene.objects)
+                  and embreex_reason() is not None)
+    if tessellate:
+        from ..geometry import tessellated
+
+        built = replace(scene, objects=tuple(tessellated(o) for o in scene.objects))
+    key = mesh_cache.packed_key(built)
+    hit = mesh_cache.read_packed(built, key) if key else None
     if hit is None:
         from ..geometry import build_meshes  # here: a hit needs no TriangleMesh
 
-        meshes = build_meshes(scene)
+        meshes = build_meshes(built)
         t1 = time.perf_counter()
         materials, index = material_table(scene, meshes)
         geometry = PackedGeometry.from_meshes(meshes, index)
         if key:
-            mesh_cache.write_packed(scene, key, meshes, geometry)
+            mesh_cache.write_packed(built, key, meshes, geometry)
     else:   # the packed geometry from the cache: no mesh is built or read (mesh_cache.PackedMesh)
         meshes, geometry = hit
         t1 = time.perf_counter()
         materials, _ = material_table(scene, meshes)
     t2 = time.perf_counter()
-    accel = build_accelerator(meshes, geometry.origin)
+    accel = build_accelerator(meshes, geometry.origin, geometry.sphere_points())
+    if tessellate:
+        accel.description += (f"; exact spheres as icospheres of subdivisions "
+                               f"{config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS}")
     t3 = time.perf_counter()
     from ..textures import color_table
 

@@ -148,15 +148,17 @@ W = config.EMBREE_PACKET
  _DIF_R, _DIF_G, _DIF_B, _SPC_R, _SPC_G, _SPC_B,
  _P_X, _P_Y, _P_Z, _NG_X, _NG_Y, _NG_Z, _NS_X, _NS_Y, _NS_Z, _LF_X, _LF_Y, _LF_Z, _OFFSET,
  _L_X, _L_Y, _L_Z, _C_X, _C_Y, _C_Z, _COS, _O_X, _O_Y, _O_Z, _D_X, _D_Y, _D_Z, _T,
- _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B, _S_ROWS) = range(70)
-(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _I_ROWS) = range(8)
+ _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B,
+ _SG_X, _SG_Y, _SG_Z, _S_ROWS) = range(73)
+(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _SPHERE, _I_ROWS) = range(9)
 
 
 @njit(**_JIT)
 def render_tile(intersect_fn, occluded_fn, scene, width,
                 pixels, dest, samples, cols, rows, seed,
                 img_width, img_height, forward, cam_u, cam_v, eye,
-                records, corner, prim_offset, smooth_object, face_material, lift, rel, absolute,
+                records, corner, prim_offset, smooth_object, sphere_object, face_material, lift,
+                rel, absolute,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
@@ -170,7 +172,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     Embree: the query functions' addresses, the scene handle and the packet width (embree4;
     it must be W). Camera: sample grid cols x rows and seed (camera.sample_offsets), image
     size, the CameraFrame's forward/u/v (3,) float64 and the eye in Embree's frame (3,) float32.
-    Geometry and materials: as kernels.surface and kernels.combine read them. Lights (L of them):
+    Geometry and materials: as kernels.surface and kernels.combine read them, and
+    ``sphere_object`` (n_objects,) bool the exact spheres (surface.PackedGeometry.sphere; all
+    False: the triangles' path, with no sphere lane loop). Lights (L of them):
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
     the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
@@ -213,6 +217,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     c_r = np.zeros((n_ph, 3), np.float32)
     hit_rows = np.zeros(W, np.int64)
 
+    has_spheres = False
+    for g in range(sphere_object.shape[0]):
+        has_spheres |= sphere_object[g]
     n_pixels = pixels.shape[0]
     sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
     bad = 0
@@ -269,6 +276,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             if g == e4.INVALID_ID:
                 I[_HIT * W + lane] = 0
                 I[_SMOOTH * W + lane] = 0
+                I[_SPHERE * W + lane] = 0
                 continue
             q = packet[e4.PRIM_ID * W + lane]
             I[_HIT * W + lane] = 1
@@ -290,6 +298,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     specular[mt, 0], specular[mt, 1], specular[mt, 2])
             for c in range(13):
                 S[(_R0 + c) * W + lane] = records[t, c]
+            if has_spheres:
+                I[_SPHERE * W + lane] = sphere_object[np.uint64(g)]
             sm = smooth_object[np.uint64(g)]
             I[_SMOOTH * W + lane] = sm
             if sm:
@@ -303,6 +313,12 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         if nh > 0:
             counters[INTERPOLATED] += interpolated
             _surface_lanes(S, I, lift, rel, absolute)
+            if has_spheres:
+                for lane in range(W):
+                    S[_SG_X * W + lane] = fpacket[e4.NG_X * W + lane]
+                    S[_SG_Y * W + lane] = fpacket[e4.NG_Y * W + lane]
+                    S[_SG_Z * W + lane] = fpacket[e4.NG_Z * W + lane]
+                _sphere_lanes(S, I)
             if per_hit:
                 for i in range(nh):
                     lane = hit_rows[i]
@@ -481,6 +497,45 @@ def _surface_lanes(S, I, lift, rel, absolute):  # noqa: E741
         S[_LF_X * W + lane] = lx if lifted else qx
         S[_LF_Y * W + lane] = ly if lifted else qy
         S[_LF_Z * W + lane] = lz if lifted else qz
+
+
+@njit(inline="always", **_JIT)
+def _sphere_lanes(S, I):  # noqa: E741
+    """surface.sphere_frame on every lane that hit an exact sphere (I's sphere row): from the
+    row's centre and radius (S's record rows 0-3) and Embree's Ng = p - c (S's sg rows),
+    p = c + (r/|Ng|) Ng on the sphere, ng = ns = (p - c)/r turned toward e = -d, the lifted
+    point p (no facets); other lanes keep _surface_lanes' values. The same operations in the
+    same types as sphere_frame."""
+    for lane in range(W):
+        gx = np.float64(S[_SG_X * W + lane])
+        gy = np.float64(S[_SG_Y * W + lane])
+        gz = np.float64(S[_SG_Z * W + lane])
+        cx = np.float64(S[_R0 * W + lane])
+        cy = np.float64(S[_R1 * W + lane])
+        cz = np.float64(S[_R2 * W + lane])
+        r = np.float64(S[_R3 * W + lane])
+        length = math.sqrt(gx * gx + gy * gy + gz * gz)
+        k = r / (length if length > 0.0 else 1.0) if length > 0.0 else 0.0
+        px, py, pz = cx + k * gx, cy + k * gy, cz + k * gz
+        nx, ny, nz = (px - cx) / r, (py - cy) / r, (pz - cz) / r
+        ex = -np.float64(S[_RAY_X * W + lane])
+        ey = -np.float64(S[_RAY_Y * W + lane])
+        ez = -np.float64(S[_RAY_Z * W + lane])
+        flip = nx * ex + ny * ey + nz * ez < 0.0
+        nx, ny, nz = (-nx, -ny, -nz) if flip else (nx, ny, nz)
+        on = I[_SPHERE * W + lane] != 0
+        S[_P_X * W + lane] = px if on else S[_P_X * W + lane]
+        S[_P_Y * W + lane] = py if on else S[_P_Y * W + lane]
+        S[_P_Z * W + lane] = pz if on else S[_P_Z * W + lane]
+        S[_LF_X * W + lane] = px if on else S[_LF_X * W + lane]
+        S[_LF_Y * W + lane] = py if on else S[_LF_Y * W + lane]
+        S[_LF_Z * W + lane] = pz if on else S[_LF_Z * W + lane]
+        S[_NG_X * W + lane] = nx if on else S[_NG_X * W + lane]
+        S[_NG_Y * W + lane] = ny if on else S[_NG_Y * W + lane]
+        S[_NG_Z * W + lane] = nz if on else S[_NG_Z * W + lane]
+        S[_NS_X * W + lane] = nx if on else S[_NS_X * W + lane]
+        S[_NS_Y * W + lane] = ny if on else S[_NS_Y * W + lane]
+        S[_NS_Z * W + lane] = nz if on else S[_NS_Z * W + lane]
 
 
 @njit(inline="always", **_JIT)

@@ -331,7 +331,7 @@ _COMMON_OBJECT_KEYS = ("material", "transform", "normals", "normal_weighting", "
 
 
 _SHAPE_KEYS = {
-    "sphere": ("center", "radius", "subdivisions"),
+    "sphere": ("center", "radius", "subdivisions", "exact"),
     "plane": ("center", "normal", "size"),
     "box": ("center", "size"),
 }
@@ -359,6 +359,7 @@ def _object(r: Reader, item, key, materials, base_dir: Path) -> Object:
                                           f"{key}.subdivisions", nonneg=True, integer=True)
             if kw["subdivisions"] > 9:
                 r.fail(f"{key}.subdivisions", "at most 9 (5 million triangles)")
+            kw["exact"] = r.boolean(d.get("exact", False), f"{key}.exact")
         elif shape == "plane":
             kw["normal"] = r.vec3(d.get("normal", (0.0, 1.0, 0.0)), f"{key}.normal", nonzero=True)
             s = r.number(d.get("size", config.DEFAULT_PLANE_SIZE), f"{key}.size", positive=True)
@@ -394,7 +395,26 @@ def _object(r: Reader, item, key, materials, base_dir: Path) -> Object:
         if ca > 180.0:
             r.fail(f"{key}.crease_angle", "must be at most 180 degrees")
         kw["crease_angle"] = ca
+    if kw.get("exact"):
+        _exact_sphere(r, d, key, kw, materials)
     return Object(key=key, **kw)
+
+
+def _exact_sphere(r: Reader, d: dict, key: str, kw: dict, materials) -> None:
+    """What an exact sphere (``exact: true``) does not take: triangles' settings (it has no
+    triangles: its normal is (p - c)/r), a non-uniform scale (an ellipsoid), a texture (no
+    texture coordinates)."""
+    for k in ("subdivisions", "normals", "normal_weighting", "crease_angle"):
+        if k in d:
+            r.fail(f"{key}.{k}", "an exact sphere has no triangles (its normal is (p - c)/r); "
+                   "leave out exact: true for an icosphere")
+    scale = kw.get("transform", Transform()).scale
+    if len({abs(s) for s in scale}) > 1:
+        r.fail(f"{key}.transform.scale", "an exact sphere takes one scale for all three axes")
+    mat = materials.get(kw["material"])
+    if mat is not None and mat.diffuse_texture:
+        r.fail(f"{key}.material", f"material '{kw['material']}' has a diffuse_texture, and an "
+               "exact sphere has no texture coordinates")
 
 
 def _transform(r: Reader, item, key) -> Transform:

@@ -123,7 +123,8 @@ class Object:
     """One scene object: a mesh file (``shape == "mesh"``) or a built-in shape.
 
     ``normals``: ``auto`` | ``smooth`` | ``flat`` | ``file``; ``normal_weighting``: ``angle`` |
-    ``area`` | ``uniform``; ``crease_angle`` in degrees or None.
+    ``area`` | ``uniform``; ``crease_angle`` in degrees or None. ``exact``: a sphere traced as
+    the sphere itself (Embree's sphere geometry), not an icosphere of ``subdivisions``.
     """
 
     shape: str
@@ -132,6 +133,7 @@ class Object:
     center: Vec3 = (0.0, 0.0, 0.0)
     radius: float = 1.0
     subdivisions: int = config.DEFAULT_SPHERE_SUBDIVISIONS
+    exact: bool = False
     normal: Vec3 = (0.0, 1.0, 0.0)
     size: Vec3 = (1.0, 1.0, 1.0)
     transform: Transform = Transform()

@@ -13,9 +13,10 @@ Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spher
   ambient: the scene Mitsuba 3 renders exactly (``direct`` integrator, ``directional`` emitter of
   irradiance pi c_l on a ``diffuse`` BSDF gives c_r c_l cos theta, with shadows). Ours (uniform and
   adaptive) and Mitsuba's scalar_rgb and llvm_ad_rgb at 1-256 samples, all in this one process.
-  llvm_ad_rgb runs twice: with its own exact sphere (the comparison issue 13 set its target on)
-  and with our triangles (``--mitsuba-mesh``'s default: the same 81,920-triangle sphere and
-  vertex normals as ours, so both renderers trace equal geometry).
+  Both renderers run twice: on the exact sphere (ours ``exact: true``, Embree's sphere geometry;
+  Mitsuba's own sphere: the comparison issue 13 set its target on, at equal geometry), and on our
+  triangles (the 81,920-triangle icosphere of subdivisions 6, and llvm_ad_rgb on the same
+  world-space triangles and vertex normals written as a PLY), printed as a second table.
 - ``showcase`` (the bunny, scenes/showcase.yaml at its own 640x480 and at 240x180, where it is
   mostly edges): no closed form, so its reference is our own uniform 256-sample render of the
   same mesh: adaptive against uniform.
@@ -64,12 +65,13 @@ THREADS = 2
 # --------------------------------------------------------------------------------------------
 
 def sphere_scene(width, height, samples=16, subdivisions=6, normals="auto", weighting="angle",
-                 diffuse_only=False):
-    """raytrace.testing.scenes.showcase_like with the sphere's normal mode and weighting."""
+                 diffuse_only=False, exact=False):
+    """raytrace.testing.scenes.showcase_like with the sphere's normal mode and weighting, or
+    (``exact``) an exact sphere."""
     return scene_from_dict(showcase_like(width, height, samples, subdivisions,
                                          diffuse_only=diffuse_only,
-                                         sphere={"normals": normals,
-                                                 "normal_weighting": weighting}))
+                                         sphere={"exact": True} if exact else
+                                         {"normals": normals, "normal_weighting": weighting}))
 
 
 def mitsuba_dict(scene, mi, samples):
@@ -261,24 +263,30 @@ def sweep_sphere(rows, width, height, max_subdivisions):
 def sweep_diffuse(rows, width, height, mitsuba):
     print(f"\n== diffuse ({width}x{height}): truth ...", flush=True)
     t = time.perf_counter()
-    scene = sphere_scene(width, height, 1, 6, diffuse_only=True)
+    scene = sphere_scene(width, height, 1, diffuse_only=True, exact=True)
+    mesh_scene = sphere_scene(width, height, 1, 6, diffuse_only=True)
     truth = truth_render(scene, threads=THREADS)
     print(f"  truth: {time.perf_counter() - t:.1f} s", flush=True)
     errors = Errors(truth)
-    fixed = {"subdivisions": 6, "normals": "file", "weighting": "", "dtype": "float32"}
-    prep = prepare(scene)
-    for n in (1, 4, 16, 64, 256):
-        label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
-        measure_ours(rows, errors, "diffuse", "uniform", label, scene.with_image(samples=n), prep,
-                     **fixed)
-    for n in (2, 4, 9, 16, 64, 256):
-        measure_ours(rows, errors, "diffuse", "adaptive", f"adaptive {n} spp",
-                     scene.with_image(samples=n), prep, adaptive=True, **fixed)
+    # ours on the exact sphere (issue 13's target lines), then on the icosphere of subdivisions
+    # 6 (the information table against llvm_ad_rgb on the same triangles)
+    for renderer, sc, fixed, prefix in (
+            ("raytrace", scene, {"subdivisions": "", "normals": "exact sphere"}, ""),
+            ("raytrace mesh", mesh_scene, {"subdivisions": 6, "normals": "file"}, "subdiv 6, ")):
+        fixed = dict(fixed, weighting="", dtype="float32", renderer=renderer)
+        prep = prepare(sc)
+        for n in (1, 4, 16, 64, 256):
+            label = prefix + ("centre, 1 spp" if n == 1 else f"stratified {n} spp")
+            measure_ours(rows, errors, "diffuse", "uniform", label, sc.with_image(samples=n),
+                         prep, **fixed)
+        for n in (2, 4, 9, 16, 64, 256):
+            measure_ours(rows, errors, "diffuse", "adaptive", f"{prefix}adaptive {n} spp",
+                         sc.with_image(samples=n), prep, adaptive=True, **fixed)
     if mitsuba:
         for variant in ("scalar_rgb", "llvm_ad_rgb"):
             run_mitsuba(rows, errors, scene, variant)
         with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
-            run_mitsuba(rows, errors, scene, "llvm_ad_rgb", mesh_dir=Path(tmp))
+            run_mitsuba(rows, errors, mesh_scene, "llvm_ad_rgb", mesh_dir=Path(tmp))
 
 
 def write_ply(path: Path, vertices, faces, normals) -> None:
@@ -429,12 +437,13 @@ def equal_error(rows):
     each renderer needs to reach it; then the same at equal geometry (the levels of llvm_ad_rgb
     on our triangle sphere, when it ran)."""
     diffuse = [r for r in rows if r["scene"] == "diffuse"]
-    names = ("raytrace", "mitsuba scalar_rgb", "mitsuba llvm_ad_rgb", "mitsuba llvm_ad_rgb mesh")
+    names = ("raytrace", "mitsuba scalar_rgb", "mitsuba llvm_ad_rgb", "mitsuba llvm_ad_rgb mesh",
+             "raytrace mesh")
     by = {name: [r for r in diffuse if r["renderer"] == name] for name in names}
     levels = sorted({r["rmse"] for r in by["mitsuba llvm_ad_rgb"]}, reverse=True) or \
         sorted({r["rmse"] for r in by["raytrace"] if r["group"] == "uniform"}, reverse=True)
-    print("\nEqual error (diffuse scene): seconds to reach each RMSE, interpolated log-log along "
-          "each")
+    print("\nEqual error (diffuse scene, exact spheres: ours exact: true, Mitsuba's sphere): "
+          "seconds to reach each RMSE, interpolated log-log along each")
     print("renderer's own time/error front (the settings bracketing the level in brackets)")
     print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  {'Mitsuba scalar_rgb':>30s}  "
           f"{'Mitsuba llvm_ad_rgb':>30s}  {'llvm/ours':>9s} {'scalar/ours':>11s}")
@@ -459,12 +468,13 @@ def equal_error(rows):
                   f"({'reached' if llvm >= ours else 'NOT reached'})")
     mesh = by["mitsuba llvm_ad_rgb mesh"]
     if mesh:
-        print("\nEqual error at equal geometry (llvm_ad_rgb on our 81,920-triangle sphere with our "
-              "vertex normals; its own RMSE levels):")
-        print(f"  {'RMSE':>8s}  {'raytrace (uniform+adaptive)':>36s}  "
+        print("\nEqual error on triangles (information: ours on the 81,920-triangle icosphere of "
+              "subdivisions 6, llvm_ad_rgb on the same triangles and vertex normals; its own RMSE "
+              "levels):")
+        print(f"  {'RMSE':>8s}  {'raytrace subdiv 6 (uniform+adaptive)':>36s}  "
               f"{'llvm_ad_rgb, our mesh':>30s}  {'llvm/ours':>9s}")
         for level in sorted({r["rmse"] for r in mesh}, reverse=True):
-            got = time_to_reach(by["raytrace"], level), time_to_reach(mesh, level)
+            got = time_to_reach(by["raytrace mesh"], level), time_to_reach(mesh, level)
             o, m = got[0][0], got[1][0]
             print(f"  {level:8.5f}  {cell(got[0]):>36s}  {cell(got[1]):>30s}  "
                   f"{(f'{m / o:.2f}x' if o and m else '-'):>9s}")
@@ -578,7 +588,10 @@ def plot(rows, path):
     diffuse = [r for r in rows if r["scene"] == "diffuse"]
     curves = [("raytrace uniform",
                lambda r: r["renderer"] == "raytrace" and r["group"] == "uniform", "s-"),
-              ("raytrace adaptive", lambda r: r["group"] == "adaptive", "D-"),
+              ("raytrace adaptive",
+               lambda r: r["renderer"] == "raytrace" and r["group"] == "adaptive", "D-"),
+              ("raytrace uniform, subdiv 6 mesh",
+               lambda r: r["renderer"] == "raytrace mesh" and r["group"] == "uniform", "s:"),
               ("Mitsuba 3 scalar_rgb", lambda r: r["renderer"] == "mitsuba scalar_rgb", "o--"),
               ("Mitsuba 3 llvm_ad_rgb", lambda r: r["renderer"] == "mitsuba llvm_ad_rgb", "^--"),
               ("Mitsuba 3 llvm_ad_rgb, our mesh",

@@ -10,10 +10,12 @@ render (tools/bench_speed.py's Recorder, tile by tile as the compiled path cuts 
 cast, on one thread, through Embree 4's packet queries on: the scene as rendered; the sphere
 alone; the plane alone; the plane split into a k x k grid of squares (k = 4, 16, 64: the same
 plane, more, smaller triangles); and, for information, the scene without Embree's robust flag
-(which tests/test_embree4.py needs against leaks). Then the render's own CPU time per pixel in
-bands of rows (above the horizon, the horizon and the sphere, the near floor) with its stage
-split. CPU times (thread_time), medians of interleaved rounds: on a shared machine only the
-ratios within one run mean anything.
+(which tests/test_embree4.py needs against leaks), and the scene with the exact sphere
+(``exact: true``, Embree's sphere geometry) in place of the icosphere. Then the render's own CPU
+time per pixel in bands of rows (above the horizon, the horizon and the sphere, the near floor)
+with its stage split, and the whole frame's CPU per ray (primary and shadow) with the icosphere
+and with the exact sphere, interleaved. CPU times (thread_time), medians of interleaved rounds:
+on a shared machine only the ratios within one run mean anything.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def main(argv=None):
     from raytrace.pipeline.fused import FusedCall
     from raytrace.pipeline.options import RenderOptions, RenderStats
     from raytrace.pipeline.prepare import prepare
+    from raytrace.pipeline.render import render
     from raytrace.pipeline.tiles import block_order
 
     w, h, spp = args.size
@@ -90,6 +93,10 @@ def main(argv=None):
         engines[f"plane as {k}x{k} grid"] = Embree4Accelerator([sphere, grid_plane(plane, k)],
                                                              origin=origin)
     engines["not robust"] = Embree4Accelerator([sphere, plane], origin=origin, robust=False)
+    exact_scene = sphere_scene(w, h, spp, diffuse_only=True, exact=True)
+    exact = prepare(exact_scene)
+    if np.array_equal(exact.accel.origin, origin):      # the same frame: the same rays
+        engines["exact sphere"] = exact.accel
     times = {name: ([], []) for name in engines}
     for _ in range(args.rounds):
         for name, engine in engines.items():
@@ -131,6 +138,22 @@ def main(argv=None):
         lines.append(f"  {name:38s} {1e6 * c / len(pixels):5.2f} us/pixel, "
                      f"{stats.rays['shadow'] / args.rounds / len(pixels):.2f} shadow rays/pixel; "
                      f"{split}")
+    lines += ["", "The compiled render, whole frame (CPU per ray, primary + shadow, 1 thread):"]
+    whole = {"icosphere (subdivisions 6)": (scene, prepared), "exact sphere": (exact_scene, exact)}
+    cpu = {name: [] for name in whole}
+    rays = {}
+    for _ in range(args.rounds):
+        for name, (sc, prep) in whole.items():
+            stats = RenderStats()
+            t = time.thread_time()
+            render(sc, prepared=prep, options=RenderOptions(threads=1), stats=stats, threads=1)
+            cpu[name].append(time.thread_time() - t)
+            rays[name] = stats.rays["primary"] + stats.rays["shadow"]
+    base = statistics.median(cpu["icosphere (subdivisions 6)"])
+    for name, c in cpu.items():
+        c = statistics.median(c)
+        lines.append(f"  {name:28s} {1e6 * c / rays[name]:6.3f} us per ray ({rays[name]:,} rays, "
+                     f"{1e3 * c:.1f} ms; {c / base:.2f}x)")
     lines.append(f"load average {os.getloadavg()[0]:.2f} at end")
     print("\n".join(lines))
     if args.report:

@@ -101,8 +101,7 @@ def prepare(scene: Scene) -> Prepared:
     description says so."""
     t0 = time.perf_counter()
     built = scene
-    tessellate = (any(o.exact for o in scene.objects)
-                  and embreex_reason() is not None)
+    tessellate = any(o.exact for o in scene.objects) and embreex_reason() is not None
     if tessellate:
         from ..geometry import tessellated
 

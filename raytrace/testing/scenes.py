@@ -87,7 +87,9 @@ def showcase_like(width: int = 64, height: int = 48, samples: int = 16, subdivis
         background=None if diffuse_only else (0.02, 0.02, 0.03),
         ambient=None if diffuse_only else [0.06, 0.06, 0.07],
         camera=((0.0, 1.4, 4.2), (0.0, 0.7, 0.0), 35), center=(0, 0.7, 0), radius=0.7,
-        sphere={"subdivisions": subdivisions, "material": "ball", **(sphere or {})},
+        # an exact sphere (sphere={"exact": True}) takes no subdivisions
+        sphere={**({} if (sphere or {}).get("exact") else {"subdivisions": subdivisions}),
+                "material": "ball", **(sphere or {})},
         plane_size=40, plane_material="floor",
         lights=[dict(SHOWCASE_KEY)] if diffuse_only else [dict(SHOWCASE_KEY), dict(SHOWCASE_FILL)],
         materials={"ball": ball, "floor": {"diffuse": 0.6}})

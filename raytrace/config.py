@@ -68,7 +68,7 @@ TILES_PER_THREAD = 2                # small images: one slow tile cannot idle a 
 MIN_TILE_RAYS = 4096                # a tile costs ~0.16 ms of Python: not too many of them
 EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/16 here
 EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak
-EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's rays
+EMBREE_BUILD_QUALITY = "low"        # builds in 1/3 of medium's time, the same hits and images
 FUSED_TILE_RAYS = 16384             # compiled tiles hold packet-sized arrays: sets balance only
 FUSED_TILES_PER_THREAD = 8          # small images: 4 was <=4% faster, left a refining pass 1 tile
 FUSED_MIN_TILE_RAYS = 1024          # a compiled tile costs ~40 us of Python: >= 0.2 ms of rays

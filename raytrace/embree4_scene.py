@@ -45,7 +45,7 @@ WIDTHS = (4, 8, 16)
 _SYMBOLS = ("rtcNewDevice", "rtcReleaseDevice", "rtcGetDeviceError", "rtcNewScene",
             "rtcReleaseScene", "rtcSetSceneFlags", "rtcSetSceneBuildQuality", "rtcCommitScene",
             "rtcNewGeometry", "rtcReleaseGeometry", "rtcSetSharedGeometryBuffer",
-            "rtcCommitGeometry", "rtcAttachGeometryByID") + tuple(
+            "rtcCommitGeometry", "rtcAttachGeometryByID", "rtcSetGeometryBuildQuality") + tuple(
     f"rtc{q}{w}" for q in ("Intersect", "Occluded") for w in WIDTHS)
 
 
@@ -108,6 +108,7 @@ def _load() -> Library | str:
         "rtcNewGeometry": (vp, [vp, ctypes.c_int]), "rtcReleaseGeometry": (None, [vp]),
         "rtcSetSharedGeometryBuffer": (None, [vp, ctypes.c_int, u32, ctypes.c_int, vp, sz, sz, sz]),
         "rtcCommitGeometry": (None, [vp]), "rtcAttachGeometryByID": (None, [vp, vp, u32]),
+        "rtcSetGeometryBuildQuality": (None, [vp, ctypes.c_int]),
     }
     for name, (restype, argtypes) in protos.items():
         fn = getattr(lib, name)
@@ -169,6 +170,9 @@ class Embree4Accelerator:
                                          vertices.ctypes.data, 0, 12, len(mesh.vertices))
             c.rtcSetSharedGeometryBuffer(geom, BUFFER_TYPE_INDEX, 0, FORMAT_UINT3,
                                          faces.ctypes.data, 0, 12, len(faces))
+            # the scene's quality for each mesh too: at "low" Embree builds a BVH per mesh
+            # (Morton codes) and one over them, where the geometry's own setting counts
+            c.rtcSetGeometryBuildQuality(geom, BUILD_QUALITY[self.quality])
             c.rtcCommitGeometry(geom)
             c.rtcAttachGeometryByID(self._scene, geom, i)
             c.rtcReleaseGeometry(geom)

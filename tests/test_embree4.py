@@ -96,6 +96,28 @@ def test_same_hits_as_embreex(scene_file):
     assert mismatch <= 1e-4 * len(origins)
 
 
+def test_build_qualities_find_the_same_hits():
+    """config.EMBREE_BUILD_QUALITY changes how Embree builds its BVH (at "low" one per mesh, from
+    Morton codes, and one over them), not what a ray hits: on rays toward random points of
+    three meshes (one box behind the others), low, medium and high give the same object,
+    triangle, u, v and t, bit for bit, and the same shadow answers."""
+    meshes = closed_meshes()
+    meshes[1] = meshes[1].copy()
+    meshes[1].apply_translation((0.0, 0.0, -2.0))
+    engines = {q: embree4.Embree4Accelerator(meshes, quality=q) for q in embree4.BUILD_QUALITY}
+    rng = np.random.default_rng(11)
+    o = np.asarray([[0.2, 0.1, 4.0]], np.float32) - engines["low"].origin.astype(np.float32)
+    d = rng.normal((0.0, 0.0, -1.0), 0.25, (4096, 3))
+    d = (d / np.linalg.norm(d, axis=1)[:, None]).astype(np.float32)
+    hits = {q: e.intersect(o, d, coherent=True) for q, e in engines.items()}
+    assert 0.2 * len(d) < (hits["low"].geom >= 0).sum() < len(d)
+    blocked = {q: e.occluded(np.repeat(o, len(d), axis=0), d) for q, e in engines.items()}
+    for q in ("medium", "high"):
+        for name in ("geom", "prim", "u", "v", "t"):
+            np.testing.assert_array_equal(getattr(hits[q], name), getattr(hits["low"], name))
+        np.testing.assert_array_equal(blocked[q], blocked["low"])
+
+
 def test_bounded_shadow_rays():
     """occluded() stops at max_distance: a wall 2 away blocks a ray allowed 3, not one allowed 1."""
     wall = trimesh.creation.box((10.0, 10.0, 0.1))

@@ -36,8 +36,8 @@ class Hits:
     u: np.ndarray      # (N,) float32
     v: np.ndarray      # (N,) float32
     t: np.ndarray      # (N,) float32
-    # (N, 3) float32 Embree's geometric normal, unnormalised (Embree 4 only): on an exact
-    # sphere p - c (surface.sphere_frame); None from embreex, which has no spheres
+    # (N, 3) float32 the geometric normal, unnormalised (Embree 4 path only): Embree's on a
+    # triangle, p - c on an exact sphere (surface.sphere_frame); None from embreex
     ng: np.ndarray | None = None
 
 
@@ -80,7 +80,7 @@ class Accelerator:
         self._meshes = []   # embreex meshes must outlive the scene
         for mesh in meshes:
             if getattr(mesh, "sphere", None) is not None:
-                raise ValueError("embreex has no sphere geometry: exact spheres are tessellated "
+                raise ValueError("the embreex path traces no exact spheres: they are tessellated "
                                  "for it (geometry.tessellated, prepare)")
             vertices = np.ascontiguousarray(mesh.vertices - self.origin, dtype=np.float32)
             faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
@@ -149,7 +149,7 @@ def build(meshes, origin=None, spheres=None):
     if reason is None:
         return embree4.Embree4Accelerator(meshes, origin, embree4.load(), spheres=spheres)
     if spheres:
-        raise ValueError("embreex has no sphere geometry: exact spheres are tessellated for it")
+        raise ValueError("the embreex path traces no exact spheres: they are tessellated for it")
     out = Accelerator(meshes, origin)
     out.description = f"embreex (Python API, one ray at a time; {reason})"
     return out

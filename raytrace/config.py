@@ -17,8 +17,8 @@ DEFAULT_LIGHT_COLOR = (1.0, 1.0, 1.0)   # white light: materials show their own 
 DEFAULT_DIFFUSE = (0.8, 0.8, 0.8)   # c_r of the default grey material
 DEFAULT_EXPONENT = 32.0             # Phong/Blinn-Phong p: a medium-sized highlight
 DEFAULT_SPHERE_SUBDIVISIONS = 5     # icosphere: 20 * 4**5 = 20,480 triangles
-# an exact sphere (exact: true) on the embreex ray path, which has no sphere geometry: the
-# icosphere bench_accuracy's diffuse scene uses, 81,920 triangles, denser than its pixels
+# an exact sphere (exact: true) on the embreex path (the closed form is in the Embree 4 path's
+# loops): the icosphere bench_accuracy's diffuse scene uses, 81,920 triangles, denser than pixels
 EXACT_SPHERE_FALLBACK_SUBDIVISIONS = 6
 DEFAULT_PLANE_SIZE = 10.0           # ten times the default box: a floor, not a tile
 DEFAULT_BOX_SIZE = 1.0              # the unit cube

@@ -14,6 +14,8 @@ Layouts: embree4_scene.py's docstring.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
@@ -33,10 +35,8 @@ from .embree4_scene import (  # noqa: F401  (embree4.X stays as it was)
     FEATURE_FLAG_ALL,
     FLAGS,
     FORMAT_FLOAT3,
-    FORMAT_FLOAT4,
     FORMAT_UINT3,
     GEOM_ID,
-    GEOMETRY_TYPE_SPHERE_POINT,
     GEOMETRY_TYPE_TRIANGLE,
     ID,
     INST_ID,
@@ -161,28 +161,105 @@ def occluded_packet(fn, scene, valid, packet, args, width, n):
     _call4(fn, valid.ctypes.data, scene, packet.ctypes.data, args.ctypes.data)
 
 
+@njit(inline='always', **_JIT)
+def sphere_hit(ox, oy, oz, dx, dy, dz, cx, cy, cz, r, tfar):
+    """(t, Ngx, Ngy, Ngz) of the nearest intersection with 0 < t < ``tfar`` of the ray o + t d
+    with the sphere (c, r), all float64 scalars; (inf, 0, 0, 0) if none. Ng = o + t d - c,
+    unnormalised. The ray-sphere quadratic (Shirley & Marschner, "Ray-Sphere Intersection") in
+    the form Embree's own sphere intersector uses: from the perpendicular f from c to the ray,
+    t = -b/a -/+ sqrt((r² - |f|²)/a), which loses no digits to cancellation where b² - ac does
+    (kernels/geometry/sphere_intersector.h); Ng = f -/+ sqrt(...) d the same way. A ray from
+    inside the sphere hits its far side (two-sided), a ray leaving its surface outward
+    (a shadow ray) has both roots at t <= 0 and hits nothing."""
+    ocx, ocy, ocz = ox - cx, oy - cy, oz - cz
+    a = dx * dx + dy * dy + dz * dz
+    b = (ocx * dx + ocy * dy + ocz * dz) / a        # the ray is nearest c at t = -b
+    fx, fy, fz = ocx - b * dx, ocy - b * dy, ocz - b * dz
+    h = (r * r - (fx * fx + fy * fy + fz * fz)) / a
+    sq = math.sqrt(h if h > 0.0 else 0.0)
+    t0, t1 = -b - sq, -b + sq
+    meets = h >= 0.0
+    front = meets & (t0 > 0.0) & (t0 < tfar)
+    back = meets & (t1 > 0.0) & (t1 < tfar)
+    t = t0 if front else (t1 if back else np.inf)
+    s = -sq if front else sq
+    hit = front | back
+    return (t, fx + s * dx if hit else 0.0, fy + s * dy if hit else 0.0,
+            fz + s * dz if hit else 0.0)
+
+
+@njit(inline='always', **_JIT)
+def nearest_sphere(ox, oy, oz, dx, dy, dz, sphere_data, tfar):
+    """(k, t, Ngx, Ngy, Ngz): the nearest of the spheres ``sphere_data`` (S, 4) float32 rows
+    (cx, cy, cz, r) that the ray (float64 scalars) meets before ``tfar`` (sphere_hit), k = -1
+    (t = tfar) if none. The tile kernel and intersect_rays both call it: the same bits."""
+    best, k, gx, gy, gz = tfar, -1, 0.0, 0.0, 0.0
+    for i in range(sphere_data.shape[0]):
+        t, ax, ay, az = sphere_hit(ox, oy, oz, dx, dy, dz, np.float64(sphere_data[i, 0]),
+                                   np.float64(sphere_data[i, 1]), np.float64(sphere_data[i, 2]),
+                                   np.float64(sphere_data[i, 3]), best)
+        if t < best:
+            best, k, gx, gy, gz = t, i, ax, ay, az
+    return k, best, gx, gy, gz
+
+
+@njit(inline='always', **_JIT)
+def sphere_blocks(ox, oy, oz, dx, dy, dz, sphere_data, tfar):
+    """Whether any of the spheres ``sphere_data`` lies on the ray before ``tfar`` (0 < t)."""
+    for i in range(sphere_data.shape[0]):
+        t, _, _, _ = sphere_hit(ox, oy, oz, dx, dy, dz, np.float64(sphere_data[i, 0]),
+                                np.float64(sphere_data[i, 1]), np.float64(sphere_data[i, 2]),
+                                np.float64(sphere_data[i, 3]), tfar)
+        if t < tfar:
+            return True
+    return False
+
+
 @njit(**_JIT)
-def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t, ng):
+def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t, ng, sphere_geom,
+                   sphere_data):
     """Closest hit of each of N rays, in packets of ``width``: origins ``org`` (N, 3) or (1, 3)
     for all, directions ``dirs`` (N, 3) float32; fills geom, prim (-1 for a miss), u, v, t
-    (inf for a miss) and ``ng`` (N, 3) Embree's unnormalised geometric normal (0 for a miss)."""
+    (inf for a miss) and ``ng`` (N, 3) the unnormalised geometric normal (0 for a miss). The
+    exact spheres ``sphere_data`` (S, 4) of geomIDs ``sphere_geom`` (S,) are intersected here
+    (nearest_sphere) and Embree's triangles only before the nearest sphere; a sphere hit has
+    prim 0, u = v = 0 and Ng = p - c."""
     valid, packet, args = packet_buffer(width)
     fpacket = packet.view(np.float32)
     args[0] = RAY_QUERY_FLAG_COHERENT if coherent else RAY_QUERY_FLAG_INCOHERENT
     args[1] = FEATURE_FLAG_ALL
     n = dirs.shape[0]
     one_origin = org.shape[0] == 1
+    near = np.full(width, -1, np.int64)
+    sng = np.zeros((width, 3), np.float32)
     for start in range(0, n, width):
         m = min(width, n - start)
         for lane in range(m):
             j = start + lane
             o = 0 if one_origin else j
+            tfar = np.float32(np.inf)
+            if sphere_data.shape[0] > 0:
+                k, ts, gx, gy, gz = nearest_sphere(
+                    np.float64(org[o, 0]), np.float64(org[o, 1]), np.float64(org[o, 2]),
+                    np.float64(dirs[j, 0]), np.float64(dirs[j, 1]), np.float64(dirs[j, 2]),
+                    sphere_data, np.inf)
+                near[lane] = k
+                tfar = np.float32(ts)
+                sng[lane, 0], sng[lane, 1], sng[lane, 2] = gx, gy, gz
             set_ray(packet, fpacket, width, lane, org[o, 0], org[o, 1], org[o, 2],
-                    dirs[j, 0], dirs[j, 1], dirs[j, 2], np.inf)
+                    dirs[j, 0], dirs[j, 1], dirs[j, 2], tfar)
         intersect_packet(fn, scene, valid, packet, args, width, m)
         for lane in range(m):
             j = start + lane
             g = packet[GEOM_ID * width + lane]
+            if g == INVALID_ID and sphere_data.shape[0] > 0 and near[lane] >= 0:
+                geom[j] = sphere_geom[near[lane]]
+                prim[j] = 0
+                u[j] = 0.0
+                v[j] = 0.0
+                t[j] = fpacket[TFAR * width + lane]
+                ng[j, 0], ng[j, 1], ng[j, 2] = sng[lane, 0], sng[lane, 1], sng[lane, 2]
+                continue
             geom[j] = g
             if g == INVALID_ID:
                 prim[j] = -1
@@ -201,9 +278,11 @@ def intersect_rays(fn, scene, width, coherent, org, dirs, geom, prim, u, v, t, n
 
 
 @njit(**_JIT)
-def occluded_rays(fn, scene, width, coherent, org, dirs, tfar, out):
+def occluded_rays(fn, scene, width, coherent, org, dirs, tfar, out, sphere_data):
     """``out[j]`` True where something lies on ray j before ``tfar[j]`` (or tfar[0] for all
-    when tfar has one element); org (N, 3), dirs (N, 3) or (1, 3) for all."""
+    when tfar has one element); org (N, 3), dirs (N, 3) or (1, 3) for all. The exact spheres
+    ``sphere_data`` (S, 4) are tested here (sphere_blocks); only the rays they do not block
+    are cast."""
     valid, packet, args = packet_buffer(width)
     fpacket = packet.view(np.float32)
     args[0] = RAY_QUERY_FLAG_COHERENT if coherent else RAY_QUERY_FLAG_INCOHERENT
@@ -213,11 +292,23 @@ def occluded_rays(fn, scene, width, coherent, org, dirs, tfar, out):
     one_t = tfar.shape[0] == 1
     for start in range(0, n, width):
         m = min(width, n - start)
+        cast = 0
         for lane in range(m):
             j = start + lane
             d = 0 if one_dir else j
+            tj = tfar[0] if one_t else tfar[j]
             set_ray(packet, fpacket, width, lane, org[j, 0], org[j, 1], org[j, 2],
-                    dirs[d, 0], dirs[d, 1], dirs[d, 2], tfar[0] if one_t else tfar[j])
-        occluded_packet(fn, scene, valid, packet, args, width, m)
-        for lane in range(m):
-            out[start + lane] = fpacket[TFAR * width + lane] == -np.inf
+                    dirs[d, 0], dirs[d, 1], dirs[d, 2], tj)
+            blocked = sphere_data.shape[0] > 0 and sphere_blocks(
+                np.float64(org[j, 0]), np.float64(org[j, 1]), np.float64(org[j, 2]),
+                np.float64(dirs[d, 0]), np.float64(dirs[d, 1]), np.float64(dirs[d, 2]),
+                sphere_data, np.float64(tj))
+            out[j] = blocked
+            valid[lane] = 0 if blocked else -1
+            cast += not blocked
+        for lane in range(m, width):
+            valid[lane] = 0
+        if cast > 0:
+            occluded_lanes(fn, scene, valid, packet, args)
+            for lane in range(m):
+                out[start + lane] |= (valid[lane] != 0) & (fpacket[TFAR * width + lane] == -np.inf)

@@ -3,12 +3,16 @@ the scene's meshes, with the packet layouts the compiled queries (embree4.py) us
 
 The library is the one embreex ships (``embreex.libs/libembree4-*.so.4``); the scene is one
 triangle geometry per object, geomID = the object's index, vertices shared with Embree as float32
-``v - origin`` in the frame of accel.frame_origin; an exact sphere is one point of a sphere
-geometry (RTC_GEOMETRY_TYPE_SPHERE_POINT, float32 x, y, z, r: rtcore_geometry.h), whose hits
-have u = v = 0 and Ng = p - c unnormalised (kernels/geometry/sphere_intersector.h; a ray from
-inside hits the far side, so two-sided spheres work). A render whose tile kernel comes ahead of time
-(aot.py) builds its scene here and never imports Numba; embree4.py holds the Numba kernels that
-call the queries, and re-exports these names.
+``v - origin`` in the frame of accel.frame_origin. Exact spheres are not Embree geometry: the
+queries (embree4.py's intersect_rays and occluded_rays, and the tile kernel) intersect them in
+closed form (embree4.sphere_hit) and ask Embree for triangles only before the nearest sphere.
+Embree 4's own sphere geometry (RTC_GEOMETRY_TYPE_SPHERE_POINT) was measured and dropped: a
+packet of primary rays cost as much against one sphere point as against the 81,920-triangle
+icosphere (docs/performance.md, "Small images of a dense mesh").
+
+A render whose tile kernel comes ahead of time (aot.py) builds its scene here and never
+imports Numba; embree4.py holds the Numba kernels that call the queries, and re-exports these
+names.
 
 Layouts (include/embree4/rtcore_ray.h, Embree 4.4 as built for embreex: one instance level,
 instance arrays on): a packet ``RTCRayHitW`` is the fields below, each an array of W 4-byte
@@ -35,9 +39,9 @@ RAYHIT_FIELDS = 24          # 21 used by the library; spare room, never read
 RAY_FIELDS = 12
 
 # Header constants (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h, rtcore_scene.h).
-GEOMETRY_TYPE_TRIANGLE, GEOMETRY_TYPE_SPHERE_POINT = 0, 50
+GEOMETRY_TYPE_TRIANGLE = 0
 BUFFER_TYPE_INDEX, BUFFER_TYPE_VERTEX = 0, 1
-FORMAT_UINT3, FORMAT_FLOAT3, FORMAT_FLOAT4 = 0x5003, 0x9003, 0x9004
+FORMAT_UINT3, FORMAT_FLOAT3 = 0x5003, 0x9003
 SCENE_FLAG_NONE, SCENE_FLAG_ROBUST = 0, 1 << 2
 BUILD_QUALITY = {"low": 0, "medium": 1, "high": 2}
 RAY_QUERY_FLAG_INCOHERENT, RAY_QUERY_FLAG_COHERENT = 0, 1 << 16
@@ -138,8 +142,10 @@ class Embree4Accelerator:
     (``scene_ptr``, ``intersect_fn``, ``occluded_fn``, ``width``).
 
     ``robust``/``quality`` default to config.EMBREE_ROBUST / config.EMBREE_BUILD_QUALITY;
-    ``spheres`` {geomID: (cx, cy, cz, r) in the frame} are exact spheres, traced by Embree's
-    sphere geometry in place of those objects' meshes (surface.PackedGeometry.sphere_points)."""
+    ``spheres`` {geomID: (cx, cy, cz, r) in the frame} are exact spheres, intersected in
+    closed form in place of those objects' meshes (surface.PackedGeometry.sphere_points):
+    ``sphere_geom`` (S,) int32 their geomIDs and ``sphere_data`` (S, 4) float32 their rows, in
+    geomID order, which the queries and the tile kernel take."""
 
     path = "embree4"
     description = f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET})"
@@ -168,20 +174,11 @@ class Embree4Accelerator:
         if any(getattr(m, "sphere", None) is not None and i not in spheres
                for i, m in enumerate(meshes)):
             raise EmbreeError("an exact sphere's mesh without its sphere (spheres=)")
+        ids = sorted(spheres)
+        self.sphere_geom = np.array(ids, np.int32)
+        self.sphere_data = np.array([spheres[i] for i in ids], np.float32).reshape(-1, 4)
         for i, mesh in enumerate(meshes):
-            if i in spheres:
-                # one spare point, as for vertices (16 bytes past the last one's start)
-                point = np.zeros((2, 4), np.float32)
-                point[0] = spheres[i]
-                geom = c.rtcNewGeometry(self._device, GEOMETRY_TYPE_SPHERE_POINT)
-                c.rtcSetSharedGeometryBuffer(geom, BUFFER_TYPE_VERTEX, 0, FORMAT_FLOAT4,
-                                             point.ctypes.data, 0, 16, 1)
-                c.rtcCommitGeometry(geom)
-                c.rtcAttachGeometryByID(self._scene, geom, i)
-                c.rtcReleaseGeometry(geom)
-                self._buffers.append(point)
-                continue
-            if len(mesh.faces) == 0:
+            if i in spheres or len(mesh.faces) == 0:
                 continue
             # one spare row: Embree may read 16 bytes from the start of the last vertex
             vertices = np.zeros((len(mesh.vertices) + 1, 3), np.float32)
@@ -227,7 +224,7 @@ class Embree4Accelerator:
         from .embree4 import intersect_rays  # Numba's: only the per-stage pipeline queries here
 
         intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u,
-                       v, t, ng)
+                       v, t, ng, self.sphere_geom, self.sphere_data)
         return Hits(geom, prim, u, v, t, ng)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None,
@@ -243,5 +240,6 @@ class Embree4Accelerator:
         out = np.empty(len(o), np.bool_)
         from .embree4 import occluded_rays
 
-        occluded_rays(self.occluded_fn, self.scene_ptr, self.width, coherent, o, d, tfar, out)
+        occluded_rays(self.occluded_fn, self.scene_ptr, self.width, coherent, o, d, tfar, out,
+                      self.sphere_data)
         return out

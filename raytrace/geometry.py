@@ -58,7 +58,7 @@ class TriangleMesh:
     # An exact sphere (``exact: true``): its world-space (cx, cy, cz, r). Its vertices are then
     # the six points c ± r along the axes (its bounding box, and the framing's radius) and its
     # one face a placeholder whose row of the packed geometry holds the sphere
-    # (surface.PackedGeometry); only Embree 4's sphere geometry traces it (prepare tessellates
+    # (surface.PackedGeometry); only the Embree 4 path's queries trace it (prepare tessellates
     # it for embreex: ``tessellated``).
     sphere: tuple | None = None
 
@@ -113,7 +113,7 @@ def _handoff_key(obj: Object, scene_file: str):
 
 def tessellated(obj: Object) -> Object:
     """``obj``, an exact sphere made an icosphere of config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS
-    (for the embreex ray path, which has no sphere geometry); any other object unchanged."""
+    (for the embreex ray path, whose queries have no spheres); any other object unchanged."""
     if not obj.exact:
         return obj
     return replace(obj, exact=False, subdivisions=config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS)

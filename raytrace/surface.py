@@ -11,11 +11,11 @@ the very triangle Embree hit; in the centred frame float32 keeps the precision a
 the origin wherever it sits in the world. Both normals are unit and face the viewer: they are
 flipped when the ray hits the back of a face.
 
-An exact sphere (geometry.TriangleMesh.sphere, Embree's sphere geometry) has one row: its
+An exact sphere (geometry.TriangleMesh.sphere, intersected in closed form) has one row: its
 centre in the frame, its radius and its scale (PackedGeometry.sphere marks it). Its hit point is
-Embree's geometric normal (p - c, unnormalised) scaled to the radius, ``p = c + r Ng/|Ng|``, so
-it lies on the sphere to round-off (``o + t·d`` would carry the error of t), and both normals
-are ``(p - c)/r`` (sphere_frame); it is never lifted (no facets).
+the queries' geometric normal (p - c, unnormalised; embree4.sphere_hit) scaled to the radius,
+``p = c + r Ng/|Ng|``, so it lies on the sphere to round-off (``o + t·d`` would carry the error
+of t), and both normals are ``(p - c)/r`` (sphere_frame); it is never lifted (no facets).
 
 Shadow rays leave from Hanika's lifted point (Hanika, "Hacking the Shadow Terminator", Ray
 Tracing Gems II, ch. 4) on smooth objects: p projected onto each vertex's tangent plane where p
@@ -108,7 +108,7 @@ class PackedGeometry:
 
     def sphere_points(self) -> dict:
         """{geomID: (4,) float32 (cx, cy, cz, r) in Embree's frame} of the exact spheres: what
-        Embree's sphere geometry is given (the very numbers the surface stage reads)."""
+        the queries intersect (the very numbers the surface stage reads)."""
         if self.sphere is None:
             return {}
         return {int(i): np.array(self.records[self.prim_offset[i], :4], np.float32)
@@ -129,7 +129,7 @@ def sphere_record(sphere, origin) -> np.ndarray:
 
 def sphere_frame(records, ng, directions):
     """(p, n) float64 (M, 3) of M hits on exact spheres: ``records`` their (M, 13) rows,
-    ``ng`` Embree's (M, 3) float32 geometric normals (p - c, unnormalised), ``directions`` the
+    ``ng`` the queries' (M, 3) float32 Ng = p - c (unnormalised), ``directions`` the
     rays' (M, 3). p = c + (r/|Ng|) Ng, n = (p - c)/r turned toward the viewer (-d); in the
     operations and types of tile_kernel._sphere_lanes, so both pipelines give the same bits."""
     c = records[:, :3].astype(np.float64)

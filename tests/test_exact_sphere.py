@@ -1,5 +1,5 @@
-"""Exact spheres (``exact: true``): Embree 4's sphere geometry against the closed form
-(raytrace.analytic), on both pipelines, and the embreex fallback's icosphere."""
+"""Exact spheres (``exact: true``): the closed-form sphere beside Embree's triangles against the
+closed form of raytrace.analytic, on both pipelines, and the embreex fallback's icosphere."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_exact_sphere_matches_the_closed_form_on_both_pipelines(monkeypatch):
 
 
 def test_a_wrong_radius_in_the_normal_is_caught(monkeypatch):
-    # Embree keeps the true sphere; the surface stage reads a radius 1% too large: its points
+    # the queries keep the true sphere; the surface stage reads a radius 1% too large: its points
     # leave the sphere and its normals are not unit, and the closed-form test sees it
     s = lit_scene()
     prepared = prepare(s)

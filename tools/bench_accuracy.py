@@ -13,7 +13,7 @@ Scenes (closed-form, so the truth is analytic.truth_render: float64, exact spher
   ambient: the scene Mitsuba 3 renders exactly (``direct`` integrator, ``directional`` emitter of
   irradiance pi c_l on a ``diffuse`` BSDF gives c_r c_l cos theta, with shadows). Ours (uniform and
   adaptive) and Mitsuba's scalar_rgb and llvm_ad_rgb at 1-256 samples, all in this one process.
-  Both renderers run twice: on the exact sphere (ours ``exact: true``, Embree's sphere geometry;
+  Both renderers run twice: on the exact sphere (ours ``exact: true``, in closed form;
   Mitsuba's own sphere: the comparison issue 13 set its target on, at equal geometry), and on our
   triangles (the 81,920-triangle icosphere of subdivisions 6, and llvm_ad_rgb on the same
   world-space triangles and vertex normals written as a PLY), printed as a second table.

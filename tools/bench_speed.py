@@ -190,11 +190,12 @@ def cast_calls(engine, calls, coherent: bool):
                                    d, np.empty(n, np.int32), np.empty(n, np.int32),
                                    np.empty(n, np.float32),
                                    np.empty(n, np.float32), np.empty(n, np.float32),
-                                   np.empty((n, 3), np.float32))
+                                   np.empty((n, 3), np.float32), engine.sphere_geom,
+                                   engine.sphere_data)
         else:
             t = np.full(1, np.inf, np.float32) if tfar is None else tfar
             embree4.occluded_rays(engine.occluded_fn, engine.scene_ptr, engine.width, coherent, o,
-                                  d, t, np.empty(n, np.bool_))
+                                  d, t, np.empty(n, np.bool_), engine.sphere_data)
 
 
 def floor_fn(engine, tiles, threads: int):

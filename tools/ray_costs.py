@@ -11,11 +11,11 @@ cast, on one thread, through Embree 4's packet queries on: the scene as rendered
 alone; the plane alone; the plane split into a k x k grid of squares (k = 4, 16, 64: the same
 plane, more, smaller triangles); and, for information, the scene without Embree's robust flag
 (which tests/test_embree4.py needs against leaks), and the scene with the exact sphere
-(``exact: true``, Embree's sphere geometry) in place of the icosphere. Then the render's own CPU
-time per pixel in bands of rows (above the horizon, the horizon and the sphere, the near floor)
-with its stage split, and the whole frame's CPU per ray (primary and shadow) with the icosphere
-and with the exact sphere, interleaved. CPU times (thread_time), medians of interleaved rounds:
-on a shared machine only the ratios within one run mean anything.
+(``exact: true``, in closed form beside Embree's plane) in place of the icosphere. Then the
+render's own CPU time per pixel in bands of rows (above the horizon, the horizon and the sphere,
+the near floor) with its stage split, and the whole frame's CPU per ray (primary and shadow)
+with the icosphere and with the exact sphere, interleaved. CPU times (thread_time), medians of
+interleaved rounds: on a shared machine only the ratios within one run mean anything.
 """
 
 from __future__ import annotations

@@ -102,8 +102,8 @@ class FusedCall:
         self.head = (accel.intersect_fn, accel.occluded_fn, accel.scene_ptr, accel.width)
         self.samples = (samples, cols, rows, config.SAMPLE_SEED, frame.width, frame.height,
                         frame.forward, frame.u, frame.v, (frame.origin - accel.origin).astype(F32))
-        sphere = geo.sphere if geo.sphere is not None else np.zeros_like(geo.smooth)
-        self.rest = (geo.records, corner, geo.prim_offset, smooth, sphere, geo.face_material,
+        self.rest = (geo.records, corner, geo.prim_offset, smooth, accel.sphere_geom,
+                     accel.sphere_data, geo.face_material,
                      bool(options.terminator_fix), config.SHADOW_OFFSET_RELATIVE,
                      config.SHADOW_OFFSET_ABSOLUTE,
                      table.diffuse, table.specular, table.exponent, table.phong, table.two_sided,
@@ -210,8 +210,8 @@ def fused_placeholder_args() -> tuple:
     head = (0, 0, 0, int(config.EMBREE_PACKET))
     pixels = z(0, i64)
     samples = (1, 1, 1, int(config.SAMPLE_SEED), 1, 1, z(3, f64), z(3, f64), z(3, f64), z(3, f32))
-    rest = (z((1, 7), f32), z((1, 3, 3), f32), z(1, i64), z(1, b), z(1, b), z(1, i32), True, 0.0,
-            0.0,
+    rest = (z((1, 7), f32), z((1, 3, 3), f32), z(1, i64), z(1, b), z(0, i32), z((0, 4), f32),
+            z(1, i32), True, 0.0, 0.0,
             z((1, 3), f32), z((1, 3), f32), z(1, f32), z(1, b), z(1, b), z(1, b), z(3, f64),
             z(3, f32), True, True, z(1, i64), z((1, 3), f64), z((1, 3), f64), z((1, 3), f64),
             z((1, 2), f64), z(1, b),

@@ -95,8 +95,8 @@ class Prepared:
 def prepare(scene: Scene) -> Prepared:
     """Build the scene's geometry, normals and Embree scene, and its render plan.
 
-    Exact spheres are Embree 4's sphere geometry, traced by both pipelines; on the embreex ray
-    path (no sphere geometry) they are built as icospheres of
+    Exact spheres are traced in closed form by the Embree 4 path's queries, in both pipelines;
+    on the embreex ray path (no spheres) they are built as icospheres of
     config.EXACT_SPHERE_FALLBACK_SUBDIVISIONS (geometry.tessellated), and the ray path's
     description says so."""
     t0 = time.perf_counter()

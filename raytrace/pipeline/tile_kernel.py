@@ -150,15 +150,15 @@ W = config.EMBREE_PACKET
  _L_X, _L_Y, _L_Z, _C_X, _C_Y, _C_Z, _COS, _O_X, _O_Y, _O_Z, _D_X, _D_Y, _D_Z, _T,
  _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B,
  _SG_X, _SG_Y, _SG_Z, _S_ROWS) = range(73)
-(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _SPHERE, _I_ROWS) = range(9)
+(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _SPHERE, _SID, _I_ROWS) = range(10)
 
 
 @njit(**_JIT)
 def render_tile(intersect_fn, occluded_fn, scene, width,
                 pixels, dest, samples, cols, rows, seed,
                 img_width, img_height, forward, cam_u, cam_v, eye,
-                records, corner, prim_offset, smooth_object, sphere_object, face_material, lift,
-                rel, absolute,
+                records, corner, prim_offset, smooth_object, sphere_geom, sphere_data,
+                face_material, lift, rel, absolute,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
@@ -172,9 +172,10 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     Embree: the query functions' addresses, the scene handle and the packet width (embree4;
     it must be W). Camera: sample grid cols x rows and seed (camera.sample_offsets), image
     size, the CameraFrame's forward/u/v (3,) float64 and the eye in Embree's frame (3,) float32.
-    Geometry and materials: as kernels.surface and kernels.combine read them, and
-    ``sphere_object`` (n_objects,) bool the exact spheres (surface.PackedGeometry.sphere; all
-    False: the triangles' path, with no sphere lane loop). Lights (L of them):
+    Geometry and materials: as kernels.surface and kernels.combine read them, and the exact
+    spheres' geomIDs ``sphere_geom`` (S,) int32 and rows ``sphere_data`` (S, 4) float32 (the
+    accelerator's: intersected here in closed form, embree4.nearest_sphere and sphere_blocks,
+    as the per-stage queries do; S = 0: the triangles' path, with no sphere loop). Lights:
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
     the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
@@ -217,9 +218,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     c_r = np.zeros((n_ph, 3), np.float32)
     hit_rows = np.zeros(W, np.int64)
 
-    has_spheres = False
-    for g in range(sphere_object.shape[0]):
-        has_spheres |= sphere_object[g]
+    has_spheres = sphere_data.shape[0] > 0
+    ex64, ey64, ez64 = np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2])
     n_pixels = pixels.shape[0]
     sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
     bad = 0
@@ -261,6 +261,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             fpacket[e4.DIR_Y * W + lane] = S[_RAY_Y * W + lane]
             fpacket[e4.DIR_Z * W + lane] = S[_RAY_Z * W + lane]
             fpacket[e4.TFAR * W + lane] = np.inf
+        if has_spheres:
+            # the nearest exact sphere of each ray (Embree then looks for triangles before it)
+            for lane in range(W):
+                k, ts, gx, gy, gz = e4.nearest_sphere(
+                    ex64, ey64, ez64, np.float64(S[_RAY_X * W + lane]),
+                    np.float64(S[_RAY_Y * W + lane]), np.float64(S[_RAY_Z * W + lane]),
+                    sphere_data, np.inf)
+                I[_SID * W + lane] = k
+                fpacket[e4.TFAR * W + lane] = ts
+                S[_SG_X * W + lane], S[_SG_Y * W + lane], S[_SG_Z * W + lane] = gx, gy, gz
         if per_hit:
             for lane in range(W):
                 d[lane, 0], d[lane, 1] = S[_RAY_X * W + lane], S[_RAY_Y * W + lane]
@@ -273,16 +283,26 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         interpolated = 0
         for lane in range(W):
             g = packet[e4.GEOM_ID * W + lane]
+            on_sphere = False
+            if has_spheres:
+                k = I[_SID * W + lane]
+                on_sphere = (g == e4.INVALID_ID) & (k >= 0)
+                if on_sphere:
+                    g = sphere_geom[np.uint64(k)]
+                I[_SPHERE * W + lane] = on_sphere
             if g == e4.INVALID_ID:
                 I[_HIT * W + lane] = 0
                 I[_SMOOTH * W + lane] = 0
-                I[_SPHERE * W + lane] = 0
                 continue
-            q = packet[e4.PRIM_ID * W + lane]
             I[_HIT * W + lane] = 1
             hit_rows[nh] = lane
             nh += 1
-            b1, b2 = fpacket[e4.U * W + lane], fpacket[e4.V * W + lane]
+            if on_sphere:       # sphere hits: primitive 0, no barycentrics
+                q = 0
+                b1, b2 = np.float32(0.0), np.float32(0.0)
+            else:
+                q = packet[e4.PRIM_ID * W + lane]
+                b1, b2 = fpacket[e4.U * W + lane], fpacket[e4.V * W + lane]
             S[_BU * W + lane], S[_BV * W + lane] = b1, b2
             if per_hit:
                 geom[lane], prim[lane], u[lane], v[lane] = g, q, b1, b2
@@ -298,8 +318,6 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     specular[mt, 0], specular[mt, 1], specular[mt, 2])
             for c in range(13):
                 S[(_R0 + c) * W + lane] = records[t, c]
-            if has_spheres:
-                I[_SPHERE * W + lane] = sphere_object[np.uint64(g)]
             sm = smooth_object[np.uint64(g)]
             I[_SMOOTH * W + lane] = sm
             if sm:
@@ -314,10 +332,6 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             counters[INTERPOLATED] += interpolated
             _surface_lanes(S, I, lift, rel, absolute)
             if has_spheres:
-                for lane in range(W):
-                    S[_SG_X * W + lane] = fpacket[e4.NG_X * W + lane]
-                    S[_SG_Y * W + lane] = fpacket[e4.NG_Y * W + lane]
-                    S[_SG_Z * W + lane] = fpacket[e4.NG_Z * W + lane]
                 _sphere_lanes(S, I)
             if per_hit:
                 for i in range(nh):
@@ -369,6 +383,23 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                              light_pos32[k, 0], light_pos32[k, 1],
                                              light_pos32[k, 2], shrink)
                     counters[LIGHT_EVALUATIONS] += nh
+                    n_cast = n_shadow
+                    if n_shadow > 0 and has_spheres:
+                        # shadow rays an exact sphere blocks are not cast
+                        for lane in range(W):
+                            if I[_WANT * W + lane] == 0:
+                                continue
+                            if e4.sphere_blocks(
+                                    np.float64(S[_O_X * W + lane]),
+                                    np.float64(S[_O_Y * W + lane]),
+                                    np.float64(S[_O_Z * W + lane]),
+                                    np.float64(S[_D_X * W + lane]),
+                                    np.float64(S[_D_Y * W + lane]),
+                                    np.float64(S[_D_Z * W + lane]), sphere_data,
+                                    np.float64(S[_T * W + lane])):
+                                I[_WANT * W + lane] = 0
+                                I[_VISIBLE * W + lane] = 0
+                                n_cast -= 1
                     if n_shadow > 0:
                         t0 = _lap(timed, stage_cycles, 3, t0)
                         for lane in range(W):
@@ -381,7 +412,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                             fspacket[e4.DIR_Y * W + lane] = S[_D_Y * W + lane]
                             fspacket[e4.DIR_Z * W + lane] = S[_D_Z * W + lane]
                             fspacket[e4.TFAR * W + lane] = S[_T * W + lane]
-                        e4.occluded_lanes(occluded_fn, scene, svalid, spacket, sargs)
+                        if n_cast > 0:
+                            e4.occluded_lanes(occluded_fn, scene, svalid, spacket, sargs)
                         for lane in range(W):
                             blocked = (I[_WANT * W + lane] != 0) & (
                                 fspacket[e4.TFAR * W + lane] == -np.inf)
@@ -502,7 +534,7 @@ def _surface_lanes(S, I, lift, rel, absolute):  # noqa: E741
 @njit(inline="always", **_JIT)
 def _sphere_lanes(S, I):  # noqa: E741
     """surface.sphere_frame on every lane that hit an exact sphere (I's sphere row): from the
-    row's centre and radius (S's record rows 0-3) and Embree's Ng = p - c (S's sg rows),
+    row's centre and radius (S's record rows 0-3) and Ng = p - c (S's sg rows, nearest_sphere's),
     p = c + (r/|Ng|) Ng on the sphere, ng = ns = (p - c)/r turned toward e = -d, the lifted
     point p (no facets); other lanes keep _surface_lanes' values. The same operations in the
     same types as sphere_frame."""

@@ -124,7 +124,7 @@ class Object:
 
     ``normals``: ``auto`` | ``smooth`` | ``flat`` | ``file``; ``normal_weighting``: ``angle`` |
     ``area`` | ``uniform``; ``crease_angle`` in degrees or None. ``exact``: a sphere traced as
-    the sphere itself (Embree's sphere geometry), not an icosphere of ``subdivisions``.
+    the sphere itself (in closed form), not an icosphere of ``subdivisions``.
     """
 
     shape: str

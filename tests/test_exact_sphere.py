@@ -93,6 +93,35 @@ def test_a_wrong_radius_in_the_normal_is_caught(monkeypatch):
     assert off_by(render(s, prepared=bad), truth)[1] > 100
 
 
+def test_nearest_of_overlapping_spheres_and_a_plane_in_front_and_their_shadows(monkeypatch):
+    # two exact spheres that intersect, one shadowing the other, and a small square in front of
+    # part of them: the closed-form queries pick the nearest of all, on both pipelines
+    d = sphere_on_plane(40, 30, samples=1, ambient=[0.05, 0.05, 0.05], sphere={"exact": True},
+                        lights=[{"type": "directional", "direction": [-1, -0.6, -0.2]},
+                                {"type": "point", "position": [-2, 2.5, 2], "intensity": 6}],
+                        extra_objects=[
+                            {"shape": "sphere", "center": [0.9, 1.3, -0.3], "radius": 0.6,
+                             "exact": True},
+                            {"shape": "plane", "center": [-0.6, 0.9, 1.6], "normal": [0, 0, 1],
+                             "size": 0.8}])
+    s = scene_from_dict(d)
+    truth = analytic_render(s, samples=1)
+    prepared = prepare(s)
+    assert prepared.accel.sphere_geom.tolist() == [0, 2]
+    fast = render(s, prepared=prepared)
+    assert off_by(fast, truth)[1] <= 1
+    per_stage(monkeypatch)
+    assert np.array_equal(fast, render(s, prepared=prepared))
+
+
+def test_a_wrong_radius_in_the_queries_is_caught():
+    # the surface stage keeps the true sphere; the ray queries intersect one 1% too large
+    s = lit_scene()
+    prepared = prepare(s)
+    prepared.accel.sphere_data = prepared.accel.sphere_data * np.float32([1, 1, 1, 1.01])
+    assert off_by(render(s, prepared=prepared), analytic_render(s, samples=1))[1] > 30
+
+
 def test_silhouette_covers_the_analytic_disc():
     # an unlit white sphere on black at ambient 1: hit pixels are 1, misses 0; at 1 spp the
     # renderer's and the closed form's samples are the same rays

@@ -261,21 +261,21 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             fpacket[e4.DIR_Y * W + lane] = S[_RAY_Y * W + lane]
             fpacket[e4.DIR_Z * W + lane] = S[_RAY_Z * W + lane]
             fpacket[e4.TFAR * W + lane] = np.inf
-        if has_spheres:
-            # the nearest exact sphere of each ray (Embree then looks for triangles before it)
-            for lane in range(W):
-                k, ts, gx, gy, gz = e4.nearest_sphere(
-                    ex64, ey64, ez64, np.float64(S[_RAY_X * W + lane]),
-                    np.float64(S[_RAY_Y * W + lane]), np.float64(S[_RAY_Z * W + lane]),
-                    sphere_data, np.inf)
-                I[_SID * W + lane] = k
-                fpacket[e4.TFAR * W + lane] = ts
-                S[_SG_X * W + lane], S[_SG_Y * W + lane], S[_SG_Z * W + lane] = gx, gy, gz
         if per_hit:
             for lane in range(W):
                 d[lane, 0], d[lane, 1] = S[_RAY_X * W + lane], S[_RAY_Y * W + lane]
                 d[lane, 2] = S[_RAY_Z * W + lane]
         t1 = _lap(timed, stage_cycles, 0, t0)
+        if has_spheres:
+            # the nearest exact sphere of each ray (Embree then looks for triangles before it)
+            for lane in range(W):
+                sk, ts, gx, gy, gz = e4.nearest_sphere(
+                    ex64, ey64, ez64, np.float64(S[_RAY_X * W + lane]),
+                    np.float64(S[_RAY_Y * W + lane]), np.float64(S[_RAY_Z * W + lane]),
+                    sphere_data, np.inf)
+                I[_SID * W + lane] = sk
+                fpacket[e4.TFAR * W + lane] = ts
+                S[_SG_X * W + lane], S[_SG_Y * W + lane], S[_SG_Z * W + lane] = gx, gy, gz
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, W, m)
         # the hits, and their triangles' rows loaded lane by lane into S (a lane that missed
         # keeps the values it had)
@@ -285,10 +285,10 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
             g = packet[e4.GEOM_ID * W + lane]
             on_sphere = False
             if has_spheres:
-                k = I[_SID * W + lane]
-                on_sphere = (g == e4.INVALID_ID) & (k >= 0)
+                sk = I[_SID * W + lane]
+                on_sphere = (g == e4.INVALID_ID) & (sk >= 0)
                 if on_sphere:
-                    g = sphere_geom[np.uint64(k)]
+                    g = sphere_geom[np.uint64(sk)]
                 I[_SPHERE * W + lane] = on_sphere
             if g == e4.INVALID_ID:
                 I[_HIT * W + lane] = 0
@@ -383,25 +383,25 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                                              light_pos32[k, 0], light_pos32[k, 1],
                                              light_pos32[k, 2], shrink)
                     counters[LIGHT_EVALUATIONS] += nh
-                    n_cast = n_shadow
-                    if n_shadow > 0 and has_spheres:
-                        # shadow rays an exact sphere blocks are not cast
-                        for lane in range(W):
-                            if I[_WANT * W + lane] == 0:
-                                continue
-                            if e4.sphere_blocks(
-                                    np.float64(S[_O_X * W + lane]),
-                                    np.float64(S[_O_Y * W + lane]),
-                                    np.float64(S[_O_Z * W + lane]),
-                                    np.float64(S[_D_X * W + lane]),
-                                    np.float64(S[_D_Y * W + lane]),
-                                    np.float64(S[_D_Z * W + lane]), sphere_data,
-                                    np.float64(S[_T * W + lane])):
-                                I[_WANT * W + lane] = 0
-                                I[_VISIBLE * W + lane] = 0
-                                n_cast -= 1
                     if n_shadow > 0:
                         t0 = _lap(timed, stage_cycles, 3, t0)
+                        n_cast = n_shadow
+                        if has_spheres:
+                            # shadow rays an exact sphere blocks are not cast
+                            for lane in range(W):
+                                if I[_WANT * W + lane] == 0:
+                                    continue
+                                if e4.sphere_blocks(
+                                        np.float64(S[_O_X * W + lane]),
+                                        np.float64(S[_O_Y * W + lane]),
+                                        np.float64(S[_O_Z * W + lane]),
+                                        np.float64(S[_D_X * W + lane]),
+                                        np.float64(S[_D_Y * W + lane]),
+                                        np.float64(S[_D_Z * W + lane]), sphere_data,
+                                        np.float64(S[_T * W + lane])):
+                                    I[_WANT * W + lane] = 0
+                                    I[_VISIBLE * W + lane] = 0
+                                    n_cast -= 1
                         for lane in range(W):
                             svalid[lane] = -I[_WANT * W + lane]
                         for lane in range(W):

@@ -80,6 +80,7 @@ AOT_KEEP = 4                        # entries kept per machine: checkouts or ver
 # to the kernel and faulted in again page by page (docs/configuration.md#performance)
 MALLOC_TRIM_THRESHOLD = 256 << 20   # bytes free at the heap's top before it is given back
 MALLOC_MMAP_THRESHOLD = 32 << 20    # arrays from this size mapped on their own (glibc's maximum)
+CODE_CACHE_MAX_TEXTS = 2048         # compiled dataclass methods kept: 16x a render's
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

@@ -55,8 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
 
     chosen = next((a for a in argv if not a.startswith("-")), None)  # top-level flags take no value
+    known = chosen in {name for name, _ in COMMAND_HELP.values()}
+    cached_code = False
     if entry:
         gc.disable()
+        if known and "--no-cache" not in argv:
+            from . import code_cache  # the dataclasses' methods compiled once (code_cache.py)
+
+            cached_code = code_cache.install()
     with _one_blas_thread():
         for module in COMMAND_MODULES:
             name, help_text = COMMAND_HELP.get(module, (None, None))
@@ -64,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
                 sub.add_parser(name, help=help_text, add_help=False)   # listed, not loaded
             else:
                 importlib.import_module(module).add_command(sub)
-        if chosen in {name for name, _ in COMMAND_HELP.values()}:
+        if known:
             import numpy  # noqa: F401 - loaded here, under _one_blas_thread, for every command
 
             _keep_freed_memory()
@@ -88,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if entry:
             _freeze_collector()
+        if cached_code:
+            code_cache.save()
     if entry and getattr(args, "exit_now", False):
         _exit_now(status)
     return status

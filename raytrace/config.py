@@ -17,6 +17,9 @@ DEFAULT_LIGHT_COLOR = (1.0, 1.0, 1.0)   # white light: materials show their own 
 DEFAULT_DIFFUSE = (0.8, 0.8, 0.8)   # c_r of the default grey material
 DEFAULT_EXPONENT = 32.0             # Phong/Blinn-Phong p: a medium-sized highlight
 DEFAULT_SPHERE_SUBDIVISIONS = 5     # icosphere: 20 * 4**5 = 20,480 triangles
+# an exact sphere (exact: true) on the embreex path (the closed form is in the Embree 4 path's
+# loops): the icosphere bench_accuracy's diffuse scene uses, 81,920 triangles, denser than pixels
+EXACT_SPHERE_FALLBACK_SUBDIVISIONS = 6
 DEFAULT_PLANE_SIZE = 10.0           # ten times the default box: a floor, not a tile
 DEFAULT_BOX_SIZE = 1.0              # the unit cube
 DEFAULT_SPOT_OUTER_DEGREES = 30.0   # spot cone half-angle where the light reaches 0
@@ -68,7 +71,7 @@ TILES_PER_THREAD = 2                # small images: one slow tile cannot idle a 
 MIN_TILE_RAYS = 4096                # a tile costs ~0.16 ms of Python: not too many of them
 EMBREE_PACKET = 16                  # rays per packet query: 16 fastest of 4/8/16 here
 EMBREE_ROBUST = True                # without it rays at exact edges/vertices leak
-EMBREE_BUILD_QUALITY = "medium"     # low/high: no clear gain on the render's rays
+EMBREE_BUILD_QUALITY = "low"        # builds in 1/3 of medium's time, the same hits and images
 FUSED_TILE_RAYS = 16384             # compiled tiles hold packet-sized arrays: sets balance only
 FUSED_TILES_PER_THREAD = 8          # small images: 4 was <=4% faster, left a refining pass 1 tile
 FUSED_MIN_TILE_RAYS = 1024          # a compiled tile costs ~40 us of Python: >= 0.2 ms of rays
@@ -80,6 +83,7 @@ AOT_KEEP = 4                        # entries kept per machine: checkouts or ver
 # to the kernel and faulted in again page by page (docs/configuration.md#performance)
 MALLOC_TRIM_THRESHOLD = 256 << 20   # bytes free at the heap's top before it is given back
 MALLOC_MMAP_THRESHOLD = 32 << 20    # arrays from this size mapped on their own (glibc's maximum)
+CODE_CACHE_MAX_TEXTS = 2048         # compiled dataclass methods kept: 16x a render's
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

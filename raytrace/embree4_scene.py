@@ -3,9 +3,16 @@ the scene's meshes, with the packet layouts the compiled queries (embree4.py) us
 
 The library is the one embreex ships (``embreex.libs/libembree4-*.so.4``); the scene is one
 triangle geometry per object, geomID = the object's index, vertices shared with Embree as float32
-``v - origin`` in the frame of accel.frame_origin. A render whose tile kernel comes ahead of time
-(aot.py) builds its scene here and never imports Numba; embree4.py holds the Numba kernels that
-call the queries, and re-exports these names.
+``v - origin`` in the frame of accel.frame_origin. Exact spheres are not Embree geometry: the
+queries (embree4.py's intersect_rays and occluded_rays, and the tile kernel) intersect them in
+closed form (embree4.sphere_hit) and ask Embree for triangles only before the nearest sphere.
+Embree 4's own sphere geometry (RTC_GEOMETRY_TYPE_SPHERE_POINT) was measured and dropped: a
+packet of primary rays cost as much against one sphere point as against the 81,920-triangle
+icosphere (docs/performance.md, "Small images of a dense mesh").
+
+A render whose tile kernel comes ahead of time (aot.py) builds its scene here and never
+imports Numba; embree4.py holds the Numba kernels that call the queries, and re-exports these
+names.
 
 Layouts (include/embree4/rtcore_ray.h, Embree 4.4 as built for embreex: one instance level,
 instance arrays on): a packet ``RTCRayHitW`` is the fields below, each an array of W 4-byte
@@ -45,7 +52,7 @@ WIDTHS = (4, 8, 16)
 _SYMBOLS = ("rtcNewDevice", "rtcReleaseDevice", "rtcGetDeviceError", "rtcNewScene",
             "rtcReleaseScene", "rtcSetSceneFlags", "rtcSetSceneBuildQuality", "rtcCommitScene",
             "rtcNewGeometry", "rtcReleaseGeometry", "rtcSetSharedGeometryBuffer",
-            "rtcCommitGeometry", "rtcAttachGeometryByID") + tuple(
+            "rtcCommitGeometry", "rtcAttachGeometryByID", "rtcSetGeometryBuildQuality") + tuple(
     f"rtc{q}{w}" for q in ("Intersect", "Occluded") for w in WIDTHS)
 
 
@@ -108,6 +115,7 @@ def _load() -> Library | str:
         "rtcNewGeometry": (vp, [vp, ctypes.c_int]), "rtcReleaseGeometry": (None, [vp]),
         "rtcSetSharedGeometryBuffer": (None, [vp, ctypes.c_int, u32, ctypes.c_int, vp, sz, sz, sz]),
         "rtcCommitGeometry": (None, [vp]), "rtcAttachGeometryByID": (None, [vp, vp, u32]),
+        "rtcSetGeometryBuildQuality": (None, [vp, ctypes.c_int]),
     }
     for name, (restype, argtypes) in protos.items():
         fn = getattr(lib, name)
@@ -133,13 +141,18 @@ class Embree4Accelerator:
     (``intersect``, ``occluded``, ``origin``) and the handles compiled code calls with
     (``scene_ptr``, ``intersect_fn``, ``occluded_fn``, ``width``).
 
-    ``robust``/``quality`` default to config.EMBREE_ROBUST / config.EMBREE_BUILD_QUALITY."""
+    ``robust``/``quality`` default to config.EMBREE_ROBUST / config.EMBREE_BUILD_QUALITY;
+    ``spheres`` {geomID: (cx, cy, cz, r) in the frame} are exact spheres, intersected in
+    closed form in place of those objects' meshes (surface.PackedGeometry.sphere_points):
+    ``sphere_geom`` (S,) int32 their geomIDs and ``sphere_data`` (S, 4) float32 their rows, in
+    geomID order, which the queries and the tile kernel take."""
 
     path = "embree4"
     description = f"embree4 (Embree 4 C API, packets of {config.EMBREE_PACKET})"
 
     def __init__(self, meshes, origin=None, library: Library | None = None,
-                 width: int | None = None, robust: bool | None = None, quality: str | None = None):
+                 width: int | None = None, robust: bool | None = None, quality: str | None = None,
+                 spheres: dict | None = None):
         lib = library or load()
         if isinstance(lib, str):
             raise EmbreeError(lib)
@@ -157,8 +170,15 @@ class Embree4Accelerator:
             raise EmbreeError("rtcNewDevice failed")
         self._scene = c.rtcNewScene(self._device)
         self._buffers = []          # shared with Embree: must outlive the scene
+        spheres = spheres or {}
+        if any(getattr(m, "sphere", None) is not None and i not in spheres
+               for i, m in enumerate(meshes)):
+            raise EmbreeError("an exact sphere's mesh without its sphere (spheres=)")
+        ids = sorted(spheres)
+        self.sphere_geom = np.array(ids, np.int32)
+        self.sphere_data = np.array([spheres[i] for i in ids], np.float32).reshape(-1, 4)
         for i, mesh in enumerate(meshes):
-            if len(mesh.faces) == 0:
+            if i in spheres or len(mesh.faces) == 0:
                 continue
             # one spare row: Embree may read 16 bytes from the start of the last vertex
             vertices = np.zeros((len(mesh.vertices) + 1, 3), np.float32)
@@ -169,6 +189,9 @@ class Embree4Accelerator:
                                          vertices.ctypes.data, 0, 12, len(mesh.vertices))
             c.rtcSetSharedGeometryBuffer(geom, BUFFER_TYPE_INDEX, 0, FORMAT_UINT3,
                                          faces.ctypes.data, 0, 12, len(faces))
+            # the scene's quality for each mesh too: at "low" Embree builds a BVH per mesh
+            # (Morton codes) and one over them, where the geometry's own setting counts
+            c.rtcSetGeometryBuildQuality(geom, BUILD_QUALITY[self.quality])
             c.rtcCommitGeometry(geom)
             c.rtcAttachGeometryByID(self._scene, geom, i)
             c.rtcReleaseGeometry(geom)
@@ -197,11 +220,12 @@ class Embree4Accelerator:
         n = len(d)
         geom, prim = np.empty(n, np.int32), np.empty(n, np.int32)
         u, v, t = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
+        ng = np.empty((n, 3), np.float32)
         from .embree4 import intersect_rays  # Numba's: only the per-stage pipeline queries here
 
         intersect_rays(self.intersect_fn, self.scene_ptr, self.width, coherent, o, d, geom, prim, u,
-                       v, t)
-        return Hits(geom, prim, u, v, t)
+                       v, t, ng, self.sphere_geom, self.sphere_data)
+        return Hits(geom, prim, u, v, t, ng)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, max_distance=None,
                  coherent: bool = True) -> np.ndarray:
@@ -216,5 +240,6 @@ class Embree4Accelerator:
         out = np.empty(len(o), np.bool_)
         from .embree4 import occluded_rays
 
-        occluded_rays(self.occluded_fn, self.scene_ptr, self.width, coherent, o, d, tfar, out)
+        occluded_rays(self.occluded_fn, self.scene_ptr, self.width, coherent, o, d, tfar, out,
+                      self.sphere_data)
         return out

@@ -148,15 +148,17 @@ W = config.EMBREE_PACKET
  _DIF_R, _DIF_G, _DIF_B, _SPC_R, _SPC_G, _SPC_B,
  _P_X, _P_Y, _P_Z, _NG_X, _NG_Y, _NG_Z, _NS_X, _NS_Y, _NS_Z, _LF_X, _LF_Y, _LF_Z, _OFFSET,
  _L_X, _L_Y, _L_Z, _C_X, _C_Y, _C_Z, _COS, _O_X, _O_Y, _O_Z, _D_X, _D_Y, _D_Z, _T,
- _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B, _S_ROWS) = range(70)
-(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _I_ROWS) = range(8)
+ _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B,
+ _SG_X, _SG_Y, _SG_Z, _S_ROWS) = range(73)
+(_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _SPHERE, _SID, _I_ROWS) = range(10)
 
 
 @njit(**_JIT)
 def render_tile(intersect_fn, occluded_fn, scene, width,
                 pixels, dest, samples, cols, rows, seed,
                 img_width, img_height, forward, cam_u, cam_v, eye,
-                records, corner, prim_offset, smooth_object, face_material, lift, rel, absolute,
+                records, corner, prim_offset, smooth_object, sphere_geom, sphere_data,
+                face_material, lift, rel, absolute,
                 diffuse, specular, exponent, phong, two_sided, has_specular,
                 ambient, background, with_specular, lit,
                 light_kind, light_vec, light_axis, light_color, light_cos, light_shadow,
@@ -170,7 +172,10 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     Embree: the query functions' addresses, the scene handle and the packet width (embree4;
     it must be W). Camera: sample grid cols x rows and seed (camera.sample_offsets), image
     size, the CameraFrame's forward/u/v (3,) float64 and the eye in Embree's frame (3,) float32.
-    Geometry and materials: as kernels.surface and kernels.combine read them. Lights (L of them):
+    Geometry and materials: as kernels.surface and kernels.combine read them, and the exact
+    spheres' geomIDs ``sphere_geom`` (S,) int32 and rows ``sphere_data`` (S, 4) float32 (the
+    accelerator's: intersected here in closed form, embree4.nearest_sphere and sphere_blocks,
+    as the per-stage queries do; S = 0: the triangles' path, with no sphere loop). Lights:
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
     the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
@@ -213,6 +218,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     c_r = np.zeros((n_ph, 3), np.float32)
     hit_rows = np.zeros(W, np.int64)
 
+    has_spheres = sphere_data.shape[0] > 0
+    ex64, ey64, ez64 = np.float64(eye[0]), np.float64(eye[1]), np.float64(eye[2])
     n_pixels = pixels.shape[0]
     sum_r, sum_g, sum_b = 0.0, 0.0, 0.0
     bad = 0
@@ -259,6 +266,16 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                 d[lane, 0], d[lane, 1] = S[_RAY_X * W + lane], S[_RAY_Y * W + lane]
                 d[lane, 2] = S[_RAY_Z * W + lane]
         t1 = _lap(timed, stage_cycles, 0, t0)
+        if has_spheres:
+            # the nearest exact sphere of each ray (Embree then looks for triangles before it)
+            for lane in range(W):
+                sk, ts, gx, gy, gz = e4.nearest_sphere(
+                    ex64, ey64, ez64, np.float64(S[_RAY_X * W + lane]),
+                    np.float64(S[_RAY_Y * W + lane]), np.float64(S[_RAY_Z * W + lane]),
+                    sphere_data, np.inf)
+                I[_SID * W + lane] = sk
+                fpacket[e4.TFAR * W + lane] = ts
+                S[_SG_X * W + lane], S[_SG_Y * W + lane], S[_SG_Z * W + lane] = gx, gy, gz
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, W, m)
         # the hits, and their triangles' rows loaded lane by lane into S (a lane that missed
         # keeps the values it had)
@@ -266,15 +283,26 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         interpolated = 0
         for lane in range(W):
             g = packet[e4.GEOM_ID * W + lane]
+            on_sphere = False
+            if has_spheres:
+                sk = I[_SID * W + lane]
+                on_sphere = (g == e4.INVALID_ID) & (sk >= 0)
+                if on_sphere:
+                    g = sphere_geom[np.uint64(sk)]
+                I[_SPHERE * W + lane] = on_sphere
             if g == e4.INVALID_ID:
                 I[_HIT * W + lane] = 0
                 I[_SMOOTH * W + lane] = 0
                 continue
-            q = packet[e4.PRIM_ID * W + lane]
             I[_HIT * W + lane] = 1
             hit_rows[nh] = lane
             nh += 1
-            b1, b2 = fpacket[e4.U * W + lane], fpacket[e4.V * W + lane]
+            if on_sphere:       # sphere hits: primitive 0, no barycentrics
+                q = 0
+                b1, b2 = np.float32(0.0), np.float32(0.0)
+            else:
+                q = packet[e4.PRIM_ID * W + lane]
+                b1, b2 = fpacket[e4.U * W + lane], fpacket[e4.V * W + lane]
             S[_BU * W + lane], S[_BV * W + lane] = b1, b2
             if per_hit:
                 geom[lane], prim[lane], u[lane], v[lane] = g, q, b1, b2
@@ -303,6 +331,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         if nh > 0:
             counters[INTERPOLATED] += interpolated
             _surface_lanes(S, I, lift, rel, absolute)
+            if has_spheres:
+                _sphere_lanes(S, I)
             if per_hit:
                 for i in range(nh):
                     lane = hit_rows[i]
@@ -355,6 +385,23 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                     counters[LIGHT_EVALUATIONS] += nh
                     if n_shadow > 0:
                         t0 = _lap(timed, stage_cycles, 3, t0)
+                        n_cast = n_shadow
+                        if has_spheres:
+                            # shadow rays an exact sphere blocks are not cast
+                            for lane in range(W):
+                                if I[_WANT * W + lane] == 0:
+                                    continue
+                                if e4.sphere_blocks(
+                                        np.float64(S[_O_X * W + lane]),
+                                        np.float64(S[_O_Y * W + lane]),
+                                        np.float64(S[_O_Z * W + lane]),
+                                        np.float64(S[_D_X * W + lane]),
+                                        np.float64(S[_D_Y * W + lane]),
+                                        np.float64(S[_D_Z * W + lane]), sphere_data,
+                                        np.float64(S[_T * W + lane])):
+                                    I[_WANT * W + lane] = 0
+                                    I[_VISIBLE * W + lane] = 0
+                                    n_cast -= 1
                         for lane in range(W):
                             svalid[lane] = -I[_WANT * W + lane]
                         for lane in range(W):
@@ -365,7 +412,8 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                             fspacket[e4.DIR_Y * W + lane] = S[_D_Y * W + lane]
                             fspacket[e4.DIR_Z * W + lane] = S[_D_Z * W + lane]
                             fspacket[e4.TFAR * W + lane] = S[_T * W + lane]
-                        e4.occluded_lanes(occluded_fn, scene, svalid, spacket, sargs)
+                        if n_cast > 0:
+                            e4.occluded_lanes(occluded_fn, scene, svalid, spacket, sargs)
                         for lane in range(W):
                             blocked = (I[_WANT * W + lane] != 0) & (
                                 fspacket[e4.TFAR * W + lane] == -np.inf)
@@ -481,6 +529,45 @@ def _surface_lanes(S, I, lift, rel, absolute):  # noqa: E741
         S[_LF_X * W + lane] = lx if lifted else qx
         S[_LF_Y * W + lane] = ly if lifted else qy
         S[_LF_Z * W + lane] = lz if lifted else qz
+
+
+@njit(inline="always", **_JIT)
+def _sphere_lanes(S, I):  # noqa: E741
+    """surface.sphere_frame on every lane that hit an exact sphere (I's sphere row): from the
+    row's centre and radius (S's record rows 0-3) and Ng = p - c (S's sg rows, nearest_sphere's),
+    p = c + (r/|Ng|) Ng on the sphere, ng = ns = (p - c)/r turned toward e = -d, the lifted
+    point p (no facets); other lanes keep _surface_lanes' values. The same operations in the
+    same types as sphere_frame."""
+    for lane in range(W):
+        gx = np.float64(S[_SG_X * W + lane])
+        gy = np.float64(S[_SG_Y * W + lane])
+        gz = np.float64(S[_SG_Z * W + lane])
+        cx = np.float64(S[_R0 * W + lane])
+        cy = np.float64(S[_R1 * W + lane])
+        cz = np.float64(S[_R2 * W + lane])
+        r = np.float64(S[_R3 * W + lane])
+        length = math.sqrt(gx * gx + gy * gy + gz * gz)
+        k = r / (length if length > 0.0 else 1.0) if length > 0.0 else 0.0
+        px, py, pz = cx + k * gx, cy + k * gy, cz + k * gz
+        nx, ny, nz = (px - cx) / r, (py - cy) / r, (pz - cz) / r
+        ex = -np.float64(S[_RAY_X * W + lane])
+        ey = -np.float64(S[_RAY_Y * W + lane])
+        ez = -np.float64(S[_RAY_Z * W + lane])
+        flip = nx * ex + ny * ey + nz * ez < 0.0
+        nx, ny, nz = (-nx, -ny, -nz) if flip else (nx, ny, nz)
+        on = I[_SPHERE * W + lane] != 0
+        S[_P_X * W + lane] = px if on else S[_P_X * W + lane]
+        S[_P_Y * W + lane] = py if on else S[_P_Y * W + lane]
+        S[_P_Z * W + lane] = pz if on else S[_P_Z * W + lane]
+        S[_LF_X * W + lane] = px if on else S[_LF_X * W + lane]
+        S[_LF_Y * W + lane] = py if on else S[_LF_Y * W + lane]
+        S[_LF_Z * W + lane] = pz if on else S[_LF_Z * W + lane]
+        S[_NG_X * W + lane] = nx if on else S[_NG_X * W + lane]
+        S[_NG_Y * W + lane] = ny if on else S[_NG_Y * W + lane]
+        S[_NG_Z * W + lane] = nz if on else S[_NG_Z * W + lane]
+        S[_NS_X * W + lane] = nx if on else S[_NS_X * W + lane]
+        S[_NS_Y * W + lane] = ny if on else S[_NS_Y * W + lane]
+        S[_NS_Z * W + lane] = nz if on else S[_NS_Z * W + lane]
 
 
 @njit(inline="always", **_JIT)

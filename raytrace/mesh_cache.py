@@ -31,7 +31,6 @@ names; a hit reads no mesh entry. Entries are mapped into memory, not read (``_r
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib
 import json
 import logging
@@ -48,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import cache
+from .io.digest import blake2b
 
 FORMAT = 3                  # 3: the files' digest remembered by stat (files_digest)
 _MAGIC = b"RTMESHC\0"
@@ -227,7 +227,7 @@ def _remember(mesh, key: str, messages=()):
 def _hash(data: bytes = b""):
     """Keys name contents: BLAKE2b-256, faster than SHA-256 (the entry's own check is CRC-32,
     which PNG and zip use against truncation and corruption)."""
-    return hashlib.blake2b(data, digest_size=32)
+    return blake2b(data, digest_size=32)
 
 
 def entry_key(obj) -> str:

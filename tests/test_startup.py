@@ -89,8 +89,9 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     first = imported_by(args, tmp_path, **env)
     assert "trimesh" in first and not first & {"dask", "distributed"}     # a miss parses the file
     # the scene's packed geometry from the cache: no mesh is read or built (no geometry module)
-    second = imported_by(args, tmp_path, names=(*HEAVY, "raytrace.geometry"), **env)
+    second = imported_by(args, tmp_path, names=(*HEAVY, "raytrace.geometry", "_hashlib"), **env)
     assert "raytrace.geometry" not in second
+    assert "_hashlib" not in second                  # OpenSSL's libcrypto: io/digest.py
     assert not second & {"trimesh", "dask", "distributed"}
     # the tile kernel ahead of time (aot.py) needs neither Numba nor embreex's Python API; the
     # JIT kernel (RAYTRACE_AOT=0, or no C compiler to build the module) imports Numba
@@ -105,6 +106,21 @@ def test_a_render_from_the_cache_needs_no_trimesh_and_no_dask(tmp_path):
     assert "numba" in jit and not jit & {"trimesh", "embreex", "dask", "distributed"}
     assert imported_by(["info", scene], tmp_path, **env) <= jit
     assert "trimesh" in imported_by([*args, "--no-cache"], tmp_path, **env)
+
+
+def test_the_digests_without_hashlib_are_hashlibs():
+    """io/digest.py's BLAKE2b and SHA-256 (the cache keys, the kernel's machine key) give
+    hashlib's digests, for empty, short and multi-block inputs and keyed sizes."""
+    import hashlib
+
+    from raytrace.io import digest
+
+    for data in (b"", b"abc", bytes(range(256)) * 41):
+        assert digest.sha256(data).hexdigest() == hashlib.sha256(data).hexdigest()
+        for size in (16, 32, 64):
+            assert (digest.blake2b(data, digest_size=size).hexdigest()
+                    == hashlib.blake2b(data, digest_size=size).hexdigest())
+    assert digest.sha256(b"abc").hexdigest().startswith("ba7816bf8f01cfea")   # FIPS 180-2
 
 
 def test_the_public_names_stay_where_they_were():

@@ -38,7 +38,6 @@ delete it to retry), arguments of other types than the module was built for, ``R
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import importlib.machinery
 import importlib.util
 import json
@@ -49,6 +48,7 @@ import time
 from pathlib import Path
 
 from .. import config
+from ..io.digest import blake2b, sha256
 
 FORMAT = 2                  # 2: sources named relative to the package, not by absolute path
 PREFIX = "raytrace: building the render kernels for this machine (once)"
@@ -175,7 +175,7 @@ def _valid(manifest: Path, digests: dict):
 
 
 def _digest(path: Path) -> str:
-    return hashlib.blake2b(path.read_bytes(), digest_size=32).hexdigest()
+    return blake2b(path.read_bytes(), digest_size=32).hexdigest()
 
 
 # --------------------------------------------------------------------------------------------
@@ -196,7 +196,7 @@ def machine_key() -> str:
         parts = [str(FORMAT), sys.version, importlib.machinery.EXTENSION_SUFFIXES[0],
                  numpy.__version__, _package_file("numba", "_version.py"),
                  _package_file("llvmlite", "_version.py"), _cpu()]
-        _machine = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+        _machine = sha256("\0".join(parts).encode()).hexdigest()[:16]
     return _machine
 
 
@@ -348,7 +348,7 @@ def _build_here(folder: Path) -> None:
 
     args = fused_placeholder_args()
     named = json.dumps([machine_key(), sorted(sources.items())]).encode()
-    digest = hashlib.sha256(named).hexdigest()[:16]
+    digest = sha256(named).hexdigest()[:16]
     module_name = f"{_NAME}_{digest}"
     folder.mkdir(parents=True, exist_ok=True)
     work = folder / f".build-{os.getpid()}-{secrets.token_hex(4)}"

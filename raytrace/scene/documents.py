@@ -16,7 +16,6 @@ parse.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -25,6 +24,7 @@ import zlib
 from pathlib import Path
 
 from ..io import cache
+from ..io.digest import blake2b
 
 FORMAT = 1
 _MAGIC = "RTSCENE"
@@ -59,7 +59,7 @@ def load(data: bytes, parse):
 def _key(data: bytes) -> str:
     from .. import __version__
 
-    h = hashlib.blake2b(digest_size=32)
+    h = blake2b(digest_size=32)
     h.update(f"{FORMAT}\0{__version__}\0{_yaml_identity()}\0".encode())
     h.update(data)
     return h.hexdigest()

@@ -162,20 +162,28 @@ def occluded_packet(fn, scene, valid, packet, args, width, n):
 
 
 @njit(inline='always', **_JIT)
-def sphere_hit(ox, oy, oz, dx, dy, dz, cx, cy, cz, r, tfar):
-    """(t, Ngx, Ngy, Ngz) of the nearest intersection with 0 < t < ``tfar`` of the ray o + t d
-    with the sphere (c, r), all float64 scalars; (inf, 0, 0, 0) if none. Ng = o + t d - c,
-    unnormalised. The ray-sphere quadratic (Shirley & Marschner, "Ray-Sphere Intersection") in
-    the form Embree's own sphere intersector uses: from the perpendicular f from c to the ray,
-    t = -b/a -/+ sqrt((r² - |f|²)/a), which loses no digits to cancellation where b² - ac does
-    (kernels/geometry/sphere_intersector.h); Ng = f -/+ sqrt(...) d the same way. A ray from
-    inside the sphere hits its far side (two-sided), a ray leaving its surface outward
-    (a shadow ray) has both roots at t <= 0 and hits nothing."""
-    ocx, ocy, ocz = ox - cx, oy - cy, oz - cz
-    a = dx * dx + dy * dy + dz * dz
-    b = (ocx * dx + ocy * dy + ocz * dz) / a        # the ray is nearest c at t = -b
+def sphere_near(ocx, ocy, ocz, dx, dy, dz, inv_a, r):
+    """(b, fx, fy, fz, h) of the ray o + t d and the sphere (c, r), float64 scalars, oc = o - c,
+    ``inv_a`` = 1/(d·d) (one per ray, hoisted out of the loops over spheres): the ray is
+    nearest c at t = -b, f = oc - b d is the perpendicular from c to it, and h = (r² - |f|²)/a
+    is the squared half chord over a, negative where the ray passes the sphere by (the cheap
+    reject, before sphere_hit's sqrt)."""
+    b = (ocx * dx + ocy * dy + ocz * dz) * inv_a
     fx, fy, fz = ocx - b * dx, ocy - b * dy, ocz - b * dz
-    h = (r * r - (fx * fx + fy * fy + fz * fz)) / a
+    h = (r * r - (fx * fx + fy * fy + fz * fz)) * inv_a
+    return b, fx, fy, fz, h
+
+
+@njit(inline='always', **_JIT)
+def sphere_hit(b, fx, fy, fz, h, dx, dy, dz, tfar):
+    """(t, Ngx, Ngy, Ngz) of the nearest intersection with 0 < t < ``tfar`` of the ray o + t d
+    with a sphere from its sphere_near values, float64 scalars; (inf, 0, 0, 0) if none.
+    Ng = o + t d - c, unnormalised. The ray-sphere quadratic (Shirley & Marschner, "Ray-Sphere
+    Intersection") in the form Embree's own sphere intersector uses: t = -b -/+ sqrt(h), which
+    loses no digits to cancellation where b² - ac does (kernels/geometry/sphere_intersector.h);
+    Ng = f -/+ sqrt(h) d the same way. A ray from inside the sphere hits its far side
+    (two-sided), a ray leaving its surface outward (a shadow ray) has both roots at t <= 0 and
+    hits nothing. Branch-free (selects), so that the tile kernel's lane loops vectorise."""
     sq = math.sqrt(h if h > 0.0 else 0.0)
     t0, t1 = -b - sq, -b + sq
     meets = h >= 0.0
@@ -189,15 +197,29 @@ def sphere_hit(ox, oy, oz, dx, dy, dz, cx, cy, cz, r, tfar):
 
 
 @njit(inline='always', **_JIT)
+def sphere_on_segment(b, h, tfar):
+    """Whether the sphere of sphere_near's (b, h) lies on the ray at some 0 < t < ``tfar``
+    (sphere_hit's roots and tests, without the normal)."""
+    sq = math.sqrt(h if h > 0.0 else 0.0)
+    t0, t1 = -b - sq, -b + sq
+    return (h >= 0.0) & (((t0 > 0.0) & (t0 < tfar)) | ((t1 > 0.0) & (t1 < tfar)))
+
+
+@njit(inline='always', **_JIT)
 def nearest_sphere(ox, oy, oz, dx, dy, dz, sphere_data, tfar):
     """(k, t, Ngx, Ngy, Ngz): the nearest of the spheres ``sphere_data`` (S, 4) float32 rows
-    (cx, cy, cz, r) that the ray (float64 scalars) meets before ``tfar`` (sphere_hit), k = -1
-    (t = tfar) if none. The tile kernel and intersect_rays both call it: the same bits."""
+    (cx, cy, cz, r) that the ray (float64 scalars) meets before ``tfar`` (sphere_near,
+    sphere_hit), k = -1 (t = tfar) if none. The tile kernel's _nearest_sphere_lanes does the
+    same operations lane by lane: the same bits."""
+    inv_a = 1.0 / (dx * dx + dy * dy + dz * dz)
     best, k, gx, gy, gz = tfar, -1, 0.0, 0.0, 0.0
     for i in range(sphere_data.shape[0]):
-        t, ax, ay, az = sphere_hit(ox, oy, oz, dx, dy, dz, np.float64(sphere_data[i, 0]),
-                                   np.float64(sphere_data[i, 1]), np.float64(sphere_data[i, 2]),
-                                   np.float64(sphere_data[i, 3]), best)
+        b, fx, fy, fz, h = sphere_near(
+            ox - np.float64(sphere_data[i, 0]), oy - np.float64(sphere_data[i, 1]),
+            oz - np.float64(sphere_data[i, 2]), dx, dy, dz, inv_a, np.float64(sphere_data[i, 3]))
+        if h < 0.0:
+            continue
+        t, ax, ay, az = sphere_hit(b, fx, fy, fz, h, dx, dy, dz, best)
         if t < best:
             best, k, gx, gy, gz = t, i, ax, ay, az
     return k, best, gx, gy, gz
@@ -205,12 +227,14 @@ def nearest_sphere(ox, oy, oz, dx, dy, dz, sphere_data, tfar):
 
 @njit(inline='always', **_JIT)
 def sphere_blocks(ox, oy, oz, dx, dy, dz, sphere_data, tfar):
-    """Whether any of the spheres ``sphere_data`` lies on the ray before ``tfar`` (0 < t)."""
+    """Whether any of the spheres ``sphere_data`` lies on the ray before ``tfar`` (0 < t);
+    the tile kernel's _sphere_shadow_lanes does the same operations lane by lane."""
+    inv_a = 1.0 / (dx * dx + dy * dy + dz * dz)
     for i in range(sphere_data.shape[0]):
-        t, _, _, _ = sphere_hit(ox, oy, oz, dx, dy, dz, np.float64(sphere_data[i, 0]),
-                                np.float64(sphere_data[i, 1]), np.float64(sphere_data[i, 2]),
-                                np.float64(sphere_data[i, 3]), tfar)
-        if t < tfar:
+        b, _, _, _, h = sphere_near(
+            ox - np.float64(sphere_data[i, 0]), oy - np.float64(sphere_data[i, 1]),
+            oz - np.float64(sphere_data[i, 2]), dx, dy, dz, inv_a, np.float64(sphere_data[i, 3]))
+        if h >= 0.0 and sphere_on_segment(b, h, tfar):
             return True
     return False
 

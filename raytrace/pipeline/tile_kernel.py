@@ -151,6 +151,10 @@ W = config.EMBREE_PACKET
  _IRR_R, _IRR_G, _IRR_B, _HL_R, _HL_G, _HL_B, _COL_R, _COL_G, _COL_B,
  _SG_X, _SG_Y, _SG_Z, _S_ROWS) = range(73)
 (_HIT, _SMOOTH, _MAT, _SIDED, _FLIP, _WANT, _VISIBLE, _SPHERE, _SID, _I_ROWS) = range(10)
+# the exact spheres' tests, in float64 (embree4.sphere_near's): their own scratch array ``D``,
+# which the sphere loops alone read and write, so that they vectorise as S's loops do
+(_D_DX, _D_DY, _D_DZ, _D_OX, _D_OY, _D_OZ, _D_IA, _D_BEST, _D_GX, _D_GY, _D_GZ, _D_K,
+ _D_ROWS) = range(13)
 
 
 @njit(**_JIT)
@@ -174,8 +178,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
     size, the CameraFrame's forward/u/v (3,) float64 and the eye in Embree's frame (3,) float32.
     Geometry and materials: as kernels.surface and kernels.combine read them, and the exact
     spheres' geomIDs ``sphere_geom`` (S,) int32 and rows ``sphere_data`` (S, 4) float32 (the
-    accelerator's: intersected here in closed form, embree4.nearest_sphere and sphere_blocks,
-    as the per-stage queries do; S = 0: the triangles' path, with no sphere loop). Lights:
+    accelerator's: intersected here in closed form, _nearest_sphere_lanes and
+    _sphere_shadow_lanes, in embree4.nearest_sphere's and sphere_blocks' operations; S = 0: the
+    triangles' path, with no sphere loop). Lights:
     kind (DIRECTIONAL/POINT/SPOT), vec (l or the position in the frame, float64), unit spot
     axis, c_l's colour x intensity, (cos outer, cos inner), shadows cast (the render plan),
     the position as float32 (shadow-ray length, times ``shrink``). With ``per_hit``, c_r comes
@@ -207,6 +212,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
 
     S = np.zeros(_S_ROWS * W, np.float32)   # zeros: a lane never hit holds finite values
     I = np.zeros(_I_ROWS * W, np.int32)     # noqa: E741
+    D = np.zeros(_D_ROWS * W if sphere_data.shape[0] > 0 else 1, np.float64)
     lane_pixel, lane_sample = np.zeros(W, np.int64), np.zeros(W, np.int64)
     # what texture_kernels.albedo_rows reads (per-hit colours only)
     n_ph = W if per_hit else 1
@@ -268,14 +274,9 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
         t1 = _lap(timed, stage_cycles, 0, t0)
         if has_spheres:
             # the nearest exact sphere of each ray (Embree then looks for triangles before it)
+            _nearest_sphere_lanes(S, I, D, ex64, ey64, ez64, sphere_data)
             for lane in range(W):
-                sk, ts, gx, gy, gz = e4.nearest_sphere(
-                    ex64, ey64, ez64, np.float64(S[_RAY_X * W + lane]),
-                    np.float64(S[_RAY_Y * W + lane]), np.float64(S[_RAY_Z * W + lane]),
-                    sphere_data, np.inf)
-                I[_SID * W + lane] = sk
-                fpacket[e4.TFAR * W + lane] = ts
-                S[_SG_X * W + lane], S[_SG_Y * W + lane], S[_SG_Z * W + lane] = gx, gy, gz
+                fpacket[e4.TFAR * W + lane] = D[_D_BEST * W + lane]
         e4.intersect_packet(intersect_fn, scene, valid, packet, args, W, m)
         # the hits, and their triangles' rows loaded lane by lane into S (a lane that missed
         # keeps the values it had)
@@ -388,20 +389,7 @@ def render_tile(intersect_fn, occluded_fn, scene, width,
                         n_cast = n_shadow
                         if has_spheres:
                             # shadow rays an exact sphere blocks are not cast
-                            for lane in range(W):
-                                if I[_WANT * W + lane] == 0:
-                                    continue
-                                if e4.sphere_blocks(
-                                        np.float64(S[_O_X * W + lane]),
-                                        np.float64(S[_O_Y * W + lane]),
-                                        np.float64(S[_O_Z * W + lane]),
-                                        np.float64(S[_D_X * W + lane]),
-                                        np.float64(S[_D_Y * W + lane]),
-                                        np.float64(S[_D_Z * W + lane]), sphere_data,
-                                        np.float64(S[_T * W + lane])):
-                                    I[_WANT * W + lane] = 0
-                                    I[_VISIBLE * W + lane] = 0
-                                    n_cast -= 1
+                            n_cast -= _sphere_shadow_lanes(S, I, D, sphere_data)
                         for lane in range(W):
                             svalid[lane] = -I[_WANT * W + lane]
                         for lane in range(W):
@@ -532,12 +520,115 @@ def _surface_lanes(S, I, lift, rel, absolute):  # noqa: E741
 
 
 @njit(inline="always", **_JIT)
+def _nearest_sphere_lanes(S, I, D, ex, ey, ez, sphere_data):  # noqa: E741
+    """embree4.nearest_sphere for every lane's camera ray (from the eye (ex, ey, ez) float64
+    along S's ray rows), spheres outside and lanes inside: 1/a per lane once, then per sphere
+    h (sphere_near) on all lanes and, only if some lane meets the sphere (h >= 0: the cheap
+    reject), sphere_hit on all lanes, the nearer hit kept by selects. The same operations in
+    the same order per lane as nearest_sphere, so the same bits. Leaves the nearest t (inf if
+    none) in D's best row, Ng = p - c in S's sg rows (float32) and the sphere in I's sid row
+    (-1 if none)."""
+    for lane in range(W):
+        dx = np.float64(S[_RAY_X * W + lane])
+        dy = np.float64(S[_RAY_Y * W + lane])
+        dz = np.float64(S[_RAY_Z * W + lane])
+        D[_D_DX * W + lane], D[_D_DY * W + lane], D[_D_DZ * W + lane] = dx, dy, dz
+        D[_D_IA * W + lane] = 1.0 / (dx * dx + dy * dy + dz * dz)
+        D[_D_BEST * W + lane] = np.inf
+        D[_D_GX * W + lane], D[_D_GY * W + lane], D[_D_GZ * W + lane] = 0.0, 0.0, 0.0
+        D[_D_K * W + lane] = -1.0
+    for i in range(sphere_data.shape[0]):
+        cx, cy = np.float64(sphere_data[i, 0]), np.float64(sphere_data[i, 1])
+        cz, r = np.float64(sphere_data[i, 2]), np.float64(sphere_data[i, 3])
+        ocx, ocy, ocz = ex - cx, ey - cy, ez - cz
+        meet = 0
+        for lane in range(W):
+            _, _, _, _, h = e4.sphere_near(ocx, ocy, ocz, D[_D_DX * W + lane],
+                                           D[_D_DY * W + lane], D[_D_DZ * W + lane],
+                                           D[_D_IA * W + lane], r)
+            meet += h >= 0.0
+        if meet == 0:
+            continue
+        fi = np.float64(i)
+        for lane in range(W):
+            dx, dy, dz = D[_D_DX * W + lane], D[_D_DY * W + lane], D[_D_DZ * W + lane]
+            b, fx, fy, fz, h = e4.sphere_near(ocx, ocy, ocz, dx, dy, dz, D[_D_IA * W + lane], r)
+            best = D[_D_BEST * W + lane]
+            t, ax, ay, az = e4.sphere_hit(b, fx, fy, fz, h, dx, dy, dz, best)
+            closer = t < best
+            D[_D_BEST * W + lane] = t if closer else best
+            D[_D_GX * W + lane] = ax if closer else D[_D_GX * W + lane]
+            D[_D_GY * W + lane] = ay if closer else D[_D_GY * W + lane]
+            D[_D_GZ * W + lane] = az if closer else D[_D_GZ * W + lane]
+            D[_D_K * W + lane] = fi if closer else D[_D_K * W + lane]
+    for lane in range(W):
+        S[_SG_X * W + lane] = D[_D_GX * W + lane]
+        S[_SG_Y * W + lane] = D[_D_GY * W + lane]
+        S[_SG_Z * W + lane] = D[_D_GZ * W + lane]
+        I[_SID * W + lane] = np.int32(D[_D_K * W + lane])
+
+
+@njit(inline="always", **_JIT)
+def _sphere_shadow_lanes(S, I, D, sphere_data):  # noqa: E741
+    """embree4.sphere_blocks for every lane that wants a shadow ray (I's want row; the ray in
+    S's o, d and t rows), spheres outside and lanes inside as _nearest_sphere_lanes: h on all
+    lanes, and sphere_on_segment only if some lane still unblocked meets the sphere; stops
+    when every lane is blocked. A blocked lane's want and visible rows are cleared; returns
+    how many were blocked."""
+    left = 0
+    for lane in range(W):
+        dx = np.float64(S[_D_X * W + lane])
+        dy = np.float64(S[_D_Y * W + lane])
+        dz = np.float64(S[_D_Z * W + lane])
+        D[_D_DX * W + lane], D[_D_DY * W + lane], D[_D_DZ * W + lane] = dx, dy, dz
+        D[_D_OX * W + lane] = np.float64(S[_O_X * W + lane])
+        D[_D_OY * W + lane] = np.float64(S[_O_Y * W + lane])
+        D[_D_OZ * W + lane] = np.float64(S[_O_Z * W + lane])
+        D[_D_IA * W + lane] = 1.0 / (dx * dx + dy * dy + dz * dz)
+        D[_D_BEST * W + lane] = np.float64(S[_T * W + lane])
+        w = I[_WANT * W + lane] != 0
+        D[_D_K * W + lane] = 1.0 if w else 0.0      # 1: not blocked yet
+        left += w
+    for i in range(sphere_data.shape[0]):
+        if left == 0:
+            break
+        cx, cy = np.float64(sphere_data[i, 0]), np.float64(sphere_data[i, 1])
+        cz, r = np.float64(sphere_data[i, 2]), np.float64(sphere_data[i, 3])
+        meet = 0
+        for lane in range(W):
+            _, _, _, _, h = e4.sphere_near(
+                D[_D_OX * W + lane] - cx, D[_D_OY * W + lane] - cy, D[_D_OZ * W + lane] - cz,
+                D[_D_DX * W + lane], D[_D_DY * W + lane], D[_D_DZ * W + lane],
+                D[_D_IA * W + lane], r)
+            meet += (h >= 0.0) & (D[_D_K * W + lane] != 0.0)
+        if meet == 0:
+            continue
+        left = 0
+        for lane in range(W):
+            b, _, _, _, h = e4.sphere_near(
+                D[_D_OX * W + lane] - cx, D[_D_OY * W + lane] - cy, D[_D_OZ * W + lane] - cz,
+                D[_D_DX * W + lane], D[_D_DY * W + lane], D[_D_DZ * W + lane],
+                D[_D_IA * W + lane], r)
+            on = e4.sphere_on_segment(b, h, D[_D_BEST * W + lane])
+            still = (D[_D_K * W + lane] != 0.0) & (not on)
+            D[_D_K * W + lane] = 1.0 if still else 0.0
+            left += still
+    blocked_lanes = 0
+    for lane in range(W):
+        blocked = (I[_WANT * W + lane] != 0) & (D[_D_K * W + lane] == 0.0)
+        I[_WANT * W + lane] = 0 if blocked else I[_WANT * W + lane]
+        I[_VISIBLE * W + lane] = 0 if blocked else I[_VISIBLE * W + lane]
+        blocked_lanes += blocked
+    return blocked_lanes
+
+
+@njit(inline="always", **_JIT)
 def _sphere_lanes(S, I):  # noqa: E741
     """surface.sphere_frame on every lane that hit an exact sphere (I's sphere row): from the
-    row's centre and radius (S's record rows 0-3) and Ng = p - c (S's sg rows, nearest_sphere's),
-    p = c + (r/|Ng|) Ng on the sphere, ng = ns = (p - c)/r turned toward e = -d, the lifted
-    point p (no facets); other lanes keep _surface_lanes' values. The same operations in the
-    same types as sphere_frame."""
+    row's centre and radius (S's record rows 0-3) and Ng = p - c (S's sg rows, from
+    _nearest_sphere_lanes), p = c + (r/|Ng|) Ng on the sphere, ng = ns = (p - c)/r turned
+    toward e = -d, the lifted point p (no facets); other lanes keep _surface_lanes' values.
+    The same operations in the same types as sphere_frame."""
     for lane in range(W):
         gx = np.float64(S[_SG_X * W + lane])
         gy = np.float64(S[_SG_Y * W + lane])

@@ -251,3 +251,25 @@ def test_loader_rejects_what_an_exact_sphere_cannot_be(tmp_path, sphere, key, me
     with pytest.raises(SceneError) as err:
         scene_from_dict(d, file="s.yaml")
     assert f"s.yaml: {key}: " in str(err.value) and message in str(err.value)
+
+
+def test_more_exact_spheres_than_the_cap_is_one_line_exit_2_and_no_output(tmp_path, capsys):
+    from raytrace.cli.main import main
+
+    def spheres(n):
+        return [{"shape": "sphere", "center": [i, 0, 0], "radius": 0.4, "exact": True}
+                for i in range(n)]
+
+    cap = config.EXACT_SPHERES_MAX
+    # the cap itself loads, icospheres do not count
+    loaded = scene_from_dict({"objects": spheres(cap) + [{"shape": "sphere"}]})
+    assert len(loaded.objects) == cap + 1
+    objects = [{"shape": "plane"}] + spheres(cap + 1)
+    scene = tmp_path / "many.yaml"
+    scene.write_text(f"objects: {objects}\n".replace("True", "true"))
+    out = tmp_path / "out.png"
+    assert main(["render", str(scene), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    # the first exact sphere past the cap is objects[cap + 1] (objects[0] is the plane)
+    assert err.startswith(f"raytrace: error: {scene}: objects[{cap + 1}].exact: at most {cap} ")
+    assert err.count("\n") == 1 and not out.exists()

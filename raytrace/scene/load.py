@@ -200,6 +200,7 @@ def scene_from_dict(data, file: str = "<scene>", base_dir: str | Path = ".", *,
         r.fail("objects", "expected a non-empty list")
     objects = tuple(_object(r, o, f"objects[{i}]", materials, base_dir)
                     for i, o in enumerate(raw_objs))
+    _exact_sphere_count(r, objects)
 
     if framed:
         if measure is None:
@@ -415,6 +416,18 @@ def _exact_sphere(r: Reader, d: dict, key: str, kw: dict, materials) -> None:
     if mat is not None and mat.diffuse_texture:
         r.fail(f"{key}.material", f"material '{kw['material']}' has a diffuse_texture, and an "
                "exact sphere has no texture coordinates")
+
+
+def _exact_sphere_count(r: Reader, objects) -> None:
+    """At most config.EXACT_SPHERES_MAX exact spheres: every ray tests each of them in closed
+    form, so past that many an icosphere (which Embree's BVH culls) is faster; the first one
+    past the cap is named."""
+    exact = [o for o in objects if o.exact]
+    if len(exact) > config.EXACT_SPHERES_MAX:
+        r.fail(f"{exact[config.EXACT_SPHERES_MAX].key}.exact",
+               f"at most {config.EXACT_SPHERES_MAX} exact spheres (every ray tests each one; "
+               f"this scene has {len(exact)}): leave out exact: true for the others, as "
+               "icospheres")
 
 
 def _transform(r: Reader, item, key) -> Transform:

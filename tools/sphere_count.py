@@ -53,6 +53,8 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=9)
     a = ap.parse_args(argv)
+    # the counts past the cap are what measures it
+    config.EXACT_SPHERES_MAX = max(config.EXACT_SPHERES_MAX, *a.counts)
     options = RenderOptions(threads=a.threads)
     for n in a.counts:
         runs = []

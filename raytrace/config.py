@@ -20,7 +20,7 @@ DEFAULT_SPHERE_SUBDIVISIONS = 5     # icosphere: 20 * 4**5 = 20,480 triangles
 # an exact sphere (exact: true) on the embreex path (the closed form is in the Embree 4 path's
 # loops): the icosphere bench_accuracy's diffuse scene uses, 81,920 triangles, denser than pixels
 EXACT_SPHERE_FALLBACK_SUBDIVISIONS = 6
-EXACT_SPHERES_MAX = 256             # each ray tests each; past ~it icospheres (default) are faster
+EXACT_SPHERES_MAX = 256             # each ray tests all; beyond, default icospheres are faster
 DEFAULT_PLANE_SIZE = 10.0           # ten times the default box: a floor, not a tile
 DEFAULT_BOX_SIZE = 1.0              # the unit cube
 DEFAULT_SPOT_OUTER_DEGREES = 30.0   # spot cone half-angle where the light reaches 0

@@ -172,6 +172,7 @@ def measure_ours(rows, errors, scene_name, group, label, scene, prepared=None, a
            else ("centre" if scene.image.samples == 1 else "stratified"),
            "samples": scene.image.samples, "seconds": seconds, "setup_seconds": setup,
            "primary_rays": stats.rays["primary"], **fields, **errors(image)}
+    row["run"] = run                  # for equal_error's interleaved rounds (not in the CSV)
     rows.append(row)
     print(f"  {scene_name:8s} {label:34s} {seconds:8.3f} s  rays {row['primary_rays']:>9,}  "
           f"RMSE {row['rmse']:.5f}  p99 {row['p99']:.4f}  FLIP {row['flip']:.4f}", flush=True)
@@ -356,6 +357,7 @@ def run_mitsuba(rows, errors, scene, variant, mesh_dir: Path | None = None):
                "normals": "file" if mesh_dir else "exact sphere", "weighting": "",
                "dtype": "float32",
                "note": f"first render {first:.2f} s", **errors(image)}
+        row["run"] = run              # for equal_error's interleaved rounds (not in the CSV)
         rows.append(row)
         print(f"  {'diffuse':8s} {row['label']:34s} {seconds:8.3f} s  RMSE {row['rmse']:.5f}  "
               f"p99 {row['p99']:.4f}  FLIP {row['flip']:.4f}  ({row['note']})", flush=True)
@@ -409,23 +411,66 @@ def print_table(rows, title):
               f"{r['p99']:7.4f} {r['flip']:7.4f}  {'*' if r.get('pareto') else ''}")
 
 
-def time_to_reach(rs, level):
-    """Seconds a renderer needs for RMSE ``level``: interpolated log-log between the two settings
-    of its time/error front that bracket the level; its fastest setting if that is already below
-    the level (it cannot go faster); None if no setting reaches it."""
+def bracket(rs, level):
+    """(rows, f) of a renderer's time/error front at RMSE ``level``: the two settings bracketing
+    it and the log-log fraction between them ([a, b], f), or its fastest setting if that is
+    already below the level ([a], 0: it cannot go faster); None if no setting reaches it."""
     front = sorted([r for r in rs if not any(o["seconds"] <= r["seconds"] and o["rmse"] < r["rmse"]
                                              for o in rs if o is not r)],
                    key=lambda r: r["seconds"])
     if not front or front[-1]["rmse"] > level:
-        return None, ""
+        return None
     if front[0]["rmse"] <= level:
-        return front[0]["seconds"], short(front[0])
+        return [front[0]], 0.0
     for a, b in itertools.pairwise(front):
         if a["rmse"] > level >= b["rmse"]:
-            f = math.log(a["rmse"] / level) / math.log(a["rmse"] / b["rmse"])
-            seconds = math.exp(math.log(a["seconds"]) + f * math.log(b["seconds"] / a["seconds"]))
-            return seconds, f"{short(a)} .. {short(b)}"
-    return None, ""
+            return [a, b], math.log(a["rmse"] / level) / math.log(a["rmse"] / b["rmse"])
+    return None
+
+
+def interpolated(seconds, f):
+    """Seconds at the fraction ``f`` between the bracketing settings' ``seconds``, log-log."""
+    if len(seconds) == 1:
+        return seconds[0]
+    return math.exp(math.log(seconds[0]) + f * math.log(seconds[1] / seconds[0]))
+
+
+def time_to_reach(rs, level):
+    """Seconds a renderer needs for RMSE ``level``: interpolated log-log between the two settings
+    of its time/error front that bracket the level (bracket); (None, "") if none reaches it."""
+    got = bracket(rs, level)
+    if got is None:
+        return None, ""
+    pair, f = got
+    return interpolated([r["seconds"] for r in pair], f), " .. ".join(short(r) for r in pair)
+
+
+def interleaved_level(ours, llvm, rounds=7, calls=3):
+    """(median, min, max of llvm_ad_rgb's time / ours; ours' and llvm's median seconds) over
+    ``rounds`` at one error level, each round timing every bracketing setting of both (``calls``
+    back-to-back calls each, their median) one after the other: the sweeps timed the two
+    renderers minutes apart, and on a shared host the coarse levels' frames of a few
+    milliseconds move by more than that."""
+    settings = ours[0] + llvm[0]
+    for r in settings:
+        r["run"]()                                          # warm
+    ratios, mine, theirs = [], [], []
+    for _ in range(rounds):
+        took = {}
+        for r in settings:
+            ts = []
+            for _ in range(calls):
+                t = time.perf_counter()
+                r["run"]()
+                ts.append(time.perf_counter() - t)
+            took[id(r)] = statistics.median(ts)
+        o = interpolated([took[id(r)] for r in ours[0]], ours[1])
+        m = interpolated([took[id(r)] for r in llvm[0]], llvm[1])
+        ratios.append(m / o)
+        mine.append(o)
+        theirs.append(m)
+    return (statistics.median(ratios), min(ratios), max(ratios), statistics.median(mine),
+            statistics.median(theirs))
 
 
 def short(r):
@@ -460,12 +505,20 @@ def equal_error(rows):
               f"{(f'{llvm / o:.2f}x' if o and llvm else '-'):>9s} "
               f"{(f'{s / o:.2f}x' if o and s else '-'):>11s}")
         out.append({"level": level, **{k: v[0] for k, v in got.items()}})
+    llvm_rows = by["mitsuba llvm_ad_rgb"]
+    if llvm_rows and all("run" in r for r in llvm_rows):
+        import mitsuba as mi
+        mi.set_variant("llvm_ad_rgb")                   # the variant its rows' renders need
     for o in out:
         ours, llvm = o["raytrace"], o["mitsuba llvm_ad_rgb"]
         if ours and llvm:
+            med, lo, hi, t_ours, t_llvm = interleaved_level(bracket(by["raytrace"], o["level"]),
+                                                            bracket(llvm_rows, o["level"]))
             print(f"  target: at RMSE {o['level']:.5f} at least as fast as llvm_ad_rgb: "
-                  f"{llvm / ours:.2f}x "
-                  f"({'reached' if llvm >= ours else 'NOT reached'})")
+                  f"{med:.2f}x (median of 7 interleaved rounds, {lo:.2f}-{hi:.2f}, ours "
+                  f"{t_ours * 1e3:.1f} ms, llvm {t_llvm * 1e3:.1f} ms; {llvm / ours:.2f}x from "
+                  "the sweeps) "
+                  f"({'reached' if med >= 1.0 else 'NOT reached'})", flush=True)
     mesh = by["mitsuba llvm_ad_rgb mesh"]
     if mesh:
         print("\nEqual error on triangles (information: ours on the 81,920-triangle icosphere of "

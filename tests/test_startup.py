@@ -66,6 +66,63 @@ def test_import_help_version_and_compare_load_nothing_heavy(tmp_path, pngs):
     assert imported_by(["compare", "--help"], tmp_path) == set()
 
 
+# Run ``raytrace ARGS`` as the process's command (main() with sys.argv, as the console script
+# does), then print which of the modules named in the environment it imported.
+COMMAND_PROBE = r"""
+import atexit, json, os, sys
+names = json.loads(os.environ["PROBE_NAMES"])
+atexit.register(lambda: print(json.dumps(sorted(m for m in sys.modules
+                                                if m in names or m.startswith("__editable__")))))
+from raytrace.cli.main import main
+sys.argv[0] = "raytrace"
+sys.exit(main())
+"""
+
+
+def test_help_and_compare_import_no_logging_pathlib_or_editable_finder(tmp_path, pngs):
+    """--help and compare run as commands never import logging (cli/main.py's handler waits for
+    its first import) or pathlib (io/ uses os.path), and an editable install is a path entry in
+    a .pth file (pyproject.toml's package-dir), not setuptools' import finder, which imports
+    pathlib, urllib.parse and ipaddress in every process of the venv."""
+    names = ["logging", "pathlib", "urllib.parse", "ipaddress", "traceback"]
+    env = {**os.environ, "PROBE_NAMES": json.dumps(names),
+           "RAYTRACE_CACHE_DIR": str(tmp_path / "cache")}
+    for args in (["--help"], ["compare", *map(str, pngs)], ["compare", "--help"]):
+        p = subprocess.run([sys.executable, "-c", COMMAND_PROBE, *args], capture_output=True,
+                           text=True, cwd=tmp_path, env=env)
+        assert p.returncode in (0, 1), (args, p.stderr)
+        seen = json.loads(p.stdout.splitlines()[-1])
+        assert seen == [], (f"{args} imported {seen} (a module named __editable__*: the venv has "
+                            "an editable install made before package-dir: pip install -e . again)")
+
+
+def test_a_warning_after_a_command_that_did_not_import_logging_is_formatted(tmp_path, pngs):
+    """cli/main.py: the handler ("raytrace: warning: ...") is added when logging is first
+    imported, on any thread, after the command started without it: here by write_image's
+    half-float clamp, which imports logging only when it warns."""
+    code = (
+        "import sys, threading\n"
+        "import numpy as np\n"
+        "from raytrace.cli.main import main\n"
+        "assert main(['compare', sys.argv[1], sys.argv[2]]) == 1\n"
+        "assert 'logging' not in sys.modules\n"
+        "from raytrace.io.images import write_image\n"
+        "t = threading.Thread(target=write_image,\n"
+        "                     args=(sys.argv[3], np.full((2, 3, 3), 1e6, np.float32)))\n"
+        "t.start(); t.join()\n"
+        "import logging\n"
+        "logging.getLogger('raytrace.child').info('%d more', 2)\n"
+        "assert logging.__spec__.loader.get_filename('logging') == logging.__file__\n"
+    )
+    exr = tmp_path / "over.exr"
+    p = subprocess.run([sys.executable, "-c", code, *map(str, pngs), str(exr)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines() == [
+        f"raytrace: warning: {exr}: 18 values beyond the half-float range (±65504) clamped; "
+        "use --float to keep them", "raytrace: info: 2 more"], p.stderr
+
+
 def test_help_takes_the_terminals_width_without_shutil(tmp_path, pngs):
     """cli/main.py's _Parser: argparse's own formatter imports shutil for the width (4-6 ms of
     every command); this one reads $COLUMNS or the terminal as shutil.get_terminal_size does."""

@@ -45,7 +45,7 @@ def install() -> bool:
 
     if not cache.enabled():
         return False
-    _path = os.path.join(cache.cache_dir(), "code",
+    _path = os.path.join(cache.cache_folder(), "code",
                          f"dataclasses-{sys.implementation.cache_tag}.bin")
     _codes.update(_read(_path))
     dataclasses.exec = _exec

@@ -7,14 +7,10 @@ import argparse
 import contextlib
 import gc
 import importlib
-import logging
 import os
 import sys
 
 from ..errors import InputError
-
-log = logging.getLogger("raytrace")
-
 
 # Each of these modules defines ``add_command(subparsers)`` that adds its sub-command and sets
 # ``func`` (a function of the parsed args returning the exit status). Add new commands here.
@@ -79,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         gc.enable()
 
     args = parser.parse_args(argv)
-    _setup_logging()
+    _log_when_imported()
     if getattr(args, "no_cache", False):
         from .. import mesh_cache
         mesh_cache.set_enabled(False)
@@ -194,15 +190,63 @@ def _keep_freed_memory() -> None:
     mallopt(_M_MMAP_THRESHOLD, config.MALLOC_MMAP_THRESHOLD)
 
 
-class _OneLine(logging.Formatter):
-    def format(self, record):
-        return f"raytrace: {record.levelname.lower()}: {record.getMessage()}"
+def _log_when_imported() -> None:
+    """The command's log handler (``raytrace: warning: ...`` on stderr): added now if a module
+    imported ``logging``, else by the first import of it, on whichever thread, before the
+    importer gets the module. ``--help`` and ``compare`` never import logging (its import, with
+    traceback's, was 15-25 ms of theirs: docs/performance.md, start-up)."""
+    if "logging" in sys.modules:
+        _setup_logging()
+    elif not any(isinstance(finder, _LoggingImport) for finder in sys.meta_path):
+        sys.meta_path.insert(0, _LoggingImport())
+
+
+class _LoggingImport:
+    """On ``sys.meta_path`` until ``logging`` is imported: its module is found by the other
+    finders and made by their loader, then ``_setup_logging`` runs (``_SetUpAfter``)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "logging":
+            return None
+        sys.meta_path.remove(self)
+        for finder in sys.meta_path:
+            find = getattr(finder, "find_spec", None)
+            spec = find(name, path, target) if find is not None else None
+            if spec is not None:
+                spec.loader = _SetUpAfter(spec.loader)
+                return spec
+        return None
+
+
+class _SetUpAfter:
+    """A module's loader that runs ``_setup_logging`` once the module is executed; anything
+    else is the wrapped loader's."""
+
+    def __init__(self, loader):
+        self._loader = loader
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module):
+        self._loader.exec_module(module)
+        _setup_logging()
+
+    def __getattr__(self, name):
+        return getattr(self._loader, name)
 
 
 def _setup_logging():
+    import logging
+
+    class OneLine(logging.Formatter):
+        def format(self, record):
+            return f"raytrace: {record.levelname.lower()}: {record.getMessage()}"
+
+    log = logging.getLogger("raytrace")
     if not log.handlers:
         handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(_OneLine())
+        handler.setFormatter(OneLine())
         log.addHandler(handler)
         log.setLevel(logging.INFO)
         log.propagate = False

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,6 +42,9 @@ from . import srgb
 from .flip import FlipRows
 from .images import StoredImage, buffer, oiio, read_stored, write_image
 from .parallel import Background
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 SPACES = ("display", "linear")
 

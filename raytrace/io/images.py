@@ -12,9 +12,9 @@ OpenImageIO is imported at its first use (``oiio``: 0.05-0.1 s of a process's st
 from __future__ import annotations
 
 import importlib
-import logging
+import os
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,8 +24,8 @@ from . import srgb
 from .atomic import atomic_output
 from .png import read_png_codes
 
-log = logging.getLogger("raytrace")
-
+if TYPE_CHECKING:
+    from pathlib import Path
 
 class _Lazy:
     """The module ``name``, imported at the first attribute read (then it replaces this proxy in
@@ -74,8 +74,8 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
     ``float_channels`` (depth, ids) are 32-bit float even in a half file. An ``A`` channel is
     the alpha of premultiplied colour.
     """
-    path = Path(path)
-    ext = path.suffix.lower()
+    path = os.fspath(path)      # os.path, not pathlib: ~10 ms of a compare's start-up
+    ext = os.path.splitext(path)[1].lower()
     # no copy of the image unless something changes it: at 4096x4096 each copy is 201 MB
     pixels = np.ascontiguousarray(rgb, dtype=np.float32)
     if pixels.ndim == 2:
@@ -94,9 +94,11 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
                        for plane in (pixels[..., k] for k in np.flatnonzero(halves))
                        if plane.max() > config.HALF_MAX or plane.min() < -config.HALF_MAX)
             if over:
-                log.warning("%s: %d values beyond the half-float range (±%g) clamped; use --float "
-                            "to keep them",
-                            path, over, config.HALF_MAX)
+                import logging  # not at the top: compare and its heat map never log
+
+                logging.getLogger("raytrace").warning(
+                    "%s: %d values beyond the half-float range (±%g) clamped; use --float to "
+                    "keep them", path, over, config.HALF_MAX)
                 pixels = np.where(halves, np.clip(pixels, -config.HALF_MAX, config.HALF_MAX),
                                   pixels)
             if float_channels:
@@ -104,7 +106,7 @@ def write_image(path: str | Path, rgb: np.ndarray, *, float32: bool = False,
         buf = buffer(pixels, channels)
     elif ext == ".png":
         if bit_depth not in (8, 16):
-            raise InputError("PNG bit depth must be 8 or 16", str(path), "bit-depth")
+            raise InputError("PNG bit depth must be 8 or 16", path, "bit-depth")
         if display == "srgb" and bit_depth == 8 and _plain_layout(c, channels):
             from .png import write_png, write_srgb_png
 
@@ -210,31 +212,32 @@ def read_stored(path: str | Path) -> StoredImage:
     """Read an image file: the integer codes of an 8- or 16-bit sRGB file without alpha (no
     float conversion, decoded on demand through a table: 6x faster than OpenImageIO's colour
     conversion, and exact), else its linear values as read_image gives them."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("no such image file", str(path))
-    srgb_file = path.suffix.lower() in SRGB_FILES
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError("no such image file", path)
+    ext = os.path.splitext(path)[1].lower()
+    srgb_file = ext in SRGB_FILES
     if srgb_file:
-        codes = read_png_codes(path) if path.suffix.lower() == ".png" else None
+        codes = read_png_codes(path) if ext == ".png" else None
         if codes is None:
             codes = _read_codes(path)
         if codes is not None:
-            return StoredImage(str(path), codes=codes, bits=8 * codes.itemsize)
-    buf = oiio.ImageBuf(str(path))
+            return StoredImage(path, codes=codes, bits=8 * codes.itemsize)
+    buf = oiio.ImageBuf(path)
     # Read as float: colour-converting an 8-bit buffer in place would store the linear values
     # in 8 bits too (1/255 steps in the darks: 11% error at sRGB level 36).
     buf.read(0, 0, True, oiio.FLOAT)
     if buf.has_error:
-        raise InputError(f"cannot read image: {buf.geterror().splitlines()[0]}", str(path))
+        raise InputError(f"cannot read image: {buf.geterror().splitlines()[0]}", path)
     if srgb_file:
         buf = oiio.ImageBufAlgo.colorconvert(buf, SRGB, LINEAR)
-    return StoredImage(str(path), pixels=np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32))
+    return StoredImage(path, pixels=np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32))
 
 
-def _read_codes(path: Path) -> np.ndarray | None:
+def _read_codes(path: str) -> np.ndarray | None:
     """The (H, W, C) uint8 or uint16 pixels of an 8- or 16-bit file without alpha, as stored;
     None for anything else (or an error: read_stored's float path reports it)."""
-    inp = oiio.ImageInput.open(str(path))
+    inp = oiio.ImageInput.open(path)
     if inp is None:
         oiio.geterror()             # (cleared: the float path reads the file again)
         return None
@@ -272,7 +275,7 @@ def buffer(pixels: np.ndarray, channels) -> "oiio.ImageBuf":
     return buf
 
 
-def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
+def _atomic_write(buf: "oiio.ImageBuf", path: str, fmt) -> None:
     """Write through a temporary file beside ``path``: an interrupted write never leaves a
     truncated ``path``."""
     with atomic_output(path) as tmp:
@@ -282,4 +285,4 @@ def _atomic_write(buf: "oiio.ImageBuf", path: Path, fmt) -> None:
         else:
             ok = buf.write(tmp, fmt)
         if not ok:
-            raise OutputError(f"cannot write image: {buf.geterror() or oiio.geterror()}", str(path))
+            raise OutputError(f"cannot write image: {buf.geterror() or oiio.geterror()}", path)

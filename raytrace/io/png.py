@@ -21,7 +21,7 @@ from __future__ import annotations
 import struct
 import threading
 import zlib
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from .. import config
 from ..errors import OutputError
 from . import srgb
 from .atomic import atomic_output
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PARALLEL_BYTES = 1 << 18      # deflated on two threads from 256 KiB (a 300x300 RGB image)
@@ -191,7 +194,8 @@ def _write(path: str | Path, data: bytes) -> None:
 def read_png_codes(path: str | Path) -> np.ndarray | None:
     """The (H, W, C) uint8 or uint16 codes of a PNG this module reads, else None."""
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as f:
+            data = f.read()
     except OSError:
         return None
     if not data.startswith(SIGNATURE):

@@ -137,6 +137,11 @@ def test_a_command_writes_the_table_once_and_not_with_the_caches_off(tmp_path):
         (table,) = tables.iterdir()
         if n == 0:
             first = table.stat()
+    # compare's own table: its classes' texts (Comparison's fields), none of a render's
+    assert table.name == f"dataclasses-{sys.implementation.cache_tag}-compare.bin"
+    texts = code_cache._read(str(table))
+    assert any("neighbourhood_at" in t for t in texts) and len(texts) < 60
+    assert not any("tile_rays" in t for t in texts)
     assert (table.stat().st_mtime_ns, table.stat().st_ino) == (first.st_mtime_ns, first.st_ino)
     off = dict(env, RAYTRACE_NO_CACHE="1", RAYTRACE_CACHE_DIR=str(tmp_path / "off"))
     subprocess.run([*run, "compare", str(a), str(a)], env=off, check=True, capture_output=True)

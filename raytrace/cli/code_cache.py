@@ -9,8 +9,10 @@ files): the same text compiled the same way is the same code, so every class is 
 ``dataclasses`` makes, and a text not in the table is compiled as before, and added.
 
 Only for a ``raytrace`` command run as its process (cli/main.py): a program importing raytrace
-keeps the standard library as it is. The table is ``code/dataclasses-<tag>.bin`` in the cache
-folder (io/cache.py), of this interpreter's version only (a header with ``sys.version`` and a
+keeps the standard library as it is. The table is ``code/dataclasses-<tag>-<command>.bin`` in
+the cache folder (io/cache.py), one per command (a compare's 24 texts are read without a
+render's 130 and those of other versions: the table is read whole, ~20 us a text), of this
+interpreter's version only (a header with ``sys.version`` and a
 CRC-32 of the rest: a damaged, truncated or foreign file is ignored and rewritten), written
 when a process compiled something new, to a temporary file renamed over it (concurrent
 processes leave one complete table). Off with the caches (``RAYTRACE_NO_CACHE``,
@@ -34,10 +36,10 @@ _added = 0                         # texts compiled here, not in the table read
 _path: str | None = None
 
 
-def install() -> bool:
-    """Have ``dataclasses`` compile through the table (read now); whether it was installed
-    (not with the caches off). A ``dataclasses`` that called no ``exec`` of its module's
-    globals would simply not use it."""
+def install(command: str = "") -> bool:
+    """Have ``dataclasses`` compile through ``command``'s table (read now); whether it was
+    installed (not with the caches off). A ``dataclasses`` that called no ``exec`` of its
+    module's globals would simply not use it."""
     global _path
     import dataclasses
 
@@ -45,8 +47,8 @@ def install() -> bool:
 
     if not cache.enabled():
         return False
-    _path = os.path.join(cache.cache_folder(), "code",
-                         f"dataclasses-{sys.implementation.cache_tag}.bin")
+    name = "-".join(filter(None, ("dataclasses", sys.implementation.cache_tag, command)))
+    _path = os.path.join(cache.cache_folder(), "code", f"{name}.bin")
     _codes.update(_read(_path))
     dataclasses.exec = _exec
     return True

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         if known and "--no-cache" not in argv:
             from . import code_cache  # the dataclasses' methods compiled once (code_cache.py)
 
-            cached_code = code_cache.install()
+            cached_code = code_cache.install(chosen)
     with _one_blas_thread():
         for module in COMMAND_MODULES:
             name, help_text = COMMAND_HELP.get(module, (None, None))

@@ -85,6 +85,12 @@ AOT_KEEP = 4                        # entries kept per machine: checkouts or ver
 MALLOC_TRIM_THRESHOLD = 256 << 20   # bytes free at the heap's top before it is given back
 MALLOC_MMAP_THRESHOLD = 32 << 20    # arrays from this size mapped on their own (glibc's maximum)
 CODE_CACHE_MAX_TEXTS = 2048         # compiled dataclass methods kept: 16x a render's
+# The set-up cache (io/cache.py): least recently used entries removed beyond this; a scene's
+# packed entry is ~10 MB, so 2 GiB holds ~200 scenes (RAYTRACE_CACHE_LIMIT overrides it)
+CACHE_LIMIT_BYTES = 2 << 30
+CACHE_PRUNE_TO = 0.75               # prune down to this share of the limit: not on every write
+CACHE_PRUNE_EVERY_S = 600.0         # a scan stats every entry (~10 us each): once per burst
+CACHE_TOUCH_S = 3600.0              # a hit marks its entry used at most hourly, not on every hit
 
 # --- Output ----------------------------------------------------------------------------------
 HALF_MAX = 65504.0                  # largest finite IEEE 754 half-float, the range of half EXR

@@ -95,6 +95,7 @@ def build(obj, scene_file: str, builder):
                          [_template(m, scene_file, obj.key) for m in captured.messages])
     if obj.shape == "mesh" and not Path(obj.mesh).is_file():
         return builder(obj, scene_file)              # the builder reports it
+    cache.limit()                   # a bad RAYTRACE_CACHE_LIMIT stops the command here
     try:
         key = entry_key(obj)
     except OSError:
@@ -125,6 +126,7 @@ def packed_key(scene) -> str | None:
     it)."""
     if not enabled() or not scene.objects:
         return None
+    cache.limit()                   # a bad RAYTRACE_CACHE_LIMIT stops the command here
     keys = []
     for obj in scene.objects:
         if obj.shape == "mesh" and not Path(obj.mesh).is_file():
@@ -430,6 +432,8 @@ def _write(path: Path, key: str, mesh, messages: list[str]) -> None:
     except Exception as exc:  # noqa: BLE001 - the cache must never fail a render
         stats["unwritable"] += 1
         log.debug("mesh cache: cannot write %s: %s", path, exc)
+        return
+    cache.after_write()
 
 
 def _read(path: Path, key: str):
@@ -443,6 +447,7 @@ def _read(path: Path, key: str):
     try:
         with open(path, "rb") as f:
             buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
+            mtime = os.fstat(f.fileno()).st_mtime
     except (OSError, ValueError):                    # ValueError: an empty file
         return None
     size = len(buf)
@@ -468,10 +473,12 @@ def _read(path: Path, key: str):
             if dtype.hasobject or t["offset"] + count * dtype.itemsize > n_body:
                 raise ValueError("array out of bounds")
             arrays.append(np.frombuffer(buf, dtype, count, start + t["offset"]).reshape(shape))
-        return _decode(header["value"], arrays), list(header["messages"])
+        found = _decode(header["value"], arrays), list(header["messages"])
     except Exception as exc:                         # noqa: BLE001 - anything wrong: rebuild
         log.debug("mesh cache: %s: %s, rebuilding", path, exc)
         return None
+    cache.touch(path, mtime)
+    return found
 
 
 def _encode(value, arrays: list):

@@ -39,6 +39,7 @@ def load(data: bytes, parse):
     (which may raise; nothing is stored then), stored for the next time when plain."""
     if not cache.enabled():
         return parse()
+    cache.limit()                   # a bad RAYTRACE_CACHE_LIMIT stops the command here
     try:
         key = _key(data)
         path = cache.cache_dir() / "scenes" / f"{key}.json"
@@ -98,7 +99,8 @@ def _plain(value) -> bool:
 
 def _read(path: Path, key: str):
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:
+            raw, mtime = f.read(), os.fstat(f.fileno()).st_mtime
     except OSError:
         return _MISSING
     try:
@@ -108,10 +110,12 @@ def _read(path: Path, key: str):
             raise ValueError("another format or key")
         if int(crc, 16) != zlib.crc32(body):
             raise ValueError("checksum mismatch")
-        return json.loads(body)
+        doc = json.loads(body)
     except Exception as exc:                  # noqa: BLE001 - anything wrong: parse again
         log.debug("scene cache: %s: %s, parsing again", path, exc)
         return _MISSING
+    cache.touch(path, mtime)
+    return doc
 
 
 def _write(path: Path, key: str, doc) -> None:
@@ -125,3 +129,5 @@ def _write(path: Path, key: str, doc) -> None:
                 f.write(body)
     except Exception as exc:                  # noqa: BLE001 - a read-only cache: parse next time
         log.debug("scene cache: cannot write %s: %s", path, exc)
+        return
+    cache.after_write()

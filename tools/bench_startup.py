@@ -130,6 +130,16 @@ def run(args, tmp: Path, before_tree: Path, report) -> None:
         print(
             "PYTHONDONTWRITEBYTECODE is set here; unset for the timed processes (Python's default)"
         )
+    finder = _editable_finder()
+    install = (
+        f"this venv's editable install is setuptools' import finder ({finder}), run by every "
+        "process of both sides (~40 ms): an install made before pyproject.toml's package-dir; "
+        "`pip install -e .` makes it a path entry"
+        if finder
+        else "this venv's install of raytrace runs no import finder at start-up (both sides)"
+    )
+    print(install)
+    report.add_section("Install", install + ".")
     sides = {
         "before": {**base, "PYTHONPATH": str(before_tree)},
         "after": {
@@ -278,6 +288,19 @@ def _pngs(a: Path, b: Path) -> None:
     image = np.stack([x, y, 0.5 * (x + y)], axis=-1).astype(np.float32)
     write_image(a, image)
     write_image(b, np.clip(image + rng.normal(0, 0.002, image.shape), 0, 1).astype(np.float32))
+
+
+def _editable_finder() -> str | None:
+    """The file of setuptools' editable-install finder for raytrace in this interpreter's
+    site-packages, if there is one."""
+    import site
+    import sysconfig
+
+    folders = {sysconfig.get_paths()["purelib"], *site.getsitepackages()}
+    for folder in map(Path, folders):
+        for path in sorted(folder.glob("__editable___raytrace_*_finder.py")):
+            return str(path)
+    return None
 
 
 def _has_mitsuba() -> bool:

@@ -151,3 +151,39 @@ def test_srgb_transfer_functions_within_float32_rounding_of_the_formula():
     assert np.allclose(table, np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4),
                        rtol=6e-8, atol=0)
     assert srgb.decode_table(16).shape == (65536,) and srgb.decode_table(16)[-1] == 1.0
+
+
+@pytest.mark.parametrize("row", [20, 73, 74, 75, 149])
+def test_identical_bands_are_skipped_and_equal_the_full_computation(row, monkeypatch):
+    # one pixel of 150 rows differs; bands of 64 rows ([0, 64), [64, 128), [128, 150)) read
+    # their rows +-pad (10): row 73 is the last that band [0, 64) reads, 74 the first it
+    # does not; a band is skipped exactly when no row it reads differs, and the skipped map
+    # is the full computation's bit for bit (both exactly 0 there)
+    a = shapes()
+    b = a.copy()
+    b[row, 35] = (0.2, 0.9, 0.4)
+    h, p, band = a.shape[0], flip_module._filters(config.FLIP_PPD)["pad"], flip_module._BAND
+    assert (p, band) == (10, 64)
+    rows = flip_module.FlipRows(*[(img.shape[:2], _linear_rows(img)) for img in (a, b)])
+    fast = rows.result()
+    reads = [(y0, min(h, y0 + band)) for y0 in range(0, h, band)]
+    expect_skipped = [y0 for y0, y1 in reads if not max(y0 - p, 0) <= row < min(y1 + p, h)]
+    assert rows.skipped == len(expect_skipped) >= 1
+    monkeypatch.setattr(flip_module.FlipRows, "skip_identical", False)
+    full = flip(a, b)
+    assert np.array_equal(fast, full)
+    for y0 in expect_skipped:
+        assert not full[y0:y0 + band].any()
+    # the pixel's reach is the filters' radius: rows within pad of it differ, in every band
+    # that reads it (a skip one row too early would zero the row 10 away)
+    near = full[max(row - p, 0):row + p + 1]
+    assert (near.max(axis=1) > 0).all()
+    assert np.abs(fast - reference(a, b)[0]).max() <= PIXEL_TOL
+
+
+def _linear_rows(img):
+    lin = srgb.decode(img)
+
+    def fill(y0, y1, out):
+        np.copyto(out, lin[y0:y1].transpose(2, 0, 1))
+    return fill

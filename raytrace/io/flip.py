@@ -31,13 +31,18 @@ points (second derivative), both axes; dEf = (max(| |edge1| - |edge2| |, | |poin
 |) / sqrt 2)^0.5. FLIP = dEc^(1 - dEf).
 
 The separable 1-D passes are matrix products with banded (Toeplitz) blocks, each small enough
-that OpenBLAS runs it on the calling thread; the images go through in bands of rows, taken in
-turn by a second thread and the caller's.
+that OpenBLAS runs it on the calling thread: each filter's pass down (on the band's rows and
+the pad rows above and below it), then across (on the band's rows only). The images go through
+in bands of rows, taken by a second thread from the top and the caller's from the bottom; each
+thread keeps the input rows its next band shares with its last. A band whose input rows (its
+own and the pad rows either side: the filters' reach) are the same in both images is exactly 0
+without filtering (every later step is the same function of the same values for both).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from functools import lru_cache
 
 import numpy as np
@@ -84,6 +89,7 @@ _DELTA = 6.0 / 29.0                  # CIELab's f(t): t^(1/3) above DELTA^3, lin
 # new megabyte costs ~1 ms here, ~40 ms for whole-image buffers at 640x480), for 2 x 10 rows
 # of the first passes done twice.
 _BAND = 64
+_FILL_ROWS = 16                      # input rows read and converted at a time
 
 
 def flip(reference: np.ndarray, test: np.ndarray, ppd: float = config.FLIP_PPD, *,
@@ -113,44 +119,77 @@ def mean_flip(reference: np.ndarray, test: np.ndarray, ppd: float = config.FLIP_
 def flip_rows(reference, test, ppd: float = config.FLIP_PPD) -> np.ndarray:
     """The (H, W) FLIP map of two linear images in [0, 1], each given as ``((H, W), fill)``:
     ``fill(y0, y1, out)`` writes its rows [y0, y1) into a planar (3, y1 - y0, W) float32
-    ``out`` (called for overlapping bands of rows, on two threads)."""
+    ``out`` (called once or twice per row, on two threads)."""
     return FlipRows(reference, test, ppd).result()
 
 
 class FlipRows:
-    """``flip_rows`` under way: the bands of rows are taken in turn by a thread of its own from
-    the start and by the caller's thread in ``result()``, so that the caller can do other work
-    first (compare's figures) and then share the rest, on whichever core is free."""
+    """``flip_rows`` under way: the bands of rows are taken by a thread of its own from the top
+    down, from the start, and by the caller's thread in ``result()`` from the bottom up, so
+    that the caller can do other work first (compare's figures) and then share the rest, on
+    whichever core is free. Each thread keeps the input rows its next band shares with the last
+    (the filters' overlap), so that a row is read and converted once, or twice where the
+    threads meet."""
+
+    skip_identical = True        # bands whose inputs agree are 0 without computing (tests: off)
 
     def __init__(self, reference, test, ppd: float = config.FLIP_PPD):
-        (h, w), self._fill_r = reference
+        (h, w), fill_r = reference
         if tuple(test[0]) != (h, w):
             raise ValueError(f"image sizes differ: {(h, w)} and {tuple(test[0])}")
-        self._fill_t = test[1]
+        self._fills = (fill_r, test[1])
         self._h, self._w = h, w
         self._filters = _filters(float(ppd))
         self.out = np.empty((h, w), np.float32)
-        self._bands = iter(range(0, h, _BAND))     # next() of it is atomic (the GIL)
+        # rows in which the two images' YCxCz differ (set by the thread that converted them)
+        self._differs = np.zeros(h, bool)
+        self._todo = [0, -(-h // _BAND)]           # bands [lo, hi) not yet taken
+        self._lock = threading.Lock()
         self._stopped = False
-        self._helper = Background(self._run) if h > _BAND else None
+        self.skipped = 0                           # bands found identical (no filtering)
+        self._helper = Background(self._run, True) if h > _BAND else None
 
-    def _run(self) -> None:
-        h, w, filters = self._h, self._w, self._filters
+    def _take(self, down: bool):
+        with self._lock:
+            lo, hi = self._todo
+            if lo >= hi or self._stopped:
+                return None
+            if down:
+                self._todo[0] = lo + 1
+                return lo
+            self._todo[1] = hi - 1
+            return hi - 1
+
+    def _run(self, down: bool) -> None:
         work = None
-        for y0 in self._bands:
-            if self._stopped:
-                return
+        while (i := self._take(down)) is not None:
             if work is None:
-                work = _Work(min(_BAND, h), w, filters)
-            y1 = min(h, y0 + _BAND)
-            lab_r, feat_r = _band(self._fill_r, y0, y1, h, w, filters, work, 0)
-            lab_t, feat_t = _band(self._fill_t, y0, y1, h, w, filters, work, 1)
-            _combine(lab_r, feat_r, lab_t, feat_t, filters, work, self.out[y0:y1])
+                work = _Work(min(_BAND, self._h), self._w, self._filters)
+            y0 = i * _BAND
+            self._band(work, y0, min(self._h, y0 + _BAND))
+
+    def _band(self, work: _Work, y0: int, y1: int) -> None:
+        """FLIP of rows [y0, y1) into ``out``; exactly 0 when the two images' YCxCz agree in
+        every row within the filters' reach (pad rows) of the band: every later step is then
+        the same function of the same values for both, which gives HyAB 0, feature difference
+        0 and FLIP 0^1 = 0."""
+        h, filters = self._h, self._filters
+        p = filters["pad"]
+        r = y1 - y0
+        opp = _rows(work, y0, r + 2 * p, h, self._fills, self._differs, filters)
+        if self.skip_identical and not self._differs[max(y0 - p, 0):min(y1 + p, h)].any():
+            self.out[y0:y1] = 0.0
+            with self._lock:
+                self.skipped += 1
+            return
+        lab_r, feat_r = _filtered(opp[0], r, filters, work, 0)
+        lab_t, feat_t = _filtered(opp[1], r, filters, work, 1)
+        _combine(lab_r, feat_r, lab_t, feat_t, filters, work, self.out[y0:y1])
 
     def result(self) -> np.ndarray:
         """The (H, W) map, this thread taking the bands not yet taken."""
         try:
-            self._run()
+            self._run(False)
         except BaseException:
             self.stop()
             raise
@@ -168,34 +207,47 @@ class FlipRows:
 # ----------------------------------------------------------------------------------------------
 
 class _Work:
-    """One thread's buffers for bands of up to ``rows`` output rows of width ``w``: the input
-    rows (once used, the colour steps' spare rows), their YCxCz padded across, a pass's rows,
-    the feature passes' pairs of rows, and per image (0, 1) the Lab and feature results; and
-    the first passes' overlapping windows of these (made once: a strided view costs ~20 us,
-    more than the product it feeds)."""
+    """One thread's buffers for bands of up to ``rows`` output rows of width ``w``: both
+    images' input rows as (Y + 16, Cx, Cz) with the filters' pad rows above and below (and
+    which rows they are, for the next band), a fill's rows, the seven down passes' results
+    padded across, and per image (0, 1) the Lab and feature results; and the across passes'
+    windows of these (made once: a strided view costs ~20 us, more than the product it feeds).
+    """
 
     def __init__(self, rows: int, w: int, filters: dict):
         pad = filters["pad"]
         n = rows + 2 * pad
-        self.rgb = np.empty((3, n, w), np.float32)
-        self.opp = np.empty((3, n, w + 2 * pad), np.float32)
-        self.across = np.empty((n, w), np.float32)
-        self.pair = np.empty((n, 2, w), np.float32)
-        self.scratch = np.empty((rows, w), np.float32)
+        self.opp = np.empty((2, 3, n, w), np.float32)
+        self.start = None                    # image row (unclamped) of opp's first row
+        self.rgb = np.empty((3, _FILL_ROWS, w), np.float32)
+        self.down = np.zeros((rows, w + 2 * pad), np.float32)
+        self.spare = np.empty((3, rows, w), np.float32)
         self.lab = [np.empty((3, rows, w), np.float32) for _ in range(2)]
-        self.feat = [np.empty((rows, 2, w), np.float32) for _ in range(2)]
-        # a row of CIELab's knee: NumPy's maximum against an array runs twice as fast as
-        # against a scalar (170 against 86 us on a band's (3, 64, 640) values here)
+        self.feat = [np.empty((2, rows, w), np.float32) for _ in range(2)]
+        self.fy = self.spare[1:]             # free until the Lab step
         self.knee = np.full(w, _DELTA ** 3, np.float32)
         self.windows = {}
-        kernels = [(c, k) for c, ks in enumerate(filters["csf"]) for k in ks]
-        kernels += [(0, k) for k in filters["features"]]
-        for c, k in kernels:
-            src = self.opp[c, :, pad - k["radius"]:]
-            self.windows["opp", c, k["radius"]] = _windows(src, _BLOCK + 2 * k["radius"], w)
-        for name, dst in (("across", self.across), ("pair0", self.pair[:, 0]),
-                          ("pair1", self.pair[:, 1])):
+        for kernel in filters["features"] + [k for ks in filters["csf"] for k in ks]:
+            rk = kernel["radius"]
+            self.windows["down", rk] = _windows(self.down[:, pad - rk:], _BLOCK + 2 * rk, w)
+        outs = {"fy0": self.fy[0], "fy1": self.fy[1], "spare": self.spare[0]}
+        for s in range(2):
+            for c in range(3):
+                outs[f"lab{s}{c}"] = self.lab[s][c]
+            for c in range(2):
+                outs[f"feat{s}{c}"] = self.feat[s][c]
+        for name, dst in outs.items():
             self.windows[name] = _windows(dst, _BLOCK, w)
+
+
+def _PASSES_OF(filters: dict):
+    """The seven (channel, down kernel, across kernel) pairs of the separable passes, in
+    ``_Work.down``'s order: the three CSFs (Cz's two Gaussians), then g down (for the x
+    derivatives across) and the two derivatives down (g across)."""
+    (y,), (cx,), (cz1, cz2) = filters["csf"]
+    g, dg, ddg = filters["features"]
+    return ((0, y, y), (1, cx, cx), (2, cz1, cz1), (2, cz2, cz2), (0, g, None),
+            (0, dg, g), (0, ddg, g))
 
 
 def _windows(x: np.ndarray, k: int, w: int):
@@ -205,89 +257,118 @@ def _windows(x: np.ndarray, k: int, w: int):
     return as_strided(x, (w // b, x.shape[0], k), (b * x.itemsize, x.strides[0], x.itemsize))
 
 
-def _band(fill, y0: int, y1: int, h: int, w: int, filters: dict, work: _Work, slot: int):
-    """Rows [y0, y1) of one image: its (3, r, W) Hunt-adjusted Lab after the spatial filters,
-    with L + 16 for L, and its (r, 2, W) edge and point magnitudes; float32, in ``work``."""
+def _rows(work: _Work, y0: int, n: int, h: int, fills, differs, filters) -> np.ndarray:
+    """Both images' (Y + 16, Cx, Cz) rows y0 - pad .. y0 - pad + n - 1 (edge rows repeated
+    beyond the image) as work.opp (2, 3, >= n, W): the rows shared with the band before
+    moved, the others filled and converted (and ``differs`` set for them)."""
     p = filters["pad"]
-    r = y1 - y0
-    a, b = max(y0 - p, 0), min(y1 + p, h)            # the input rows the band needs
-    n = b - a
-    top = a - (y0 - p)                               # rows above (below) the image: repeated
-    rgb, opp = work.rgb[:, :n], work.opp[:, :n]
-    fill(a, b, rgb)
-    # linear RGB -> (Y + 16, Cx, Cz), padded across (edges replicated) for the first pass; the
-    # kernels sum to 1, so filtering Y + 16 is filtering Y, plus 16
-    np.matmul(filters["rgb_to_opp"], rgb.transpose(1, 0, 2),
-              out=opp[:, :, p:p + w].transpose(1, 0, 2))
-    opp[:, :, :p] = opp[:, :, p:p + 1]
-    opp[:, :, p + w:] = opp[:, :, p + w - 1:p + w]
-    across, scratch = work.across[:r + 2 * p], work.scratch[:r]
+    start = y0 - p
+    opp = work.opp
+    todo = [(0, n)]
+    if work.start is not None:                      # rows this thread converted last
+        o0, o1 = max(start, work.start), min(start + n, work.start + work.n)
+        if o0 < o1:
+            np.copyto(opp[:, :, o0 - start:o1 - start],
+                      opp[:, :, o0 - work.start:o1 - work.start])
+            todo = [(s, e) for s, e in ((0, o0 - start), (o1 - start, n)) if s < e]
+    work.start, work.n = start, n
+    m = filters["rgb_to_opp"]
+    for s, e in todo:
+        a, b = max(start + s, 0), min(start + e, h)     # the image rows among them
+        for a0 in range(a, b, _FILL_ROWS):
+            a1 = min(b, a0 + _FILL_ROWS)
+            rgb = work.rgb[:, :a1 - a0]
+            for img in range(2):
+                fills[img](a0, a1, rgb)
+                # linear RGB -> (Y + 16, Cx, Cz): the kernels sum to 1, so filtering Y + 16
+                # is filtering Y, plus 16
+                np.matmul(m, rgb.transpose(1, 0, 2),
+                          out=opp[img, :, a0 - start:a1 - start].transpose(1, 0, 2))
+            d = opp[0, :, a0 - start:a1 - start] != opp[1, :, a0 - start:a1 - start]
+            differs[a0:a1] = d.any(axis=(0, 2))
+        for i in range(s, e):                          # rows beyond the image: edge rows
+            if start + i < 0:
+                opp[:, :, i] = opp[:, :, -start]
+            elif start + i >= h:
+                opp[:, :, i] = opp[:, :, h - 1 - start]
+    return opp
 
-    def first_pass(c, kernel, dst, name):
-        """The across pass of channel c's n rows into dst's rows [top, top + n), the rest of
-        its r + 2 p rows the edge rows repeated (the down pass's padding)."""
-        rk = kernel["radius"]
-        _across(opp[c], kernel, p, dst[top:top + n],
-                work.windows["opp", c, rk][:, :n], work.windows[name][:, top:top + n])
-        dst[:top] = dst[top]
-        dst[top + n:] = dst[top + n - 1]
-        return dst
 
-    # contrast-sensitivity filtering, across then down
+def _filtered(opp: np.ndarray, r: int, filters: dict, work: _Work, slot: int):
+    """One image's band of r rows from its (3, r + 2 pad, W) YCxCz rows: its (3, r, W)
+    Hunt-adjusted Lab after the spatial filters, with L + 16 for L, and its
+    (2, r, W) edge and point magnitudes; float32, in ``work``. Each filter is its down pass
+    (on the pad rows too) and then its across pass (on the band's rows only)."""
+    p = filters["pad"]
+    w = opp.shape[2]
+    down, win = work.down[:r], work.windows
     lab = work.lab[slot][:, :r]
-    for c, kernels in enumerate(filters["csf"]):
-        for i, kernel in enumerate(kernels):
-            first_pass(c, kernel, across, "across")
-            if i == 0:
-                _down(across, kernel, p, lab[c])
-            else:
-                lab[c] += _down(across, kernel, p, scratch)
-    _to_hunt_lab(lab, filters, work.rgb[:, :r], work.knee)     # the input rows are used up
-
-    # features of the unfiltered (Y + 16) / 116 (the 1/116 is in the kernels): x derivatives
-    # (across) smoothed down, y derivatives down of the smoothed across
+    feat, fy = work.feat[slot][:, :r], work.fy[:, :r]
     g, dg, ddg = filters["features"]
-    feat, pair = work.feat[slot][:r], work.pair[:r + 2 * p]
-    first_pass(0, dg, pair[:, 0], "pair0")
-    first_pass(0, ddg, pair[:, 1], "pair1")
-    _down(pair.reshape(r + 2 * p, 2 * w), g, p, feat.reshape(r, 2 * w))      # (dx, ddx)
-    first_pass(0, g, across, "across")
-    for k, kernel in enumerate((dg, ddg)):
-        d = _down(across, kernel, p, scratch)          # dy, ddy
-        np.square(d, out=d)
-        np.square(feat[:, k], out=feat[:, k])
-        feat[:, k] += d
+    # contrast-sensitivity filtering (Cz: the sum of its two Gaussians' passes), then features
+    # of the unfiltered (Y + 16) / 116 (the 1/116 is in g): x derivatives across of the
+    # smoothed down, y derivatives smoothed across of the derivatives down. Each pass's down
+    # result is used at once, while it is in cache.
+    dsts = ((lab[0], f"lab{slot}0"), (lab[1], f"lab{slot}1"), (lab[2], f"lab{slot}2"),
+            (work.spare[0, :r], "spare"), None, (fy[0], "fy0"), (fy[1], "fy1"))
+    for k, (c, kernel, across) in enumerate(_PASSES_OF(filters)):
+        _down(opp[c], kernel, p, down[:, p:p + w])
+        down[:, :p] = down[:, p:p + 1]              # edges replicated across
+        down[:, p + w:] = down[:, p + w - 1:p + w]
+        if across is None:                           # g down: both x derivatives across
+            for i, d in enumerate((dg, ddg)):
+                _across(down, d, p, feat[i], win["down", d["radius"]][:, :r],
+                        win[f"feat{slot}{i}"][:, :r])
+        else:
+            dst, name = dsts[k]
+            _across(down, across, p, dst, win["down", across["radius"]][:, :r],
+                    win[name][:, :r])
+    lab[2] += work.spare[0, :r]
+    np.square(feat, out=feat)
+    np.square(fy, out=fy)
+    feat += fy
     np.sqrt(feat, out=feat)
+    _to_hunt_lab(lab, filters, work.spare[:, :r], work.knee)
     return lab, feat
 
 
 def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.ndarray):
-    """FLIP of a band from both images' ``_band`` results, into ``out`` (r, W)."""
+    """FLIP of a band from both images' ``_filtered`` results, into ``out`` (r, W)."""
     r = out.shape[0]
     cmax = filters["cmax"]
     pccmax = PC * cmax
     # colour: HyAB of the Hunt-adjusted Lab, ^q_c, redistributed to [0, 1]: below p_c c_max
     # the line to p_t, above it the line from p_t to 1; the map is concave (the first line is
-    # the steeper), so it is the smaller of the two lines
-    d = np.subtract(lab_r, lab_t, out=work.rgb[:, :r])
+    # the steeper), so it is the smaller of the two lines. Powers as exp2(q log2(x)): NumPy's
+    # float32 power costs 3 ns a value here, log2 and exp2 0.5 ns each (log2(0) = -inf and
+    # exp2(-inf) = 0: identical pixels stay exactly 0)
+    d = np.subtract(lab_r, lab_t, out=work.spare[:3, :r])
     np.square(d[1:], out=d[1:])
     de = np.add(d[1], d[2], out=d[1])
     np.sqrt(de, out=de)
     de += np.abs(d[0], out=d[0])
-    np.power(de, np.float32(QC), out=de)
+    with np.errstate(divide="ignore"):
+        np.log2(de, out=de)
+    de *= np.float32(QC)
+    np.exp2(de, out=de)                                     # HyAB^q_c
     low = np.multiply(de, np.float32(PT / pccmax), out=d[0])
-    de -= np.float32(pccmax)
     de *= np.float32((1.0 - PT) / (cmax - pccmax))
-    de += np.float32(PT)
+    de += np.float32(PT - (1.0 - PT) * pccmax / (cmax - pccmax))
     dec = np.minimum(low, de, out=de)
     # features: the larger of the edge and point differences, (/sqrt 2)^q_f, q_f = 0.5
     f = np.subtract(feat_r, feat_t, out=feat_r)
     np.abs(f, out=f)
-    fe = np.maximum(f[:, 0], f[:, 1], out=d[2])
+    fe = np.maximum(f[0], f[1], out=d[2])
     fe *= np.float32(1.0 / math.sqrt(2.0))
     np.sqrt(fe, out=fe)
+    # FLIP = dEc^(1 - dEf); the exponent kept above 0 (dEf <= 1 but for rounding), so that
+    # dEc = 0 gives 0 (the reference's 0^0 = 1 would need dEf = 1 exactly with dEc = 0)
     np.subtract(np.float32(1.0), fe, out=fe)
-    np.power(dec, fe, out=out)
+    np.maximum(fe, np.float32(2.0 ** -60), out=fe)
+    with np.errstate(divide="ignore"):
+        np.log2(dec, out=dec)
+    dec *= fe
+    np.exp2(dec, out=out)
 
 
 def _to_hunt_lab(ycxcz: np.ndarray, filters: dict, spare: np.ndarray,
@@ -296,7 +377,7 @@ def _to_hunt_lab(ycxcz: np.ndarray, filters: dict, spare: np.ndarray,
     as (L + 16, a', b'), in place (``spare``: a buffer of the same shape; ``knee``: (W,)
     DELTA^3)."""
     rgb = _product(filters["opp_to_rgb"], ycxcz, spare)
-    np.clip(rgb, 0.0, 1.0, out=rgb)
+    np.clip(rgb, np.float32(0.0), np.float32(1.0), out=rgb)
     xyz = _product(filters["rgb_to_xyzn"], rgb, ycxcz)        # (x/x_n, y/y_n, z/z_n)
     # f(t) = t^(1/3) above DELTA^3, t / (3 DELTA^2) + 4/29 below: without branches, the cube
     # root of m = max(t, DELTA^3) plus the line's slope times t - m (0 above, t - DELTA^3

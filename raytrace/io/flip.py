@@ -227,6 +227,15 @@ class _Work:
         self.fy = self.spare[1:]             # free until the Lab step
         self.knee = np.full(w, _DELTA ** 3, np.float32)
         self.windows = {}
+        b = _BLOCK
+        for img in range(2):
+            for c, kernel, _ in _PASSES_OF(filters):
+                src = self.opp[img, c, pad - kernel["radius"]:]
+                self.windows["opp", img, c, kernel["radius"]] = as_strided(
+                    src, (rows // b, b + 2 * kernel["radius"], w),
+                    (b * src.strides[0], src.strides[0], src.itemsize))
+        self.windows["down rows"] = self.down[:rows // b * b].reshape(
+            rows // b, b, w + 2 * pad)[:, :, pad:pad + w]
         for kernel in filters["features"] + [k for ks in filters["csf"] for k in ks]:
             rk = kernel["radius"]
             self.windows["down", rk] = _windows(self.down[:, pad - rk:], _BLOCK + 2 * rk, w)
@@ -312,7 +321,8 @@ def _filtered(opp: np.ndarray, r: int, filters: dict, work: _Work, slot: int):
     dsts = ((lab[0], f"lab{slot}0"), (lab[1], f"lab{slot}1"), (lab[2], f"lab{slot}2"),
             (work.spare[0, :r], "spare"), None, (fy[0], "fy0"), (fy[1], "fy1"))
     for k, (c, kernel, across) in enumerate(_PASSES_OF(filters)):
-        _down(opp[c], kernel, p, down[:, p:p + w])
+        _down(opp[c], kernel, p, down[:, p:p + w],
+              (win["opp", slot, c, kernel["radius"]], win["down rows"]))
         down[:, :p] = down[:, p:p + 1]              # edges replicated across
         down[:, p + w:] = down[:, p + w - 1:p + w]
         if across is None:                           # g down: both x derivatives across
@@ -419,16 +429,23 @@ def _across(src: np.ndarray, kernel: dict, pad: int, out: np.ndarray, src_window
     return out
 
 
-def _down(src: np.ndarray, kernel: dict, pad: int, out: np.ndarray) -> np.ndarray:
+def _down(src: np.ndarray, kernel: dict, pad: int, out: np.ndarray,
+          blocks=None) -> np.ndarray:
     """Correlate each column of the (r + 2 pad, W) ``src`` with the kernel into (r, W)
     ``out``: block j of the output is the (B, B + 2 r) banded block times src's rows
-    [j B, j B + B + 2 r), in pieces of columns small enough to stay on this thread."""
+    [j B, j B + B + 2 r), in pieces of columns small enough to stay on this thread; with
+    ``blocks``, (the (n, B + 2 r, W) view of src's rows of each block, the (n, B, W) view of
+    out's), the whole blocks in one call."""
     h, w = out.shape
     r, t = kernel["radius"], kernel["down"]
     b, k = _BLOCK, _BLOCK + 2 * kernel["radius"]
     step = max(1, _GEMM_SERIAL // (k * b))
     off = pad - r
-    for y0 in range(0, h, b):
+    start = 0
+    if blocks is not None and step >= w:        # the whole blocks as one batched product
+        start = (h // b) * b
+        np.matmul(t, blocks[0][:h // b], out=blocks[1][:h // b])
+    for y0 in range(start, h, b):
         n = min(b, h - y0)
         for x0 in range(0, w, step):
             np.matmul(t[:n, :n + 2 * r], src[off + y0:off + y0 + n + 2 * r, x0:x0 + step],

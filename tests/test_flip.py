@@ -187,3 +187,25 @@ def _linear_rows(img):
     def fill(y0, y1, out):
         np.copyto(out, lin[y0:y1].transpose(2, 0, 1))
     return fill
+
+
+def test_map_is_the_same_on_one_thread_as_on_two(monkeypatch):
+    # 300 rows: five bands, each thread keeping the rows its next band shares with its last
+    # (taken from the top by the helper, from the bottom by the caller, meeting anywhere):
+    # every row's values are computed alike wherever they are, so the maps are bit-identical
+    a, b = shapes(h=300), shapes(h=300, shift=2)
+    two = flip(a, b)
+
+    class NoHelper:                         # the caller's thread takes every band, bottom up
+        def __init__(self, fn, *args):
+            pass
+
+        def result(self):
+            pass
+
+        def join(self):
+            pass
+
+    monkeypatch.setattr(flip_module, "Background", NoHelper)
+    assert np.array_equal(flip(a, b), two)
+    assert np.abs(two - reference(a, b)[0]).max() <= PIXEL_TOL

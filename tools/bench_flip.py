@@ -190,8 +190,14 @@ def main() -> int:
                              + " | ".join(f"{med(n, t, k, kind) * 1e3:.1f}" for k in keys) + " |")
             lines.append(f"| {kind} | {t} | now / before | " + " | ".join(
                 f"{med('now', t, k, kind) / med('before', t, k, kind):.2f}x" for k in keys) + " |")
-    lines += ["", "Ratios are of the medians. Target (issue 14's compare): FLIP at <= 0.5x "
-              "the CPU time before, and the wall time compare waits for it cut accordingly."]
+            rounds = list(zip(results["now", t, kind], results["before", t, kind], strict=True))
+            paired = [statistics.median(n[k] / b[k] for n, b in rounds) for k in keys]
+            lines.append(f"| {kind} | {t} | per-round ratio, median | "
+                         + " | ".join(f"{x:.2f}x" for x in paired) + " |")
+    lines += ["", "Ratios: of the medians, and the median of each round's now / before (the "
+              "two ran seconds apart: less of the host's drift). Target (issue 14's compare): "
+              "FLIP at <= 0.5x the CPU time before, and the wall time compare waits for it cut "
+              "accordingly."]
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_report:

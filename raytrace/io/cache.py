@@ -20,10 +20,13 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .. import config
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 PRUNED = ("meshes", "packed", "scenes")     # the folders whose entries prune weighs and removes
 _UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
@@ -34,10 +37,18 @@ stats = {"pruned": 0, "pruned bytes": 0}    # counts, for tests
 def cache_dir() -> Path:
     """The cache folder: RAYTRACE_CACHE_DIR, else $XDG_CACHE_HOME/raytrace, else
     ~/.cache/raytrace."""
+    from pathlib import Path
+
+    return Path(cache_folder())
+
+
+def cache_folder() -> str:
+    """``cache_dir()`` as a string, without importing pathlib (a compare's code table,
+    cli/code_cache.py: pathlib's import was ~10 ms of that command's start-up)."""
     if os.environ.get("RAYTRACE_CACHE_DIR"):
-        return Path(os.environ["RAYTRACE_CACHE_DIR"]).expanduser()
+        return os.path.expanduser(os.environ["RAYTRACE_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "raytrace"
+    return os.path.join(base, "raytrace")
 
 
 def enabled() -> bool:
@@ -98,6 +109,8 @@ def prune(root: Path | None = None, max_bytes: int | None = None) -> int:
     (cache_dir()) meshes/, packed/ and scenes/ down to config.CACHE_PRUNE_TO of ``max_bytes``
     (limit()) when they take more than it, and crashed writes' temporary files over an hour
     old. Returns the bytes removed. Never raises: a cache that cannot be pruned only grows."""
+    from pathlib import Path
+
     try:
         root = cache_dir() if root is None else Path(root)
         max_bytes = limit() if max_bytes is None else int(max_bytes)

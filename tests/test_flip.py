@@ -153,15 +153,21 @@ def test_srgb_transfer_functions_within_float32_rounding_of_the_formula():
     assert srgb.decode_table(16).shape == (65536,) and srgb.decode_table(16)[-1] == 1.0
 
 
-@pytest.mark.parametrize("row", [20, 73, 74, 75, 149])
-def test_identical_bands_are_skipped_and_equal_the_full_computation(row, monkeypatch):
-    # one pixel of 150 rows differs; bands of 64 rows ([0, 64), [64, 128), [128, 150)) read
+@pytest.mark.parametrize("row, col", [(20, 35), (73, 35), (74, 35), (75, 35), (149, 35),
+                                      (100, 0), (100, 5), (100, 25), (100, 38), (100, 59),
+                                      (100, 69)])
+def test_identical_regions_are_skipped_and_equal_the_full_computation(row, col, monkeypatch):
+    # one pixel of 150 x 70 differs; bands of 64 rows ([0, 64), [64, 128), [128, 150)) read
     # their rows +-pad (10): row 73 is the last that band [0, 64) reads, 74 the first it
-    # does not; a band is skipped exactly when no row it reads differs, and the skipped map
-    # is the full computation's bit for bit (both exactly 0 there)
+    # does not; a band is skipped exactly when no row it reads differs, and in a band that
+    # is not, only the 16-column blocks within reach of a differing column are filtered
+    # (columns 0 and 69: the image's edges; 25 and 38: 10 from a block's edge, so that a
+    # reach one column short drops a block; 59, 69: the last, 6-column, tail). Out of reach
+    # both maps are exactly 0; within it they agree but for float32 rounding (OpenBLAS's
+    # products of other widths round differently: at most 7e-6 measured)
     a = shapes()
     b = a.copy()
-    b[row, 35] = (0.2, 0.9, 0.4)
+    b[row, col] = (0.2, 0.9, 0.4)
     h, p, band = a.shape[0], flip_module._filters(config.FLIP_PPD)["pad"], flip_module._BAND
     assert (p, band) == (10, 64)
     rows = flip_module.FlipRows(*[(img.shape[:2], _linear_rows(img)) for img in (a, b)])
@@ -171,13 +177,18 @@ def test_identical_bands_are_skipped_and_equal_the_full_computation(row, monkeyp
     assert rows.skipped == len(expect_skipped) >= 1
     monkeypatch.setattr(flip_module.FlipRows, "skip_identical", False)
     full = flip(a, b)
-    assert np.array_equal(fast, full)
+    assert np.abs(fast - full).max() <= 2e-5
     for y0 in expect_skipped:
         assert not full[y0:y0 + band].any()
-    # the pixel's reach is the filters' radius: rows within pad of it differ, in every band
-    # that reads it (a skip one row too early would zero the row 10 away)
-    near = full[max(row - p, 0):row + p + 1]
-    assert (near.max(axis=1) > 0).all()
+    # the pixel's reach is the filters' radius: the rows and columns within pad of it
+    # differ, in every band that reads it (a skip one row or column too early would zero
+    # the one 10 away), and nothing beyond, in both maps
+    for m in (fast, full):
+        near = m[max(row - p, 0):row + p + 1, max(col - p, 0):col + p + 1]
+        assert (near.max(axis=1) > 0).all() and (near.max(axis=0) > 0).all()
+        out = np.ones(m.shape, bool)
+        out[max(row - p, 0):row + p + 1, max(col - p, 0):col + p + 1] = False
+        assert not m[out].any()
     assert np.abs(fast - reference(a, b)[0]).max() <= PIXEL_TOL
 
 

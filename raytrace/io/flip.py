@@ -143,6 +143,8 @@ class FlipRows:
         self.out = np.empty((h, w), np.float32)
         # rows in which the two images' YCxCz differ (set by the thread that converted them)
         self._differs = np.zeros(h, bool)
+        # and the first and last column in which they differ (w and -1 where they do not)
+        self._cols = np.empty((h, 2), np.int64)
         self._todo = [0, -(-h // _BAND)]           # bands [lo, hi) not yet taken
         self._lock = threading.Lock()
         self._stopped = False
@@ -176,15 +178,25 @@ class FlipRows:
         h, filters = self._h, self._filters
         p = filters["pad"]
         r = y1 - y0
-        opp = _rows(work, y0, r + 2 * p, h, self._fills, self._differs, filters)
-        if self.skip_identical and not self._differs[max(y0 - p, 0):min(y1 + p, h)].any():
-            self.out[y0:y1] = 0.0
-            with self._lock:
-                self.skipped += 1
-            return
-        lab_r, feat_r = _filtered(opp[0], r, filters, work, 0)
-        lab_t, feat_t = _filtered(opp[1], r, filters, work, 1)
-        _combine(lab_r, feat_r, lab_t, feat_t, filters, work, self.out[y0:y1])
+        w, b = self._w, _BLOCK
+        opp = _rows(work, y0, r + 2 * p, h, self._fills, (self._differs, self._cols), filters)
+        ra, rb = max(y0 - p, 0), min(y1 + p, h)
+        x0, x1 = 0, w
+        if self.skip_identical:
+            if not self._differs[ra:rb].any():
+                self.out[y0:y1] = 0.0
+                with self._lock:
+                    self.skipped += 1
+                return
+            # the same holds for the columns beyond the reach of those that differ: only the
+            # blocks of columns that reach one are filtered
+            x0 = max(int(self._cols[ra:rb, 0].min()) - p, 0) // b * b
+            x1 = min(-(-(int(self._cols[ra:rb, 1].max()) + 1 + p) // b) * b, w)
+            self.out[y0:y1, :x0] = 0.0
+            self.out[y0:y1, x1:] = 0.0
+        lab_r, feat_r = _filtered(opp[0], r, filters, work, 0, x0, x1)
+        lab_t, feat_t = _filtered(opp[1], r, filters, work, 1, x0, x1)
+        _combine(lab_r, feat_r, lab_t, feat_t, filters, work, self.out[y0:y1, x0:x1], x0)
 
     def result(self) -> np.ndarray:
         """The (H, W) map, this thread taking the bands not yet taken."""
@@ -269,7 +281,8 @@ def _windows(x: np.ndarray, k: int, w: int):
 def _rows(work: _Work, y0: int, n: int, h: int, fills, differs, filters) -> np.ndarray:
     """Both images' (Y + 16, Cx, Cz) rows y0 - pad .. y0 - pad + n - 1 (edge rows repeated
     beyond the image) as work.opp (2, 3, >= n, W): the rows shared with the band before
-    moved, the others filled and converted (and ``differs`` set for them)."""
+    moved, the others filled and converted (and for them ``differs``, (rows differ, (first,
+    last) column that differs), set)."""
     p = filters["pad"]
     start = y0 - p
     opp = work.opp
@@ -293,8 +306,12 @@ def _rows(work: _Work, y0: int, n: int, h: int, fills, differs, filters) -> np.n
                 # is filtering Y, plus 16
                 np.matmul(m, rgb.transpose(1, 0, 2),
                           out=opp[img, :, a0 - start:a1 - start].transpose(1, 0, 2))
-            d = opp[0, :, a0 - start:a1 - start] != opp[1, :, a0 - start:a1 - start]
-            differs[a0:a1] = d.any(axis=(0, 2))
+            d = (opp[0, :, a0 - start:a1 - start] != opp[1, :, a0 - start:a1 - start]).any(0)
+            flags, cols = differs
+            any_ = flags[a0:a1] = d.any(axis=1)
+            w = d.shape[1]
+            cols[a0:a1, 0] = np.where(any_, d.argmax(axis=1), w)
+            cols[a0:a1, 1] = np.where(any_, w - 1 - d[:, ::-1].argmax(axis=1), -1)
         for i in range(s, e):                          # rows beyond the image: edge rows
             if start + i < 0:
                 opp[:, :, i] = opp[:, :, -start]
@@ -303,48 +320,59 @@ def _rows(work: _Work, y0: int, n: int, h: int, fills, differs, filters) -> np.n
     return opp
 
 
-def _filtered(opp: np.ndarray, r: int, filters: dict, work: _Work, slot: int):
-    """One image's band of r rows from its (3, r + 2 pad, W) YCxCz rows: its (3, r, W)
-    Hunt-adjusted Lab after the spatial filters, with L + 16 for L, and its
-    (2, r, W) edge and point magnitudes; float32, in ``work``. Each filter is its down pass
-    (on the pad rows too) and then its across pass (on the band's rows only)."""
+def _filtered(opp: np.ndarray, r: int, filters: dict, work: _Work, slot: int, x0: int,
+              x1: int):
+    """One image's band of r rows, columns [x0, x1) (x0 a multiple of the block, x1 too or
+    W), from its (3, r + 2 pad, W) YCxCz rows: its (3, r, x1 - x0) Hunt-adjusted Lab after
+    the spatial filters, with L + 16 for L, and its (2, r, x1 - x0) edge and point
+    magnitudes; float32, in ``work``. Each filter is its down pass (on the pad rows, and the
+    pad columns either side, too) and then its across pass (on the band's rows only)."""
     p = filters["pad"]
     w = opp.shape[2]
+    d0, d1 = max(x0 - p, 0), min(x1 + p, w)          # the columns the across passes read
+    j0, nb = x0 // _BLOCK, (x1 - x0) // _BLOCK       # their blocks
     down, win = work.down[:r], work.windows
-    lab = work.lab[slot][:, :r]
-    feat, fy = work.feat[slot][:, :r], work.fy[:, :r]
+    lab = work.lab[slot][:, :r, x0:x1]
+    feat, fy = work.feat[slot][:, :r, x0:x1], work.fy[:, :r, x0:x1]
     g, dg, ddg = filters["features"]
     # contrast-sensitivity filtering (Cz: the sum of its two Gaussians' passes), then features
     # of the unfiltered (Y + 16) / 116 (the 1/116 is in g): x derivatives across of the
     # smoothed down, y derivatives smoothed across of the derivatives down. Each pass's down
     # result is used at once, while it is in cache.
+    spare = work.spare[:, :r, x0:x1]
     dsts = ((lab[0], f"lab{slot}0"), (lab[1], f"lab{slot}1"), (lab[2], f"lab{slot}2"),
-            (work.spare[0, :r], "spare"), None, (fy[0], "fy0"), (fy[1], "fy1"))
+            (spare[0], "spare"), None, (fy[0], "fy0"), (fy[1], "fy1"))
+    src = down[:, x0:]                               # column 0: image column x0 - pad
     for k, (c, kernel, across) in enumerate(_PASSES_OF(filters)):
-        _down(opp[c], kernel, p, down[:, p:p + w],
-              (win["opp", slot, c, kernel["radius"]], win["down rows"]))
-        down[:, :p] = down[:, p:p + 1]              # edges replicated across
-        down[:, p + w:] = down[:, p + w - 1:p + w]
+        blocks = win["opp", slot, c, kernel["radius"]], win["down rows"]
+        _down(opp[c, :, d0:d1], kernel, p, down[:, p + d0:p + d1],
+              tuple(v[..., d0:d1] for v in blocks))
+        if d0 == 0:                                  # edges replicated across
+            down[:, :p] = down[:, p:p + 1]
+        if d1 == w:
+            down[:, p + w:] = down[:, p + w - 1:p + w]
         if across is None:                           # g down: both x derivatives across
             for i, d in enumerate((dg, ddg)):
-                _across(down, d, p, feat[i], win["down", d["radius"]][:, :r],
-                        win[f"feat{slot}{i}"][:, :r])
+                _across(src, d, p, feat[i], win["down", d["radius"]][j0:j0 + nb, :r],
+                        win[f"feat{slot}{i}"][j0:j0 + nb, :r])
         else:
             dst, name = dsts[k]
-            _across(down, across, p, dst, win["down", across["radius"]][:, :r],
-                    win[name][:, :r])
-    lab[2] += work.spare[0, :r]
+            _across(src, across, p, dst, win["down", across["radius"]][j0:j0 + nb, :r],
+                    win[name][j0:j0 + nb, :r])
+    lab[2] += spare[0]
     np.square(feat, out=feat)
     np.square(fy, out=fy)
     feat += fy
     np.sqrt(feat, out=feat)
-    _to_hunt_lab(lab, filters, work.spare[:, :r], work.knee)
+    _to_hunt_lab(lab, filters, spare, work.knee[:x1 - x0])
     return lab, feat
 
 
-def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.ndarray):
-    """FLIP of a band from both images' ``_filtered`` results, into ``out`` (r, W)."""
-    r = out.shape[0]
+def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.ndarray,
+             x0: int):
+    """FLIP of a band's columns [x0, x0 + n) from both images' ``_filtered`` results, into
+    ``out`` (r, n)."""
+    r, n = out.shape
     cmax = filters["cmax"]
     pccmax = PC * cmax
     # colour: HyAB of the Hunt-adjusted Lab, ^q_c, redistributed to [0, 1]: below p_c c_max
@@ -352,7 +380,7 @@ def _combine(lab_r, feat_r, lab_t, feat_t, filters: dict, work: _Work, out: np.n
     # the steeper), so it is the smaller of the two lines. Powers as exp2(q log2(x)): NumPy's
     # float32 power costs 3 ns a value here, log2 and exp2 0.5 ns each (log2(0) = -inf and
     # exp2(-inf) = 0: identical pixels stay exactly 0)
-    d = np.subtract(lab_r, lab_t, out=work.spare[:3, :r])
+    d = np.subtract(lab_r, lab_t, out=work.spare[:3, :r, x0:x0 + n])
     np.square(d[1:], out=d[1:])
     de = np.add(d[1], d[2], out=d[1])
     np.sqrt(de, out=de)

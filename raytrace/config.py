@@ -55,6 +55,7 @@ ADAPTIVE_FULL_CONTRAST = 96.0 / 255.0   # gets sqrt(N) per side: adaptive N ~ un
 ADAPTIVE_EXPONENT = 0.4             # fewest rays for a squared error falling like d^2 / k^3
 ADAPTIVE_MIN_SIDE = 3               # 2x2 jittered samples are worse than the centre sample alone
 ADAPTIVE_GROW = 0                   # refining the neighbours too costs nearly twice the rays
+ADAPTIVE_CENTRE_CORRECTION = True   # 1-sample pixels + Laplacian / 24: FLIP of uniform 16 at N=25
 # The truth images of the accuracy tests and benchmark (analytic.truth_render):
 TRUTH_SAMPLES = 256                 # 16x16 per pixel: 16x below the renderer's 16-sample error
 TRUTH_EDGE_SAMPLES = 1024           # 32x32 at edges: adds < 1% to a measured RMSE

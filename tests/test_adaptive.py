@@ -13,6 +13,8 @@ from raytrace.camera import CameraFrame
 from raytrace.errors import SceneError
 from raytrace.framing import scene_from_dict
 from raytrace.pipeline.adaptive import (
+    centre_correction,
+    centre_correction_reference,
     grown,
     render_adaptive,
     sample_counts,
@@ -232,7 +234,60 @@ def test_each_pixel_is_a_uniform_render_at_its_count(case):
     for n in np.unique(counts).tolist():
         at = counts == n
         uniform = render(scene.with_image(samples=n), prepared=prepared)
+        if n == 1:      # kept at the centre sample: corrected from the neighbours' centres
+            uniform = centre_correction_reference(uniform, counts)
         assert np.array_equal(image[at], uniform[at]), n
+    plain, plain_counts = render_adaptive(prepared, CameraFrame.from_camera(scene.camera, W, H),
+                                          N, RenderOptions(threads=2), RenderStats(),
+                                          correct=False)
+    assert np.array_equal(plain_counts, counts)
+    assert np.array_equal(plain[counts > 1], image[counts > 1])
+    centre = render(scene.with_image(samples=1), prepared=prepared)
+    assert np.array_equal(plain[counts == 1], centre[counts == 1])
+
+
+def test_centre_correction_is_the_box_average_of_a_quadratic():
+    # f = a x^2 + b y^2 + c xy + linear: the mean over the unit square around a pixel's centre
+    # is f(centre) + (a + b) / 12 (= (f_xx + f_yy) / 24), and the 4 neighbours' centres give
+    # f_xx + f_yy exactly, away from the border
+    y, x = np.mgrid[0:9, 0:11].astype(np.float64)
+    f = 0.002 * x * x + 0.003 * y * y + 0.001 * x * y + 0.01 * x + 0.2
+    image = np.repeat(f[..., None], 3, axis=2).astype(np.float32)
+    counts = np.ones((9, 11), np.int32)
+    counts[4, 5] = 16                                # refined: left as it is
+    got = centre_correction(image, counts)
+    want = f + (0.002 + 0.003) / 12
+    inner = np.zeros_like(counts, bool)
+    inner[1:-1, 1:-1] = True
+    inner[4, 5] = False
+    assert np.abs(got[inner] - want[inner][:, None]).max() <= 4e-7      # float32 rounding
+    assert np.array_equal(got[4, 5], image[4, 5])
+    # a linear image (and a constant one) is its own box average: unchanged but for rounding
+    lin = np.repeat((0.01 * x + 0.02 * y + 0.1)[..., None], 3, axis=2).astype(np.float32)
+    assert np.abs(centre_correction(lin, counts) - lin)[1:-1, 1:-1].max() <= 1e-7
+    # never below 5/6 of the pixel for colours >= 0: a bright dot among black pixels
+    dot = np.zeros((5, 5, 3), np.float32)
+    dot[2, 2] = 1.0
+    out = centre_correction(dot, np.ones((5, 5), np.int32))
+    assert out[2, 2, 0] == pytest.approx(5 / 6) and out[1, 2, 0] == pytest.approx(1 / 24)
+
+
+def test_centre_correction_kernel_matches_the_numpy_reference():
+    rng = np.random.default_rng(9)
+    image = rng.random((67, 23, 3)).astype(np.float32)
+    counts = rng.choice(np.array([1, 1, 1, 9, 16], np.int32), (67, 23))
+    want = centre_correction_reference(image, counts).view(np.uint32)
+    for workers in (1, 2, 3):           # bands of rows: each band's border rows count
+        assert np.array_equal(centre_correction(image, counts, workers).view(np.uint32), want)
+    for im, c in ((image[:1], counts[:1]), (image[:, :1], counts[:, :1]),
+                  (image[:1, :1], counts[:1, :1])):
+        assert np.array_equal(centre_correction(im, c).view(np.uint32),
+                              centre_correction_reference(im, c).view(np.uint32))
+    # AOV channels past the colour ride along unchanged
+    five = np.concatenate([image, rng.random((67, 23, 2)).astype(np.float32)], axis=2)
+    out = centre_correction(five, counts)
+    assert np.array_equal(out[..., 3:], five[..., 3:])
+    assert np.array_equal(out[..., :3].view(np.uint32), want)
 
 
 def test_aov_channels_ride_along_without_changing_the_colour(case):
@@ -246,9 +301,12 @@ def test_aov_channels_ride_along_without_changing_the_colour(case):
     # same counts, same samples: equal to float32 rounding (the AOV film sums in another order,
     # measured 2.4e-7, as in uniform renders)
     assert np.abs(out[..., :3] - image).max() <= 1e-6
-    # every pixel's channels are those of a uniform render at its own count
+    # every pixel's channels are those of a uniform render at its own count (the colour of
+    # those kept at one sample corrected from their neighbours' centres)
     for n in (1, 16):
         uniform = render(with_aovs.with_image(adaptive=False, samples=n), prepared=prep)
+        if n == 1:
+            uniform = centre_correction_reference(uniform, counts)
         at = counts == n
         assert at.sum() > 100
         assert np.array_equal(out[at], uniform[at])

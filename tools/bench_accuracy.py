@@ -378,8 +378,8 @@ def sweep_showcase(rows, width, height):
         label = "centre, 1 spp" if n == 1 else f"stratified {n} spp"
         measure_ours(rows, errors, name, "uniform", label, scene.with_image(samples=n), prep,
                      **fixed)
-    # 30-49: where adaptive reaches uniform 16's FLIP on the bunny (issue 13's target)
-    for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 30, 36, 42, 49, 64):
+    # 20-36: where adaptive reaches uniform 16's FLIP on the bunny (issue 13's target)
+    for n in (2, 4, 9, 12, 14, 16, 18, 20, 25, 27, 30, 36, 42, 49, 64):
         measure_ours(rows, errors, name, "adaptive", f"adaptive {n} spp",
                      scene.with_image(samples=n), prep, adaptive=True, **fixed)
     return name, scene.with_image(samples=16), prep
@@ -534,11 +534,14 @@ def equal_error(rows):
     return out
 
 
-def adaptive_flip_target(rows, name, scene, prepared, limit=0.3):
+def adaptive_flip_target(rows, name, scene, prepared, limit=0.3, target=True):
     """The target of issue 13: adaptive sampling at uniform 16's FLIP (not only its RMSE) in at
     most ``limit`` of uniform 16's time: the smallest adaptive count measured that reaches it,
     timed against uniform 16 in back-to-back rounds (interleaved_ratios; the sweep's ratio,
-    from renders minutes apart, beside it)."""
+    from renders minutes apart, beside it). The target is the showcase at its own size
+    (scenes/showcase.yaml's 640x480); other sizes (``target`` False) print the same line as
+    information: at 240x180 the centre pass and the edges are a larger share of the frame
+    (docs/performance.md)."""
     u = next((r for r in rows if r["scene"] == name and r["group"] in ("samples", "uniform")
               and r["samples"] == 16), None)
     ada = sorted([r for r in rows if r["scene"] == name and r["pattern"] == "adaptive"],
@@ -546,18 +549,19 @@ def adaptive_flip_target(rows, name, scene, prepared, limit=0.3):
     if u is None or not ada:
         return
     good = next((r for r in ada if r["flip"] <= u["flip"]), None)
+    head = (f"target ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time" if target
+            else f"information ({name}, not the target's size): adaptive at uniform 16's FLIP")
     if good is None:
-        print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: NOT "
-              "reached "
+        print(f"\n{head}: {'NOT reached ' if target else ''}"
               f"(no adaptive count measured, up to {ada[-1]['samples']}, reaches FLIP "
               f"{u['flip']:.4f})")
         return
     med, lo, hi = interleaved_ratios(scene, prepared, [good["samples"]])[good["samples"]]
-    print(f"\ntarget ({name}): adaptive at uniform 16's FLIP in <= {limit}x its time: adaptive "
-          f"{good['samples']} (FLIP {good['flip']:.4f} vs {u['flip']:.4f}) takes {med:.3f}x "
+    verdict = f" ({'reached' if med <= limit else 'NOT reached'})" if target else ""
+    print(f"\n{head}: adaptive "
+          f"{good['samples']} (FLIP {good['flip']:.5f} vs {u['flip']:.5f}) takes {med:.3f}x "
           f"(median of 7 back-to-back rounds, {lo:.3f}-{hi:.3f}; "
-          f"{good['seconds'] / u['seconds']:.3f}x from the sweep) "
-          f"({'reached' if med <= limit else 'NOT reached'})")
+          f"{good['seconds'] / u['seconds']:.3f}x from the sweep){verdict}")
 
 
 def adaptive_against_uniform(rows, name, scene, prepared):
@@ -673,6 +677,9 @@ def main(argv=None):
     ap.add_argument("--max-subdivisions", type=int, default=7)
     ap.add_argument("--no-mitsuba", action="store_true")
     ap.add_argument("--no-showcase", action="store_true")
+    ap.add_argument("--showcase-only", action="store_true",
+                    help="only the bunny showcase's sweep and its adaptive lines (issue 13's "
+                         "FLIP target): no sphere, diffuse scene or Mitsuba")
     ap.add_argument("--csv", default=str(ROOT / "docs" / "bench_accuracy.csv"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "time_vs_error.png"))
     ap.add_argument("--report",
@@ -685,8 +692,10 @@ def main(argv=None):
     print(f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     rows = []
     w, h = args.size
-    pairs = {"sphere": sweep_sphere(rows, w, h, args.max_subdivisions)}
-    sweep_diffuse(rows, w, h, not args.no_mitsuba)
+    pairs = {}
+    if not args.showcase_only:
+        pairs["sphere"] = sweep_sphere(rows, w, h, args.max_subdivisions)
+        sweep_diffuse(rows, w, h, not args.no_mitsuba)
     showcases = []
     if not args.no_showcase:
         for size in args.showcase_size or [(640, 480), (240, 180)]:
@@ -696,22 +705,28 @@ def main(argv=None):
             pareto([r for r in rows if r["scene"] == name])
     pareto([r for r in rows if r["scene"] == "diffuse"])
 
-    print_table([r for r in rows if r["scene"] == "sphere"],
-                "sphere scene (showcase-like), * = on the Pareto front")
-    print_table([r for r in rows if r["scene"] == "diffuse"], "diffuse scene, ours and Mitsuba 3")
+    if not args.showcase_only:
+        print_table([r for r in rows if r["scene"] == "sphere"],
+                    "sphere scene (showcase-like), * = on the Pareto front")
+        print_table([r for r in rows if r["scene"] == "diffuse"],
+                    "diffuse scene, ours and Mitsuba 3")
     for name in showcases:
         print_table([r for r in rows if r["scene"] == name],
                     f"{name} bunny (reference: ours at 256 spp)")
-    equal_error(rows)
-    for name in ["sphere"] + showcases:
+    if not args.showcase_only:
+        equal_error(rows)
+    for name in list(pairs):
         adaptive_against_uniform(rows, name, *pairs[name])
+    own = load_scene(ROOT / "scenes" / "showcase.yaml").image
     for name in showcases:
-        adaptive_flip_target(rows, name, *pairs[name])
+        adaptive_flip_target(rows, name, *pairs[name],
+                             target=name == f"showcase {own.width}x{own.height}")
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
     write_csv(rows, args.csv)
     print(f"csv: {args.csv}")
-    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-    plot(rows, args.plot)
+    if not args.showcase_only:        # the plot's panels are the sphere and diffuse scenes
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot(rows, args.plot)
     print(f"\ntotal {time.perf_counter() - start:.0f} s; "
           f"uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     return 0
@@ -757,8 +772,9 @@ def with_report(args, argv):
         f"`python tools/bench_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
         f"{os.cpu_count()} cores; load average {load[0]:.2f} at start, {end[0]:.2f} at end (other "
         "processes shared the cores: only ratios within this run mean anything).", "",
-        f"CSV: [{Path(args.csv).name}]({Path(args.csv).name}); plot: "
-        f"[{Path(args.plot).name}]({Path(args.plot).name}).",
+        f"CSV: [{Path(args.csv).name}]({Path(args.csv).name})"
+        + ("." if args.showcase_only else
+           f"; plot: [{Path(args.plot).name}]({Path(args.plot).name})."),
         "", "```", copy.getvalue().rstrip(), "```", ""]))
     print(f"report: {report}")
     return code

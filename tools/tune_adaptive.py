@@ -7,7 +7,8 @@ A pixel's colour at n samples depends only on the pixel and n (camera.sample_off
 uniform render per count (1, 4, 9, ..., 64) gives every pixel's colour at every count, and the
 image any rule for choosing counts would render is assembled from them exactly, without
 rendering it (counts above 64, which rules give strong edges from N = 17 on, are rendered for
-the pixels that get them, adaptive.render_groups, when a rule first needs them).
+the pixels that get them, adaptive.render_groups, when a rule first needs them; the pixels kept
+at one sample get adaptive.centre_correction from the centre pass, as the renderer does).
 Scenes: the closed-form sphere of tools/bench_accuracy.py at 200x150 (truth:
 analytic.truth_render) and the bunny showcase at 640x480 and 240x180 (reference: our uniform
 256 spp). Prints, per scene:
@@ -41,7 +42,12 @@ from raytrace.analytic import truth_render
 from raytrace.camera import CameraFrame
 from raytrace.framing import load_scene, scene_from_dict
 from raytrace.io.compare import compare_images
-from raytrace.pipeline.adaptive import render_groups, sample_counts, second_difference
+from raytrace.pipeline.adaptive import (
+    centre_correction,
+    render_groups,
+    sample_counts,
+    second_difference,
+)
 from raytrace.pipeline.options import RenderOptions, RenderStats
 from raytrace.pipeline.prepare import prepare
 from raytrace.pipeline.render import render
@@ -78,6 +84,11 @@ class Images:
         self.image = {n: render(scene.with_image(samples=n), options=options, prepared=prep)
                       for n in COUNTS}
         self.se = {n: self._se(self.image[n]) for n in COUNTS}
+        # a pixel kept at one sample: the centre pass with adaptive.centre_correction (from
+        # its neighbours' centre samples, whatever their counts) when the renderer applies it
+        self.base = (centre_correction(self.image[1], np.ones(ref.shape[:2], np.int32))
+                     if config.ADAPTIVE_CENTRE_CORRECTION else self.image[1])
+        self.se_base = self._se(self.base)
         self.have = {}
         self.rendered = 0                 # rays of the counts above 64
         self.ref32 = ref.astype(np.float32)
@@ -113,7 +124,7 @@ class Images:
 
     def assemble(self, counts):
         self.ensure(counts)
-        out = self.image[1].copy()
+        out = self.base.copy()
         for n in np.unique(counts).tolist():
             if n > 1:
                 m = counts == n
@@ -123,7 +134,8 @@ class Images:
     def squared_error(self, counts):
         """Total squared error of the image ``counts`` would render."""
         self.ensure(counts)
-        return sum(self.se[n][counts == n].sum() for n in np.unique(counts).tolist())
+        return sum((self.se_base if n == 1 else self.se[n])[counts == n].sum()
+                   for n in np.unique(counts).tolist())
 
 
 def main(argv=None) -> int:

@@ -97,6 +97,49 @@ def second_difference_reference(image: np.ndarray) -> np.ndarray:
     return out
 
 
+def centre_correction(image: np.ndarray, counts: np.ndarray, workers: int = 1) -> np.ndarray:
+    """A new (H, W, C) float32 image: ``image`` (the centre pass, (H, W, C) float32) with each
+    pixel of ``counts`` 1 given the second-order term of its box-filtered average, the other
+    pixels and channels past the colour unchanged::
+
+        c' = c + (c_left + c_right + c_up + c_down - 4 c) / 24     (linear, per channel)
+
+    For a colour f smooth across the pixel, the average over the unit square around its centre
+    is f(centre) + (f_xx + f_yy) / 24 + O(h^4), and the neighbours' centre samples give the
+    Laplacian (edge pixels repeated at the border). It only touches pixels kept at one sample,
+    whose contrast is at most config.ADAPTIVE_CONTRAST on every line through them; it is at
+    least 5/6 c (colours are >= 0). ``workers`` threads take bands of rows (the same bits).
+    """
+    from .contrast_kernel import corrected_rows
+
+    counts = np.ascontiguousarray(counts, np.int32)
+    colour = np.ascontiguousarray(image[..., :3], np.float32)
+    fixed = np.empty_like(colour)
+    h = colour.shape[0]
+    bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
+    edges = [h * b // bands for b in range(bands + 1)]
+    run_tiles(lambda band: corrected_rows(colour, counts, fixed, *band),
+              list(zip(edges[:-1], edges[1:], strict=True)), workers)
+    if image.shape[2] == 3:
+        return fixed
+    out = np.array(image, np.float32)       # AOV channels (aov.py) as they are
+    out[..., :3] = fixed
+    return out
+
+
+def centre_correction_reference(image: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """centre_correction in NumPy (float32, the same operations in the same order): the
+    reference the kernel is tested against."""
+    x = np.asarray(image, np.float32)
+    c = x[..., :3]
+    p = np.pad(c, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    lap = (p[:-2, 1:-1] + p[2:, 1:-1]) + (p[1:-1, :-2] + p[1:-1, 2:]) - np.float32(4) * c
+    out = x.copy()
+    one = np.asarray(counts) == 1
+    out[..., :3][one] = (c + lap * np.float32(1.0 / 24.0))[one]
+    return out
+
+
 def grown(mask: np.ndarray, pixels: int) -> np.ndarray:
     """(H, W) bool: ``mask`` and every pixel within ``pixels`` (Chebyshev distance) of it."""
     out = mask.copy()
@@ -142,11 +185,13 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
 
 def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
                     contrast: float = config.ADAPTIVE_CONTRAST, grow: int = config.ADAPTIVE_GROW,
-                    full: float = config.ADAPTIVE_FULL_CONTRAST):
+                    full: float = config.ADAPTIVE_FULL_CONTRAST,
+                    correct: bool = config.ADAPTIVE_CENTRE_CORRECTION):
     """(image (H, W, C) float32, samples per pixel (H, W) int32) of an adaptive render.
 
     ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a pixel
-    with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only).
+    with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only);
+    ``correct``: the pixels kept at one sample get centre_correction.
     """
     width, height = frame.width, frame.height
     workers = options.threads or os.cpu_count() or 1
@@ -161,6 +206,9 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
         return image, np.ones((height, width), np.int32)
     counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
                            grow)
+    if correct:                       # the refined pixels' rows are written over below
+        image = centre_correction(image, counts, workers)
+        flat = image.reshape(width * height, -1)
     # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile holds
     # are neighbours on an edge (in index order, the pixels after one on a row are often on the
     # far side of the object)

@@ -95,3 +95,31 @@ def refining_order(counts, order):
         pixels[fill[n]] = p
         fill[n] += 1
     return pixels, starts
+
+
+@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def corrected_rows(image, counts, out, y0, y1):
+    """adaptive.centre_correction of rows y0 <= y < y1: ``out`` (H, W, 3) float32 from
+    ``image`` (H, W, 3) float32 and ``counts`` (H, W) int32, in centre_correction_reference's
+    float32 operations and order (the same bits). Each row is one loop over its W * 3 values
+    with the pixel's count as a select (no branch, unit strides: LLVM vectorises it); the first
+    and last pixel of a row repeat themselves as their outer neighbour."""
+    h, w = counts.shape
+    n = 3 * w
+    w24 = np.float32(1.0 / 24.0)
+    four = np.float32(4.0)
+    flat_in = image.reshape(h, n)
+    flat_out = out.reshape(h, n)
+    ones = np.empty(n, np.bool_)
+    for y in range(y0, y1):
+        a, b, p = flat_in[max(y - 1, 0)], flat_in[y], flat_in[min(y + 1, h - 1)]
+        o = flat_out[y]
+        for x in range(w):
+            one = counts[y, x] == 1
+            ones[3 * x], ones[3 * x + 1], ones[3 * x + 2] = one, one, one
+        for j in range(n):
+            v = b[j]
+            left = b[j - 3] if j >= 3 else v
+            right = b[j + 3] if j < n - 3 else v
+            lap = (a[j] + p[j]) + (left + right) - four * v
+            o[j] = v + lap * w24 if ones[j] else v

@@ -50,7 +50,7 @@ MESH_SCENE_GROUND_GAP = 1e-4        # radii below the lowest point: clear of a f
 # --- Sampling (docs/configuration.md#sampling) -----------------------------------------------
 SAMPLE_SEED = 0x5EED_1234           # fixed: the same image on every run and thread count
 # Adaptive supersampling (sampling.py), measured by tools/tune_adaptive.py:
-ADAPTIVE_CONTRAST = 6.0 / 255.0     # refine above this: fewest rays at uniform 16's FLIP
+ADAPTIVE_CONTRAST = 16.0 / 255.0    # refine above this: fewest rays at uniform 16's FLIP
 ADAPTIVE_FULL_CONTRAST = 96.0 / 255.0   # gets sqrt(N) per side: adaptive N ~ uniform N's RMSE
 ADAPTIVE_EXPONENT = 0.4             # fewest rays for a squared error falling like d^2 / k^3
 ADAPTIVE_MIN_SIDE = 3               # 2x2 jittered samples are worse than the centre sample alone

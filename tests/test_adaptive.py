@@ -311,3 +311,34 @@ def test_aov_channels_ride_along_without_changing_the_colour(case):
         assert at.sum() > 100
         assert np.array_equal(out[at], uniform[at])
     assert set(np.unique(out[..., 4]).tolist()) <= {-1.0, 0.0, 1.0}
+
+
+def test_the_compiled_plan_is_the_numpy_rule_in_bands():
+    # render_adaptive's plan (contrast, counts, correction and refining order in one compiled
+    # pass per band of 4-row blocks) against sample_counts, centre_correction_reference and one
+    # refining_order over the frame: the same counts, bits and groups for any thread count
+    from raytrace.pipeline.adaptive import _count_groups, _plan
+    from raytrace.pipeline.contrast_kernel import refining_order
+    from raytrace.pipeline.tiles import block_order
+
+    rng = np.random.default_rng(11)
+    for h, w in ((70, 45), (3, 5)):
+        image = (rng.random((h, w, 3)) ** 3).astype(np.float32)
+        image[h // 2:] = 0.3                         # flat rows too: pixels kept at one sample
+        order = block_order(w, h)
+        for n in (4, 16, 25):
+            counts = sample_counts(second_difference(image), n)
+            want = centre_correction_reference(image, counts)
+            pixels, starts = refining_order(counts.reshape(-1), order)
+            groups = [(pixels[starts[k]:starts[k + 1]], k) for k in range(len(starts) - 1)
+                      if starts[k + 1] > starts[k]]
+            assert len(groups) >= (2 if n > 4 else 1)
+            for workers in (1, 2, 3):
+                got, got_counts, runs = _plan(image, order, n, config.ADAPTIVE_CONTRAST,
+                                              config.ADAPTIVE_FULL_CONTRAST, True, workers)
+                assert np.array_equal(got_counts, counts)
+                assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+                got_groups = _count_groups(runs)
+                assert [k for _, k in got_groups] == [k for _, k in groups]
+                for (a, _), (b, _) in zip(got_groups, groups, strict=True):
+                    assert np.array_equal(a, b)

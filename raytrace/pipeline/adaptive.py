@@ -204,23 +204,67 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     image = flat.reshape(height, width, -1)            # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
-    counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
-                           grow)
-    if correct:                       # the refined pixels' rows are written over below
-        image = centre_correction(image, counts, workers)
-        flat = image.reshape(width * height, -1)
-    # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile holds
-    # are neighbours on an edge (in index order, the pixels after one on a row are often on the
-    # far side of the object)
-    from .contrast_kernel import refining_order
+    if grow > 0 or image.shape[2] != 3:
+        counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast,
+                               full, grow)
+        if correct:                   # the refined pixels' rows are written over below
+            image = centre_correction(image, counts, workers)
+            flat = image.reshape(width * height, -1)
+        # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile
+        # holds are neighbours on an edge (in index order, the pixels after one on a row are
+        # often on the far side of the object)
+        from .contrast_kernel import refining_order
 
-    pixels, starts = refining_order(counts.reshape(-1), order)
-    starts = starts.tolist()
-    groups = [(pixels[starts[n]:starts[n + 1]], n) for n in range(len(starts) - 1)
-              if starts[n + 1] > starts[n]]
+        runs = [refining_order(counts.reshape(-1), order)]
+    else:                             # the same in one compiled pass per band of rows
+        image, counts, runs = _plan(image, order, samples, contrast, full, correct, workers)
+        flat = image.reshape(width * height, -1)
+    groups = _count_groups(runs)
     if groups:                        # their colours replace the centre samples
         render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts
+
+
+def _plan(image, order, samples, threshold, full, correct, workers):
+    """(image, counts, runs) of contrast_kernel.plan_rows over bands of whole 4-row blocks on
+    ``workers`` threads: the centre pass ``image`` (H, W, 3) float32 corrected (or as it is),
+    the counts (sample_counts' with grow 0) and each band's (pixels, starts) of refining_order
+    over its slice of ``order`` (block_order), the bands top to bottom: concatenated, the same
+    order as one refining_order over the frame."""
+    from .contrast_kernel import plan_rows
+
+    h, w = image.shape[:2]
+    root = math.sqrt(samples)
+    k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
+    k_min = max(1, min(config.ADAPTIVE_MIN_SIDE, int(math.floor(root + 1e-9))))
+    contrast = np.empty((h, w), np.float32)
+    counts = np.empty((h, w), np.int32)
+    out = np.empty_like(image) if correct else image
+    blocks = -(-h // 4)
+    n = max(1, min(2 * workers, blocks // 8)) if workers > 1 else 1
+    edges = [min(h, 4 * (blocks * b // n)) for b in range(n + 1)]
+
+    def band(rows):
+        y0, y1 = rows
+        return plan_rows(image, contrast, counts, out, order, y0, y1, y0 * w, y1 * w,
+                         float(threshold), float(full), float(config.ADAPTIVE_EXPONENT), root,
+                         k_min, k_max, bool(correct))
+
+    runs = run_tiles(band, list(zip(edges[:-1], edges[1:], strict=True)), workers)
+    return out, counts, runs
+
+
+def _count_groups(runs):
+    """[(pixels, count)] of every count with refined pixels, from refining_order's (pixels,
+    starts) of consecutive slices of the frame's order."""
+    top = max(len(starts) for _, starts in runs) - 1
+    groups = []
+    for n in range(2, top):
+        parts = [pixels[starts[n]:starts[n + 1]] for pixels, starts in runs
+                 if n + 1 < len(starts) and starts[n + 1] > starts[n]]
+        if parts:
+            groups.append((parts[0] if len(parts) == 1 else np.concatenate(parts), n))
+    return groups
 
 
 def render_groups(prepared, frame, groups, options, stats, image):

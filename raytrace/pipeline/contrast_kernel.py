@@ -123,3 +123,26 @@ def corrected_rows(image, counts, out, y0, y1):
             right = b[j + 3] if j < n - 3 else v
             lap = (a[j] + p[j]) + (left + right) - four * v
             o[j] = v + lap * w24 if ones[j] else v
+
+
+@njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def plan_rows(image, contrast, counts, out, order, y0, y1, i0, i1, threshold, full, exponent,
+              root, k_min, k_max, correct):
+    """An adaptive render's plan for the rows y0 <= y < y1 of its centre pass ``image`` (H, W, 3)
+    float32, in one pass on one thread (adaptive.render_adaptive runs bands of rows on its
+    threads): their ``contrast`` (H, W) float32 (second_difference_rows), ``counts`` (H, W)
+    int32 (adaptive.sample_counts' rule, grow 0, in its float64 operations), with ``correct``
+    their colours in ``out`` (H, W, 3) float32 (corrected_rows), and refining_order of
+    ``order[i0:i1]``, which must hold exactly these rows' pixels."""
+    second_difference_rows(image, contrast, y0, y1)
+    w = counts.shape[1]
+    for y in range(y0, y1):
+        for x in range(w):
+            d = np.float64(contrast[y, x])
+            k = np.int32(1)
+            if d > threshold:
+                k = np.int32(min(max(np.rint(root * (d / full) ** exponent), k_min), k_max))
+            counts[y, x] = k * k
+    if correct:
+        corrected_rows(image, counts, out, y0, y1)
+    return refining_order(counts.reshape(-1), order[i0:i1])

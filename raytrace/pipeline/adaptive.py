@@ -5,8 +5,9 @@ across the pixel only where the image is discontinuous (silhouettes, shadow edge
 (highlight rims). So the image is first rendered with one sample at each pixel centre, and each
 pixel's contrast ``d`` is measured on it: how far its centre colour is off the line through two
 opposite neighbours' (``second_difference``, display-encoded units, 0..1). A pixel with
-``d <= config.ADAPTIVE_CONTRAST`` keeps its centre sample (there the centre is the pixel's
-average to second order); the others are rendered again with k x k stratified samples
+``d <= config.ADAPTIVE_CONTRAST`` keeps its centre sample, given the second-order term of its
+box-filtered average from the neighbours' centre samples (``centre_correction``,
+config.ADAPTIVE_CENTRE_CORRECTION); the others are rendered again with k x k stratified samples
 (camera.sample_offsets), which replace the centre sample (``sample_counts``)::
 
     k = round(sqrt(samples) * (d / ADAPTIVE_FULL_CONTRAST) ** ADAPTIVE_EXPONENT),
@@ -22,9 +23,13 @@ strata square, so edges of every direction are sampled alike. Pixels within
 default: measured, the rays are better spent on the strong edges; config.py has the figures,
 tools/tune_adaptive.py measures them).
 
+Between the passes, the contrast, the counts, the correction and the refined pixels' order
+are one compiled pass per band of rows (contrast_kernel.plan_rows) on the render's threads.
+
 Deterministic: the sample counts are a function of the first-pass image, and each pixel's
-samples depend only on the pixel, its count and the seed, so the result is the same for every
-run, thread count and tile size.
+samples depend only on the pixel, its count and the seed (a corrected pixel's colour only on
+its own and its neighbours' centre samples), so the result is the same for every run, thread
+count and tile size.
 """
 
 from __future__ import annotations

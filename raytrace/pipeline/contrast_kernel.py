@@ -137,12 +137,15 @@ def plan_rows(image, contrast, counts, out, order, y0, y1, i0, i1, threshold, fu
     second_difference_rows(image, contrast, y0, y1)
     w = counts.shape[1]
     for y in range(y0, y1):
+        row, out_counts = contrast[y], counts[y]
         for x in range(w):
-            d = np.float64(contrast[y, x])
-            k = np.int32(1)
+            out_counts[x] = 1
+        for x in range(w):
+            d = np.float64(row[x])
             if d > threshold:
-                k = np.int32(min(max(np.rint(root * (d / full) ** exponent), k_min), k_max))
-            counts[y, x] = k * k
+                # round() is np.rint's half-to-even; np.rint on a scalar took 10 ms a frame
+                k = min(max(round(root * (d / full) ** exponent), k_min), k_max)
+                out_counts[x] = k * k
     if correct:
         corrected_rows(image, counts, out, y0, y1)
     return refining_order(counts.reshape(-1), order[i0:i1])

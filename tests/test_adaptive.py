@@ -74,7 +74,7 @@ def test_samples_go_to_the_edges_graded_by_contrast(case):
     # where the truth bends (the highlight rim) ...
     refined = counts > 1
     near_edge = grown(edges, 1)
-    assert counts[refined & near_edge].sum() >= 0.8 * counts[refined].sum()    # measured 0.85
+    assert counts[refined & near_edge].sum() >= 0.8 * counts[refined].sum()    # measured 0.95
     bends = second_difference(truth) > config.ADAPTIVE_CONTRAST / 2
     # measured 0
     assert (refined & ~near_edge & ~bends).sum() <= 0.05 * (refined & ~near_edge).sum()
@@ -83,7 +83,7 @@ def test_samples_go_to_the_edges_graded_by_contrast(case):
     smooth = ~grown(edges, 2) & (second_difference(truth) < config.ADAPTIVE_CONTRAST / 2)
     assert smooth.mean() >= 0.5
     assert (counts[smooth] == 1).mean() >= 0.97              # measured 1.0
-    assert refined.mean() <= 0.15                             # measured 0.11 at 96x72
+    assert refined.mean() <= 0.15                             # measured 0.09 at 96x72
     # ... and strong edges get more samples than weak ones (mean counts measured: 24.8 on
     # steps over 128/255, 9.3 on steps of 32-64/255; uniform refinement would give 16 to both).
     step = edge_steps(truth)
@@ -104,7 +104,7 @@ def test_uniform_error_at_a_fraction_of_the_rays(case):
     assert rmse(image) <= rmse(uniform)                  # measured 0.84x
     # 0.16x
     assert rmse(image) <= 0.25 * rmse(render(scene.with_image(samples=1), prepared=prepared))
-    # measured 0.17 at this small size, where edges are a large share of the pixels
+    # measured 0.16 at this small size, where edges are a large share of the pixels
     assert stats.rays["primary"] <= 0.2 * uniform_stats.rays["primary"]
 
 

@@ -5,8 +5,9 @@ across the pixel only where the image is discontinuous (silhouettes, shadow edge
 (highlight rims). So the image is first rendered with one sample at each pixel centre, and each
 pixel's contrast ``d`` is measured on it: how far its centre colour is off the line through two
 opposite neighbours' (``second_difference``, display-encoded units, 0..1). A pixel with
-``d <= config.ADAPTIVE_CONTRAST`` keeps its centre sample (there the centre is the pixel's
-average to second order); the others are rendered again with k x k stratified samples
+``d <= config.ADAPTIVE_CONTRAST`` keeps its centre sample, given the second-order term of its
+box-filtered average from the neighbours' centre samples (``centre_correction``,
+config.ADAPTIVE_CENTRE_CORRECTION); the others are rendered again with k x k stratified samples
 (camera.sample_offsets), which replace the centre sample (``sample_counts``)::
 
     k = round(sqrt(samples) * (d / ADAPTIVE_FULL_CONTRAST) ** ADAPTIVE_EXPONENT),
@@ -22,9 +23,13 @@ strata square, so edges of every direction are sampled alike. Pixels within
 default: measured, the rays are better spent on the strong edges; config.py has the figures,
 tools/tune_adaptive.py measures them).
 
+Between the passes, the contrast, the counts, the correction and the refined pixels' order
+are one compiled pass per band of rows (contrast_kernel.plan_rows) on the render's threads.
+
 Deterministic: the sample counts are a function of the first-pass image, and each pixel's
-samples depend only on the pixel, its count and the seed, so the result is the same for every
-run, thread count and tile size.
+samples depend only on the pixel, its count and the seed (a corrected pixel's colour only on
+its own and its neighbours' centre samples), so the result is the same for every run, thread
+count and tile size.
 """
 
 from __future__ import annotations
@@ -97,6 +102,49 @@ def second_difference_reference(image: np.ndarray) -> np.ndarray:
     return out
 
 
+def centre_correction(image: np.ndarray, counts: np.ndarray, workers: int = 1) -> np.ndarray:
+    """A new (H, W, C) float32 image: ``image`` (the centre pass, (H, W, C) float32) with each
+    pixel of ``counts`` 1 given the second-order term of its box-filtered average, the other
+    pixels and channels past the colour unchanged::
+
+        c' = c + (c_left + c_right + c_up + c_down - 4 c) / 24     (linear, per channel)
+
+    For a colour f smooth across the pixel, the average over the unit square around its centre
+    is f(centre) + (f_xx + f_yy) / 24 + O(h^4), and the neighbours' centre samples give the
+    Laplacian (edge pixels repeated at the border). It only touches pixels kept at one sample,
+    whose contrast is at most config.ADAPTIVE_CONTRAST on every line through them; it is at
+    least 5/6 c (colours are >= 0). ``workers`` threads take bands of rows (the same bits).
+    """
+    from .contrast_kernel import corrected_rows
+
+    counts = np.ascontiguousarray(counts, np.int32)
+    colour = np.ascontiguousarray(image[..., :3], np.float32)
+    fixed = np.empty_like(colour)
+    h = colour.shape[0]
+    bands = max(1, min(2 * workers, h // 32)) if workers > 1 else 1
+    edges = [h * b // bands for b in range(bands + 1)]
+    run_tiles(lambda band: corrected_rows(colour, counts, fixed, *band),
+              list(zip(edges[:-1], edges[1:], strict=True)), workers)
+    if image.shape[2] == 3:
+        return fixed
+    out = np.array(image, np.float32)       # AOV channels (aov.py) as they are
+    out[..., :3] = fixed
+    return out
+
+
+def centre_correction_reference(image: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """centre_correction in NumPy (float32, the same operations in the same order): the
+    reference the kernel is tested against."""
+    x = np.asarray(image, np.float32)
+    c = x[..., :3]
+    p = np.pad(c, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    lap = (p[:-2, 1:-1] + p[2:, 1:-1]) + (p[1:-1, :-2] + p[1:-1, 2:]) - np.float32(4) * c
+    out = x.copy()
+    one = np.asarray(counts) == 1
+    out[..., :3][one] = (c + lap * np.float32(1.0 / 24.0))[one]
+    return out
+
+
 def grown(mask: np.ndarray, pixels: int) -> np.ndarray:
     """(H, W) bool: ``mask`` and every pixel within ``pixels`` (Chebyshev distance) of it."""
     out = mask.copy()
@@ -142,11 +190,13 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
 
 def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
                     contrast: float = config.ADAPTIVE_CONTRAST, grow: int = config.ADAPTIVE_GROW,
-                    full: float = config.ADAPTIVE_FULL_CONTRAST):
+                    full: float = config.ADAPTIVE_FULL_CONTRAST,
+                    correct: bool = config.ADAPTIVE_CENTRE_CORRECTION):
     """(image (H, W, C) float32, samples per pixel (H, W) int32) of an adaptive render.
 
     ``prepared``, ``options``, ``stats`` as for render.render; ``samples`` is the count a pixel
-    with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only).
+    with an edge of contrast ``full`` gets (sample_counts; 1 renders the centre pass only);
+    ``correct``: the pixels kept at one sample get centre_correction.
     """
     width, height = frame.width, frame.height
     workers = options.threads or os.cpu_count() or 1
@@ -159,20 +209,67 @@ def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
     image = flat.reshape(height, width, -1)            # colour, then any AOV channels (aov.py)
     if samples <= 1:                  # the centre pass is all there is: no contrast to measure
         return image, np.ones((height, width), np.int32)
-    counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast, full,
-                           grow)
-    # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile holds
-    # are neighbours on an edge (in index order, the pixels after one on a row are often on the
-    # far side of the object)
-    from .contrast_kernel import refining_order
+    if grow > 0 or image.shape[2] != 3:
+        counts = sample_counts(second_difference(image[..., :3], workers), samples, contrast,
+                               full, grow)
+        if correct:                   # the refined pixels' rows are written over below
+            image = centre_correction(image, counts, workers)
+            flat = image.reshape(width * height, -1)
+        # the refined pixels by count, then in 4 x 4 blocks: the pixels a packet or a tile
+        # holds are neighbours on an edge (in index order, the pixels after one on a row are
+        # often on the far side of the object)
+        from .contrast_kernel import refining_order
 
-    pixels, starts = refining_order(counts.reshape(-1), order)
-    starts = starts.tolist()
-    groups = [(pixels[starts[n]:starts[n + 1]], n) for n in range(len(starts) - 1)
-              if starts[n + 1] > starts[n]]
+        runs = [refining_order(counts.reshape(-1), order)]
+    else:                             # the same in one compiled pass per band of rows
+        image, counts, runs = _plan(image, order, samples, contrast, full, correct, workers)
+        flat = image.reshape(width * height, -1)
+    groups = _count_groups(runs)
     if groups:                        # their colours replace the centre samples
         render_groups(prepared, frame, groups, options, stats, flat)
     return image, counts
+
+
+def _plan(image, order, samples, threshold, full, correct, workers):
+    """(image, counts, runs) of contrast_kernel.plan_rows over bands of whole 4-row blocks on
+    ``workers`` threads: the centre pass ``image`` (H, W, 3) float32 corrected (or as it is),
+    the counts (sample_counts' with grow 0) and each band's (pixels, starts) of refining_order
+    over its slice of ``order`` (block_order), the bands top to bottom: concatenated, the same
+    order as one refining_order over the frame."""
+    from .contrast_kernel import plan_rows
+
+    h, w = image.shape[:2]
+    root = math.sqrt(samples)
+    k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
+    k_min = max(1, min(config.ADAPTIVE_MIN_SIDE, int(math.floor(root + 1e-9))))
+    contrast = np.empty((h, w), np.float32)
+    counts = np.empty((h, w), np.int32)
+    out = np.empty_like(image) if correct else image
+    blocks = -(-h // 4)
+    n = max(1, min(2 * workers, blocks // 8)) if workers > 1 else 1
+    edges = [min(h, 4 * (blocks * b // n)) for b in range(n + 1)]
+
+    def band(rows):
+        y0, y1 = rows
+        return plan_rows(image, contrast, counts, out, order, y0, y1, y0 * w, y1 * w,
+                         float(threshold), float(full), float(config.ADAPTIVE_EXPONENT), root,
+                         k_min, k_max, bool(correct))
+
+    runs = run_tiles(band, list(zip(edges[:-1], edges[1:], strict=True)), workers)
+    return out, counts, runs
+
+
+def _count_groups(runs):
+    """[(pixels, count)] of every count with refined pixels, from refining_order's (pixels,
+    starts) of consecutive slices of the frame's order."""
+    top = max(len(starts) for _, starts in runs) - 1
+    groups = []
+    for n in range(2, top):
+        parts = [pixels[starts[n]:starts[n + 1]] for pixels, starts in runs
+                 if n + 1 < len(starts) and starts[n + 1] > starts[n]]
+        if parts:
+            groups.append((parts[0] if len(parts) == 1 else np.concatenate(parts), n))
+    return groups
 
 
 def render_groups(prepared, frame, groups, options, stats, image):

@@ -169,8 +169,7 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
     if samples <= 1:
         return np.ones(d.shape, np.int32)
     root = math.sqrt(samples)
-    k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
-    k_min = max(1, min(min_side, int(math.floor(root + 1e-9))))
+    k_min, k_max = _side_range(root, min_side)
     # compared and raised in float64 (a float64 scalar widens a float32 array), on the refined
     # pixels' flat indices: boolean masks over the whole image took 1.5 ms of 2.9 at 640x480
     flat = d.reshape(-1)
@@ -186,6 +185,13 @@ def sample_counts(contrast: np.ndarray, samples: int, threshold: float = config.
         k[ring] = k_min
     k *= k
     return k
+
+
+def _side_range(root: float, min_side: int) -> tuple[int, int]:
+    """(k_min, k_max): a refined pixel's strata per side for sqrt(samples) = ``root``, between
+    min(min_side, floor(root)) and floor(2 root) (+1e-9: a root rounded just below an integer)."""
+    return (max(1, min(min_side, int(math.floor(root + 1e-9)))),
+            max(1, int(math.floor(2.0 * root + 1e-9))))
 
 
 def render_adaptive(prepared, frame: CameraFrame, samples: int, options, stats,
@@ -240,8 +246,7 @@ def _plan(image, order, samples, threshold, full, correct, workers):
 
     h, w = image.shape[:2]
     root = math.sqrt(samples)
-    k_max = max(1, int(math.floor(2.0 * root + 1e-9)))
-    k_min = max(1, min(config.ADAPTIVE_MIN_SIDE, int(math.floor(root + 1e-9))))
+    k_min, k_max = _side_range(root, config.ADAPTIVE_MIN_SIDE)
     contrast = np.empty((h, w), np.float32)
     counts = np.empty((h, w), np.int32)
     out = np.empty_like(image) if correct else image
